@@ -1,0 +1,1 @@
+"""Experiment configs as code: each module has get_config() -> TrainConfig and sweep()."""

@@ -1,0 +1,30 @@
+"""MeshCNN surface-improvement classifier for ~1-2 h on 2 CPU cores (the cpu_default for flips).
+
+The paper pools 2280 -> 1200 edges; here pooling is absolute (edges per patch) so pool_to must be
+set for the shard's edge capacity: ~0.53 x the typical edge count.
+
+    .venv/bin/python -c "from experiments.configs import flip_cpu as c; from prs_jax.train.trainer \
+        import Trainer; Trainer(c.get_config(data_dir='DATA'), 'runs/flip_cpu').train()"
+"""
+from prs_jax.train.config import TrainConfig
+
+
+def get_config(data_dir: str = "") -> TrainConfig:
+    return TrainConfig(
+        task="flip", data_dir=data_dir, model=dict(widths=(32, 64, 64), pool_to=(1200,), max_degree=16),
+        batch_size=8, val_fraction=0.1, learning_rate=1e-3, decay_steps=1000, decay_rate=0.9,
+        num_steps=8000, log_every=50, eval_every=1000, eval_batches=16, checkpoint_every=500,
+        patience=4, flip_loss="bce", seed=0)
+
+
+def sweep():
+    base = get_config().model
+    return [
+        dict(name="no_pool", model={**base, "pool_to": None}),
+        dict(name="pool_1600", model={**base, "pool_to": (1600,)}),
+        dict(name="pool_1200", model={**base, "pool_to": (1200,)}),
+        dict(name="pool_600", model={**base, "pool_to": (600,)}),
+        dict(name="pool_1200_600", model={**base, "widths": (32, 64, 64), "pool_to": (1200, 600)}),
+        dict(name="loss_wce", flip_loss="wce"),
+        dict(name="loss_bce", flip_loss="bce"),
+    ]

@@ -1,0 +1,89 @@
+"""The ``prs`` command line.
+
+Every subcommand reports bad input as one line on stderr (``prs: error: ...``) and exits with a
+non-zero code: 2 for bad arguments or input, 1 for internal failures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+EXIT_BAD_INPUT = 2
+
+
+class CLIError(Exception):
+    """An error to report as one line with exit code 2."""
+
+
+def _cmd_info(args) -> int:
+    from prs_jax.mesh import format_info, load_mesh, mesh_info
+
+    verts, faces = load_mesh(args.mesh)
+    info = mesh_info(verts, faces, angle_deg=args.angle)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(format_info(info, name=str(args.mesh)))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="prs",
+        description="PRS: learned sharp-feature priors for resolution-free surface remeshing.")
+    parser.add_argument("--version", action="version",
+                        version=f"prs_jax {__import__('prs_jax').__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("info", help="print statistics of a mesh file")
+    p.add_argument("mesh", help="mesh file (OBJ, PLY, STL, OFF, GLB)")
+    p.add_argument("--angle", type=float, default=30.0,
+                   help="dihedral angle threshold for sharp edges, degrees (default 30)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(func=_cmd_info)
+
+    for register in _EXTRA_COMMANDS:
+        register(sub)
+    return parser
+
+
+# Later modules append registration functions here (kept in one list so --help shows all).
+_EXTRA_COMMANDS: list = []
+
+
+def _load_extra_commands() -> None:
+    """Import the subcommand modules that exist (each registers itself)."""
+    import importlib
+
+    for name in ("prs_jax.commands",):
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+
+
+def main(argv=None) -> int:
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    _load_extra_commands()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from prs_jax.mesh.padded import MeshError
+
+    try:
+        return int(args.func(args) or 0)
+    except (MeshError, CLIError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"prs: error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("prs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

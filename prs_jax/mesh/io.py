@@ -1,0 +1,150 @@
+"""Mesh file input/output (host side, not jittable).
+
+``load_mesh`` reads anything trimesh reads (OBJ, PLY, STL including binary triangle soups, OFF,
+GLB), concatenates scenes, merges duplicate vertices and validates the result, raising
+:class:`MeshError` with a one-line message. ``save_mesh`` writes atomically (temporary file in the
+target folder, then ``os.replace``), so an interrupted or failed write never leaves a partial or
+overwritten output.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from prs_jax.mesh.padded import MeshError, validate_arrays
+
+SUPPORTED_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+
+
+def _polygon_faces_in_text(path: Path) -> int:
+    """Count faces with more than 3 vertices in OBJ/OFF text files (trimesh would silently
+    triangulate them)."""
+    suffix = path.suffix.lower()
+    try:
+        with open(path, "r", errors="ignore") as fh:
+            if suffix == ".obj":
+                return sum(1 for line in fh if line.startswith("f ") and len(line.split()) > 4)
+            if suffix == ".off":
+                header = fh.readline().strip()
+                if header.upper().startswith("OFF") and len(header.split()) == 1:
+                    header = fh.readline().strip()
+                while header.startswith("#") or not header:
+                    header = fh.readline().strip()
+                    if header == "" and fh.tell() == os.fstat(fh.fileno()).st_size:
+                        return 0
+                nv, nf = (int(x) for x in header.split()[:2])
+                for _ in range(nv):
+                    fh.readline()
+                bad = 0
+                for _ in range(nf):
+                    parts = fh.readline().split()
+                    if parts and int(parts[0]) != 3:
+                        bad += 1
+                return bad
+    except (UnicodeDecodeError, ValueError, OSError):
+        return 0
+    return 0
+
+
+def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None = None):
+    """Merge exactly coincident vertices (or coincident after rounding to ``digits`` decimals)
+    and drop unreferenced ones. Returns ``(verts, faces)``; face order is preserved."""
+    key = verts if digits is None else np.round(verts, digits)
+    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    # Use the first original coordinate of each group, not the rounded key.
+    first = np.full(len(uniq), -1, np.int64)
+    order = np.arange(len(verts))[::-1]
+    first[inverse[order]] = order
+    new_faces = inverse[faces]
+    used = np.zeros(len(uniq), bool)
+    used[new_faces.reshape(-1)] = True
+    remap = np.cumsum(used) - 1
+    return verts[first[used]], remap[new_faces]
+
+
+def load_mesh(path, *, merge: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh file into ``(verts f64[V,3], faces i64[F,3])``.
+
+    Raises :class:`MeshError` (one line) when the file is missing, unreadable, not a mesh, empty,
+    has NaN/inf coordinates or non-triangle faces.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.exists():
+        raise MeshError(f"{path}: no such file")
+    if path.is_dir():
+        raise MeshError(f"{path}: is a directory, expected a mesh file")
+    if path.stat().st_size == 0:
+        raise MeshError(f"{path}: file is empty")
+    if path.suffix.lower() not in SUPPORTED_SUFFIXES:
+        raise MeshError(f"{path}: unsupported format '{path.suffix}'; "
+                        f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
+    polys = _polygon_faces_in_text(path)
+    if polys:
+        raise MeshError(f"{path}: {polys} faces are not triangles; triangulate the mesh first")
+    try:
+        loaded = trimesh.load(str(path), process=False, force="mesh")
+    except Exception as exc:  # trimesh raises many exception types on garbage input
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MeshError(f"{path}: cannot be read as a mesh ({msg})") from None
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise MeshError(f"{path}: holds no triangle surface (got {type(loaded).__name__})")
+    verts = np.asarray(loaded.vertices, dtype=np.float64)
+    faces = np.asarray(loaded.faces)
+    if faces.size == 0 or verts.size == 0:
+        raise MeshError(f"{path}: empty mesh (no faces); check that the file holds a surface")
+    try:
+        verts, faces = validate_arrays(verts, faces.reshape(-1, faces.shape[-1]))
+    except MeshError as exc:
+        raise MeshError(f"{path}: {exc}") from None
+    if merge:
+        verts, faces = merge_vertices(verts, faces)
+    return verts, faces.astype(np.int64)
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.exists():
+        raise MeshError(f"{path}: folder {folder} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_mesh(path, verts, faces, *, protect=()) -> None:
+    """Write a mesh in the format given by ``path``'s suffix, atomically.
+
+    Args:
+      protect: paths that must never be overwritten (e.g. the input file); raises MeshError.
+    """
+    import trimesh
+
+    path = Path(path)
+    for p in protect:
+        if Path(p).exists() and path.exists() and os.path.samefile(p, path):
+            raise MeshError(f"{path}: refusing to overwrite the input file; choose another output")
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        raise MeshError(f"{path}: unsupported output format '{path.suffix}'; "
+                        f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
+    mesh = trimesh.Trimesh(vertices=np.asarray(verts), faces=np.asarray(faces), process=False)
+    data = mesh.export(file_type=suffix.lstrip("."))
+    if isinstance(data, str):
+        data = data.encode()
+    atomic_write_bytes(path, data)

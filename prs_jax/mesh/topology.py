@@ -1,0 +1,248 @@
+"""Jitted, sort-based mesh topology on a :class:`PaddedMesh`.
+
+Everything here is shape-stable and jittable. Unique edges are found by sorting the ``3 Fc``
+half-edges by their (min, max) vertex pair (``jnp.lexsort``, so there is no ``Vc**2`` key that
+could overflow int32). Edges beyond ``Ec`` set ``ERROR_EDGE_OVERFLOW`` and are dropped; edges with
+more than two incident faces set ``ERROR_NONMANIFOLD_EDGE`` (the extra faces are not recorded).
+
+Conventions:
+  * ``edges[e] = (lo, hi)`` with ``lo < hi``; real edges first, sorted lexicographically, padded
+    rows ``(Vc, Vc)``.
+  * ``edge_faces[e] = (f0, f1)``: ``f0`` is the face in which the edge runs ``lo -> hi`` when such a
+    face exists (consistently oriented meshes: the "left" face), ``f1`` the other; ``Fc`` marks a
+    missing face (boundary edge: ``f1 == Fc``).
+  * ``edge_corner[e, s]``: the corner ``i`` of face ``edge_faces[e, s]`` at which the edge starts, i.e.
+    the edge is ``(faces[f, i], faces[f, (i+1) % 3])``; ``edge_opposite[e, s] = faces[f, (i+2) % 3]``.
+  * ``face_edges[f, i]``: the edge between corners ``i`` and ``i+1``.
+  * ``edge_neighbors[e] = (a, b, c, d)``: MeshCNN's 4-neighbourhood, the two other edges of ``f0``
+    then of ``f1``, each pair in counter-clockwise order starting after the edge; ``Ec`` marks a
+    missing neighbour.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from prs_jax.mesh.padded import (ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class MeshTopology:
+    """Connectivity of a :class:`PaddedMesh` (pytree). See the module docstring for conventions.
+
+    Attributes:
+      edges: ``i32[Ec, 2]``.  n_edges: ``i32[]``.
+      edge_faces: ``i32[Ec, 2]``.  edge_corner: ``i32[Ec, 2]``.  edge_opposite: ``i32[Ec, 2]``.
+      face_edges: ``i32[Fc, 3]``.  edge_neighbors: ``i32[Ec, 4]``.
+      edge_face_count: ``i32[Ec]`` number of incident faces (may exceed 2 on bad input).
+      edge_same_direction: ``bool[Ec]`` two incident faces traverse the edge the same way
+        (inconsistent orientation).
+      valence: ``i32[Vc]`` number of edges at each vertex.
+      error: ``i32[]`` bitfield (mesh error ORed with topology errors).
+    """
+
+    edges: jax.Array
+    n_edges: jax.Array
+    edge_faces: jax.Array
+    edge_corner: jax.Array
+    edge_opposite: jax.Array
+    face_edges: jax.Array
+    edge_neighbors: jax.Array
+    edge_face_count: jax.Array
+    edge_same_direction: jax.Array
+    valence: jax.Array
+    error: jax.Array
+
+    @property
+    def edge_capacity(self) -> int:
+        return self.edges.shape[0]
+
+    @property
+    def edge_mask(self) -> jax.Array:
+        """``bool[Ec]``: True for real edges."""
+        return jnp.arange(self.edge_capacity) < self.n_edges
+
+    @property
+    def boundary_edge_mask(self) -> jax.Array:
+        """``bool[Ec]``: real edges with exactly one incident face."""
+        return self.edge_mask & (self.edge_face_count == 1)
+
+    @property
+    def interior_edge_mask(self) -> jax.Array:
+        """``bool[Ec]``: real edges with exactly two incident faces."""
+        return self.edge_mask & (self.edge_face_count == 2)
+
+
+def _half_edges(mesh: PaddedMesh):
+    faces = mesh.faces
+    fc = faces.shape[0]
+    src = faces.reshape(-1)                                  # [3Fc] corner i of face f
+    dst = jnp.roll(faces, -1, axis=1).reshape(-1)            # corner i+1
+    face_id = jnp.repeat(jnp.arange(fc, dtype=jnp.int32), 3)
+    corner = jnp.tile(jnp.arange(3, dtype=jnp.int32), fc)
+    # Collapsed corners (a face repeating a vertex) make no edge; the invariant checker flags them.
+    valid = jnp.repeat(mesh.face_mask, 3) & (src != dst)
+    return src, dst, face_id, corner, valid
+
+
+def compute_topology(mesh: PaddedMesh) -> MeshTopology:
+    """Unique edges, edge->faces, face->edges, MeshCNN neighbourhoods and valence (jittable).
+
+    Cost: one sort of ``3 Fc`` half-edges plus scatters; no Python loops.
+    """
+    vc, fc, ec = mesh.vert_capacity, mesh.face_capacity, mesh.edge_capacity
+    if ec <= 0:
+        raise ValueError("PaddedMesh.edge_capacity must be positive; build meshes with allocate()")
+    src, dst, face_id, corner, valid = _half_edges(mesh)
+    lo = jnp.where(valid, jnp.minimum(src, dst), vc)
+    hi = jnp.where(valid, jnp.maximum(src, dst), vc)
+    # Sort by (lo, hi); ties keep face order (lexsort is stable), which makes ranks deterministic.
+    order = jnp.lexsort((hi, lo))
+    slo, shi, svalid = lo[order], hi[order], valid[order]
+    new_group = jnp.concatenate([jnp.ones((1,), bool),
+                                 (slo[1:] != slo[:-1]) | (shi[1:] != shi[:-1])])
+    is_start = new_group & svalid
+    sedge = jnp.cumsum(is_start.astype(jnp.int32)) - 1       # edge id of each sorted half-edge
+    n_edges_total = jnp.sum(is_start.astype(jnp.int32))
+    n = 3 * fc
+    pos = jnp.arange(n, dtype=jnp.int32)
+    group_start = jax.lax.cummax(jnp.where(new_group, pos, 0), axis=0)
+    rank = pos - group_start                                  # position inside its edge group
+    sedge = jnp.where(svalid & (sedge < ec), sedge, ec)      # ec == dropped (overflow/padding)
+
+    edges = jnp.full((ec, 2), vc, jnp.int32)
+    edges = edges.at[sedge].set(jnp.stack([slo, shi], -1), mode="drop")
+
+    count = jnp.zeros((ec,), jnp.int32).at[sedge].add(1, mode="drop")
+
+    sface, scorner, ssrc = face_id[order], corner[order], src[order]
+    forward = ssrc == slo                                     # half-edge runs lo -> hi
+    slot_ok = svalid & (rank < 2)
+    slot_index = jnp.where(slot_ok, sedge, ec)
+    raw_faces = jnp.full((ec, 2), fc, jnp.int32).at[slot_index, rank].set(sface, mode="drop")
+    raw_corner = jnp.zeros((ec, 2), jnp.int32).at[slot_index, rank].set(scorner, mode="drop")
+    raw_fwd = jnp.zeros((ec, 2), bool).at[slot_index, rank].set(forward, mode="drop")
+    # Put the lo->hi face in slot 0 when the slot-0 face runs hi->lo.
+    swap = (~raw_fwd[:, 0]) & (raw_faces[:, 1] < fc) & raw_fwd[:, 1]
+    edge_faces = jnp.where(swap[:, None], raw_faces[:, ::-1], raw_faces)
+    edge_corner = jnp.where(swap[:, None], raw_corner[:, ::-1], raw_corner)
+    fwd = jnp.where(swap[:, None], raw_fwd[:, ::-1], raw_fwd)
+    same_direction = (count >= 2) & (fwd[:, 0] == fwd[:, 1])
+
+    # face_edges: scatter each half-edge's edge id back to its (face, corner).
+    face_edges = jnp.full((fc, 3), ec, jnp.int32)
+    face_edges = face_edges.at[sface, scorner].set(jnp.where(svalid, sedge, ec), mode="drop")
+
+    faces_fill = jnp.concatenate([mesh.faces, jnp.full((1, 3), vc, jnp.int32)], 0)
+    face_edges_fill = jnp.concatenate([face_edges, jnp.full((1, 3), ec, jnp.int32)], 0)
+    has_face = edge_faces < fc
+    opp = faces_fill[edge_faces, (edge_corner + 2) % 3]
+    edge_opposite = jnp.where(has_face, opp, vc)
+    n1 = face_edges_fill[edge_faces, (edge_corner + 1) % 3]   # [Ec, 2]
+    n2 = face_edges_fill[edge_faces, (edge_corner + 2) % 3]
+    n1 = jnp.where(has_face, n1, ec)
+    n2 = jnp.where(has_face, n2, ec)
+    edge_neighbors = jnp.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1)
+
+    emask = jnp.arange(ec) < n_edges_total
+    valence = (jnp.zeros((vc,), jnp.int32)
+               .at[edges[:, 0]].add(emask.astype(jnp.int32), mode="drop")
+               .at[edges[:, 1]].add(emask.astype(jnp.int32), mode="drop"))
+
+    error = mesh.error
+    error = error | jnp.where(n_edges_total > ec, ERROR_EDGE_OVERFLOW, 0)
+    error = error | jnp.where(jnp.any(emask & (count > 2)), ERROR_NONMANIFOLD_EDGE, 0)
+    return MeshTopology(edges=edges, n_edges=jnp.minimum(n_edges_total, ec).astype(jnp.int32),
+                        edge_faces=edge_faces, edge_corner=edge_corner,
+                        edge_opposite=edge_opposite, face_edges=face_edges,
+                        edge_neighbors=edge_neighbors, edge_face_count=count,
+                        edge_same_direction=same_direction, valence=valence,
+                        error=error.astype(jnp.int32))
+
+
+def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array) -> jax.Array:
+    """Index of edge ``(u, v)`` (either order) in the sorted ``edges``, or ``-1`` if absent.
+
+    Jittable and vectorised over any shape of ``u, v``: a branch-free binary search over the
+    lexicographically sorted real edges (``ceil(log2 Ec) + 1`` steps), so it can be used inside
+    flip checks ("does the new diagonal already exist?").
+
+    Args:
+      edges: ``i32[Ec, 2]`` sorted as produced by :func:`compute_topology`.
+      n_edges: ``i32[]`` number of real edges.
+      u, v: ``i32[...]`` query endpoints.
+    Returns:
+      ``i32[...]`` edge index or -1.
+    """
+    ec = edges.shape[0]
+    lo = jnp.minimum(u, v)
+    hi = jnp.maximum(u, v)
+    steps = max(1, int(ec).bit_length() + 1)
+    left = jnp.zeros(lo.shape, jnp.int32)
+    right = jnp.broadcast_to(n_edges.astype(jnp.int32), lo.shape)   # search [left, right)
+
+    def body(_, state):
+        left, right = state
+        mid = (left + right) // 2
+        midc = jnp.clip(mid, 0, ec - 1)
+        elo, ehi = edges[midc, 0], edges[midc, 1]
+        less = (elo < lo) | ((elo == lo) & (ehi < hi))
+        active = left < right
+        left = jnp.where(active & less, mid + 1, left)
+        right = jnp.where(active & ~less, mid, right)
+        return left, right
+
+    left, _ = jax.lax.fori_loop(0, steps, body, (left, right))
+    idx = jnp.clip(left, 0, ec - 1)
+    found = (left < n_edges) & (edges[idx, 0] == lo) & (edges[idx, 1] == hi)
+    return jnp.where(found, idx, -1).astype(jnp.int32)
+
+
+def edge_exists(topology: MeshTopology, u: jax.Array, v: jax.Array) -> jax.Array:
+    """``bool[...]``: whether the undirected edge ``(u, v)`` is in the mesh (jittable)."""
+    return find_edges(topology.edges, topology.n_edges, u, v) >= 0
+
+
+def connected_components(mesh: PaddedMesh, topology: MeshTopology, *, max_iters: int = 0):
+    """Vertex labels of edge-connected components by min-label propagation (jittable).
+
+    Returns ``(labels i32[Vc], n_components i32[])``: each real vertex gets the smallest vertex
+    index of its component; padded vertices get ``Vc``. Iterates to a fixed point inside a
+    ``lax.while_loop`` (at most the graph diameter, bounded by ``max_iters`` when positive), with
+    pointer jumping so that long chains converge in ``O(log)`` rounds in practice.
+    """
+    vc = mesh.vert_capacity
+    vmask = mesh.vert_mask
+    labels0 = jnp.where(vmask, jnp.arange(vc, dtype=jnp.int32), vc)
+    e = topology.edges
+    emask = topology.edge_mask
+    a = jnp.where(emask, e[:, 0], vc)
+    b = jnp.where(emask, e[:, 1], vc)
+    limit = max_iters if max_iters > 0 else vc + 1
+
+    def step(labels):
+        pad = jnp.concatenate([labels, jnp.array([vc], jnp.int32)])
+        la, lb = pad[a], pad[b]
+        m = jnp.minimum(la, lb)
+        new = labels.at[a].min(m, mode="drop").at[b].min(m, mode="drop")
+        # pointer jumping: label <- label of label
+        pad2 = jnp.concatenate([new, jnp.array([vc], jnp.int32)])
+        new = jnp.minimum(new, pad2[jnp.clip(new, 0, vc)])
+        return new
+
+    def cond(state):
+        labels, prev, it = state
+        return jnp.any(labels != prev) & (it < limit)
+
+    def body(state):
+        labels, _, it = state
+        return step(labels), labels, it + 1
+
+    first = step(labels0)
+    labels, _, _ = jax.lax.while_loop(cond, body, (first, labels0, jnp.int32(1)))
+    roots = vmask & (labels == jnp.arange(vc))
+    return labels, jnp.sum(roots.astype(jnp.int32))

@@ -1,0 +1,165 @@
+"""Field-estimation measures on a validation split, weight export and loading of trained priors.
+
+Measures (λ units; masks exclude padding):
+* distance: Recall(λ) = P(d̂ < λ | d < λ), FPR(λ) = P(d̂ < λ | d >= λ), RMSE over real vertices,
+  RMSE-q95 = 95% quantile over patches of the per-patch RMSE.
+* direction (near-feature vertices, d < 4): Recall(10°) = P(angle(r̂, r) < 10°), FPR(10°) =
+  P(d̂ < 4 | d >= 4) (vertices the model would give a direction to although none exists; needs
+  a distance head, NaN otherwise), RMSE = sqrt(mean |r̂ - r|^2), q95 = 95% quantile of the angle
+  error in degrees.
+* flip: IoU of {sigmoid(logit) > 0.5} with {s > α_s} over valid flips.
+* snap-target error: median |d̂ r̂ - d r| (= |(v + d̂ r̂) - (v + d r)|) over vertices with d < 2.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import numpy as np
+from flax import serialization
+
+from prs_jax.train.config import TrainConfig
+from prs_jax.train.data import ShardDataset, iterate_once
+from prs_jax.train.trainer import apply_model, build_model, device_batch, knn_k
+
+TRUNCATION = 4.0
+
+
+def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0):
+    """Run each (model, params, config) over a split; yields (host batch, merged predictions)."""
+    fns = [(jax.jit(lambda p, b, m=m, c=c: apply_model(m, p, c, b)), p, c) for m, p, c in priors]
+    k = max((knn_k(c) or 0) for _, _, c in priors) or None
+    for i, batch in enumerate(iterate_once(dataset, batch_size, knn_k=k)):
+        if max_batches and i >= max_batches:
+            break
+        preds = {}
+        for fn, p, c in fns:
+            b = device_batch(c, batch)
+            if "neighbors" in b and knn_k(c) is not None:
+                b["neighbors"] = b["neighbors"][..., : knn_k(c)]
+            preds.update(jax.device_get(fn(p, b)))
+        yield batch, preds
+
+
+def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, flip_threshold: float = 0.1) -> dict:
+    """Measures (module docstring) from an iterable of (host batch, predictions dict)."""
+    acc = {k: [] for k in ("d", "dh", "near_dir", "ang", "sq", "snap", "far_active", "patch_rmse", "fl", "fp")}
+    for batch, pred in pairs:
+        valid = batch["valid"][:, None] & batch["vertex_mask"]
+        d = batch["distance"]
+        if "distance" in pred:
+            dh = pred["distance"]
+            acc["d"].append(d[valid]); acc["dh"].append(dh[valid])
+            se = np.where(valid, (dh - d) ** 2, 0.0).sum(1) / np.maximum(valid.sum(1), 1)
+            acc["patch_rmse"].append(np.sqrt(se[batch["valid"] & (valid.sum(1) > 0)]))
+            acc["far_active"].append((dh < TRUNCATION)[valid & (d >= TRUNCATION)])
+        if "direction" in pred:
+            near = valid & (d < TRUNCATION)
+            r, rh = batch["direction"], pred["direction"]
+            cos = np.clip(np.sum(r * rh, -1), -1, 1)
+            acc["ang"].append(np.degrees(np.arccos(cos))[near])
+            acc["sq"].append(np.sum((r - rh) ** 2, -1)[near])
+        if "distance" in pred and "direction" in pred:
+            close = valid & (d < 2.0)
+            err = np.linalg.norm(pred["distance"][..., None] * pred["direction"] - d[..., None] * batch["direction"], axis=-1)
+            acc["snap"].append(err[close])
+        if "flip_logits" in pred:
+            m = batch["valid"][:, None] & batch["edge_mask"] & batch["improvement_mask"]
+            acc["fl"].append((batch["improvement"] > flip_threshold)[m]); acc["fp"].append((pred["flip_logits"] > 0)[m])
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in acc.items()}
+    out = {}
+    if len(cat["d"]):
+        pos, hit = cat["d"] < threshold, cat["dh"] < threshold
+        out.update(distance_recall=_frac(hit[pos]), distance_fpr=_frac(hit[~pos]),
+                   distance_rmse=float(np.sqrt(np.mean((cat["d"] - cat["dh"]) ** 2))),
+                   distance_rmse_q95=float(np.quantile(cat["patch_rmse"], 0.95)) if len(cat["patch_rmse"]) else np.nan)
+    if len(cat["ang"]):
+        out.update(direction_recall=_frac(cat["ang"] < angle_deg),
+                   direction_fpr=_frac(cat["far_active"]) if len(cat["d"]) else float("nan"),
+                   direction_rmse=float(np.sqrt(np.mean(cat["sq"]))) if len(cat["sq"]) else float("nan"),
+                   direction_angle_q95=float(np.quantile(cat["ang"], 0.95)) if len(cat["ang"]) else float("nan"))
+    if len(cat["snap"]):
+        out["snap_target_error_median"] = float(np.median(cat["snap"]))
+    if len(cat["fl"]):
+        inter, union = np.sum(cat["fl"] & cat["fp"]), np.sum(cat["fl"] | cat["fp"])
+        out["flip_iou"] = float(inter / union) if union else 1.0
+    return out
+
+
+def _frac(x) -> float:
+    return float(np.mean(x)) if len(x) else float("nan")
+
+
+def evaluate(priors, dataset: ShardDataset, *, batch_size: int = 8, max_batches: int = 0, **kw) -> dict:
+    """Field measures of one or more priors [(model, params, config)] on a split (predictions of
+    separately trained distance and direction models are merged for the snap-target error)."""
+    return field_measures(predict_split(priors, dataset, batch_size, max_batches), **kw)
+
+
+# ----------------------------------------------------------------------------- export / load
+def export_weights(workdir: str, out_path: str, *, use_best: bool = True, extra_card: dict | None = None) -> dict:
+    """Write the params of a training run (msgpack via flax.serialization) and a JSON model card.
+
+    Uses ``workdir/best_params.msgpack`` (best validation) when present and ``use_best``, else
+    the latest checkpoint's params. Writes ``out_path`` and ``out_path + '.json'``; returns the card.
+    """
+    from prs_jax.train.trainer import Trainer  # local: heavy
+
+    with open(os.path.join(workdir, "config.json")) as f:
+        config = TrainConfig.from_dict(json.load(f))
+    best = os.path.join(workdir, "best_params.msgpack")
+    trainer = Trainer(config, workdir, print_fn=lambda *a, **k: None)
+    if use_best and os.path.exists(best):
+        with open(best, "rb") as f:
+            blob = f.read()
+        source = "best_validation"
+    else:
+        blob = serialization.to_bytes(jax.device_get(trainer.state["params"]))
+        source = f"checkpoint_step_{trainer.step}"
+    tmp = out_path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(blob)
+    os.replace(tmp, out_path)
+    params = serialization.msgpack_restore(blob)
+    card = {
+        "format": "prs_jax.priors/1", "task": config.task, "config": config.to_dict(), "params_source": source,
+        "steps": trainer.step, "train_seconds": trainer.train_seconds, "best_val_loss": trainer.best_val,
+        "n_params": int(sum(np.size(x) for x in jax.tree_util.tree_leaves(params))),
+        "units": "inputs and distances in units of the voxel size λ; distances truncated at 4λ",
+        "jax_version": jax.__version__, **(extra_card or {}),
+    }
+    with open(out_path + ".json", "w") as f:
+        json.dump(card, f, indent=1)
+    return card
+
+
+def load_priors(path: str):
+    """(model, params, config) from ``export_weights`` output (``path`` = the msgpack file)."""
+    with open(path + ".json") as f:
+        card = json.load(f)
+    config = TrainConfig.from_dict(card["config"])
+    model = build_model(config)
+    with open(path, "rb") as f:
+        params = serialization.msgpack_restore(f.read())
+    # check the structure against a fresh abstract init (no compute)
+    expected = _abstract_params(model, config)
+    got = jax.tree_util.tree_map(lambda x: (tuple(np.shape(x)), str(np.asarray(x).dtype)), params)
+    want = jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), expected)
+    if got != want:
+        raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
+    return model, params, config
+
+
+def _abstract_params(model, config: TrainConfig):
+    import jax.numpy as jnp
+
+    b, e = 1, 16
+    n = max(8, int(config.model.get('k', 16)) + 1)
+    if config.task == "flip":
+        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), edge_quads=jnp.zeros((b, e, 4), jnp.int32),
+                                edge_neighbors=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
+    else:
+        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
+                                normals=jnp.zeros((b, n, 3)))
+    return jax.eval_shape(fn)["params"]

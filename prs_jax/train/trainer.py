@@ -1,0 +1,286 @@
+"""One trainer for the three PRS field estimators (task in {'distance','direction','joint','flip'}).
+
+Adam with exponential learning-rate decay, a jitted train step, validation with early stopping,
+orbax checkpoints that resume exactly (params, optimiser state, step, rng, data-iterator position
+and early-stopping state are all saved), a progress line, and metrics as CSV + JSON.
+
+    trainer = Trainer(config, workdir)   # resumes from workdir/checkpoints if present
+    trainer.train()                      # up to config.num_steps (total, not additional)
+"""
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+from flax import serialization
+
+from prs_jax.nn import losses
+from prs_jax.nn.models import DGCNN, MeshCNN
+from prs_jax.train.config import TrainConfig
+from prs_jax.train.data import BatchIterator, ShardDataset, add_masks, iterate_once
+
+TASKS = ("distance", "direction", "joint", "flip")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint could not be restored (corrupt, or written for another model)."""
+
+
+def build_model(config: TrainConfig):
+    if config.task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, not {config.task!r}")
+    if config.task == "flip":
+        kw = dict(config.model)
+        if kw.get("pool_to") is not None:
+            kw["pool_to"] = tuple(kw["pool_to"])
+        if "widths" in kw:
+            kw["widths"] = tuple(kw["widths"])
+        return MeshCNN(**kw)
+    heads = {"distance": ("distance",), "direction": ("direction",), "joint": ("distance", "direction")}
+    return DGCNN(heads=heads[config.task], **config.model)
+
+
+def uses_pipeline_knn(config: TrainConfig) -> bool:
+    return config.task != "flip" and config.knn_in_pipeline and not config.model.get("dynamic", False)
+
+
+def knn_k(config: TrainConfig) -> int | None:
+    return int(config.model.get("k", 16)) if uses_pipeline_knn(config) else None
+
+
+_DGCNN_KEYS = ("verts", "normals", "vertex_mask", "edges", "cot_weights", "edge_mask", "distance", "direction")
+_FLIP_KEYS = ("verts", "edge_quads", "edge_neighbors", "edge_mask", "improvement", "improvement_mask")
+
+
+def device_batch(config: TrainConfig, batch: dict) -> dict:
+    """The arrays of a host batch that the task's step needs, as jnp arrays."""
+    keys = _FLIP_KEYS if config.task == "flip" else _DGCNN_KEYS + (("neighbors",) if "neighbors" in batch else ())
+    return {k: jnp.asarray(batch[k]) for k in keys}
+
+
+def apply_model(model, params, config: TrainConfig, batch: dict) -> dict:
+    if config.task == "flip":
+        logits = model.apply({"params": params}, batch["verts"], edge_quads=batch["edge_quads"],
+                             edge_neighbors=batch["edge_neighbors"], edge_mask=batch["edge_mask"])
+        return {"flip_logits": logits}
+    return model.apply({"params": params}, batch["verts"], mask=batch["vertex_mask"],
+                       normals=batch["normals"], neighbors=batch.get("neighbors"))
+
+
+def compute_loss(params, model, config: TrainConfig, batch: dict):
+    """(loss, metrics dict) of one batch for the configured task."""
+    out = apply_model(model, params, config, batch)
+    metrics = {}
+    total = jnp.float32(0.0)
+    if config.task in ("distance", "joint"):
+        ld, parts = losses.distance_loss(
+            out["distance"], batch["distance"], vertex_mask=batch["vertex_mask"], edges=batch["edges"],
+            cot_weights=batch["cot_weights"], edge_mask=batch["edge_mask"], log_eps=config.log_eps,
+            laplacian_weight=config.laplacian_weight, use_log=config.distance_log)
+        total = total + ld
+        metrics.update(distance_loss=ld, distance_l2=parts["l2"], distance_lap=parts["lap"])
+    if config.task in ("direction", "joint"):
+        lr = losses.direction_loss(out["direction"], batch["direction"], vertex_mask=batch["vertex_mask"],
+                                   distance=batch["distance"])
+        total = total + (config.direction_weight if config.task == "joint" else 1.0) * lr
+        metrics.update(direction_loss=lr)
+    if config.task == "flip":
+        mask = batch["improvement_mask"] & batch["edge_mask"]
+        fn = {"bce": losses.flip_bce, "wce": losses.flip_wce}[config.flip_loss]
+        lf = fn(out["flip_logits"], batch["improvement"], mask=mask, threshold=config.flip_threshold)
+        total = total + lf
+        metrics.update(flip_loss=lf)
+    metrics["loss"] = total
+    return total, metrics
+
+
+def make_optimizer(config: TrainConfig):
+    schedule = optax.exponential_decay(config.learning_rate, config.decay_steps, config.decay_rate)
+    return optax.adam(schedule), schedule
+
+
+def _train_step(model, tx, config, state, batch):
+    rng, _ = jax.random.split(state["rng"])  # carried for stochastic extensions; advances every step
+    (_, metrics), grads = jax.value_and_grad(compute_loss, has_aux=True)(state["params"], model, config, batch)
+    updates, opt_state = tx.update(grads, state["opt_state"], state["params"])
+    params = optax.apply_updates(state["params"], updates)
+    return {"params": params, "opt_state": opt_state, "step": state["step"] + 1, "rng": rng}, metrics
+
+
+def _fmt_eta(seconds: float) -> str:
+    seconds = int(max(seconds, 0))
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, workdir: str, *, print_fn=print, resume: bool = True):
+        self.config, self.workdir, self.print = config, workdir, print_fn
+        os.makedirs(workdir, exist_ok=True)
+        with open(os.path.join(workdir, "config.json"), "w") as f:
+            json.dump(config.to_dict(), f, indent=1)
+        self.model = build_model(config)
+        self.tx, self.schedule = make_optimizer(config)
+        self.train_set = ShardDataset(config.data_dir, split="train", val_fraction=config.val_fraction, seed=config.seed)
+        self.val_set = ShardDataset(config.data_dir, split="val", val_fraction=config.val_fraction, seed=config.seed)
+        self.iterator = BatchIterator(self.train_set, config.batch_size, seed=config.seed, knn_k=knn_k(config))
+        self.state = self.init_state()
+        self.best_val, self.bad_evals, self.records = float("inf"), 0, []
+        self.train_seconds = 0.0
+        self._step_fn = jax.jit(functools.partial(_train_step, self.model, self.tx, config), donate_argnums=())
+        self._loss_fn = jax.jit(lambda p, b: compute_loss(p, self.model, config, b)[1])
+        self.manager = ocp.CheckpointManager(
+            os.path.abspath(os.path.join(workdir, "checkpoints")),
+            options=ocp.CheckpointManagerOptions(max_to_keep=config.keep_checkpoints, create=True,
+                                                 enable_async_checkpointing=False),
+            item_names=("state", "meta"))
+        if resume:
+            self.restore()
+
+    # ------------------------------------------------------------------------------ state
+    def example_batch(self) -> dict:
+        items = self.train_set.items[: self.config.batch_size]
+        return device_batch(self.config, add_masks(self.train_set.gather(items), knn_k=knn_k(self.config)))
+
+    def init_state(self) -> dict:
+        rng, init_rng = jax.random.split(jax.random.PRNGKey(self.config.seed))
+        b = self.example_batch()
+        if self.config.task == "flip":
+            variables = self.model.init(init_rng, b["verts"], edge_quads=b["edge_quads"],
+                                        edge_neighbors=b["edge_neighbors"], edge_mask=b["edge_mask"])
+        else:
+            variables = self.model.init(init_rng, b["verts"], mask=b["vertex_mask"], normals=b["normals"],
+                                        neighbors=b.get("neighbors"))
+        params = variables["params"]
+        return {"params": params, "opt_state": self.tx.init(params), "step": jnp.int32(0), "rng": rng}
+
+    @property
+    def step(self) -> int:
+        return int(self.state["step"])
+
+    def save(self) -> None:
+        meta = {"iterator": self.iterator.state(), "best_val": self.best_val, "bad_evals": self.bad_evals,
+                "fingerprint": self.config.model_fingerprint(), "records": self.records,
+                "train_seconds": self.train_seconds}
+        self.manager.save(self.step, args=ocp.args.Composite(state=ocp.args.StandardSave(self.state),
+                                                            meta=ocp.args.JsonSave(meta)), force=True)
+        self.manager.wait_until_finished()
+
+    def restore(self, step: int | None = None) -> bool:
+        """Restore the latest (or given) checkpoint; False when there is none.
+
+        Raises CheckpointError (one line) when it is corrupt or written for another model.
+        """
+        directory = self.manager.directory
+        try:
+            step = self.manager.latest_step() if step is None else step
+        except Exception as e:  # noqa: BLE001 - orbax raises many types; report one clear line
+            raise CheckpointError(f"cannot read checkpoints in {directory}: {type(e).__name__}: {_first_line(e)}") from None
+        if step is None:
+            return False
+        try:
+            meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        except Exception as e:  # noqa: BLE001
+            raise CheckpointError(f"corrupt checkpoint {directory}/{step}: metadata unreadable "
+                                  f"({type(e).__name__}: {_first_line(e)})") from None
+        fp = self.config.model_fingerprint()
+        if meta.get("fingerprint") != fp:
+            raise CheckpointError(f"incompatible checkpoint {directory}/{step}: written for {meta.get('fingerprint')}, "
+                                  f"this run is {fp}")
+        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, self.state)
+        try:
+            restored = self.manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))
+            state = restored["state"]
+            jax.tree_util.tree_map(_check_leaf, abstract, state)
+        except Exception as e:  # noqa: BLE001
+            raise CheckpointError(f"corrupt or incompatible checkpoint {directory}/{step}: "
+                                  f"{type(e).__name__}: {_first_line(e)}") from None
+        self.state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(self.state),
+                                                  jax.tree_util.tree_leaves(state))
+        self.iterator.restore(meta["iterator"])
+        self.best_val, self.bad_evals = float(meta["best_val"]), int(meta["bad_evals"])
+        self.records = [r for r in meta.get("records", []) if r["step"] <= step]
+        self.train_seconds = float(meta.get("train_seconds", 0.0))
+        return True
+
+    # ---------------------------------------------------------------------------- training
+    def validate(self) -> dict:
+        sums, count = {}, 0.0
+        for i, batch in enumerate(iterate_once(self.val_set, self.config.batch_size, knn_k=knn_k(self.config))):
+            if self.config.eval_batches and i >= self.config.eval_batches:
+                break
+            w = float(batch["valid"].mean())
+            m = jax.device_get(self._loss_fn(self.state["params"], device_batch(self.config, batch)))
+            for k, v in m.items():
+                sums[k] = sums.get(k, 0.0) + w * float(v)
+            count += w
+        return {k: v / max(count, 1e-12) for k, v in sums.items()}
+
+    def _log(self, record: dict) -> None:
+        self.records.append(record)
+        with open(os.path.join(self.workdir, "metrics.json"), "w") as f:
+            json.dump(self.records, f, indent=0)
+        with open(os.path.join(self.workdir, "metrics.csv"), "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["step", "split", "name", "value"])
+            for r in self.records:
+                for k, v in r.items():
+                    if k not in ("step", "split"):
+                        w.writerow([r["step"], r["split"], k, v])
+
+    def train(self, num_steps: int | None = None) -> dict:
+        """Train until ``num_steps`` total steps (default config.num_steps) or early stop.
+
+        Returns {'step', 'stopped_early', 'best_val', 'last_train'}.
+        """
+        cfg = self.config
+        total = cfg.num_steps if num_steps is None else num_steps
+        stopped, last = False, {}
+        t_last, s_last = time.perf_counter(), self.step
+        while self.step < total and not stopped:
+            t0 = time.perf_counter()
+            batch = device_batch(cfg, next(self.iterator))
+            self.state, metrics = self._step_fn(self.state, batch)
+            step = self.step  # blocks on the step
+            self.train_seconds += time.perf_counter() - t0
+            if step % cfg.log_every == 0 or step == total:
+                last = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                now = time.perf_counter()
+                sps = (step - s_last) / max(now - t_last, 1e-9)
+                t_last, s_last = now, step
+                self.print(f"step {step}/{total} loss {last['loss']:.4f} {sps:.2f} steps/s "
+                           f"ETA {_fmt_eta((total - step) / max(sps, 1e-9))}", flush=True)
+                self._log({"step": step, "split": "train", "lr": float(self.schedule(step)), **last})
+            if cfg.eval_every and (step % cfg.eval_every == 0 or step == total) and len(self.val_set):
+                val = self.validate()
+                self._log({"step": step, "split": "val", **val})
+                if val["loss"] < self.best_val:
+                    self.best_val, self.bad_evals = val["loss"], 0
+                    with open(os.path.join(self.workdir, "best_params.msgpack"), "wb") as f:
+                        f.write(serialization.to_bytes(jax.device_get(self.state["params"])))
+                else:
+                    self.bad_evals += 1
+                    stopped = bool(cfg.patience) and self.bad_evals >= cfg.patience
+                self.print(f"step {step} val loss {val['loss']:.4f} best {self.best_val:.4f}"
+                           + (" (early stop)" if stopped else ""), flush=True)
+            if step % cfg.checkpoint_every == 0 or step == total or stopped:
+                self.save()
+        return {"step": self.step, "stopped_early": stopped, "best_val": self.best_val, "last_train": last}
+
+
+def _first_line(e: Exception) -> str:
+    s = str(e).strip().splitlines()
+    return s[0][:300] if s else ""
+
+
+def _check_leaf(expected, got):
+    if tuple(expected.shape) != tuple(np.shape(got)) or np.dtype(expected.dtype) != np.dtype(got.dtype):
+        raise ValueError(f"leaf {tuple(np.shape(got))}/{np.dtype(got.dtype)} != expected "
+                         f"{tuple(expected.shape)}/{np.dtype(expected.dtype)}")

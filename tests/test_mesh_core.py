@@ -1,0 +1,416 @@
+"""Mesh core: PaddedMesh, topology, geometry, invariants, against known answers and references."""
+
+import contextlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from prs_jax import mesh as M
+from tests import meshes
+from tests.shared_data import require_shared_data, shared_mesh_paths
+
+
+JIT_MODES = [pytest.param(True, id="jit"), pytest.param(False, id="nojit")]
+
+
+def run(fn, *args, jit=True, **kw):
+    if jit:
+        return jax.jit(fn, static_argnames=tuple(kw))(*args, **kw)
+    with jax.disable_jit():
+        return fn(*args, **kw)
+
+
+def analyse(mesh, jit=True):
+    def f(m):
+        t = M.compute_topology(m)
+        return dict(topo=t, normals=M.face_normals(m), areas=M.face_areas(m),
+                    vnormals=M.vertex_normals(m), angles=M.corner_angles(m),
+                    dihedral=M.dihedral_angles(m, t), cot=M.cotangent_weights(m, t),
+                    lengths=M.edge_lengths(m, t), report=M.check_invariants(m, t))
+    return run(f, mesh, jit=jit)
+
+
+def signed_volume(v, f):
+    p = v[f]
+    return np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6
+
+
+# ----------------------------------------------------------------------------- known answers
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_single_triangle(jit):
+    v, f = meshes.triangle()
+    r = analyse(M.allocate(v, f), jit)
+    t = r["topo"]
+    assert int(t.n_edges) == 3
+    assert np.asarray(t.boundary_edge_mask).sum() == 3
+    np.testing.assert_allclose(r["areas"][0], 0.5, rtol=1e-6)
+    np.testing.assert_allclose(r["normals"][0], [0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(np.sort(np.asarray(r["angles"][0])),
+                               np.sort([np.pi / 2, np.pi / 4, np.pi / 4]), atol=1e-6)
+    s = r["report"].summary()
+    assert s["euler_characteristic"] == 1 and s["valid"]
+    # boundary edges have one neighbour pair only
+    nb = np.asarray(t.edge_neighbors[:3])
+    assert np.all(nb[:, 2:] == t.edge_capacity)
+
+
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_quad_topology_and_neighbourhood(jit):
+    v, f = meshes.quad()
+    mesh = M.allocate(v, f)
+    r = analyse(mesh, jit)
+    t = r["topo"]
+    edges = np.asarray(t.edges[: int(t.n_edges)])
+    assert edges.tolist() == [[0, 1], [0, 2], [0, 3], [1, 2], [2, 3]]
+    diag = 1
+    assert np.asarray(t.edge_face_count)[diag] == 2
+    assert np.asarray(t.interior_edge_mask).sum() == 1
+    # face 0 = (0,1,2) runs 0->2? no: it runs 2->0, so the lo->hi face is face 1 = (0,2,3)
+    assert np.asarray(t.edge_faces)[diag].tolist() == [1, 0]
+    assert np.asarray(t.edge_opposite)[diag].tolist() == [3, 1]
+    # neighbours: face 1 after (0->2): (2,3) then (3,0); face 0 after (2->0): (0,1) then (1,2)
+    assert np.asarray(t.edge_neighbors)[diag].tolist() == [4, 2, 0, 3]
+    np.testing.assert_allclose(r["dihedral"][diag], 0.0, atol=1e-6)
+    # cot weight of the diagonal: both opposite angles are 90 degrees -> 0
+    np.testing.assert_allclose(r["cot"][diag], 0.0, atol=1e-6)
+    # boundary edge (0,1): opposite angle 45 degrees -> 0.5 * cot(45) = 0.5
+    np.testing.assert_allclose(r["cot"][0], 0.5, atol=1e-6)
+    assert np.asarray(t.valence)[:4].tolist() == [3, 2, 3, 2]
+
+
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_tetrahedron(jit):
+    v, f = meshes.tetrahedron()
+    assert signed_volume(v, f) > 0
+    r = analyse(M.allocate(v, f), jit)
+    t = r["topo"]
+    assert int(t.n_edges) == 6
+    assert np.asarray(t.interior_edge_mask).sum() == 6
+    assert np.all(np.asarray(t.valence)[:4] == 3)
+    # angle between normals of a regular tetrahedron: pi - arccos(1/3)
+    np.testing.assert_allclose(r["dihedral"][:6], np.pi - np.arccos(1 / 3), atol=1e-5)
+    s = r["report"].summary()
+    assert s["valid"] and s["euler_characteristic"] == 2 and s["boundary_edges"] == 0
+
+
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_cube(jit):
+    v, f = meshes.cube()
+    assert signed_volume(v, f) > 0
+    mesh = M.allocate(v, f)
+    r = analyse(mesh, jit)
+    t = r["topo"]
+    assert int(t.n_edges) == 18
+    sharp = run(lambda m: M.sharp_edges(m, M.compute_topology(m)), mesh, jit=jit)
+    assert int(np.asarray(sharp).sum()) == 12
+    d = np.asarray(r["dihedral"][:18])
+    assert np.isclose(d, np.pi / 2, atol=1e-5).sum() == 12
+    assert np.isclose(d, 0, atol=1e-5).sum() == 6
+    s = r["report"].summary()
+    assert s["valid"] and s["euler_characteristic"] == 2
+    # outward normals: the face normal points away from the cube centre
+    centroids = v[f].mean(1) - 0.5
+    dots = np.einsum("ij,ij->i", np.asarray(r["normals"][:12]), centroids)
+    assert np.all(dots > 0)
+    # signed dihedral: all cube edges are convex (positive)
+    sd = run(lambda m: M.dihedral_angles(m, M.compute_topology(m), signed=True), mesh, jit=jit)
+    assert np.all(np.asarray(sd)[:18] >= -1e-6)
+
+
+def test_neighbourhood_is_consistent_on_sphere():
+    v, f = meshes.icosphere(2)
+    mesh = M.allocate(v, f)
+    t = jax.jit(M.compute_topology)(mesh)
+    ne = int(t.n_edges)
+    edges = np.asarray(t.edges[:ne])
+    ef = np.asarray(t.edge_faces[:ne])
+    nb = np.asarray(t.edge_neighbors[:ne])
+    fe = np.asarray(t.face_edges)
+    for e in range(ne):
+        for s in range(2):
+            a, b = nb[e, 2 * s], nb[e, 2 * s + 1]
+            face_edges = set(fe[ef[e, s]].tolist())
+            assert face_edges == {e, a, b}
+        # a shares the edge's end vertex 'to' of face 0's traversal (CCW order after the edge)
+        lo, hi = edges[e]
+        assert hi in edges[nb[e, 0]]  # face 0 runs lo->hi, so the next edge starts at hi
+        assert lo in edges[nb[e, 2]]  # face 1 runs hi->lo, so the next edge starts at lo
+
+
+# ----------------------------------------------------------------------- references (trimesh/igl)
+def _reference_check(v, f):
+    import igl
+    import trimesh
+
+    tm = trimesh.Trimesh(v, f, process=False)
+    mesh = M.allocate(v, f)
+    r = analyse(mesh, jit=True)
+    t = r["topo"]
+    ne = int(t.n_edges)
+    ours = np.asarray(t.edges[:ne])
+    ref = np.unique(np.sort(tm.edges, axis=1), axis=0)
+    np.testing.assert_array_equal(ours, ref)
+    nf = len(f)
+    np.testing.assert_allclose(np.asarray(r["areas"][:nf]), tm.area_faces, rtol=1e-4, atol=1e-9)
+    # f32 normals/angles of needle faces are ill conditioned: compare well-shaped faces only
+    longest = np.max(np.linalg.norm(v[f] - v[f][:, [1, 2, 0]], axis=2), axis=1)
+    good = tm.area_faces > 1e-3 * longest ** 2
+    np.testing.assert_allclose(np.asarray(r["normals"][:nf])[good], tm.face_normals[good],
+                               atol=2e-4)
+    # igl reference for corner angles and the cotangent matrix
+    ang = igl.internal_angles(v, f)
+    np.testing.assert_allclose(np.asarray(r["angles"][:nf])[good], ang[good], atol=2e-4)
+    L = igl.cotmatrix(v, f).tocoo()
+    Ld = {(min(i, j), max(i, j)): w for i, j, w in zip(L.row, L.col, L.data) if i < j}
+    cot = np.asarray(r["cot"][:ne])
+    ref_cot = np.array([Ld.get((a, b), 0.0) for a, b in ours])
+    # compare only edges whose faces are well shaped (cot of a needle is ill conditioned in f32)
+    np.testing.assert_allclose(cot, ref_cot, rtol=2e-3, atol=2e-3 * np.abs(ref_cot).max())
+    # dihedral angles vs trimesh face adjacency angles
+    adj = np.sort(tm.face_adjacency_edges, axis=1)
+    lookup = {tuple(e): i for i, e in enumerate(ours)}
+    idx = np.array([lookup[tuple(e)] for e in adj])
+    ok = good[tm.face_adjacency].all(1)
+    np.testing.assert_allclose(np.asarray(r["dihedral"])[idx][ok], tm.face_adjacency_angles[ok],
+                               atol=2e-3)
+    # vertex normals: area weighted like igl's PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA
+    vn_ref = igl.per_vertex_normals(v, f, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
+    vn = np.asarray(r["vnormals"][: len(v)])
+    finite = np.isfinite(vn_ref).all(1) & (np.linalg.norm(vn_ref, axis=1) > 0.5)
+    np.testing.assert_allclose(vn[finite], vn_ref[finite], atol=2e-3)
+    # topology summary vs trimesh
+    s = r["report"].summary()
+    ref_boundary = trimesh.grouping.group_rows(np.sort(tm.edges, axis=1), require_count=1)
+    assert s["boundary_edges"] == len(ref_boundary)
+    assert (s["boundary_edges"] == 0 and s["nonmanifold_edges"] == 0) == tm.is_watertight
+    assert (s["inconsistent_edges"] == 0) == tm.is_winding_consistent or not tm.is_watertight
+
+
+@pytest.mark.parametrize("which", ["tetrahedron", "cube", "icosphere", "grid"])
+def test_against_reference_on_synthetic(which):
+    v, f = getattr(meshes, which)()
+    _reference_check(v, f)
+
+
+@pytest.mark.parametrize("path", shared_mesh_paths() or [None],
+                         ids=lambda p: p.name if p else "absent")
+def test_against_reference_on_real_meshes(path):
+    if path is None:
+        require_shared_data()
+    v, f = M.load_mesh(path)
+    _reference_check(v, f)
+
+
+# ----------------------------------------------------------------------- padding invariance
+def _compare_padded(v, f, jit):
+    small = M.allocate(v, f)
+    big = M.allocate(v, f, vert_capacity=len(v) + 37, face_capacity=len(f) + 53,
+                     edge_capacity=small.edge_capacity + 71)
+    # garbage in padded vertex slots must not influence real ones
+    big = big.replace(verts=big.verts.at[len(v):].set(1e3))
+    a, b = analyse(small, jit), analyse(big, jit)
+    ne, nf, nv = int(a["topo"].n_edges), len(f), len(v)
+    assert int(b["topo"].n_edges) == ne
+    for key in ("edges", "edge_face_count"):
+        np.testing.assert_array_equal(np.asarray(getattr(a["topo"], key))[:ne],
+                                      np.asarray(getattr(b["topo"], key))[:ne])
+    oa = np.asarray(a["topo"].edge_opposite[:ne])
+    ob = np.asarray(b["topo"].edge_opposite[:ne])
+    np.testing.assert_array_equal(np.where(oa == small.vert_capacity, -1, oa),
+                                  np.where(ob == big.vert_capacity, -1, ob))
+    # face ids agree, sentinels differ only by capacity
+    fa = np.asarray(a["topo"].edge_faces[:ne])
+    fb = np.asarray(b["topo"].edge_faces[:ne])
+    np.testing.assert_array_equal(np.where(fa == small.face_capacity, -1, fa),
+                                  np.where(fb == big.face_capacity, -1, fb))
+    np.testing.assert_array_equal(np.asarray(a["topo"].valence[:nv]),
+                                  np.asarray(b["topo"].valence[:nv]))
+    for key, n in (("normals", nf), ("areas", nf), ("angles", nf), ("vnormals", nv),
+                   ("dihedral", ne), ("cot", ne), ("lengths", ne)):
+        np.testing.assert_allclose(np.asarray(a[key])[:n], np.asarray(b[key])[:n], atol=1e-6)
+    # padded slots are inert
+    assert np.all(np.asarray(b["areas"])[nf:] == 0)
+    assert np.all(np.asarray(b["vnormals"])[nv:] == 0)
+    assert np.all(np.asarray(b["topo"].edges)[ne:] == big.vert_capacity)
+    assert np.all(np.asarray(b["topo"].valence)[nv:] == 0)
+    assert a["report"].summary() == b["report"].summary()
+
+
+@pytest.mark.parametrize("jit", JIT_MODES)
+@pytest.mark.parametrize("which", ["quad", "cube", "icosphere", "grid"])
+def test_padding_invariance(which, jit):
+    v, f = getattr(meshes, which)()
+    _compare_padded(v, f, jit)
+
+
+# ----------------------------------------------------------------------- overflow and buckets
+def test_bucket_capacity_fits_and_is_coarse():
+    sizes = [1, 16, 17, 100, 1000, 4097, 123457]
+    for n in sizes:
+        c = M.bucket_capacity(n)
+        assert c >= n and c <= max(16, int(n * 1.5) + 1)
+    buckets = {M.bucket_capacity(n) for n in range(1025, 2049)}
+    assert len(buckets) == 2
+    with pytest.raises(M.MeshError):
+        M.bucket_capacity(1 << 30)
+
+
+def test_allocate_overflow_sets_error_bit_and_stays_in_bounds():
+    v, f = meshes.icosphere(2)
+    mesh = M.allocate(v, f, face_capacity=100)
+    assert int(mesh.error) & M.ERROR_FACE_OVERFLOW
+    assert bool(mesh.did_overflow)
+    assert mesh.faces.shape == (100, 3) and int(mesh.n_faces) == 100
+    small_v = M.allocate(v, f, vert_capacity=50)
+    assert int(small_v.error) & M.ERROR_VERT_OVERFLOW
+    assert int(np.asarray(small_v.faces).max()) <= 50      # sentinel, never out of bounds
+
+
+def test_edge_overflow_sets_error_bit():
+    v, f = meshes.icosphere(2)
+    mesh = M.allocate(v, f, edge_capacity=100)
+    t = jax.jit(M.compute_topology)(mesh)
+    assert int(t.error) & M.ERROR_EDGE_OVERFLOW
+    assert int(t.n_edges) == 100
+    assert t.edges.shape == (100, 2)
+    ok = jax.jit(M.compute_topology)(M.allocate(v, f))
+    assert int(ok.error) == 0 and int(ok.n_edges) == 480
+
+
+def test_allocate_picks_a_bucket_that_fits():
+    v, f = meshes.icosphere(3)
+    mesh = M.allocate(v, f)
+    assert mesh.vert_capacity >= len(v) and mesh.face_capacity >= len(f)
+    assert int(mesh.error) == 0
+    t = jax.jit(M.compute_topology)(mesh)
+    assert int(t.error) == 0
+
+
+def test_recompilation_is_bounded():
+    traces = []
+
+    @jax.jit
+    def topo(m):
+        traces.append(1)
+        return M.compute_topology(m)
+
+    # 20 meshes whose face counts spread over a factor of 4 (a typical patch dataset)
+    rng = np.random.default_rng(0)
+    for i in range(20):
+        n = int(rng.integers(12, 24))
+        m = int(rng.integers(12, 24))
+        v, f = meshes.grid(int(n), int(m))
+        out = topo(M.allocate(v, f))
+        assert int(out.n_edges) == (n - 1) * m + n * (m - 1) + (n - 1) * (m - 1)
+    assert len(traces) <= 5, f"traced {len(traces)} times for 20 meshes"
+
+
+# ----------------------------------------------------------------------- edge lookup
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_edge_lookup(jit):
+    v, f = meshes.icosphere(1)
+    mesh = M.allocate(v, f)
+    t = jax.jit(M.compute_topology)(mesh)
+    ne = int(t.n_edges)
+    e = np.asarray(t.edges[:ne])
+    idx = run(M.find_edges, t.edges, t.n_edges, jnp.asarray(e[:, 1]), jnp.asarray(e[:, 0]),
+              jit=jit)
+    np.testing.assert_array_equal(np.asarray(idx), np.arange(ne))
+    existing = {tuple(x) for x in e}
+    rng = np.random.default_rng(0)
+    q = rng.integers(0, len(v), size=(500, 2))
+    q = q[q[:, 0] != q[:, 1]]
+    got = np.asarray(run(M.edge_exists, t, jnp.asarray(q[:, 0]), jnp.asarray(q[:, 1]), jit=jit))
+    want = np.array([tuple(sorted(x)) in existing for x in q])
+    np.testing.assert_array_equal(got, want)
+
+
+def test_connected_components():
+    v1, f1 = meshes.cube()
+    v2, f2 = meshes.tetrahedron()
+    v = np.concatenate([v1, v2 + 5])
+    f = np.concatenate([f1, f2 + len(v1)])
+    mesh = M.allocate(v, f)
+    t = M.compute_topology(mesh)
+    labels, n = jax.jit(M.connected_components)(mesh, t)
+    assert int(n) == 2
+    lab = np.asarray(labels)
+    assert len(set(lab[:8])) == 1 and len(set(lab[8:12])) == 1 and lab[0] != lab[8]
+
+
+# ----------------------------------------------------------------------- invariants
+def test_invariants_detect_each_violation():
+    v, f = meshes.cube()
+    base = M.check_invariants(M.allocate(v, f)).summary()
+    assert base["valid"]
+
+    flipped = f.copy()
+    flipped[0] = flipped[0, ::-1]
+    s = M.check_invariants(M.allocate(v, flipped)).summary()
+    assert not s["valid"] and s["inconsistent_edges"] == 3
+
+    dup = np.concatenate([f, f[:1, [1, 2, 0]]])
+    s = M.check_invariants(M.allocate(v, dup)).summary()
+    assert not s["valid"] and s["duplicate_faces"] == 2 and s["nonmanifold_edges"] == 3
+
+    degenerate = np.concatenate([f, [[0, 0, 1]]])
+    s = M.check_invariants(M.allocate(v, degenerate)).summary()
+    assert not s["valid"] and s["degenerate_faces"] == 1
+
+    vv = np.concatenate([v, [[0.5, 0.5, -1.0]]])
+    fin = np.concatenate([f, [[0, 2, 8]]])             # third face on edge (0, 2)
+    s = M.check_invariants(M.allocate(vv, fin)).summary()
+    assert not s["valid"] and s["nonmanifold_edges"] >= 1
+
+    open_f = f[1:]
+    s = M.check_invariants(M.allocate(v, open_f)).summary()
+    assert s["valid"] and s["boundary_edges"] == 3 and s["euler_characteristic"] == 1
+
+    # minimum angle bound flags needles
+    needle = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-3, 0]], float)
+    s = M.check_invariants(M.allocate(needle, [[0, 1, 2]]), min_angle_deg=1.0).summary()
+    assert s["degenerate_faces"] == 1
+    s = M.check_invariants(M.allocate(needle, [[0, 1, 2]]), min_angle_deg=0.0).summary()
+    assert s["degenerate_faces"] == 0
+
+
+def test_gradients_are_finite_on_degenerate_faces():
+    v = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], float)
+    f = np.array([[0, 1, 2]])
+    mesh = M.allocate(v, f)
+
+    def loss(verts):
+        m = mesh.replace(verts=verts)
+        return M.face_normals(m).sum() + M.corner_angles(m).sum() + M.face_areas(m).sum()
+
+    g = jax.grad(loss)(mesh.verts)   # jax_debug_nans is on: a NaN anywhere would raise
+    assert np.all(np.isfinite(np.asarray(g)))
+
+
+# ----------------------------------------------------------------------- io
+def test_load_merges_binary_stl_soup(tmp_path):
+    import trimesh
+
+    v, f = meshes.cube()
+    soup = trimesh.Trimesh(v[f].reshape(-1, 3), np.arange(36).reshape(12, 3), process=False)
+    p = tmp_path / "soup.stl"
+    soup.export(p)
+    lv, lf = M.load_mesh(p)
+    assert len(lv) == 8 and len(lf) == 12
+
+
+def test_save_is_atomic_and_protects_input(tmp_path):
+    v, f = meshes.cube()
+    p = tmp_path / "cube.ply"
+    M.save_mesh(p, v, f)
+    before = p.read_bytes()
+    with pytest.raises(M.MeshError):
+        M.save_mesh(p, v, f, protect=[p])
+    assert p.read_bytes() == before
+    with pytest.raises(M.MeshError):
+        M.save_mesh(tmp_path / "missing_dir" / "x.ply", v, f)
+    assert [x.name for x in tmp_path.iterdir()] == ["cube.ply"]
+    lv, lf = M.load_mesh(p)
+    assert len(lv) == 8 and len(lf) == 12

@@ -1,0 +1,104 @@
+"""Tests of prs_jax.train: loader, trainer (learning, exact resume, checkpoint errors), evaluation."""
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from experiments.configs import tiny
+from prs_jax.train.data import BatchIterator, ShardDataset
+from prs_jax.train.evaluate import evaluate, export_weights, load_priors
+from prs_jax.train.synthetic import write_synthetic_shards
+from prs_jax.train.trainer import CheckpointError, Trainer
+
+QUIET = dict(print_fn=lambda *a, **k: None)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    d = str(tmp_path_factory.mktemp("shards"))
+    write_synthetic_shards(d, n_shards=2, patches_per_shard=16, n_shapes=4, seed=0)
+    return d
+
+
+def _params_equal(a, b):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
+
+
+def test_loader_split_and_seeded_order(data_dir):
+    train, val = ShardDataset(data_dir, split="train", val_fraction=0.25), ShardDataset(data_dir, split="val", val_fraction=0.25)
+    assert len(train) + len(val) == 32 and len(val) > 0
+    assert not set(train.gather(train.items)["shape_id"]) & set(val.gather(val.items)["shape_id"])
+    a, b = BatchIterator(train, 4, seed=1, knn_k=6), BatchIterator(train, 4, seed=1, knn_k=6)
+    first = [next(a)["shape_id"] for _ in range(3)]
+    state = a.state()
+    nxt = next(a)
+    b.restore(state)
+    np.testing.assert_array_equal(next(b)["verts"], nxt["verts"])
+    assert [x.tolist() for x in first] != [next(BatchIterator(train, 4, seed=2))["shape_id"].tolist()] * 3
+    nb, n = nxt["neighbors"], nxt["n_verts"]
+    assert nb.shape == (4, 128, 6) and all((nb[i, : n[i]] < n[i]).all() for i in range(4))
+
+
+@pytest.mark.parametrize("task", ["joint", "flip"])
+def test_tiny_config_learns(task, data_dir, tmp_path):
+    cfg = tiny.get_config(task, data_dir).replace(num_steps=36, eval_every=0, checkpoint_every=1000, log_every=4)
+    tr = Trainer(cfg, str(tmp_path / task), **QUIET)
+    fixed = tr.example_batch()  # the same patches before and after: per-batch losses are noisy
+    before = float(tr._loss_fn(tr.state["params"], fixed)["loss"])
+    tr.train()
+    after = float(tr._loss_fn(tr.state["params"], fixed)["loss"])
+    assert after < 0.8 * before, (before, after)
+    assert os.path.exists(tmp_path / task / "metrics.csv") and os.path.exists(tmp_path / task / "metrics.json")
+
+
+def test_exact_resume(data_dir, tmp_path):
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=20, eval_every=5, checkpoint_every=100, log_every=5)
+    lines = []
+    full = Trainer(cfg, str(tmp_path / "full"), print_fn=lambda s, **k: lines.append(s))
+    full.train()
+    assert any(line.startswith("step 5/20 loss") and "steps/s ETA" in line for line in lines)
+    part = Trainer(cfg, str(tmp_path / "part"), **QUIET)
+    part.train(10)  # "interrupted" after 10 steps (checkpoint written at the stop)
+    resumed = Trainer(cfg, str(tmp_path / "part"), **QUIET)
+    assert resumed.step == 10 and resumed.iterator.state() == part.iterator.state()
+    resumed.train()
+    assert resumed.step == 20
+    assert _params_equal(full.state["params"], resumed.state["params"])
+    assert _params_equal(full.state["opt_state"], resumed.state["opt_state"])
+    np.testing.assert_array_equal(full.state["rng"], resumed.state["rng"])
+    assert [r["step"] for r in full.records] == [r["step"] for r in resumed.records]
+
+
+def test_checkpoint_errors(data_dir, tmp_path):
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=2, eval_every=0, log_every=1)
+    wd = str(tmp_path / "run")
+    Trainer(cfg, wd, **QUIET).train()
+    # incompatible: another architecture
+    other = cfg.replace(model={**cfg.model, "width": 24})
+    with pytest.raises(CheckpointError, match="incompatible checkpoint"):
+        Trainer(other, wd, **QUIET)
+    # corrupt: garble every file of the state item
+    for root, _, files in os.walk(os.path.join(wd, "checkpoints", "2", "state")):
+        for f in files:
+            with open(os.path.join(root, f), "wb") as fh:
+                fh.write(b"\x00garbage")
+    with pytest.raises(CheckpointError) as err:
+        Trainer(cfg, wd, **QUIET)
+    assert "\n" not in str(err.value) and "checkpoint" in str(err.value)
+
+
+def test_evaluate_export_load(data_dir, tmp_path):
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=4, eval_every=4, log_every=2)
+    wd = str(tmp_path / "run")
+    tr = Trainer(cfg, wd, **QUIET)
+    tr.train()
+    card = export_weights(wd, str(tmp_path / "joint.msgpack"))
+    assert card["task"] == "joint" and card["n_params"] > 0 and os.path.getsize(tmp_path / "joint.msgpack") < 1e6
+    model, params, config = load_priors(str(tmp_path / "joint.msgpack"))
+    m = evaluate([(model, params, config)], tr.val_set, batch_size=4, max_batches=2)
+    for k in ("distance_recall", "distance_fpr", "distance_rmse", "distance_rmse_q95", "direction_recall",
+              "direction_fpr", "direction_rmse", "direction_angle_q95", "snap_target_error_median"):
+        assert k in m and np.isfinite(m[k]), (k, m)
+    assert 0 <= m["distance_recall"] <= 1
