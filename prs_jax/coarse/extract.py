@@ -68,7 +68,8 @@ def marching_cubes_33(
 
     Returns:
       verts f64[V, 3] in world coordinates; faces i32[F, 3] oriented so that the enclosed
-      signed volume is positive (outward, CCW, for a negative-inside SDF on a padded grid). Grid values exactly equal to ``level`` are nudged outward by
+      signed volume is positive (outward, CCW, for a negative-inside SDF on a padded grid).
+      Grid values exactly equal to ``level`` are nudged outward by
       1e-9·λ first, so no vertex lands on a grid point (which would create degenerate faces).
 
     Raises:

@@ -1,1 +1,116 @@
-"""prs_jax.patches"""
+"""Patches: Poisson-disk seeds, connected sub-meshes around them, padding into fixed buckets.
+
+Paper Section 3.1 ("Patch and Feature Selection") and the appendix parameters: seeds at mean
+spacing ``16 λ``, patches within ``32 λ`` of each seed capped at ``n_v`` vertices (500 or 2000).
+Host side (numpy/scipy); the per-patch topology is computed by the jitted mesh core at one fixed
+capacity, so a whole dataset compiles once per patch size.
+
+Choices (documented here, tested in tests/test_data.py):
+
+* Distance from the seed is the shortest-path distance along mesh edges (Dijkstra bounded by the
+  radius), so patches never jump across thin walls. The ``n_v`` nearest vertices are kept.
+* The patch holds every face whose three vertices are kept; vertices left without a face are
+  dropped. Maps back to the full mesh (``vert_ids``, ``face_ids``) are stored with each patch.
+* Poisson-disk seeds: dart throwing in random (seeded) order over mesh vertices with a KD-tree,
+  accepting a vertex when no accepted seed is closer than the spacing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+PATCH_CAPACITIES = {
+    # n_v: (vertex, face, edge) capacities
+    500: (512, 1024, 1600),
+    2000: (2048, 4096, 6272),
+}
+
+
+def capacities_for(n_v: int) -> tuple[int, int, int]:
+    """Fixed padding buckets for patches of at most ``n_v`` vertices."""
+    if n_v in PATCH_CAPACITIES:
+        return PATCH_CAPACITIES[n_v]
+    vc = int(2 ** np.ceil(np.log2(n_v)))
+    return vc, 2 * vc, int(3.1 * vc)
+
+
+def poisson_disk_seeds(verts: np.ndarray, spacing: float, *, seed: int,
+                       max_seeds: int = 1000) -> np.ndarray:
+    """Indices of seed vertices, no two closer than ``spacing`` (world units).
+
+    Dart throwing over the vertices in a seeded random order (a vertex-restricted Poisson disk
+    sample); stops at ``max_seeds``. Deterministic in ``seed``.
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(verts, np.float64)
+    order = np.random.default_rng(seed).permutation(len(v))
+    tree = cKDTree(v)
+    blocked = np.zeros(len(v), bool)
+    seeds = []
+    for i in order:
+        if blocked[i]:
+            continue
+        seeds.append(i)
+        if len(seeds) >= max_seeds:
+            break
+        blocked[tree.query_ball_point(v[i], spacing)] = True
+    return np.asarray(seeds, np.int64)
+
+
+def _edge_graph(verts, faces):
+    from scipy.sparse import coo_matrix
+
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
+    w = np.maximum(w, 1e-12)
+    n = len(verts)
+    g = coo_matrix((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
+                                            np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n))
+    return g.tocsr()
+
+
+@dataclasses.dataclass(frozen=True)
+class Patch:
+    """One patch: indices into the full mesh. ``faces`` are local (into ``vert_ids``)."""
+
+    seed_vertex: int
+    vert_ids: np.ndarray   # i64[n]
+    face_ids: np.ndarray   # i64[m]
+    faces: np.ndarray      # i64[m, 3] local indices
+
+
+def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
+                    chunk: int = 64) -> list[Patch]:
+    """Connected sub-meshes within ``radius`` (edge-path distance) of each seed, capped at
+    ``max_verts`` vertices (the nearest ones). Returns one :class:`Patch` per seed (patches with
+    fewer than 3 faces are skipped)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    g = _edge_graph(v, f)
+    out = []
+    seeds = np.asarray(seeds, np.int64)
+    for start in range(0, len(seeds), chunk):
+        block = seeds[start:start + chunk]
+        dist = dijkstra(g, indices=block, limit=radius)
+        for row, s in zip(dist, block):
+            cand = np.nonzero(np.isfinite(row))[0]
+            if len(cand) > max_verts:
+                cand = cand[np.argsort(row[cand], kind="stable")[:max_verts]]
+            keep = np.zeros(len(v), bool)
+            keep[cand] = True
+            face_ids = np.nonzero(keep[f].all(1))[0]
+            if len(face_ids) < 3:
+                continue
+            used = np.unique(f[face_ids])
+            local = np.full(len(v), -1, np.int64)
+            local[used] = np.arange(len(used))
+            out.append(Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
+                             faces=local[f[face_ids]]))
+    return out

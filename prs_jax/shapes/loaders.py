@@ -144,7 +144,8 @@ def _parse_abc_yml_minimal(text: str) -> dict:
             current["sharp"] = value.lower() == "true"
         elif key == "vert_indices":
             if value.startswith("["):
-                current["vert_indices"] = [int(x) for x in value.strip("[]").split(",") if x.strip()]
+                items = value.strip("[]").split(",")
+                current["vert_indices"] = [int(x) for x in items if x.strip()]
             else:
                 current["vert_indices"] = []
                 list_key = "vert_indices"

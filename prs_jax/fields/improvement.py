@@ -1,0 +1,214 @@
+"""Normals consistency ``nc`` and the surface improvement field ``s`` (eq. 2, appendix).
+
+Host side (numpy + ``igl.point_mesh_squared_distance``), vectorised over faces and edges.
+
+Sampling: every triangle gets the same stratified barycentric pattern of ``k*k`` points (the
+centroids of its ``k x k`` subdivision), and per-face averages are combined with **area** weights.
+That is the expectation of the paper's uniform sampling (``n_f`` proportional to area,
+``w_i = n_i / (n_1 + n_2)``) without its sampling noise, so ``s`` is deterministic and a flip's
+two new faces are sampled exactly as densely as the old ones.
+
+Sign convention: the paper writes ``s(e) = nc(e') - nc(e)`` and calls it an *improvement* with
+positive labels ``s > α_s``; since ``nc`` measures normal *deviation*, we store
+``s(e) = nc(e) - nc(e')`` so that positive values mean "the flip improves normals".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _barycentric_pattern(k: int) -> np.ndarray:
+    """``f64[k*k, 3]`` barycentric centroids of the k x k subdivision of a triangle."""
+    pts = []
+    for i in range(k):
+        for j in range(k - i):
+            # upward sub-triangle (i, j), (i+1, j), (i, j+1)
+            pts.append(((i + 1 / 3), (j + 1 / 3)))
+            if i + j < k - 1:  # downward sub-triangle (i+1, j), (i, j+1), (i+1, j+1)
+                pts.append(((i + 2 / 3), (j + 2 / 3)))
+    uv = np.array(pts) / k
+    return np.stack([1 - uv.sum(1), uv[:, 0], uv[:, 1]], -1)
+
+
+def _tri_normals_areas(tri: np.ndarray):
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cr, axis=1)
+    n = cr / np.where(norm > 0, norm, 1.0)[:, None]
+    return n, 0.5 * norm
+
+
+class _GTQuery:
+    """Closest-point queries against the GT mesh, returning GT face normals."""
+
+    def __init__(self, gt_verts, gt_faces):
+        self.v = np.ascontiguousarray(gt_verts, dtype=np.float64)
+        self.f = np.ascontiguousarray(gt_faces, dtype=np.int64)
+        self.n, _ = _tri_normals_areas(self.v[self.f])
+
+    def closest(self, points: np.ndarray):
+        import igl
+
+        sq, fid, cp = igl.point_mesh_squared_distance(np.ascontiguousarray(points), self.v, self.f)
+        return np.asarray(sq), np.asarray(fid).reshape(-1), np.asarray(cp)
+
+    def normals_at(self, points: np.ndarray) -> np.ndarray:
+        return self.n[self.closest(points)[1]]
+
+
+def triangle_normal_consistency(tri: np.ndarray, gt: _GTQuery, *, k: int = 3):
+    """``nc`` of arbitrary triangles ``f[T, 3, 3]`` against the GT: mean over ``k*k`` samples of
+    ``|n_tri - n_gt(closest(p))|`` (range [0, 2]). Returns ``(nc f64[T], area f64[T])``."""
+    bary = _barycentric_pattern(k)                                  # [S, 3]
+    n, area = _tri_normals_areas(tri)
+    pts = np.einsum("sc,tcd->tsd", bary, tri).reshape(-1, 3)        # [T*S, 3]
+    ngt = gt.normals_at(pts).reshape(len(tri), len(bary), 3)
+    dev = np.linalg.norm(n[:, None, :] - ngt, axis=2).mean(1)
+    return dev, area
+
+
+def face_normal_consistency(verts, faces, gt_verts, gt_faces, *, k: int = 3):
+    """``nc(f)`` for every coarse face (appendix eq.), ``f64[F]``, and face areas ``f64[F]``."""
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    return triangle_normal_consistency(v[f], _GTQuery(gt_verts, gt_faces), k=k)
+
+
+def edge_flip_quads(verts, faces):
+    """Unique edges and, for each, the flip configuration (host side, via the jitted core).
+
+    Returns a dict of numpy arrays over the ``E`` real edges: ``edges i64[E,2]`` (lo, hi),
+    ``faces i64[E,2]`` (f0 where the edge runs lo->hi, f1; -1 if missing), ``opposite i64[E,2]``
+    (c in f0, d in f1; -1 if missing), ``interior bool[E]`` and ``valid bool[E]``: interior edge
+    whose flipped diagonal (c, d) does not exist yet and with ``c != d``.
+    """
+    import jax
+
+    from prs_jax.mesh import allocate, compute_topology, find_edges
+
+    mesh = allocate(verts, faces)
+    topo = jax.jit(compute_topology)(mesh)
+    ne = int(topo.n_edges)
+    fc, vc = mesh.face_capacity, mesh.vert_capacity
+    edges = np.asarray(topo.edges[:ne], np.int64)
+    ef = np.asarray(topo.edge_faces[:ne], np.int64)
+    opp = np.asarray(topo.edge_opposite[:ne], np.int64)
+    interior = np.asarray(topo.interior_edge_mask[:ne]) & ~np.asarray(
+        topo.edge_same_direction[:ne])
+    ef = np.where(ef == fc, -1, ef)
+    opp = np.where(opp == vc, -1, opp)
+    c, d = opp[:, 0], opp[:, 1]
+    exists = np.asarray(jax.jit(find_edges)(topo.edges, topo.n_edges,
+                                            np.maximum(c, 0).astype(np.int32),
+                                            np.maximum(d, 0).astype(np.int32))) >= 0
+    valid = interior & (c >= 0) & (d >= 0) & (c != d) & ~exists
+    return dict(edges=edges, faces=ef, opposite=opp, interior=interior, valid=valid)
+
+
+def flipped_triangles(verts, edges, opposite) -> np.ndarray:
+    """``f[E, 2, 3, 3]``: the two triangles ``(a, d, c)`` and ``(d, b, c)`` replacing the faces of
+    edge ``(a, b)`` (``a -> b`` in f0 = (a, b, c), f1 = (b, a, d)); orientation is preserved."""
+    v = np.asarray(verts, np.float64)
+    a, b = edges[:, 0], edges[:, 1]
+    c, d = np.maximum(opposite[:, 0], 0), np.maximum(opposite[:, 1], 0)
+    t0 = np.stack([v[a], v[d], v[c]], 1)
+    t1 = np.stack([v[d], v[b], v[c]], 1)
+    return np.stack([t0, t1], 1)
+
+
+def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=None,
+                        min_area_rel: float = 1e-8, face_nc=None):
+    """Surface improvement ``s(e) = nc(e) - nc(e')`` of every edge's isolated flip (vectorised).
+
+    Args:
+      verts, faces: coarse mesh (world units). gt_verts, gt_faces: GT mesh.
+      k: samples per triangle are ``k*k``.
+      quads: optional precomputed :func:`edge_flip_quads`.
+      min_area_rel: flips creating a face with area below ``min_area_rel * mean face area``
+        (or folding a face against the old ones) are invalid.
+    Returns:
+      dict: ``edges i64[E,2]``, ``improvement f32[E]`` (0 where invalid), ``mask bool[E]``
+      (valid flips), ``nc_edge f64[E]``, ``nc_flipped f64[E]``, ``face_nc f64[F]``.
+    """
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    q = edge_flip_quads(v, f) if quads is None else quads
+    gt = _GTQuery(gt_verts, gt_faces)
+    if face_nc is None:
+        face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
+    else:
+        face_area = _tri_normals_areas(v[f])[1]
+    ef = q["faces"]
+    has = ef >= 0
+    a_old = np.where(has, face_area[np.maximum(ef, 0)], 0.0)
+    nc_old = np.where(has, face_nc[np.maximum(ef, 0)], 0.0)
+    nc_edge = (a_old * nc_old).sum(1) / np.maximum(a_old.sum(1), 1e-300)
+
+    valid = q["valid"].copy()
+    idx = np.nonzero(valid)[0]
+    tris = flipped_triangles(v, q["edges"][idx], q["opposite"][idx])     # [Ev, 2, 3, 3]
+    nc_new, area_new = triangle_normal_consistency(tris.reshape(-1, 3, 3), gt, k=k)
+    nc_new = nc_new.reshape(-1, 2)
+    area_new = area_new.reshape(-1, 2)
+    # geometric validity: no (near) degenerate new face, no fold against the old faces
+    n_new, _ = _tri_normals_areas(tris.reshape(-1, 3, 3))
+    n_new = n_new.reshape(-1, 2, 3)
+    n_old, _ = _tri_normals_areas(v[f[np.maximum(ef[idx], 0)].reshape(-1, 3)].reshape(-1, 3, 3))
+    n_old = n_old.reshape(-1, 2, 3)
+    mean_old = n_old.sum(1)
+    folds = (np.einsum("ekd,ed->ek", n_new, mean_old) <= 0).any(1)
+    tiny = (area_new <= min_area_rel * max(face_area.mean(), 1e-300)).any(1)
+    ok = ~(folds | tiny)
+    nc_flip = np.zeros(len(q["edges"]))
+    nc_flip[idx] = (area_new * nc_new).sum(1) / np.maximum(area_new.sum(1), 1e-300)
+    valid[idx] = ok
+    s = np.where(valid, nc_edge - nc_flip, 0.0)
+    return dict(edges=q["edges"], improvement=s.astype(np.float32), mask=valid,
+                nc_edge=nc_edge, nc_flipped=np.where(valid, nc_flip, 0.0), face_nc=face_nc)
+
+
+def surface_improvement_reference(verts, faces, gt_verts, gt_faces, edge_index: int, *,
+                                  k: int = 3) -> float | None:
+    """Slow reference for one edge: build the flipped mesh explicitly and recompute ``nc`` of the
+    two affected faces from scratch. Returns None when the flip is invalid (tests only)."""
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64).copy()
+    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0)
+    a, b = edges[edge_index]
+    f0 = f1 = None
+    for fi, face in enumerate(f):
+        for i in range(3):
+            if face[i] == a and face[(i + 1) % 3] == b:
+                f0, c = fi, face[(i + 2) % 3]
+            if face[i] == b and face[(i + 1) % 3] == a:
+                f1, d = fi, face[(i + 2) % 3]
+    if f0 is None or f1 is None or c == d:
+        return None
+    if any({c, d} == {x, y} for x, y in edges):
+        return None
+    gt = _GTQuery(gt_verts, gt_faces)
+    old = v[f[[f0, f1]]]
+    nc_o, ar_o = triangle_normal_consistency(old, gt, k=k)
+    f[f0] = [a, d, c]
+    f[f1] = [d, b, c]
+    new = v[f[[f0, f1]]]
+    nc_n, ar_n = triangle_normal_consistency(new, gt, k=k)
+    return float((ar_o * nc_o).sum() / ar_o.sum() - (ar_n * nc_n).sum() / ar_n.sum())
+
+
+def correspondence_maps(verts, faces, gt_verts, gt_faces, *, n_samples: int = 100_000,
+                        seed: int = 0):
+    """``π_c→g`` and ``π_g→c``: uniform samples on one mesh mapped to the closest face of the other.
+
+    Returns a dict: ``coarse_points, coarse_face, coarse_to_gt_face`` and
+    ``gt_points, gt_face, gt_to_coarse_face`` (face indices ``i64``), plus the dense per-face
+    summaries ``coarse_face_to_gt_faces`` (list of arrays of GT faces hit from each coarse face).
+    """
+    from prs_jax.metrics.sampling import closest_points, sample_surface
+
+    cp, cf, _ = sample_surface(verts, faces, n_samples, seed=seed)
+    gp, gf, _ = sample_surface(gt_verts, gt_faces, n_samples, seed=seed + 1)
+    _, c2g, _ = closest_points(cp, gt_verts, gt_faces)
+    _, g2c, _ = closest_points(gp, verts, faces)
+    return dict(coarse_points=cp, coarse_face=np.asarray(cf), coarse_to_gt_face=np.asarray(c2g),
+                gt_points=gp, gt_face=np.asarray(gf), gt_to_coarse_face=np.asarray(g2c))

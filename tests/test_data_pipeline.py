@@ -1,0 +1,171 @@
+"""Fields, patches and shards (issue 3): known answers, a slow reference, determinism."""
+
+import json
+
+import numpy as np
+import pytest
+
+from prs_jax.coarse import make_coarse
+from prs_jax.fields import (distance_direction_to_feature, feature_segments, surface_improvement,
+                            surface_improvement_reference)
+from prs_jax.patches import extract_patches, poisson_disk_seeds
+from prs_jax.patches.dataset import DataConfig, build_patches, make_dataset, make_shape_record
+from prs_jax.shapes import box_shape, generate_shape
+
+
+def _box_edge_distance(p, h):
+    """Analytic distance from points p [N,3] to the 12 edges of the cube [-h, h]^3."""
+    best = np.full(len(p), np.inf)
+    closest = np.zeros_like(p)
+    for axis in range(3):
+        o = [a for a in range(3) if a != axis]
+        for s1 in (-h, h):
+            for s2 in (-h, h):
+                q = np.empty_like(p)
+                q[:, axis] = np.clip(p[:, axis], -h, h)
+                q[:, o[0]] = s1
+                q[:, o[1]] = s2
+                d = np.linalg.norm(p - q, axis=1)
+                better = d < best
+                best[better] = d[better]
+                closest[better] = q[better]
+    return best, closest
+
+
+@pytest.mark.parametrize("rotate", [False, True])
+def test_distance_field_on_a_cube_matches_the_analytic_distance(rotate):
+    box = box_shape((1.0, 1.0, 1.0))
+    c = make_coarse(box, seed=5, resolution=24, rotate=rotate, collapse_fraction=None)
+    lam = c.voxel_size
+    segs = feature_segments(c.gt_verts, c.gt_feature_edges)
+    d, r, q = distance_direction_to_feature(c.verts, segs, lam)
+    # back to the box frame: gt = (shape - centre) R^T + centre
+    centre = 0.5 * (box.verts.min(0) + box.verts.max(0))
+    p = (c.verts - centre) @ c.rotation + 0
+    h = 0.5 * (box.verts.max(0) - box.verts.min(0))[0]
+    ref, ref_q = _box_edge_distance(p, h)
+    np.testing.assert_allclose(d, np.minimum(ref / lam, 4.0), atol=1e-4)
+    near = ref / lam < 3.9
+    assert near.sum() > 50
+    # directions point to a nearest edge point (ties between edges allowed): the snap target
+    # v + d r lies on the cube's edges
+    target_box = p[near] + (d[near] * lam)[:, None] * (r[near] @ c.rotation)
+    on_edge, _ = _box_edge_distance(target_box, h)
+    assert on_edge.max() < 1e-4 * lam + 1e-9
+    assert np.all(r[~near & (d >= 4)] == 0)
+    np.testing.assert_allclose(np.linalg.norm(r[d < 4], axis=1), 1.0, atol=1e-5)
+
+
+def _ridge_gt():
+    v = np.array([[-1, -1, 0], [0, -1, 1], [1, -1, 0], [-1, 1, 0], [0, 1, 1], [1, 1, 0]], float)
+    f = np.array([[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4]])
+    return v, f
+
+
+def test_surface_improvement_sign_on_a_crease():
+    gv, gf = _ridge_gt()
+    # coarse quad A=(0,-1,1), B=(0,1,1) on the crease, C=(-1,0,0), D=(1,0,0)
+    v = np.array([[0, -1, 1], [0, 1, 1], [-1, 0, 0], [1, 0, 0]], float)
+    across = np.array([[2, 3, 1], [3, 2, 0]])          # diagonal C-D crosses the crease
+    along = np.array([[0, 3, 1], [0, 1, 2]])           # diagonal A-B lies on the crease
+    s_across = surface_improvement(v, across, gv, gf)
+    s_along = surface_improvement(v, along, gv, gf)
+    i_cd = int(np.nonzero((s_across["edges"] == [2, 3]).all(1))[0][0])
+    i_ab = int(np.nonzero((s_along["edges"] == [0, 1]).all(1))[0][0])
+    assert s_across["mask"][i_cd] and s_across["improvement"][i_cd] > 0.3
+    assert s_along["mask"][i_ab] and s_along["improvement"][i_ab] < -0.3
+    # boundary edges are invalid flips with value 0
+    assert s_across["mask"].sum() == 1 and np.all(s_across["improvement"][~s_across["mask"]] == 0)
+
+
+def test_vectorised_improvement_equals_slow_reference():
+    shape = generate_shape(3)
+    c = make_coarse(shape, seed=3, resolution=40)
+    s = surface_improvement(c.verts, c.faces, c.gt_verts, c.gt_faces)
+    rng = np.random.default_rng(0)
+    order = np.argsort(-s["improvement"])
+    picks = np.concatenate([order[:5], rng.choice(len(order), 15, replace=False)])
+    checked = 0
+    for e in picks:
+        ref = surface_improvement_reference(c.verts, c.faces, c.gt_verts, c.gt_faces, int(e))
+        if ref is None:
+            assert not s["mask"][e]
+            continue
+        if s["mask"][e]:
+            np.testing.assert_allclose(s["improvement"][e], ref, atol=1e-5)
+            checked += 1
+    assert checked >= 10
+
+
+def test_patches_are_capped_connected_and_map_back():
+    shape = generate_shape(1)
+    c = make_coarse(shape, seed=1, resolution=64)
+    lam = c.voxel_size
+    seeds = poisson_disk_seeds(c.verts, 16 * lam, seed=0)
+    d = np.linalg.norm(c.verts[seeds][:, None] - c.verts[seeds][None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= 16 * lam
+    patches = extract_patches(c.verts, c.faces, seeds[:10], radius=32 * lam, max_verts=300)
+    assert len(patches) == 10
+    for p in patches:
+        assert len(p.vert_ids) <= 300
+        assert p.seed_vertex in p.vert_ids
+        np.testing.assert_array_equal(p.vert_ids[p.faces], c.faces[p.face_ids])
+        assert np.linalg.norm(c.verts[p.vert_ids] - c.verts[p.seed_vertex], axis=1).max() \
+            <= 32 * lam + 1e-9
+
+
+def test_shard_patches_hold_restricted_fields_and_maps():
+    cfg = DataConfig(patch_size=500, resolution_range=(48, 48))
+    shape = generate_shape(2)
+    c = make_coarse(shape, seed=2, resolution=48)
+    out = build_patches(c.verts, c.faces, c.gt_verts, c.gt_faces, c.gt_feature_edges,
+                        c.voxel_size, config=cfg, seed=0, shape_id=2)
+    P = len(out["verts"])
+    assert P > 3
+    for i in range(P):
+        n = out["n_verts"][i]
+        vid = out["vert_ids"][i, :n]
+        back = out["verts"][i, :n] * c.voxel_size + c.verts[out["seed_vertex"][i]]
+        np.testing.assert_allclose(back, c.verts[vid], atol=1e-5)
+        assert np.all(out["vert_ids"][i, n:] == -1)
+        assert np.all(out["faces"][i, out["n_faces"][i]:] == 512)
+    # restricted features: a patch's distance can only be >= the full-mesh distance
+    segs = feature_segments(c.gt_verts, c.gt_feature_edges)
+    full_d, _, _ = distance_direction_to_feature(c.verts, segs, c.voxel_size)
+    for i in range(P):
+        n = out["n_verts"][i]
+        assert np.all(out["distance"][i, :n] >= full_d[out["vert_ids"][i, :n]] - 1e-5)
+    near = out["distance"] < 4
+    assert near.any()
+
+
+def test_shards_are_deterministic(tmp_path):
+    cfg = DataConfig(patch_size=500, resolution_range=(40, 48))
+    a = make_shape_record("train", 4, cfg)["data"]
+    b = make_shape_record("train", 4, cfg)["data"]
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_make_dataset_resumes_and_logs_failures(tmp_path, monkeypatch):
+    cfg = DataConfig(patch_size=500, resolution_range=(40, 40))
+    res = make_dataset(tmp_path, split="val", n_shapes=2, config=cfg, progress=None)
+    assert res["made"] + res["failed"] == 2
+    again = make_dataset(tmp_path, split="val", n_shapes=2, config=cfg, progress=None)
+    assert again["made"] == 0 and again["skipped"] == res["made"]
+    with pytest.raises(ValueError, match="different data config"):
+        make_dataset(tmp_path, split="val", n_shapes=2, progress=None,
+                     config=DataConfig(patch_size=2000, resolution_range=(40, 40)))
+
+    import prs_jax.patches.dataset as ds
+
+    def boom(*a, **k):
+        raise RuntimeError("synthetic failure")
+
+    monkeypatch.setattr(ds, "make_shape_record", boom)
+    res = make_dataset(tmp_path, split="val", n_shapes=1, start=5, config=cfg, progress=None)
+    assert res["failed"] == 1
+    lines = (tmp_path / "errors.jsonl").read_text().strip().splitlines()
+    assert "synthetic failure" in json.loads(lines[-1])["error"]
