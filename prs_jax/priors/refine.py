@@ -1,0 +1,250 @@
+"""Geometric refinement of snap targets (beyond the paper; a switch, off in the paper's config).
+
+The priors say WHICH vertices are near a sharp feature (``d̂ <= 2λ``); this module computes WHERE
+the feature is from the coarse mesh itself (``../shared/DESIGN.md``, "Snap targets can come from
+geometry once the priors say where"):
+
+1. Drop every face touching a near-feature vertex. The remaining faces fall apart into connected
+   components: the smooth sides of the features.
+2. For each near vertex, gather the side points (vertices of remaining faces) within ``radius``
+   and group them by side. Fit a plane to each side by PCA (a least-squares plane through the
+   local points).
+3. Among the (up to three) nearest sides, take the pair whose intersection line passes closest
+   to the vertex; the target is the closest point on that line. Pairs that meet at less than
+   ``min_angle_deg`` are not a feature (e.g. the two faces of a thin wall) and give no target.
+
+Everything is vectorised numpy over (vertex, side) groups; no per-vertex Python loop. Host side,
+not jittable. Units: world units; ``voxel_size`` is λ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Labels of edge-connected components of the kept faces (-1 for dropped faces)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, np.int64)
+    idx = np.nonzero(keep)[0]
+    labels = np.full(len(f), -1, np.int64)
+    if len(idx) == 0:
+        return labels
+    ff = f[idx]
+    he = np.concatenate([ff[:, [0, 1]], ff[:, [1, 2]], ff[:, [2, 0]]])
+    he = np.sort(he, axis=1)
+    owner = np.tile(np.arange(len(idx)), 3)
+    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    a, b = owner[:-1][same], owner[1:][same]
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(idx), len(idx)))
+    _, lab = connected_components(g, directed=False)
+    labels[idx] = lab
+    return labels
+
+
+def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
+                        radius: float = 5.0, min_points: int = 6, min_angle_deg: float = 20.0,
+                        max_move: float = 2.5, n_sides: int = 3, hint=None,
+                        hint_tolerance: float = 1.0):
+    """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
+
+    Args:
+      verts: ``f[V, 3]``; faces: ``i[F, 3]``; near: ``bool[V]`` vertices predicted within 2λ.
+      voxel_size: λ. radius, max_move: in λ (fit neighbourhood, largest accepted move).
+      min_points: points a side needs within ``radius`` to be fitted.
+      min_angle_deg: smallest angle between two side planes that counts as a feature.
+      n_sides: how many nearest sides are paired (3 handles vertices near corners).
+      hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
+        target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
+        hint is rejected. Without a hint the pair nearest the vertex wins.
+    Returns:
+      ``targets f64[V, 3]`` (the vertex itself where there is none) and ``ok bool[V]``.
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    near = np.asarray(near, bool)
+    lam = float(voxel_size)
+    targets = v.copy()
+    ok = np.zeros(len(v), bool)
+    if not near.any():
+        return targets, ok
+    keep = ~near[f].any(1)
+    flab = _face_components(f, keep)
+    vlab = np.full(len(v), np.iinfo(np.int64).max)
+    kept = np.nonzero(keep)[0]
+    for c in range(3):
+        np.minimum.at(vlab, f[kept, c], flab[kept])
+    side = vlab < np.iinfo(np.int64).max
+    side_idx = np.nonzero(side)[0]
+    if len(side_idx) < min_points:
+        return targets, ok
+    tree = cKDTree(v[side_idx])
+    qi = np.nonzero(near)[0]
+    lists = tree.query_ball_point(v[qi], radius * lam, return_sorted=False)
+    counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+    if counts.sum() == 0:
+        return targets, ok
+    pair_q = np.repeat(np.arange(len(qi)), counts)
+    pair_p = side_idx[np.concatenate([np.asarray(x, np.int64) for x in lists if len(x)])]
+    lab = vlab[pair_p]
+    n_lab = int(lab.max()) + 1
+    gkey = pair_q * n_lab + lab
+    groups, ginv = np.unique(gkey, return_inverse=True)
+    G = len(groups)
+    gq = groups // n_lab
+    cnt = np.bincount(ginv, minlength=G).astype(np.float64)
+    pts = v[pair_p]
+    mean = np.stack([np.bincount(ginv, pts[:, k], G) for k in range(3)], 1) / cnt[:, None]
+    cen = pts - mean[ginv]
+    cov = np.zeros((G, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            s = np.bincount(ginv, cen[:, a] * cen[:, b], G) / cnt
+            cov[:, a, b] = cov[:, b, a] = s
+    dist = np.linalg.norm(pts - v[qi][pair_q], axis=1)
+    gmin = np.full(G, np.inf)
+    np.minimum.at(gmin, ginv, dist)
+    _, evec = np.linalg.eigh(cov)
+    normal = evec[:, :, 0]                                    # smallest-variance direction
+    offset = np.einsum("gk,gk->g", normal, mean)
+    good = cnt >= min_points
+    frames = evec                                             # columns: n, t2, t1
+    coef, use_quad = _fit_quadrics(pts - mean[ginv], ginv, frames, G, lam, good)
+    # nearest n_sides good groups per query vertex
+    order = np.lexsort((gmin, ~good, gq))
+    gq_s = gq[order]
+    first = np.searchsorted(gq_s, np.arange(len(qi)))
+    rank = np.arange(G) - first[gq_s]
+    pos = np.nonzero((rank < n_sides) & good[order])[0]   # good groups sort first per vertex
+    slot = np.full((len(qi), n_sides), -1, np.int64)
+    slot[gq_s[pos], rank[pos]] = order[pos]
+    best = np.full(len(qi), np.inf)
+    best_x = v[qi].copy()
+    sin_min = np.sin(np.deg2rad(min_angle_deg))
+    for i in range(n_sides):
+        for j in range(i + 1, n_sides):
+            a, b = slot[:, i], slot[:, j]
+            valid = (a >= 0) & (b >= 0)
+            if not valid.any():
+                continue
+            aa, bb = np.maximum(a, 0), np.maximum(b, 0)
+            n1, n2 = normal[aa], normal[bb]
+            sin = np.linalg.norm(np.cross(n1, n2), axis=1)
+            valid &= sin > sin_min
+            N = np.stack([n1, n2], 1)                          # [Q, 2, 3]
+            c = np.stack([offset[aa], offset[bb]], 1)          # [Q, 2]
+            p = v[qi]
+            resid = np.einsum("qkd,qd->qk", N, p) - c
+            NNt = np.einsum("qkd,qld->qkl", N, N)
+            NNt[~valid] = np.eye(2)
+            lam2 = np.linalg.solve(NNt, resid[..., None])[..., 0]
+            x = p - np.einsum("qkd,qk->qd", N, lam2)
+            quad = valid & (use_quad[aa] | use_quad[bb])
+            if quad.any():
+                x[quad] = _project_to_intersection(
+                    p[quad], x[quad], [(mean[aa][quad], frames[aa][quad], coef[aa][quad]),
+                                       (mean[bb][quad], frames[bb][quad], coef[bb][quad])])
+                valid &= np.all(np.isfinite(x), axis=1)
+            ref = p if hint is None else np.asarray(hint, np.float64)[qi]
+            d = np.linalg.norm(x - ref, axis=1)
+            valid &= np.linalg.norm(x - p, axis=1) <= max_move * lam
+            better = valid & (d < best)
+            best[better] = d[better]
+            best_x[better] = x[better]
+    accept = np.isfinite(best)
+    if hint is not None:
+        accept &= best <= hint_tolerance * lam
+    targets[qi[accept]] = best_x[accept]
+    ok[qi[accept]] = True
+    return targets, ok
+
+
+def _fit_quadrics(rel, ginv, frames, G, lam, good, *, gain: float = 0.5,
+                  plane_tol: float = 0.02):
+    """Per group, least-squares height field ``w = a u² + b uv + c v² + d u + e v + f`` in the
+    group's PCA frame (u, v tangent, w normal). A group uses it only where the plane's RMS
+    residual exceeds ``plane_tol`` λ and the quadric cuts it by at least ``gain`` (otherwise a
+    quadric fitted to a flat side would only add noise). Returns ``(coef f64[G, 6], use bool[G])``;
+    planes are the quadric with ``coef = 0``."""
+    n = frames[ginv][:, :, 0]
+    t1 = frames[ginv][:, :, 2]
+    t2 = frames[ginv][:, :, 1]
+    u = np.einsum("pd,pd->p", rel, t1)
+    v = np.einsum("pd,pd->p", rel, t2)
+    w = np.einsum("pd,pd->p", rel, n)
+    basis = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], 1)   # [P, 6]
+    scale = np.array([1 / lam ** 2, 1 / lam ** 2, 1 / lam ** 2, 1 / lam, 1 / lam, 1.0])
+    bs = basis * scale                                                 # well conditioned
+    A = np.zeros((G, 6, 6))
+    rhs = np.zeros((G, 6))
+    for i in range(6):
+        rhs[:, i] = np.bincount(ginv, bs[:, i] * w, G)
+        for j in range(i, 6):
+            A[:, i, j] = A[:, j, i] = np.bincount(ginv, bs[:, i] * bs[:, j], G)
+    A += 1e-9 * np.eye(6)
+    cnt = np.maximum(np.bincount(ginv, minlength=G), 1)
+    enough = good & (cnt >= 10)
+    A[~enough] = np.eye(6)
+    sol = np.linalg.solve(A, rhs[..., None])[..., 0] * scale
+    pred = np.einsum("pk,pk->p", basis, sol[ginv])
+    rms_q = np.sqrt(np.bincount(ginv, (w - pred) ** 2, G) / cnt)
+    rms_p = np.sqrt(np.bincount(ginv, w ** 2, G) / cnt)
+    use = enough & (rms_p > plane_tol * lam) & (rms_q < gain * rms_p)
+    coef = np.where(use[:, None], sol, 0.0)
+    return coef, use
+
+
+def _surface_eval(x, mean, frames, coef):
+    """Implicit value ``h(u, v) - w`` and its gradient for batched quadric height fields."""
+    rel = x - mean
+    n, t2, t1 = frames[:, :, 0], frames[:, :, 1], frames[:, :, 2]
+    u = np.einsum("qd,qd->q", rel, t1)
+    v = np.einsum("qd,qd->q", rel, t2)
+    w = np.einsum("qd,qd->q", rel, n)
+    a, b, c, d, e, f = coef.T
+    h = a * u * u + b * u * v + c * v * v + d * u + e * v + f
+    hu = 2 * a * u + b * v + d
+    hv = b * u + 2 * c * v + e
+    grad = hu[:, None] * t1 + hv[:, None] * t2 - n
+    return h - w, grad
+
+
+def _project_to_intersection(p, x, surfaces, iters: int = 8):
+    """Closest point to ``p`` on the intersection curve of two height-field surfaces, starting
+    from ``x`` (the plane solution): alternate Gauss-Newton projection onto both surfaces and a
+    step along the curve tangent towards ``p``."""
+    for _ in range(iters):
+        g1, n1 = _surface_eval(x, *surfaces[0])
+        g2, n2 = _surface_eval(x, *surfaces[1])
+        J = np.stack([n1, n2], 1)
+        JJt = np.einsum("qkd,qld->qkl", J, J) + 1e-12 * np.eye(2)
+        lam2 = np.linalg.solve(JJt, np.stack([g1, g2], 1)[..., None])[..., 0]
+        x = x - np.einsum("qkd,qk->qd", J, lam2)
+        t = np.cross(n1, n2)
+        tn = np.linalg.norm(t, axis=1, keepdims=True)
+        t = t / np.where(tn > 0, tn, 1.0)
+        x = x + np.einsum("qd,qd->q", p - x, t)[:, None] * t
+    g1, n1 = _surface_eval(x, *surfaces[0])
+    g2, n2 = _surface_eval(x, *surfaces[1])
+    J = np.stack([n1, n2], 1)
+    JJt = np.einsum("qkd,qld->qkl", J, J) + 1e-12 * np.eye(2)
+    lam2 = np.linalg.solve(JJt, np.stack([g1, g2], 1)[..., None])[..., 0]
+    return x - np.einsum("qkd,qk->qd", J, lam2)
+
+
+def targets_to_fields(verts, targets, ok, voxel_size: float, *, epsilon: float = 4.0):
+    """Distance (λ) and unit direction fields that make the snap rule move vertices to
+    ``targets`` where ``ok`` (distance ε and zero direction elsewhere)."""
+    v = np.asarray(verts, np.float64)
+    vec = np.asarray(targets, np.float64) - v
+    n = np.linalg.norm(vec, axis=1)
+    d = np.where(ok, np.minimum(n / voxel_size, epsilon), epsilon)
+    r = np.where((ok & (n > 0))[:, None], vec / np.where(n > 0, n, 1.0)[:, None], 0.0)
+    return d.astype(np.float32), r.astype(np.float32)

@@ -1,0 +1,348 @@
+"""Parallel edge flips: validity, independent sets, simultaneous application, flip sets.
+
+Orientation convention (faces are CCW seen from outside). An interior edge ``e = (a, b)`` with
+``a = lo < b = hi`` has ``f0 = edge_faces[e, 0]`` running ``a -> b``, i.e. ``f0 = (a, b, c)`` up
+to rotation, and ``f1 = (b, a, d)``, with ``c, d = edge_opposite[e]``. The quad's boundary runs
+``a -> d -> b -> c -> a``. The flip replaces the diagonal ``(a, b)`` by ``(c, d)`` and writes
+the two new faces into the same two slots::
+
+    f0 <- (c, d, b)        (keeps f0's side b -> c)
+    f1 <- (d, c, a)        (keeps f1's side a -> d)
+
+so every outer side keeps its direction and the new diagonal is traversed ``c -> d`` and
+``d -> c``: orientation stays consistent. Face slots are stable under flips, which is what
+lets a flip set mark faces as "modified" across iterations.
+
+Everything is jittable except :func:`flip_set` / :func:`flip_sets`, thin host loops around the
+jitted :func:`flip_step` (the improvement function may be a network run on patches).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from prs_jax.mesh.geometry import padded_verts
+from prs_jax.mesh.padded import PaddedMesh
+from prs_jax.mesh.topology import MeshTopology, compute_topology, find_edges
+from prs_jax.remesh.invariants import (Reason, RemeshLimits, count_reasons,
+                                       flip_geometry_reasons, mean_face_area,
+                                       reason_counts_to_dict)
+from prs_jax.remesh.snap import boundary_vertices
+
+ImprovementFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
+
+
+# ------------------------------------------------------------------------------ flip and check
+def quad_vertices(topology: MeshTopology):
+    """``(a, b, c, d)``, each ``i32[Ec]``: the flip quad of every edge (``Vc`` where missing)."""
+    return (topology.edges[:, 0], topology.edges[:, 1],
+            topology.edge_opposite[:, 0], topology.edge_opposite[:, 1])
+
+
+def flip_edges(mesh: PaddedMesh, topology: MeshTopology, selected: jax.Array) -> PaddedMesh:
+    """Flip every selected interior edge at once (jittable; see the module docstring).
+
+    ``selected: bool[Ec]`` must be face-disjoint (no two selected edges share a face; use
+    :func:`independent_edge_set`) and should pass :func:`flip_validity`; boundary,
+    non-manifold, inconsistently oriented and padded edges are ignored. Vertices and the face
+    count are unchanged; call :func:`~prs_jax.mesh.compute_topology` again afterwards.
+    """
+    fc = mesh.face_capacity
+    sel = selected & topology.interior_edge_mask & ~topology.edge_same_direction
+    a, b, c, d = quad_vertices(topology)
+    f0 = jnp.where(sel, topology.edge_faces[:, 0], fc)
+    f1 = jnp.where(sel, topology.edge_faces[:, 1], fc)
+    faces = mesh.faces.at[f0].set(jnp.stack([c, d, b], -1), mode="drop")
+    faces = faces.at[f1].set(jnp.stack([d, c, a], -1), mode="drop")
+    return mesh.replace(faces=faces)
+
+
+@functools.partial(jax.jit, static_argnames=("limits",))
+def flip_validity(mesh: PaddedMesh, topology: MeshTopology, *,
+                  limits: RemeshLimits = RemeshLimits()):
+    """Whether each edge may be flipped on its own: ``(ok bool[Ec], reason i32[Ec])`` (jitted).
+
+    Checked in this order (the first failure is the reason): padded edge (``INACTIVE``);
+    more than two faces or inconsistent orientation (``NONMANIFOLD``); one face (``BOUNDARY``);
+    ``c == d`` or an opposite vertex on the edge (``DEGENERATE``); the new diagonal ``(c, d)``
+    already an edge (``EDGE_EXISTS``, via :func:`~prs_jax.mesh.find_edges`); ``a`` or ``b``
+    dropping below the minimum valence, 3 inside and 2 on the boundary (``VALENCE``); then the
+    geometry of the new faces (:func:`~prs_jax.remesh.invariants.flip_geometry_reasons`:
+    ``DEGENERATE``, ``NEEDLE``, ``NORMAL_FLIP``). Simultaneous flips are checked jointly by
+    :func:`resolve_simultaneous_flips`.
+    """
+    a, b, c, d = quad_vertices(topology)
+    count = topology.edge_face_count
+    nonmanifold = (count > 2) | topology.edge_same_direction
+    boundary = count < 2
+    collapsed = (c == d) | (c == a) | (c == b) | (d == a) | (d == b)
+    exists = find_edges(topology.edges, topology.n_edges, c, d) >= 0
+    fixed = jnp.concatenate([boundary_vertices(mesh, topology), jnp.zeros((1,), bool)])
+    need = jnp.where(fixed, 2, limits.min_valence)
+    val = jnp.concatenate([topology.valence, jnp.zeros((1,), jnp.int32)])
+    low_valence = (val[a] - 1 < need[a]) | (val[b] - 1 < need[b])
+    pv = padded_verts(mesh)
+    geom = flip_geometry_reasons(pv[a], pv[b], pv[c], pv[d],
+                                 min_area=limits.min_area_rel * mean_face_area(mesh),
+                                 limits=limits)
+    reason = jnp.select(
+        [~topology.edge_mask, nonmanifold, boundary, collapsed, exists, low_valence],
+        [Reason.INACTIVE, Reason.NONMANIFOLD, Reason.BOUNDARY, Reason.DEGENERATE,
+         Reason.EDGE_EXISTS, Reason.VALENCE], geom).astype(jnp.int32)
+    return reason == Reason.OK, reason
+
+
+# --------------------------------------------------------------------------- independent sets
+def second_ring_conflicts(topology: MeshTopology) -> jax.Array:
+    """``i32[Ec, 20]``: the 4-neighbourhood and the neighbours' 4-neighbourhoods (``Ec`` pads).
+
+    Two flips whose quads share no edge cannot change each other's face-neighbour terms, so
+    with these conflicts the gains of simultaneous flips add up exactly (used by the
+    postprocess). May contain the edge itself, which :func:`independent_edge_set` ignores.
+    """
+    ec = topology.edge_capacity
+    nb = topology.edge_neighbors
+    nb_pad = jnp.concatenate([nb, jnp.full((1, 4), ec, jnp.int32)], 0)
+    return jnp.concatenate([nb, nb_pad[nb].reshape(ec, 16)], 1)
+
+
+def independent_edge_set(score: jax.Array, candidates: jax.Array, topology: MeshTopology, *,
+                         conflicts: jax.Array | None = None) -> jax.Array:
+    """A maximal set of candidate edges, no two of which conflict, highest score first.
+
+    Luby-style parallel greedy inside a ``lax.while_loop``: in each round every live candidate
+    that beats all its live conflicting candidates (higher score; equal scores: lower index)
+    is picked, and the picked edges and their conflicting candidates leave the pool. Ends when
+    the pool is empty (at most one round per candidate; in practice a few). Jittable.
+
+    Args:
+      score: ``f32[Ec]`` priority (non-finite counts as ``-inf``).
+      candidates: ``bool[Ec]``.
+      topology: gives the default conflicts, ``edge_neighbors``: edges sharing a face.
+      conflicts: optional symmetric ``i32[Ec, K]`` conflict lists (``Ec`` pads).
+    Returns:
+      ``bool[Ec]``. Every unselected candidate conflicts with a selected edge whose score is at
+      least its own.
+    """
+    ec = score.shape[0]
+    nbr = topology.edge_neighbors if conflicts is None else conflicts
+    idx = jnp.arange(ec, dtype=jnp.int32)
+    s = jnp.where(jnp.isfinite(score), score, -jnp.inf)
+    valid = (nbr < ec) & (nbr != idx[:, None])
+    nbc = jnp.clip(nbr, 0, ec - 1)
+    s_nb = s[nbc]
+    nb_beats = valid & ((s_nb > s[:, None]) | ((s_nb == s[:, None]) & (nbr < idx[:, None])))
+    alive0 = candidates & topology.edge_mask
+
+    def cond(state):
+        return jnp.any(state[1])
+
+    def body(state):
+        selected, alive = state
+        picked = alive & ~jnp.any(alive[nbc] & nb_beats, axis=1)
+        blocked = jnp.any(picked[nbc] & valid, axis=1)
+        return selected | picked, alive & ~picked & ~blocked
+
+    selected, _ = jax.lax.while_loop(cond, body, (jnp.zeros((ec,), bool), alive0))
+    return selected
+
+
+def resolve_simultaneous_flips(mesh: PaddedMesh, topology: MeshTopology, selected: jax.Array,
+                               priority: jax.Array, *,
+                               limits: RemeshLimits = RemeshLimits()) -> jax.Array:
+    """Withdraw face-disjoint flips that are valid alone but not together (jittable).
+
+    Two cases: two flips creating the same new diagonal (the new edge would get four faces:
+    the higher-priority flip stays), and a vertex that is an endpoint of several flips falling
+    below the minimum valence (the lowest-priority flip at each such vertex is withdrawn,
+    repeated to a fixed point in a ``lax.while_loop``). Returns the kept ``bool[Ec]``.
+    """
+    vc, ec = mesh.vert_capacity, topology.edge_capacity
+    a, b, c, d = quad_vertices(topology)
+    idx = jnp.arange(ec, dtype=jnp.int32)
+    prio = jnp.where(jnp.isfinite(priority), priority, -jnp.inf)
+    order = jnp.lexsort((idx, -prio))                # best first
+    rank = jnp.zeros((ec,), jnp.int32).at[order].set(idx)
+    # 1. duplicate new diagonals
+    key_lo = jnp.where(selected, jnp.minimum(c, d), vc)
+    key_hi = jnp.where(selected, jnp.maximum(c, d), vc)
+    order = jnp.lexsort((rank, key_hi, key_lo))
+    s_lo, s_hi = key_lo[order], key_hi[order]
+    dup_sorted = jnp.concatenate([jnp.zeros((1,), bool),
+                                  (s_lo[1:] == s_lo[:-1]) & (s_hi[1:] == s_hi[:-1])])
+    dup_sorted = dup_sorted & (s_lo < vc)
+    selected = selected & ~jnp.zeros((ec,), bool).at[order].set(dup_sorted)
+    # 2. joint valence
+    fixed = boundary_vertices(mesh, topology)
+    need = jnp.concatenate([jnp.where(fixed, 2, limits.min_valence), jnp.zeros((1,), jnp.int32)])
+    valence = topology.valence
+
+    def bad_vertices(sel):
+        one = sel.astype(jnp.int32)
+        new = (valence.at[a].add(-one, mode="drop").at[b].add(-one, mode="drop")
+               .at[c].add(one, mode="drop").at[d].add(one, mode="drop"))
+        new = jnp.concatenate([new, jnp.zeros((1,), jnp.int32)])
+        return new < need                                           # [Vc + 1]; pad False
+
+    def violating(sel):
+        bad = bad_vertices(sel)
+        return sel & (bad[a] | bad[b]), bad
+
+    def cond(sel):
+        return jnp.any(violating(sel)[0])
+
+    def body(sel):
+        viol, bad = violating(sel)
+        r = jnp.where(sel, rank, -1)
+        worst = jnp.full((vc + 1,), -1, jnp.int32).at[a].max(r).at[b].max(r)
+        drop = sel & ((bad[a] & (rank == worst[a])) | (bad[b] & (rank == worst[b])))
+        return sel & ~drop
+
+    return jax.lax.while_loop(cond, body, selected)
+
+
+def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, fill):
+    """Per-edge ``values`` of ``old`` moved onto the edges of ``new`` by vertex pair (jittable);
+    edges that did not exist before get ``fill``."""
+    idx = find_edges(old.edges, old.n_edges, new.edges[:, 0], new.edges[:, 1])
+    got = jnp.take(values, jnp.clip(idx, 0, values.shape[0] - 1), axis=0)
+    keep = (idx >= 0) & new.edge_mask
+    return jnp.where(keep.reshape(keep.shape + (1,) * (values.ndim - 1)), got,
+                     jnp.asarray(fill, values.dtype))
+
+
+# ------------------------------------------------------------------------------------ flip sets
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class FlipStepStats:
+    """Counts of one flip iteration (``i32[]`` each; ``rejected`` is ``i32[N_REASONS]``).
+
+    proposed: fresh real edges with ``score > threshold``; stale: edges above the threshold
+    whose quad was modified earlier in the set (not proposed); rejected: proposed and not
+    flipped, by reason (invariants, or ``CONFLICT`` when withdrawn for a simultaneous flip);
+    deferred: valid but not picked this round (a picked conflicting edge scored higher);
+    applied: flipped.
+    """
+
+    proposed: jax.Array
+    stale: jax.Array
+    rejected: jax.Array
+    deferred: jax.Array
+    applied: jax.Array
+
+    def to_dict(self) -> dict:
+        return dict(proposed=int(self.proposed), stale=int(self.stale),
+                    rejected=reason_counts_to_dict(self.rejected),
+                    deferred=int(self.deferred), applied=int(self.applied))
+
+
+def _modified_faces(modified, topology, flipped):
+    fc = modified.shape[0]
+    f = jnp.where(flipped[:, None], topology.edge_faces, fc)
+    return modified.at[f.reshape(-1)].set(True, mode="drop")
+
+
+@functools.partial(jax.jit, static_argnames=("limits",))
+def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
+              modified_faces: jax.Array, threshold, *, limits: RemeshLimits = RemeshLimits()):
+    """One iteration of a flip set (jitted).
+
+    Candidates are valid edges with ``score > threshold`` neither of whose faces was modified
+    earlier in the set (``modified_faces bool[Fc]``); an independent set of them, highest score
+    first, is flipped at once. Returns ``(mesh, topology, score, modified_faces, stats)`` with
+    the new topology, the scores carried over by vertex pair (new diagonals get ``-inf``) and
+    the faces of the flipped quads marked modified.
+    """
+    ok, reason = flip_validity(mesh, topology, limits=limits)
+    f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
+    mod = jnp.concatenate([modified_faces, jnp.zeros((1,), bool)])
+    stale = mod[f0] | mod[f1]
+    s = jnp.where(jnp.isfinite(score), score, -jnp.inf)
+    above = topology.edge_mask & (s > threshold)
+    proposed = above & ~stale
+    candidates = proposed & ok
+    picked = independent_edge_set(s, candidates, topology)
+    final = resolve_simultaneous_flips(mesh, topology, picked, s, limits=limits)
+    new_mesh = flip_edges(mesh, topology, final)
+    new_topology = compute_topology(new_mesh)
+    new_score = carry_edge_values(topology, new_topology, s, -jnp.inf)
+    why = jnp.where(ok, jnp.where(picked & ~final, Reason.CONFLICT, Reason.OK), reason)
+    stats = FlipStepStats(
+        proposed=jnp.sum(proposed.astype(jnp.int32)),
+        stale=jnp.sum((above & stale).astype(jnp.int32)),
+        rejected=count_reasons(why, proposed & ~final & (why != Reason.OK)),
+        deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)),
+        applied=jnp.sum(final.astype(jnp.int32)))
+    return (new_mesh, new_topology, new_score,
+            _modified_faces(modified_faces, topology, final), stats)
+
+
+@dataclasses.dataclass
+class FlipReport:
+    """Host-side record of flip sets: ``sets[i][j]`` is iteration ``j`` of set ``i``
+    (:meth:`FlipStepStats.to_dict`)."""
+
+    sets: list = dataclasses.field(default_factory=list)
+
+    @property
+    def applied(self) -> int:
+        return sum(it["applied"] for s in self.sets for it in s)
+
+    def to_dict(self) -> dict:
+        return dict(applied=self.applied, sets=self.sets)
+
+
+_topology = jax.jit(compute_topology)
+
+
+def _score(improvement_fn, mesh, topology):
+    s = jnp.asarray(improvement_fn(mesh, topology), jnp.float32)
+    if s.shape != (topology.edge_capacity,):
+        raise ValueError(f"improvement_fn must return f32[{topology.edge_capacity}] aligned to "
+                         f"topology.edges, got shape {s.shape}")
+    return s
+
+
+def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: float = 0.01,
+             max_iters: int = 10, limits: RemeshLimits = RemeshLimits(),
+             report: FlipReport | None = None):
+    """One set of flips (host loop around :func:`flip_step`; not jittable itself).
+
+    ``improvement_fn(mesh, topology) -> f32[Ec]`` (ŝ aligned to ``topology.edges``) is
+    evaluated once, at the start; iterations flip independent sets of fresh candidates until
+    none is left (an iteration applies nothing) or ``max_iters``. Returns ``(mesh, FlipReport)``.
+    """
+    report = FlipReport() if report is None else report
+    topology = _topology(mesh)
+    score = _score(improvement_fn, mesh, topology)
+    modified = jnp.zeros((mesh.face_capacity,), bool)
+    iterations = []
+    for _ in range(max_iters):
+        mesh, topology, score, modified, stats = flip_step(
+            mesh, topology, score, modified, jnp.float32(threshold), limits=limits)
+        iterations.append(stats.to_dict())
+        if iterations[-1]["applied"] == 0:
+            break
+    report.sets.append(iterations)
+    return mesh, report
+
+
+def flip_sets(mesh: PaddedMesh, improvement_fn: ImprovementFn, n_sets: int = 2, *,
+              threshold: float = 0.01, max_iters: int = 10,
+              limits: RemeshLimits = RemeshLimits()):
+    """``n_sets`` flip sets (the paper does 2), re-estimating ŝ at the start of each (host)."""
+    report = FlipReport()
+    for _ in range(n_sets):
+        mesh, report = flip_set(mesh, improvement_fn, threshold=threshold, max_iters=max_iters,
+                                limits=limits, report=report)
+    return mesh, report
+
+
+__all__ = ["flip_edges", "flip_validity", "independent_edge_set", "second_ring_conflicts",
+           "resolve_simultaneous_flips", "carry_edge_values", "flip_step", "flip_set",
+           "flip_sets", "FlipReport", "FlipStepStats", "quad_vertices"]

@@ -1,0 +1,193 @@
+"""Postprocess (paper, appendix "Details on Mesh Refinement"): fix triangles that agree with
+none of their edge neighbours by flipping one of their edges.
+
+A face is *misaligned* when the largest dot product between its unit normal and the normals of
+its (up to three) edge-sharing neighbours is below ``dot_threshold`` (0.95). Every edge of a
+misaligned face is a candidate; all candidates are evaluated in parallel.
+
+Objective. The paper keeps flips that "improve the sum of such dot products computed over all
+three sides". We take the sum over **all** faces of their three-sided sums, i.e. twice the sum
+over interior edges of the dot product of the edge's two face normals. A flip changes only the
+five edges of its quad, so its gain is ``Σ_new − Σ_old`` over those five edges (the diagonal
+and the four sides, each side's outer face unchanged). Summing only the two quad faces'
+three-sided sums instead would count the diagonal twice and ignore the outer faces' own sums
+(which change by the same side terms); with that weighting the flip that repairs a chamfer
+across a 90-degree crease has a negative gain (diagonal -1.4, sides +1.2) and is never made.
+
+Positive-gain candidates are chosen as an independent set whose conflicts are the 2-ring
+(:func:`~prs_jax.remesh.flip.second_ring_conflicts`): quads of simultaneous flips share no
+edge, so their gains add up exactly and every iteration strictly raises the objective. Edges
+marked protected (on the predicted feature) are never flipped: on dense meshes the
+postprocess otherwise re-flattens true sharp edges (DESIGN.md). Iterates to a fixed point or
+``max_iters`` (host loop around the jitted :func:`postprocess_step`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from prs_jax.mesh import geometry
+from prs_jax.mesh.padded import PaddedMesh
+from prs_jax.mesh.topology import MeshTopology, compute_topology
+from prs_jax.remesh.flip import (carry_edge_values, flip_edges, flip_validity,
+                                 independent_edge_set, quad_vertices,
+                                 resolve_simultaneous_flips, second_ring_conflicts)
+from prs_jax.remesh.invariants import (Reason, RemeshLimits, count_reasons,
+                                       reason_counts_to_dict, triangle_measures)
+
+ProtectedFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
+
+# Gains below this are numerical noise, not an improvement (normals are f32).
+MIN_GAIN = 1e-5
+
+
+def _padded_normals(mesh: PaddedMesh) -> jax.Array:
+    return jnp.concatenate([geometry.face_normals(mesh), jnp.zeros((1, 3), mesh.verts.dtype)], 0)
+
+
+def _other_face(topology: MeshTopology, edge: jax.Array, face: jax.Array) -> jax.Array:
+    """The face across ``edge`` from ``face`` (``Fc`` where none), elementwise."""
+    fc = topology.face_edges.shape[0]
+    ef = jnp.concatenate([topology.edge_faces, jnp.full((1, 2), fc, jnp.int32)], 0)
+    pair = ef[edge]
+    return jnp.where(pair[..., 0] == face, pair[..., 1], pair[..., 0])
+
+
+def misaligned_faces(mesh: PaddedMesh, topology: MeshTopology, dot_threshold=0.95):
+    """``(misaligned bool[Fc], best_dot f32[Fc])``: best normal dot with an edge neighbour
+    (``-inf`` without neighbours; such faces are not misaligned). Jittable."""
+    fc = mesh.face_capacity
+    normals = _padded_normals(mesh)
+    other = _other_face(topology, topology.face_edges, jnp.arange(fc)[:, None])   # [Fc, 3]
+    has = other < fc
+    dots = jnp.where(has, jnp.sum(normals[:fc, None, :] * normals[other], -1), -jnp.inf)
+    best = jnp.max(dots, axis=1)
+    return mesh.face_mask & jnp.any(has, axis=1) & (best < dot_threshold), best
+
+
+def alignment_gain(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
+    """``f32[Ec]``: change of the summed face-neighbour normal dots if each edge alone were
+    flipped (see the module docstring); 0 on boundary and padded edges. Jittable."""
+    a, b, c, d = quad_vertices(topology)
+    pv = geometry.padded_verts(mesh)
+    normals = _padded_normals(mesh)
+    f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
+    n0, n1 = normals[f0], normals[f1]
+    nb = topology.edge_neighbors                      # sides (b c), (c a) of f0; (a d), (d b) of f1
+    o_bc = normals[_other_face(topology, nb[:, 0], f0)]
+    o_ca = normals[_other_face(topology, nb[:, 1], f0)]
+    o_ad = normals[_other_face(topology, nb[:, 2], f1)]
+    o_db = normals[_other_face(topology, nb[:, 3], f1)]
+    _, _, g0 = triangle_measures(pv[c], pv[d], pv[b])   # new f0, sides (d b), (b c)
+    _, _, g1 = triangle_measures(pv[d], pv[c], pv[a])   # new f1, sides (c a), (a d)
+
+    def dot(u, v):
+        return jnp.sum(u * v, -1)
+
+    old = dot(n0, n1) + dot(n0, o_bc) + dot(n0, o_ca) + dot(n1, o_ad) + dot(n1, o_db)
+    new = dot(g0, g1) + dot(g0, o_bc) + dot(g1, o_ca) + dot(g1, o_ad) + dot(g0, o_db)
+    return jnp.where(topology.interior_edge_mask, new - old, 0.0)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PostprocessStats:
+    """Counts of one postprocess iteration (``i32[]``; ``rejected`` ``i32[N_REASONS]``;
+    ``gain`` ``f32[]`` the summed gain of the applied flips)."""
+
+    misaligned: jax.Array
+    proposed: jax.Array
+    rejected: jax.Array
+    no_gain: jax.Array
+    deferred: jax.Array
+    applied: jax.Array
+    gain: jax.Array
+
+    def to_dict(self) -> dict:
+        return dict(misaligned=int(self.misaligned), proposed=int(self.proposed),
+                    rejected=reason_counts_to_dict(self.rejected), no_gain=int(self.no_gain),
+                    deferred=int(self.deferred), applied=int(self.applied),
+                    gain=float(self.gain))
+
+
+@functools.partial(jax.jit, static_argnames=("limits",))
+def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Array,
+                     dot_threshold, *, limits: RemeshLimits = RemeshLimits()):
+    """One postprocess iteration (jitted). ``protected: bool[Ec]`` aligned to ``topology``.
+
+    Returns ``(mesh, topology, protected, stats)`` with the protection carried over by vertex
+    pair to the new topology.
+    """
+    misaligned, _ = misaligned_faces(mesh, topology, dot_threshold)
+    ok, reason = flip_validity(mesh, topology, limits=limits)
+    mis = jnp.concatenate([misaligned, jnp.zeros((1,), bool)])
+    f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
+    proposed = topology.edge_mask & (mis[f0] | mis[f1])
+    reason = jnp.where(protected & topology.edge_mask, Reason.PROTECTED, reason)
+    ok = ok & ~protected
+    gain = alignment_gain(mesh, topology)
+    positive = gain > MIN_GAIN
+    candidates = proposed & ok & positive
+    picked = independent_edge_set(gain, candidates, topology,
+                                  conflicts=second_ring_conflicts(topology))
+    final = resolve_simultaneous_flips(mesh, topology, picked, gain, limits=limits)
+    new_mesh = flip_edges(mesh, topology, final)
+    new_topology = compute_topology(new_mesh)
+    why = jnp.where(ok, jnp.where(picked & ~final, Reason.CONFLICT, Reason.OK), reason)
+    stats = PostprocessStats(
+        misaligned=jnp.sum(misaligned.astype(jnp.int32)),
+        proposed=jnp.sum(proposed.astype(jnp.int32)),
+        rejected=count_reasons(why, proposed & (why != Reason.OK)),
+        no_gain=jnp.sum((proposed & ok & ~positive).astype(jnp.int32)),
+        deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)),
+        applied=jnp.sum(final.astype(jnp.int32)),
+        gain=jnp.sum(jnp.where(final, gain, 0.0)))
+    return (new_mesh, new_topology, carry_edge_values(topology, new_topology, protected, False),
+            stats)
+
+
+_topology = jax.jit(compute_topology)
+
+
+def postprocess(mesh: PaddedMesh, *, dot_threshold: float = 0.95,
+                protected_edges: jax.Array | ProtectedFn | None = None, max_iters: int = 20,
+                limits: RemeshLimits = RemeshLimits()):
+    """Flip edges of misaligned faces while the summed neighbour alignment rises (host loop).
+
+    Args:
+      mesh: the refined mesh.
+      dot_threshold: faces whose best neighbour dot is below it are misaligned.
+      protected_edges: edges never flipped: ``bool[Ec]`` aligned to ``compute_topology(mesh)``
+        (carried to later topologies by vertex pair), or a callable ``(mesh, topology) ->
+        bool[Ec]`` re-evaluated every iteration (so that edges created on the feature are
+        protected too), or ``None``.
+      max_iters: iteration cap.  limits: :class:`RemeshLimits`.
+    Returns:
+      ``(mesh, report)`` with ``report = {"iterations": [PostprocessStats.to_dict(), ...],
+      "applied": total}``. Stops at the first iteration that applies nothing.
+    """
+    topology = _topology(mesh)
+    if protected_edges is None:
+        protected = jnp.zeros((topology.edge_capacity,), bool)
+    elif callable(protected_edges):
+        protected = None
+    else:
+        protected = jnp.asarray(protected_edges, bool)
+        if protected.shape != (topology.edge_capacity,):
+            raise ValueError(f"protected_edges must be bool[{topology.edge_capacity}], "
+                             f"got shape {protected.shape}")
+    iterations = []
+    for _ in range(max_iters):
+        if callable(protected_edges):
+            protected = jnp.asarray(protected_edges(mesh, topology), bool)
+        mesh, topology, protected, stats = postprocess_step(
+            mesh, topology, protected, jnp.float32(dot_threshold), limits=limits)
+        iterations.append(stats.to_dict())
+        if iterations[-1]["applied"] == 0:
+            break
+    return mesh, dict(iterations=iterations, applied=sum(i["applied"] for i in iterations))

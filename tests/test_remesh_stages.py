@@ -1,0 +1,425 @@
+"""Remeshing stages: snap, flips, independent sets, postprocess, on tiny meshes with known answers
+and on perturbed real-ish meshes, always through the shared invariant checker."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from prs_jax import mesh as M
+from prs_jax import remesh as R
+from prs_jax.remesh import Reason
+from tests import meshes
+
+JIT_MODES = [pytest.param(True, id="jit"), pytest.param(False, id="nojit")]
+LIMITS = R.RemeshLimits()
+N = 8   # every grid here is N x N vertices, so the jitted stages compile once per shape
+
+
+def run(fn, *args, jit=True, **kw):
+    if jit:
+        return jax.jit(fn, static_argnames=tuple(kw))(*args, **kw)
+    with jax.disable_jit():
+        return fn(*args, **kw)
+
+
+def topo(mesh):
+    return jax.jit(M.compute_topology)(mesh)
+
+
+def faces_of(mesh):
+    return np.asarray(mesh.faces[: int(mesh.n_faces)])
+
+
+def edge_set(mesh, t=None):
+    t = topo(mesh) if t is None else t
+    return {tuple(e) for e in np.asarray(t.edges[: int(t.n_edges)]).tolist()}
+
+
+def boundary_set(mesh):
+    t = topo(mesh)
+    e = np.asarray(t.edges)[np.asarray(t.boundary_edge_mask)]
+    return {tuple(x) for x in e.tolist()}
+
+
+def assert_valid(mesh, reference=None, *, strict=True):
+    """Shared invariant check; with a reference, vertex count, Euler characteristic and the
+    boundary are unchanged. ``strict`` also applies the remesh needle/area bounds."""
+    kw = {}
+    if strict:
+        areas = np.asarray(M.face_areas(mesh))[: int(mesh.n_faces)]
+        kw = dict(min_area=LIMITS.min_area_rel * areas.mean(), min_angle_deg=LIMITS.min_angle_deg)
+    s = jax.jit(lambda m: M.check_invariants(m, **kw))(mesh).summary()
+    assert s["valid"], s
+    if reference is not None:
+        r = M.check_invariants(reference).summary()
+        assert s["n_verts"] == r["n_verts"] and s["n_faces"] == r["n_faces"]
+        assert s["euler_characteristic"] == r["euler_characteristic"]
+        assert boundary_set(mesh) == boundary_set(reference)
+    return s
+
+
+def grid_mesh(z=None, noise=0.0, seed=0):
+    v, f = meshes.grid(N, N, z)
+    if noise:
+        v = v + np.random.default_rng(seed).normal(scale=noise, size=v.shape)
+    return M.allocate(v, f)
+
+
+def vid(i, j):
+    return i * N + j
+
+
+# ------------------------------------------------------------------------------------- flips
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_quad_flip_known_result(jit):
+    v, f = meshes.quad()               # faces (0,1,2), (0,2,3); diagonal 0-2 is edge 1
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    ok, reason = run(lambda m, tt: R.flip_validity(m, tt, limits=LIMITS), mesh, t, jit=jit)
+    assert np.asarray(ok)[:5].tolist() == [False, True, False, False, False]
+    assert np.asarray(reason)[1] == Reason.OK
+    # edge (0,2): f0 = face 1 = (0,2,3) runs 0->2, so a=0, b=2, c=3, d=1; f0 <- (c,d,b),
+    # f1 = face 0 <- (d,c,a)
+    flipped = run(R.flip_edges, mesh, t, ok, jit=jit)
+    assert faces_of(flipped).tolist() == [[1, 3, 0], [3, 1, 2]]
+    nt = topo(flipped)
+    assert (1, 3) in edge_set(flipped, nt) and (0, 2) not in edge_set(flipped, nt)
+    np.testing.assert_allclose(np.asarray(M.face_normals(flipped))[:2], [[0, 0, 1], [0, 0, 1]],
+                               atol=1e-6)
+    assert_valid(flipped, mesh)
+    # flipping back restores the original triangulation (as a set of faces)
+    ok2, _ = R.flip_validity(flipped, nt, limits=LIMITS)
+    back = R.flip_edges(flipped, nt, ok2)
+    assert {tuple(sorted(x)) for x in faces_of(back).tolist()} == {(0, 1, 2), (0, 2, 3)}
+
+
+def test_boundary_edges_are_rejected():
+    v, f = meshes.quad()
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    ok, reason = R.flip_validity(mesh, t, limits=LIMITS)
+    boundary = np.asarray(t.boundary_edge_mask)
+    assert boundary.sum() == 4
+    assert np.all(np.asarray(reason)[boundary] == Reason.BOUNDARY)
+    assert not np.any(np.asarray(ok)[boundary])
+    pad = ~np.asarray(t.edge_mask)
+    assert np.all(np.asarray(reason)[pad] == Reason.INACTIVE) and not np.any(np.asarray(ok)[pad])
+    # flipping a boundary edge is ignored even if selected
+    same = R.flip_edges(mesh, t, jnp.asarray(boundary))
+    assert faces_of(same).tolist() == faces_of(mesh).tolist()
+
+
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_tetrahedron_every_flip_creates_an_existing_edge(jit):
+    v, f = meshes.tetrahedron()
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    ok, reason = run(lambda m, tt: R.flip_validity(m, tt, limits=LIMITS), mesh, t, jit=jit)
+    assert np.all(np.asarray(reason)[:6] == Reason.EDGE_EXISTS)
+    assert not np.any(np.asarray(ok))
+
+
+def test_padding_does_not_change_flip_validity():
+    v, f = meshes.icosphere(1)
+    small = M.allocate(v, f)
+    big = M.allocate(v, f, vert_capacity=200, face_capacity=300, edge_capacity=500)
+    ts, tb = topo(small), topo(big)
+    ne = int(ts.n_edges)
+    rs = np.asarray(R.flip_validity(small, ts, limits=LIMITS)[1])
+    rb = np.asarray(R.flip_validity(big, tb, limits=LIMITS)[1])
+    np.testing.assert_array_equal(rs[:ne], rb[:ne])
+    assert np.all(rb[ne:] == Reason.INACTIVE)
+
+
+def test_simultaneous_flips_with_the_same_new_diagonal_conflict():
+    # octahedron: edges (+x,+y) and (-x,-y) are face-disjoint and both would create (+z,-z)
+    v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    px, nx, py, ny, pz, nz = range(6)
+    f = [(px, py, pz), (py, nx, pz), (nx, ny, pz), (ny, px, pz),
+         (py, px, nz), (nx, py, nz), (ny, nx, nz), (px, ny, nz)]
+    mesh = M.allocate(v, np.array(f))
+    assert_valid(mesh)
+    t = topo(mesh)
+    idx = np.asarray(M.find_edges(t.edges, t.n_edges, jnp.array([px, nx]), jnp.array([py, ny])))
+    ok, _ = R.flip_validity(mesh, t, limits=LIMITS)
+    assert np.asarray(ok)[idx].all()
+    sel = np.zeros(t.edge_capacity, bool)
+    sel[idx] = True
+    assert bool(R.independent_edge_set(jnp.ones(t.edge_capacity), jnp.asarray(sel), t)[idx].all())
+    prio = np.zeros(t.edge_capacity, np.float32)
+    prio[idx[1]] = 1.0
+    kept = np.asarray(jax.jit(R.resolve_simultaneous_flips, static_argnames="limits")(
+        mesh, t, jnp.asarray(sel), jnp.asarray(prio), limits=LIMITS))
+    assert kept.sum() == 1 and kept[idx[1]]
+    # applying both would make (+z,-z) non-manifold; the resolved set is valid
+    both = R.flip_edges(mesh, t, jnp.asarray(sel))
+    assert not M.check_invariants(both).summary()["valid"]
+    assert_valid(R.flip_edges(mesh, t, jnp.asarray(kept)), mesh)
+
+
+def _greedy_reference(score, cand, nbrs):
+    """Slow, obvious sequential greedy: highest score first (ties: lower index)."""
+    order = sorted(np.flatnonzero(cand), key=lambda e: (-score[e], e))
+    chosen, blocked = set(), set()
+    for e in order:
+        if e in blocked:
+            continue
+        chosen.add(e)
+        blocked.update(int(x) for x in nbrs[e])
+    return chosen
+
+
+def test_independent_edge_set_on_icosphere_many_seeds():
+    v, f = meshes.icosphere(2)
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    ec = t.edge_capacity
+    seeds = 12
+    keys = jax.random.split(jax.random.PRNGKey(0), 2 * seeds)
+    scores = jax.vmap(lambda k: jax.random.uniform(k, (ec,)))(keys[:seeds])
+    # a coarse score grid makes ties common: the tie-break must still give a valid set
+    scores = scores.at[: seeds // 2].set(jnp.round(scores[: seeds // 2] * 4) / 4)
+    cands = jax.vmap(lambda k: jax.random.bernoulli(k, 0.7, (ec,)))(keys[seeds:]) & t.edge_mask
+    sel = np.asarray(jax.jit(jax.vmap(lambda s, c: R.independent_edge_set(s, c, t)))(scores,
+                                                                                     cands))
+    fe = np.asarray(t.face_edges)[: int(mesh.n_faces)]
+    nbrs = np.asarray(t.edge_neighbors)
+    for s, c, chosen in zip(np.asarray(scores), np.asarray(cands), sel):
+        assert not np.any(chosen & ~c)
+        assert np.all(chosen[fe].sum(1) <= 1)           # no two selected edges share a face
+        for e in np.flatnonzero(c & ~chosen):           # maximal, highest score first
+            nb = nbrs[e][nbrs[e] < ec]
+            assert np.any(chosen[nb] & (s[nb] >= s[e])), e
+        assert set(np.flatnonzero(chosen).tolist()) == _greedy_reference(s, c, nbrs)
+
+
+# ------------------------------------------------------------------------------------- snaps
+def line_fields(mesh, x0, voxel):
+    """Distance (in λ) and direction to the line x = x0 in the plane; padded rows get 0."""
+    vc = mesh.vert_capacity
+    x = np.asarray(mesh.verts[:, 0])
+    dist = np.abs(x - x0) / voxel
+    direction = np.zeros((vc, 3), np.float32)
+    direction[:, 0] = np.sign(x0 - x)
+    dist[int(mesh.n_verts):] = 0.0          # padded vertices are "near": they must not move
+    return jnp.asarray(dist, jnp.float32), jnp.asarray(direction)
+
+
+@pytest.mark.parametrize("jit", JIT_MODES)
+def test_snap_grid_onto_line_moves_exactly_the_near_vertices(jit):
+    mesh = grid_mesh()
+    t = topo(mesh)
+    voxel = 0.25                            # threshold 2λ = 0.5: only the column x = 3 is near
+    dist, direction = line_fields(mesh, 3.2, voxel)
+    with jax.disable_jit(not jit):    # snap_vertices is jitted itself
+        out, rep = R.snap_vertices(mesh, t, dist, direction, voxel_size=voxel, limits=LIMITS)
+    d = rep.to_dict()
+    assert d["proposed"] == N and d["applied"] == N - 2 and d["rejected"] == {"boundary": 2}
+    old, new = np.asarray(mesh.verts), np.asarray(out.verts)
+    expect = old.copy()
+    inner = [vid(3, j) for j in range(1, N - 1)]
+    expect[inner, 0] = 3.2
+    np.testing.assert_allclose(new, expect, atol=1e-6)
+    assert np.asarray(rep.moved).sum() == N - 2 and np.asarray(rep.moved)[inner].all()
+    assert faces_of(out).tolist() == faces_of(mesh).tolist()
+    assert_valid(out, mesh)
+
+
+def test_snap_that_folds_a_face_is_withdrawn():
+    mesh = grid_mesh()
+    t = topo(mesh)
+    vc = mesh.vert_capacity
+    dist = np.full(vc, 10.0, np.float32)       # far: not proposed
+    direction = np.zeros((vc, 3), np.float32)
+    fold, fine = vid(3, 3), vid(5, 5)
+    dist[fold], direction[fold] = 1.9, (1, 0, 0)     # past its neighbour at x = 4: folds
+    dist[fine], direction[fine] = 0.2, (0, 1, 0)
+    out, rep = R.snap_vertices(mesh, t, jnp.asarray(dist), jnp.asarray(direction),
+                               voxel_size=1.0, limits=LIMITS)
+    assert rep.to_dict()["rejected"] == {"normal_flip": 1}
+    assert np.asarray(rep.reason)[fold] == Reason.NORMAL_FLIP
+    moved = np.asarray(rep.moved)
+    assert moved[fine] and not moved[fold] and moved.sum() == 1
+    np.testing.assert_allclose(np.asarray(out.verts)[fine], [5, 5.2, 0], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.verts)[fold], [3, 3, 0])
+    assert_valid(out, mesh)
+
+
+def test_snap_collapsing_columns_reaches_a_valid_fixed_point():
+    # four columns within 2λ of x = 3.5 would all land on the line: faces between them collapse
+    mesh = grid_mesh()
+    t = topo(mesh)
+    dist, direction = line_fields(mesh, 3.5, 1.0)
+    conf = jnp.ones(mesh.vert_capacity).at[vid(2, 2)].set(0.1)    # one unsure vertex
+    out, rep = R.snap_vertices(mesh, t, dist, direction, voxel_size=1.0, limits=LIMITS,
+                               confidence=conf)
+    d = rep.to_dict()
+    assert d["unsure"] == 1 and d["proposed"] == 4 * N - 1
+    assert d["applied"] > 0 and d["rejected"].get("degenerate", 0) > 0
+    assert d["applied"] + sum(d["rejected"].values()) == d["proposed"]
+    assert not np.asarray(rep.moved)[vid(2, 2)]
+    assert_valid(out, mesh)
+    # a tighter round budget (whole faces withdrawn sooner) is still valid
+    out2, _ = R.snap_vertices(mesh, t, dist, direction, voxel_size=1.0, limits=LIMITS,
+                              max_rounds=0)
+    assert_valid(out2, mesh)
+
+
+# -------------------------------------------------------------- random edits keep invariants
+def random_improvement(seed):
+    def fn(mesh, t):
+        return jax.random.uniform(jax.random.PRNGKey(seed), (t.edge_capacity,), minval=-0.5)
+    return fn
+
+
+def test_random_stages_on_perturbed_icosphere_keep_invariants():
+    v, f = meshes.icosphere(2)
+    v = v + np.random.default_rng(3).normal(scale=0.02, size=v.shape)
+    mesh = M.allocate(v, f)
+    assert_valid(mesh)
+    out, rep = R.flip_sets(mesh, random_improvement(1), n_sets=2, limits=LIMITS)
+    assert rep.applied > 0 and len(rep.sets) == 2
+    assert_valid(out, mesh)
+    out2, prep = R.postprocess(out, limits=LIMITS)
+    assert prep["applied"] > 0
+    gains = [it["gain"] for it in prep["iterations"]]
+    assert all(g > 0 for g in gains[:-1])
+    assert_valid(out2, mesh)
+    # snap with random fields: about half the vertices propose moves of up to 0.4
+    vc = out2.vert_capacity
+    k1, k2 = jax.random.split(jax.random.PRNGKey(5))
+    dist = jax.random.uniform(k1, (vc,), maxval=4.0)
+    direction = jax.random.normal(k2, (vc, 3))
+    out3, srep = R.snap_vertices(out2, topo(out2), dist, direction, voxel_size=0.1,
+                                 limits=LIMITS)
+    sd = srep.to_dict()
+    assert sd["applied"] > 0 and sd["applied"] + sum(sd["rejected"].values()) == sd["proposed"]
+    assert_valid(out3, mesh)
+
+
+def test_random_flips_on_noisy_grid_keep_boundary_and_invariants():
+    mesh = grid_mesh(noise=0.1, seed=2)
+    assert_valid(mesh)
+    out, rep = R.flip_sets(mesh, random_improvement(7), n_sets=3, limits=LIMITS)
+    assert rep.applied > 0
+    rejected = {k for s in rep.sets for it in s for k in it["rejected"]}
+    assert "boundary" in rejected
+    assert_valid(out, mesh)
+    out2, _ = R.postprocess(out, limits=LIMITS)
+    assert_valid(out2, mesh)
+
+
+# ------------------------------------------------------------------- chamfered ridge, repaired
+ALPHA = 1.0
+N_PLUS = np.array([ALPHA, -ALPHA, 1.0]) / np.sqrt(1 + 2 * ALPHA ** 2)    # side x > y
+N_MINUS = np.array([-ALPHA, ALPHA, 1.0]) / np.sqrt(1 + 2 * ALPHA ** 2)   # side x < y
+
+
+def chamfered_ridge():
+    """An N x N grid folded along x = y (a ridge z = -α|x - y|), every cell split along its
+    anti-diagonal, so the cells on the crease are chamfered: their two faces straddle it."""
+    v, _ = meshes.grid(N, N, lambda x, y: -ALPHA * np.abs(x - y))
+    f = []
+    for i in range(N - 1):
+        for j in range(N - 1):
+            p, q, r, s = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
+            f += [(p, q, s), (q, r, s)]
+    return M.allocate(v, np.array(f))
+
+
+def crease_edges():
+    return [(vid(i, i), vid(i + 1, i + 1)) for i in range(N - 1)]
+
+
+def chamfer_edges():
+    return [(vid(i + 1, i), vid(i, i + 1)) for i in range(N - 1)]
+
+
+_BARY = np.array([(i, j, 6 - i - j) for i in range(1, 5) for j in range(1, 6 - i)], float) / 6
+
+
+def _normal_deviation(p0, p1, p2):
+    """Area and mean |n - n_true| over interior samples of triangles (jittable)."""
+    area, _, n = R.triangle_measures(p0, p1, p2)
+    pts = (_BARY[:, 0, None, None] * p0 + _BARY[:, 1, None, None] * p1
+           + _BARY[:, 2, None, None] * p2)                                   # [S, E, 3]
+    side = (pts[..., 0] - pts[..., 1])[..., None]
+    truth = jnp.where(side > 0, jnp.asarray(N_PLUS, jnp.float32),
+                      jnp.asarray(N_MINUS, jnp.float32))
+    dev = jnp.mean(M.geometry.safe_norm(n[None] - truth), axis=0)
+    return area, dev
+
+
+@jax.jit
+def oracle_improvement(mesh, t):
+    """Surface improvement from the known true normals: the area-weighted normal deviation of
+    the quad before minus after the flip (positive = the flip aligns the faces better)."""
+    a, b, c, d = R.quad_vertices(t)
+    pv = M.geometry.padded_verts(mesh)
+    pa, pb, pc, pd = pv[a], pv[b], pv[c], pv[d]
+    ao0, do0 = _normal_deviation(pa, pb, pc)
+    ao1, do1 = _normal_deviation(pb, pa, pd)
+    an0, dn0 = _normal_deviation(pc, pd, pb)
+    an1, dn1 = _normal_deviation(pd, pc, pa)
+    old = (ao0 * do0 + ao1 * do1) / jnp.maximum(ao0 + ao1, 1e-12)
+    new = (an0 * dn0 + an1 * dn1) / jnp.maximum(an0 + an1, 1e-12)
+    return jnp.where(t.interior_edge_mask, old - new, 0.0)
+
+
+def true_face_normals(mesh):
+    v, f = mesh.to_numpy()
+    c = v[f].mean(1)
+    return np.where((c[:, 0] > c[:, 1])[:, None], N_PLUS, N_MINUS)
+
+
+def test_chamfered_ridge_is_repaired_by_oracle_flips_and_kept_by_postprocess():
+    mesh = chamfered_ridge()
+    assert_valid(mesh)
+    edges = edge_set(mesh)
+    assert not any(e in edges for e in crease_edges())
+    normals = np.asarray(M.face_normals(mesh))[: int(mesh.n_faces)]
+    assert np.sum(np.einsum("ij,ij->i", normals, true_face_normals(mesh)) < 0.999) == 2 * (N - 1)
+
+    out, rep = R.flip_sets(mesh, oracle_improvement, n_sets=2, limits=LIMITS)
+    assert_valid(out, mesh)
+    edges = edge_set(out)
+    assert all(e in edges for e in crease_edges())
+    assert not any(e in edges for e in chamfer_edges())
+    assert rep.applied == N - 1
+    normals = np.asarray(M.face_normals(out))[: int(out.n_faces)]
+    np.testing.assert_allclose(normals, true_face_normals(out), atol=1e-5)
+
+    # postprocess with the crease protected leaves the crease (and everything else) in place
+    t = topo(out)
+    crease = np.zeros(t.edge_capacity, bool)
+    ce = np.array(crease_edges())
+    crease[np.asarray(M.find_edges(t.edges, t.n_edges, jnp.asarray(ce[:, 0]),
+                                   jnp.asarray(ce[:, 1])))] = True
+    out2, prep = R.postprocess(out, protected_edges=jnp.asarray(crease), limits=LIMITS)
+    assert prep["applied"] == 0
+    assert faces_of(out2).tolist() == faces_of(out).tolist()
+
+
+def test_postprocess_repairs_chamfers_unless_protected():
+    mesh = chamfered_ridge()
+    # unprotected: the chamfer faces agree with none of their neighbours, and flipping their
+    # diagonal onto the crease raises the summed neighbour alignment
+    out, rep = R.postprocess(mesh, limits=LIMITS)
+    assert rep["iterations"][0]["misaligned"] == 2 * (N - 1)
+    assert_valid(out, mesh)
+    assert all(e in edge_set(out) for e in crease_edges())
+    assert rep["iterations"][-1]["misaligned"] == 0
+
+    # protected (a callable, re-evaluated each iteration): the chamfer diagonals stay
+    chamfer = np.array(chamfer_edges())
+
+    def protect(m, t):
+        idx = M.find_edges(t.edges, t.n_edges, jnp.asarray(chamfer[:, 0]),
+                           jnp.asarray(chamfer[:, 1]))
+        return jnp.zeros(t.edge_capacity, bool).at[idx].set(True, mode="drop")
+
+    out2, rep2 = R.postprocess(mesh, protected_edges=protect, limits=LIMITS)
+    assert rep2["iterations"][0]["rejected"].get("protected", 0) == N - 1
+    assert all(tuple(e) in edge_set(out2) for e in chamfer.tolist())
+    assert_valid(out2, mesh)
