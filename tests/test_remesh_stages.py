@@ -16,6 +16,11 @@ LIMITS = R.RemeshLimits()
 N = 8   # every grid here is N x N vertices, so the jitted stages compile once per shape
 
 
+# Meshes of the same capacities share every compiled stage: the grids and the icosphere use one
+# shape, the tiny meshes (quad, tetrahedron, octahedron) another. This keeps the file fast.
+CAPS = dict(vert_capacity=96, face_capacity=128, edge_capacity=256)
+
+
 def run(fn, *args, jit=True, **kw):
     if jit:
         return jax.jit(fn, static_argnames=tuple(kw))(*args, **kw)
@@ -23,8 +28,18 @@ def run(fn, *args, jit=True, **kw):
         return fn(*args, **kw)
 
 
-def topo(mesh):
-    return jax.jit(M.compute_topology)(mesh)
+topo = jax.jit(M.compute_topology)
+find_edges = jax.jit(M.find_edges)
+face_normals = jax.jit(M.face_normals)
+flip_edges = jax.jit(R.flip_edges)
+
+
+@jax.jit
+def _invariants(mesh, strict):
+    areas = M.face_areas(mesh)
+    mean = jnp.sum(areas) / mesh.n_faces
+    return M.check_invariants(mesh, min_area=strict * LIMITS.min_area_rel * mean,
+                              min_angle_deg=strict * LIMITS.min_angle_deg)
 
 
 def faces_of(mesh):
@@ -45,14 +60,10 @@ def boundary_set(mesh):
 def assert_valid(mesh, reference=None, *, strict=True):
     """Shared invariant check; with a reference, vertex count, Euler characteristic and the
     boundary are unchanged. ``strict`` also applies the remesh needle/area bounds."""
-    kw = {}
-    if strict:
-        areas = np.asarray(M.face_areas(mesh))[: int(mesh.n_faces)]
-        kw = dict(min_area=LIMITS.min_area_rel * areas.mean(), min_angle_deg=LIMITS.min_angle_deg)
-    s = jax.jit(lambda m: M.check_invariants(m, **kw))(mesh).summary()
+    s = _invariants(mesh, jnp.float32(strict)).summary()
     assert s["valid"], s
     if reference is not None:
-        r = M.check_invariants(reference).summary()
+        r = _invariants(reference, jnp.float32(0)).summary()
         assert s["n_verts"] == r["n_verts"] and s["n_faces"] == r["n_faces"]
         assert s["euler_characteristic"] == r["euler_characteristic"]
         assert boundary_set(mesh) == boundary_set(reference)
@@ -63,7 +74,7 @@ def grid_mesh(z=None, noise=0.0, seed=0):
     v, f = meshes.grid(N, N, z)
     if noise:
         v = v + np.random.default_rng(seed).normal(scale=noise, size=v.shape)
-    return M.allocate(v, f)
+    return M.allocate(v, f, **CAPS)
 
 
 def vid(i, j):
@@ -85,12 +96,12 @@ def test_quad_flip_known_result(jit):
     assert faces_of(flipped).tolist() == [[1, 3, 0], [3, 1, 2]]
     nt = topo(flipped)
     assert (1, 3) in edge_set(flipped, nt) and (0, 2) not in edge_set(flipped, nt)
-    np.testing.assert_allclose(np.asarray(M.face_normals(flipped))[:2], [[0, 0, 1], [0, 0, 1]],
+    np.testing.assert_allclose(np.asarray(face_normals(flipped))[:2], [[0, 0, 1], [0, 0, 1]],
                                atol=1e-6)
     assert_valid(flipped, mesh)
     # flipping back restores the original triangulation (as a set of faces)
     ok2, _ = R.flip_validity(flipped, nt, limits=LIMITS)
-    back = R.flip_edges(flipped, nt, ok2)
+    back = flip_edges(flipped, nt, ok2)
     assert {tuple(sorted(x)) for x in faces_of(back).tolist()} == {(0, 1, 2), (0, 2, 3)}
 
 
@@ -106,7 +117,7 @@ def test_boundary_edges_are_rejected():
     pad = ~np.asarray(t.edge_mask)
     assert np.all(np.asarray(reason)[pad] == Reason.INACTIVE) and not np.any(np.asarray(ok)[pad])
     # flipping a boundary edge is ignored even if selected
-    same = R.flip_edges(mesh, t, jnp.asarray(boundary))
+    same = flip_edges(mesh, t, jnp.asarray(boundary))
     assert faces_of(same).tolist() == faces_of(mesh).tolist()
 
 
@@ -121,9 +132,9 @@ def test_tetrahedron_every_flip_creates_an_existing_edge(jit):
 
 
 def test_padding_does_not_change_flip_validity():
-    v, f = meshes.icosphere(1)
+    v, f = meshes.quad()
     small = M.allocate(v, f)
-    big = M.allocate(v, f, vert_capacity=200, face_capacity=300, edge_capacity=500)
+    big = M.allocate(v, f, **CAPS)
     ts, tb = topo(small), topo(big)
     ne = int(ts.n_edges)
     rs = np.asarray(R.flip_validity(small, ts, limits=LIMITS)[1])
@@ -141,7 +152,7 @@ def test_simultaneous_flips_with_the_same_new_diagonal_conflict():
     mesh = M.allocate(v, np.array(f))
     assert_valid(mesh)
     t = topo(mesh)
-    idx = np.asarray(M.find_edges(t.edges, t.n_edges, jnp.array([px, nx]), jnp.array([py, ny])))
+    idx = np.asarray(find_edges(t.edges, t.n_edges, jnp.array([px, nx]), jnp.array([py, ny])))
     ok, _ = R.flip_validity(mesh, t, limits=LIMITS)
     assert np.asarray(ok)[idx].all()
     sel = np.zeros(t.edge_capacity, bool)
@@ -153,9 +164,9 @@ def test_simultaneous_flips_with_the_same_new_diagonal_conflict():
         mesh, t, jnp.asarray(sel), jnp.asarray(prio), limits=LIMITS))
     assert kept.sum() == 1 and kept[idx[1]]
     # applying both would make (+z,-z) non-manifold; the resolved set is valid
-    both = R.flip_edges(mesh, t, jnp.asarray(sel))
-    assert not M.check_invariants(both).summary()["valid"]
-    assert_valid(R.flip_edges(mesh, t, jnp.asarray(kept)), mesh)
+    both = flip_edges(mesh, t, jnp.asarray(sel))
+    assert not _invariants(both, jnp.float32(0)).summary()["valid"]
+    assert_valid(flip_edges(mesh, t, jnp.asarray(kept)), mesh)
 
 
 def _greedy_reference(score, cand, nbrs):
@@ -175,7 +186,7 @@ def test_independent_edge_set_on_icosphere_many_seeds():
     mesh = M.allocate(v, f)
     t = topo(mesh)
     ec = t.edge_capacity
-    seeds = 12
+    seeds = 16
     keys = jax.random.split(jax.random.PRNGKey(0), 2 * seeds)
     scores = jax.vmap(lambda k: jax.random.uniform(k, (ec,)))(keys[:seeds])
     # a coarse score grid makes ties common: the tie-break must still give a valid set
@@ -274,9 +285,9 @@ def random_improvement(seed):
 
 
 def test_random_stages_on_perturbed_icosphere_keep_invariants():
-    v, f = meshes.icosphere(2)
-    v = v + np.random.default_rng(3).normal(scale=0.02, size=v.shape)
-    mesh = M.allocate(v, f)
+    v, f = meshes.icosphere(1)
+    v = v + np.random.default_rng(3).normal(scale=0.04, size=v.shape)
+    mesh = M.allocate(v, f, **CAPS)
     assert_valid(mesh)
     out, rep = R.flip_sets(mesh, random_improvement(1), n_sets=2, limits=LIMITS)
     assert rep.applied > 0 and len(rep.sets) == 2
@@ -325,7 +336,7 @@ def chamfered_ridge():
         for j in range(N - 1):
             p, q, r, s = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
             f += [(p, q, s), (q, r, s)]
-    return M.allocate(v, np.array(f))
+    return M.allocate(v, np.array(f), **CAPS)
 
 
 def crease_edges():
@@ -333,7 +344,7 @@ def crease_edges():
 
 
 def chamfer_edges():
-    return [(vid(i + 1, i), vid(i, i + 1)) for i in range(N - 1)]
+    return [(vid(i, i + 1), vid(i + 1, i)) for i in range(N - 1)]     # (lo, hi)
 
 
 _BARY = np.array([(i, j, 6 - i - j) for i in range(1, 5) for j in range(1, 6 - i)], float) / 6
@@ -394,7 +405,7 @@ def test_chamfered_ridge_is_repaired_by_oracle_flips_and_kept_by_postprocess():
     t = topo(out)
     crease = np.zeros(t.edge_capacity, bool)
     ce = np.array(crease_edges())
-    crease[np.asarray(M.find_edges(t.edges, t.n_edges, jnp.asarray(ce[:, 0]),
+    crease[np.asarray(find_edges(t.edges, t.n_edges, jnp.asarray(ce[:, 0]),
                                    jnp.asarray(ce[:, 1])))] = True
     out2, prep = R.postprocess(out, protected_edges=jnp.asarray(crease), limits=LIMITS)
     assert prep["applied"] == 0
@@ -414,6 +425,7 @@ def test_postprocess_repairs_chamfers_unless_protected():
     # protected (a callable, re-evaluated each iteration): the chamfer diagonals stay
     chamfer = np.array(chamfer_edges())
 
+    @jax.jit
     def protect(m, t):
         idx = M.find_edges(t.edges, t.n_edges, jnp.asarray(chamfer[:, 0]),
                            jnp.asarray(chamfer[:, 1]))

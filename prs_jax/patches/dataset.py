@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prs_jax.patches import capacities_for, extract_patches, poisson_disk_seeds
+from prs_jax.patches import extract_patches, poisson_disk_seeds
 
 SPLITS = ("train", "val", "test")
 
@@ -68,29 +68,10 @@ class DataConfig:
         return d
 
 
-def _patch_topology_fn(nv: int, nf: int, ne: int):
-    import jax
-
-    from prs_jax.mesh import PaddedMesh, compute_topology, cotangent_weights, vertex_normals
-
-    @jax.jit
-    def fn(verts, faces, n_verts, n_faces):
-        mesh = PaddedMesh(verts=verts, faces=faces, n_verts=n_verts, n_faces=n_faces,
-                          error=jax.numpy.int32(0), edge_capacity=ne)
-        topo = compute_topology(mesh)
-        return (topo.edges, topo.n_edges, topo.edge_opposite, topo.edge_neighbors,
-                topo.edge_face_count, cotangent_weights(mesh, topo), vertex_normals(mesh),
-                topo.error)
-
-    return fn
-
-
-_TOPO_CACHE: dict = {}
-
-
 def _edge_keys(edges: np.ndarray) -> np.ndarray:
-    e = np.sort(np.asarray(edges, np.int64), axis=1)
-    return e[:, 0] * (1 << 31) + e[:, 1]
+    from prs_jax.patches.inputs import edge_keys
+
+    return edge_keys(edges)
 
 
 def gt_feature_faces(gt_verts, gt_faces, gt_feature_edges) -> np.ndarray:
@@ -118,14 +99,11 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
     from prs_jax.fields.improvement import (_barycentric_pattern, _GTQuery,
                                             surface_improvement)
 
+    from prs_jax.patches.inputs import patch_inputs
+
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     lam = float(voxel_size)
-    nv_cap, nf_cap, ne_cap = capacities_for(config.patch_size)
-    key = (nv_cap, nf_cap, ne_cap)
-    if key not in _TOPO_CACHE:
-        _TOPO_CACHE[key] = _patch_topology_fn(*key)
-    topo_fn = _TOPO_CACHE[key]
 
     # Full-mesh surface improvement (each interior edge's isolated flip).
     si = surface_improvement(v, f, gt_verts, gt_faces, k=config.samples_k)
@@ -142,55 +120,39 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
     seeds = poisson_disk_seeds(v, config.seed_spacing * lam, seed=seed, max_seeds=config.max_seeds)
     patches = extract_patches(v, f, seeds, radius=config.patch_radius * lam,
                               max_verts=config.patch_size)
-    rows = []
-    for p in patches:
-        n, m = len(p.vert_ids), len(p.faces)
-        if n > nv_cap or m > nf_cap:
-            continue
+    inp = patch_inputs(v, patches, lam, patch_size=config.patch_size)
+    if len(inp["kept"]) == 0:
+        return {}
+    nv_cap = inp["verts"].shape[1]
+    P, ne_cap = inp["edges"].shape[:2]
+    dist = np.full((P, nv_cap), config.epsilon, np.float32)
+    dirs = np.zeros((P, nv_cap, 3), np.float32)
+    imp = np.zeros((P, ne_cap), np.float32)
+    msk = np.zeros((P, ne_cap), bool)
+    for row, pi in enumerate(inp["kept"]):
+        p = patches[pi]
+        n = len(p.vert_ids)
         # features restricted to the patch: GT feature edges whose two faces both map into it
         in_gt = np.zeros(len(gt_faces), bool)
         in_gt[c2g[p.face_ids].reshape(-1)] = True
         keep = (feat_faces >= 0).all(1) & in_gt[np.maximum(feat_faces, 0)].all(1)
         d, r, _ = distance_direction_to_feature(v[p.vert_ids], gt_segments[keep], lam,
                                                 epsilon=config.epsilon)
-        centre = v[p.seed_vertex]
-        pv = np.zeros((nv_cap, 3), np.float32)
-        pv[:n] = (v[p.vert_ids] - centre) / lam
-        pf = np.full((nf_cap, 3), nv_cap, np.int32)
-        pf[:m] = p.faces
-        edges, n_edges, opp, nbr, count, cot, normals, err = topo_fn(pv, pf, np.int32(n),
-                                                                     np.int32(m))
-        if int(err) != 0:
-            continue
-        ne = int(n_edges)
-        edges = np.asarray(edges)
-        gkeys = _edge_keys(p.vert_ids[np.minimum(edges[:ne], n - 1)])
+        dist[row, :n] = d
+        dirs[row, :n] = r
+        ne = int(inp["n_edges"][row])
+        gkeys = _edge_keys(inp["edge_global"][row, :ne])
         pos = np.clip(np.searchsorted(full_keys, gkeys), 0, len(full_keys) - 1)
-        found = full_keys[pos] == gkeys
-        interior = np.asarray(count[:ne]) == 2
-        imp = np.zeros(ne_cap, np.float32)
-        msk = np.zeros(ne_cap, bool)
-        ok = found & interior
-        imp[:ne][ok] = si["improvement"][pos[ok]]
-        msk[:ne] = ok & si["mask"][pos]
-        pd = np.full(nv_cap, config.epsilon, np.float32)
-        pd[:n] = d
-        pr = np.zeros((nv_cap, 3), np.float32)
-        pr[:n] = r
-        vid = np.full(nv_cap, -1, np.int32)
-        vid[:n] = p.vert_ids
-        quads = np.concatenate([edges, np.asarray(opp)], 1).astype(np.int32)
-        rows.append(dict(
-            verts=pv, normals=np.asarray(normals, np.float32), n_verts=np.int32(n),
-            n_faces=np.int32(m), n_edges=np.int32(ne), faces=pf, edges=edges.astype(np.int32),
-            edge_quads=quads, edge_neighbors=np.asarray(nbr, np.int32),
-            cot_weights=np.asarray(cot, np.float32), distance=pd, direction=pr,
-            improvement=imp, improvement_mask=msk, voxel_size=np.float32(lam),
-            shape_id=np.int32(shape_id), stage=np.int32(stage), vert_ids=vid,
-            seed_vertex=np.int32(p.seed_vertex)))
-    if not rows:
-        return {}
-    return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+        ok = (full_keys[pos] == gkeys) & inp["edge_interior"][row, :ne]
+        imp[row, :ne][ok] = si["improvement"][pos[ok]]
+        msk[row, :ne] = ok & si["mask"][pos]
+    out = {k: inp[k] for k in ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces",
+                               "edges", "edge_quads", "edge_neighbors", "cot_weights",
+                               "vert_ids", "seed_vertex")}
+    out.update(distance=dist, direction=dirs, improvement=imp, improvement_mask=msk,
+               voxel_size=np.full(P, lam, np.float32), shape_id=np.full(P, shape_id, np.int32),
+               stage=np.full(P, stage, np.int32))
+    return out
 
 
 def gt_snap(verts, faces, gt_verts, gt_feature_edges, voxel_size, *, threshold: float = 2.0):

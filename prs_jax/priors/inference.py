@@ -1,0 +1,234 @@
+"""Run trained priors over all patches of a full mesh and fuse the overlapping predictions.
+
+Flow (paper Section 4, "Patch Extraction", "Patch-Based Feature Estimation and Fusion"):
+dense overlapping patches (Poisson-disk seeds at ``spacing`` λ, topped up until every vertex is
+covered) -> padded batches in one fixed bucket per patch size (one compilation) -> jitted model
+-> per-vertex / per-edge fusion.
+
+Fusion of correlated estimates (Schmelling 1995, "Averaging correlated data"). The best linear
+unbiased mean of estimates ``x`` with covariance ``C`` is ``w = C⁻¹1 / (1ᵀC⁻¹1)``. Our model:
+
+* variance: a prediction degrades towards its patch border (less context on one side), so
+  ``σ_i = 1 + (ρ_i / R)²`` with ``ρ_i`` the vertex's distance from the patch seed and ``R`` the
+  patch radius (both λ);
+* correlation: overlapping patches see largely the same input, so every pair of estimates of a
+  vertex shares one correlation coefficient ``c`` (default 0.5).
+
+With ``C = S((1-c)I + c11ᵀ)S`` (``S = diag σ``), Sherman-Morrison gives, per vertex with ``n``
+estimates, ``w_i ∝ u_i (u_i - k Σ_j u_j)`` with ``u = 1/σ`` and ``k = c / (1 - c + n c)``:
+computed with segment sums, no per-vertex loop. Negative weights (which Schmelling's estimator
+allows for strongly differing variances) are clipped to 0 for robustness. ``fusion="mean"`` is
+the plain-mean ablation. The weighted spread of the estimates is returned as a confidence.
+
+Patches whose 10% quantile of ``d̂`` exceeds ``λ/2`` see no feature and are excluded from the
+distance/direction fusion (paper); vertices covered only by such patches get ``d = ε``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from prs_jax.patches import extract_patches, poisson_disk_seeds
+from prs_jax.patches.inputs import edge_keys, patch_inputs
+
+
+@dataclasses.dataclass(frozen=True)
+class InferenceConfig:
+    patch_size: int = 500
+    spacing: float = 12.0        # λ between patch seeds (denser than training: overlap = TTA)
+    radius: float = 32.0         # λ
+    batch_size: int = 8
+    fusion: str = "schmelling"   # or "mean"
+    correlation: float = 0.5
+    exclude_quantile: float = 0.1
+    exclude_threshold: float = 0.5   # λ
+    epsilon: float = 4.0
+    seed: int = 0
+
+
+def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
+    """Overlapping patches covering every vertex (Poisson-disk seeds, then uncovered vertices
+    become seeds until coverage is complete)."""
+    v = np.asarray(verts, np.float64)
+    lam = float(voxel_size)
+    seeds = poisson_disk_seeds(v, cfg.spacing * lam, seed=cfg.seed, max_seeds=1 << 30)
+    patches = extract_patches(v, faces, seeds, radius=cfg.radius * lam, max_verts=cfg.patch_size)
+    covered = np.zeros(len(v), bool)
+    for p in patches:
+        covered[p.vert_ids] = True
+    rounds = 0
+    while not covered.all() and rounds < 50:
+        missing = np.nonzero(~covered)[0]
+        extra = missing[poisson_disk_seeds(v[missing], cfg.spacing * lam, seed=cfg.seed + rounds,
+                                           max_seeds=1 << 30)]
+        more = extract_patches(v, faces, extra, radius=cfg.radius * lam,
+                               max_verts=cfg.patch_size)
+        for p in more:
+            covered[p.vert_ids] = True
+        newly = covered[extra]
+        covered[extra] = True           # isolated vertices without faces count as handled
+        patches += more
+        rounds += 1
+        if not newly.any():
+            break
+    return patches
+
+
+_APPLY_CACHE: dict = {}
+
+
+def _apply_fn(model, config):
+    import jax
+
+    from prs_jax.train.trainer import apply_model
+
+    key = (id(model), config.task)
+    if key not in _APPLY_CACHE:
+        _APPLY_CACHE[key] = jax.jit(lambda params, batch: apply_model(model, params, config,
+                                                                       batch))
+    return _APPLY_CACHE[key]
+
+
+def _batches(inp: dict, batch_size: int, knn_k):
+    from prs_jax.train.data import add_masks
+
+    P = len(inp["kept"])
+    keys = ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces", "edges", "edge_quads",
+            "edge_neighbors", "cot_weights")
+    for s in range(0, P, batch_size):
+        idx = np.arange(s, min(s + batch_size, P))
+        pad = np.concatenate([idx, np.repeat(idx[-1:], batch_size - len(idx))])
+        batch = {k: inp[k][pad] for k in keys}
+        yield idx, add_masks(batch, knn_k=knn_k)
+
+
+def run_model(prior, inp: dict, batch_size: int) -> dict:
+    """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs."""
+    import jax.numpy as jnp
+
+    from prs_jax.train.trainer import device_batch, knn_k
+
+    model, params, config = prior
+    fn = _apply_fn(model, config)
+    outs: dict = {}
+    for idx, batch in _batches(inp, batch_size, knn_k(config)):
+        dev = {k: jnp.asarray(v) for k, v in device_batch(config, {
+            **batch, "distance": np.zeros(batch["verts"].shape[:2], np.float32),
+            "direction": np.zeros(batch["verts"].shape, np.float32),
+            "improvement": np.zeros(batch["edges"].shape[:2], np.float32),
+            "improvement_mask": np.zeros(batch["edges"].shape[:2], bool)}).items()}
+        res = fn(params, dev)
+        for k, val in res.items():
+            outs.setdefault(k, []).append(np.asarray(val)[: len(idx)])
+    return {k: np.concatenate(v) for k, v in outs.items()}
+
+
+def fuse_vertex_values(values, vert_ids, weights_sigma, n_verts: int, *, fusion: str,
+                       correlation: float):
+    """Fuse per-patch vertex estimates (see module docstring).
+
+    Args:
+      values: ``f[M, C]`` estimates; vert_ids: ``i[M]`` target vertex; weights_sigma: ``f[M]``
+        per-estimate σ (relative). Returns ``(fused f[V, C], spread f[V], count i[V])``.
+    """
+    values = np.asarray(values, np.float64)
+    count = np.bincount(vert_ids, minlength=n_verts)
+    if fusion == "mean":
+        w = np.ones(len(vert_ids))
+    elif fusion == "schmelling":
+        u = 1.0 / np.asarray(weights_sigma, np.float64)
+        su = np.bincount(vert_ids, u, n_verts)
+        n = count.astype(np.float64)
+        k = correlation / (1 - correlation + n * correlation)
+        w = np.maximum(u * (u - k[vert_ids] * su[vert_ids]), 0.0)
+        # all-negative corner cases: fall back to inverse-variance weights
+        wsum = np.bincount(vert_ids, w, n_verts)
+        bad = (wsum[vert_ids] <= 0)
+        w = np.where(bad, u * u, w)
+    else:
+        raise ValueError(f"fusion must be 'schmelling' or 'mean', not {fusion!r}")
+    wsum = np.bincount(vert_ids, w, n_verts)
+    den = np.where(wsum > 0, wsum, 1.0)
+    fused = np.stack([np.bincount(vert_ids, w * values[:, c], n_verts) for c in
+                      range(values.shape[1])], 1) / den[:, None]
+    dev = np.sum((values - fused[vert_ids]) ** 2, axis=1)
+    spread = np.sqrt(np.bincount(vert_ids, w * dev, n_verts) / den)
+    return fused, spread, count
+
+
+def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig = InferenceConfig(),
+                   *, patches=None, progress=None) -> dict:
+    """Fused distance (λ) and direction fields of a full mesh from the field priors.
+
+    ``priors`` is a list of ``(model, params, config)`` whose tasks cover distance and direction
+    (one joint model, or a distance and a direction model). Returns a dict with ``distance
+    f32[V]``, ``direction f32[V, 3]`` (unit or 0), ``distance_spread f32[V]``,
+    ``direction_spread``, ``count i[V]`` (non-excluded estimates), ``patches``, ``excluded``,
+    ``seconds``.
+    """
+    t0 = time.perf_counter()
+    v = np.asarray(verts, np.float64)
+    lam = float(voxel_size)
+    patches = dense_patches(v, faces, lam, cfg) if patches is None else patches
+    inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
+    if len(inp["kept"]) == 0:
+        raise ValueError("no patch could be built from this mesh")
+    out: dict = {}
+    for prior in priors:
+        out.update(run_model(prior, inp, cfg.batch_size))
+    if "distance" not in out or "direction" not in out:
+        raise ValueError("the priors must predict both distance and direction")
+    nvs = inp["n_verts"]
+    nv_cap = inp["verts"].shape[1]
+    real = np.arange(nv_cap)[None] < nvs[:, None]
+    dist = np.where(real, out["distance"], np.inf)
+    q = np.array([np.quantile(dist[i, : nvs[i]], cfg.exclude_quantile) for i in range(len(nvs))])
+    use = q <= cfg.exclude_threshold
+    rows = real & use[:, None]
+    vid = inp["vert_ids"][rows]
+    rho = np.linalg.norm(inp["verts"], axis=2)[rows]
+    sigma = 1.0 + (rho / cfg.radius) ** 2
+    n = len(v)
+    d, d_spread, count = fuse_vertex_values(out["distance"][rows][:, None], vid, sigma, n,
+                                            fusion=cfg.fusion, correlation=cfg.correlation)
+    r, r_spread, _ = fuse_vertex_values(out["direction"][rows], vid, sigma, n,
+                                        fusion=cfg.fusion, correlation=cfg.correlation)
+    d = np.where(count > 0, d[:, 0], cfg.epsilon)
+    rn = np.linalg.norm(r, axis=1, keepdims=True)
+    r = np.where((rn > 1e-6) & (count[:, None] > 0), r / np.where(rn > 0, rn, 1), 0.0)
+    if progress:
+        progress(f"priors: {len(inp['kept'])} patches, {int((~use).sum())} excluded (no feature)")
+    return dict(distance=d.astype(np.float32), direction=r.astype(np.float32),
+                distance_spread=d_spread.astype(np.float32),
+                direction_spread=r_spread.astype(np.float32), count=count,
+                patches=int(len(inp["kept"])), excluded=int((~use).sum()),
+                seconds=time.perf_counter() - t0)
+
+
+def predict_improvement(prior, verts, faces, voxel_size: float,
+                        cfg: InferenceConfig = InferenceConfig(), *, patches=None) -> dict:
+    """Fused flip probabilities ``P(s > α_s)`` on the edges of a full mesh (plain mean over the
+    patches in which an edge is interior, as in the paper). Returns ``edges i64[E, 2]`` (sorted
+    unique edges of the mesh), ``probability f32[E]`` (0 where no patch saw the edge),
+    ``count i[E]``."""
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    lam = float(voxel_size)
+    patches = dense_patches(v, f, lam, cfg) if patches is None else patches
+    inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
+    out = run_model(prior, inp, cfg.batch_size)
+    prob = 1.0 / (1.0 + np.exp(-out["flip_logits"].astype(np.float64)))
+    all_e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    edges = np.unique(np.sort(all_e, 1), axis=0)
+    keys = edge_keys(edges)
+    sel = inp["edge_interior"]
+    pk = edge_keys(inp["edge_global"][sel])
+    pos = np.searchsorted(keys, pk)
+    good = (pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == pk)
+    count = np.bincount(pos[good], minlength=len(edges))
+    total = np.bincount(pos[good], prob[sel][good], len(edges))
+    p = np.where(count > 0, total / np.maximum(count, 1), 0.0)
+    return dict(edges=edges, probability=p.astype(np.float32), count=count)

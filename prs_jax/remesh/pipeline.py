@@ -1,0 +1,299 @@
+"""The PRS remeshing pipeline: prepare -> priors -> snap -> flip sets -> postprocess.
+
+Each stage is a function ``(mesh, fields, config) -> (mesh, report)`` built on the jitted stages
+in :mod:`prs_jax.remesh` and can be switched off (the ablation of the paper's Table 4). Priors
+come from a *field provider*:
+
+* :class:`OracleProvider` - ground-truth fields from a GT mesh with sharp-feature edges (the
+  upper bound of every benchmark);
+* :class:`LearnedProvider` - the shipped (or user-trained) DGCNN / MeshCNN priors, fused over
+  dense overlapping patches, optionally with the geometric refinement of snap targets.
+
+Units: fields are in λ (the voxel size); meshes in world units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology
+from prs_jax.patches.inputs import edge_keys
+from prs_jax.remesh.flip import flip_sets
+from prs_jax.remesh.invariants import RemeshLimits
+from prs_jax.remesh.postprocess import postprocess
+from prs_jax.remesh.snap import snap_vertices
+
+# Median edge length / λ measured on our MC33 meshes (1.00-1.05) and after the 33% collapse
+# (1.52-1.70), 16 generated shapes at 64 and 128 voxels; see docs/architecture.md.
+MC_EDGE_PER_VOXEL = 1.03
+COLLAPSED_EDGE_PER_VOXEL = 1.59
+
+
+@dataclasses.dataclass(frozen=True)
+class RemeshConfig:
+    """Settings of :func:`remesh` (paper defaults unless noted)."""
+
+    voxel_size: float | None = None      # λ; estimated from the mesh when None
+    collapse_fraction: float | None = 0.33   # faces kept by the short-edge collapse; None: off
+    snap: bool = True
+    flip: bool = True
+    post: bool = True
+    snap_threshold: float = 2.0          # λ
+    flip_sets: int = 2
+    flip_max_iters: int = 10
+    flip_threshold: float | None = None  # None: the provider's default
+    post_dot: float = 0.95
+    post_max_iters: int = 20
+    protect_features: bool = True        # postprocess never flips edges on the snapped feature
+    limits: RemeshLimits = RemeshLimits()
+    seed: int = 0
+
+
+def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
+    """λ from the median edge length, assuming a marching-cubes mesh (or one collapsed by our
+    pipeline when ``collapsed``)."""
+    f = np.asarray(faces, np.int64)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0)
+    med = float(np.median(np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)))
+    return med / (COLLAPSED_EDGE_PER_VOXEL if collapsed else MC_EDGE_PER_VOXEL)
+
+
+class FieldProvider:
+    """Interface: ``fields(verts, faces, lam)`` and ``improvement(verts, faces, lam)``."""
+
+    flip_threshold: float = 0.01
+    name = "provider"
+
+    def fields(self, verts, faces, lam) -> dict:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def improvement(self, verts, faces, lam) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError  # pragma: no cover
+
+
+class OracleProvider(FieldProvider):
+    """Ground-truth fields: eq. 1 against the GT feature segments, s(e) against the GT mesh."""
+
+    name = "oracle"
+    flip_threshold = 0.01
+
+    def __init__(self, gt_verts, gt_faces, gt_feature_edges, *, samples_k: int = 3):
+        self.gt_verts = np.asarray(gt_verts, np.float64)
+        self.gt_faces = np.asarray(gt_faces, np.int64)
+        self.segments = self.gt_verts[np.asarray(gt_feature_edges, np.int64).reshape(-1, 2)]
+        self.samples_k = samples_k
+
+    def fields(self, verts, faces, lam) -> dict:
+        from prs_jax.fields import distance_direction_to_feature
+
+        d, r, _ = distance_direction_to_feature(verts, self.segments, lam)
+        return dict(distance=d, direction=r)
+
+    def improvement(self, verts, faces, lam):
+        from prs_jax.fields import surface_improvement
+
+        s = surface_improvement(verts, faces, self.gt_verts, self.gt_faces, k=self.samples_k)
+        return s["edges"], np.where(s["mask"], s["improvement"], -np.inf)
+
+
+class LearnedProvider(FieldProvider):
+    """Learned priors fused over dense patches; flip scores are ``P(s > α_s) - 0.5``."""
+
+    name = "learned"
+    flip_threshold = 0.0
+
+    def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
+                 refine_tolerance: float = 1.0, progress=None):
+        from prs_jax.priors.inference import InferenceConfig
+
+        self.field_priors = list(field_priors)
+        self.flip_prior = flip_prior
+        self.inference = inference or InferenceConfig()
+        self.refine = refine
+        self.refine_tolerance = refine_tolerance
+        self.progress = progress
+
+    def fields(self, verts, faces, lam) -> dict:
+        from prs_jax.priors.inference import predict_fields
+
+        out = predict_fields(self.field_priors, verts, faces, lam, self.inference,
+                             progress=self.progress)
+        if self.refine:
+            from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
+
+            near = out["distance"] <= 2.0
+            hint = verts + (out["distance"] * lam)[:, None] * out["direction"]
+            tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
+                                         hint_tolerance=self.refine_tolerance)
+            d2, r2 = targets_to_fields(verts, tg, ok, lam)
+            out["learned_distance"], out["learned_direction"] = out["distance"], out["direction"]
+            out["distance"] = np.where(ok, d2, out["distance"]).astype(np.float32)
+            out["direction"] = np.where(ok[:, None], r2, out["direction"]).astype(np.float32)
+            out["refined"] = ok
+        return out
+
+    def improvement(self, verts, faces, lam):
+        from prs_jax.priors.inference import predict_improvement
+
+        if self.flip_prior is None:
+            raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
+        out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference)
+        score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
+        return out["edges"], score
+
+
+def _pad_vertex(values, capacity, fill):
+    values = np.asarray(values)
+    out = np.full((capacity,) + values.shape[1:], fill, values.dtype)
+    out[: len(values)] = values
+    return out
+
+
+def _aligned_scores(edges, scores, topology) -> np.ndarray:
+    """Scores keyed by vertex pair, aligned to ``topology.edges`` (-inf where unknown)."""
+    ne = int(topology.n_edges)
+    te = np.asarray(topology.edges[:ne], np.int64)
+    keys = edge_keys(edges)
+    order = np.argsort(keys)
+    keys, scores = keys[order], np.asarray(scores)[order]
+    tk = edge_keys(te)
+    pos = np.clip(np.searchsorted(keys, tk), 0, len(keys) - 1)
+    ok = keys[pos] == tk
+    out = np.full(topology.edge_capacity, -np.inf, np.float32)
+    out[:ne] = np.where(ok, scores[pos], -np.inf)
+    return out
+
+
+def prepare(verts, faces, config: RemeshConfig, *, log=print):
+    """Validate, check invariants, estimate λ, collapse short edges. Returns
+    ``(verts, faces, lam, report)``; raises :class:`MeshError` (one line) on input the
+    pipeline cannot handle."""
+    mesh = allocate(verts, faces)
+    rep = check_invariants(mesh).summary()
+    if rep["nonmanifold_edges"]:
+        raise MeshError(f"input has {rep['nonmanifold_edges']} non-manifold edges (shared by "
+                        "more than two faces); repair it first (e.g. split those edges)")
+    if rep["inconsistent_edges"]:
+        raise MeshError(f"input orientation is inconsistent on {rep['inconsistent_edges']} "
+                        "edges; reorient the faces consistently first")
+    if rep["duplicate_faces"]:
+        raise MeshError(f"input has {rep['duplicate_faces']} duplicate faces; remove them first")
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    closed = rep["boundary_edges"] == 0
+    if config.voxel_size is not None:
+        if not (config.voxel_size > 0 and np.isfinite(config.voxel_size)):
+            raise MeshError(f"voxel size must be a positive number, got {config.voxel_size}")
+        lam, lam_source = float(config.voxel_size), "given"
+    else:
+        lam, lam_source = estimate_voxel_size(v, f), "estimated from the median edge length"
+    extent = float(np.max(v.max(0) - v.min(0)))
+    if extent / lam > 5000:
+        raise MeshError(f"voxel size {lam:.4g} is absurdly small for a mesh of extent "
+                        f"{extent:.4g} ({extent / lam:.0f} voxels); pass --voxel-size")
+    nb = rep["boundary_edges"]
+    shape_note = "closed" if closed else f"open ({nb} boundary edges kept fixed)"
+    log(f"prepare: {len(v)} vertices, {len(f)} faces, λ = {lam:.6g} ({lam_source}), {shape_note}")
+    collapsed = False
+    if config.collapse_fraction is not None and config.collapse_fraction < 1:
+        if closed:
+            from prs_jax.coarse import collapse_short_edges
+
+            v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
+            check = check_invariants(allocate(v2, f2)).summary()
+            if check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]:
+                v, f, collapsed = np.asarray(v2, np.float64), np.asarray(f2, np.int64), True
+            else:
+                log("prepare: collapse broke an invariant; continuing without it")
+        else:
+            log("prepare: open mesh, skipping the short-edge collapse")
+    report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
+                  faces=int(len(f)), collapsed=collapsed, closed=closed,
+                  components=None, euler_characteristic=rep["euler_characteristic"])
+    return v, f, lam, report
+
+
+def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshConfig(), *,
+           log: Callable = print, stage_callback: Callable | None = None) -> dict:
+    """Run the whole pipeline. Returns a dict with ``verts``, ``faces``, ``fields`` (the fused
+    fields used for the snap, on the prepared mesh), ``prepared`` ``(verts, faces)``,
+    ``report`` (per stage: proposed / rejected by reason / applied, seconds) and ``voxel_size``.
+
+    ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
+    """
+    t_all = time.perf_counter()
+    report: dict = {}
+    t0 = time.perf_counter()
+    v, f, lam, report["prepare"] = prepare(verts, faces, config, log=log)
+    report["prepare"]["seconds"] = time.perf_counter() - t0
+    if stage_callback:
+        stage_callback("prepare", v, f)
+    mesh = allocate(v, f)
+    fields = None
+    snapped = np.zeros(len(v), bool)
+    if config.snap:
+        t0 = time.perf_counter()
+        fields = provider.fields(v, f, lam)
+        topo = jax.jit(compute_topology)(mesh)
+        vc = mesh.vert_capacity
+        d = jnp.asarray(_pad_vertex(fields["distance"], vc, 4.0))
+        r = jnp.asarray(_pad_vertex(fields["direction"], vc, 0.0))
+        new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
+                                       threshold=config.snap_threshold, limits=config.limits)
+        moved = np.any(np.asarray(new_mesh.verts[: len(v)]) != np.asarray(mesh.verts[: len(v)]),
+                       axis=1)
+        snapped = moved | (np.asarray(fields["distance"]) <= 1e-3)
+        mesh = new_mesh
+        report["snap"] = dict(srep.to_dict(), seconds=time.perf_counter() - t0)
+        log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
+            f"vertices moved ({report['snap']['seconds']:.1f} s)")
+        if stage_callback:
+            stage_callback("snap", *mesh.to_numpy())
+    if config.flip and config.flip_sets > 0:
+        t0 = time.perf_counter()
+        threshold = provider.flip_threshold if config.flip_threshold is None \
+            else config.flip_threshold
+
+        def improvement_fn(m, topology):
+            mv, mf = m.to_numpy()
+            edges, scores = provider.improvement(mv, mf, lam)
+            return jnp.asarray(_aligned_scores(edges, scores, topology))
+
+        mesh, frep = flip_sets(mesh, improvement_fn, n_sets=config.flip_sets,
+                               threshold=threshold, max_iters=config.flip_max_iters,
+                               limits=config.limits)
+        report["flip"] = dict(frep.to_dict(), seconds=time.perf_counter() - t0)
+        log(f"flip: {frep.applied} edges flipped in {config.flip_sets} sets "
+            f"({report['flip']['seconds']:.1f} s)")
+        if stage_callback:
+            stage_callback("flip", *mesh.to_numpy())
+    if config.post:
+        t0 = time.perf_counter()
+        protected = None
+        if config.protect_features and snapped.any():
+            on_feature = jnp.asarray(_pad_vertex(snapped, mesh.vert_capacity, False))
+
+            def protected(m, topology):
+                e = jnp.clip(topology.edges, 0, m.vert_capacity - 1)
+                return topology.edge_mask & on_feature[e[:, 0]] & on_feature[e[:, 1]]
+
+        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected,
+                                 max_iters=config.post_max_iters, limits=config.limits)
+        report["post"] = dict(prep, seconds=time.perf_counter() - t0)
+        log(f"postprocess: {prep['applied']} edges flipped ({report['post']['seconds']:.1f} s)")
+        if stage_callback:
+            stage_callback("post", *mesh.to_numpy())
+    out_v, out_f = mesh.to_numpy()
+    final = check_invariants(allocate(out_v, out_f)).summary()
+    report["invariants"] = final
+    report["seconds"] = time.perf_counter() - t_all
+    if not final["valid"]:
+        raise RuntimeError(f"internal error: output violates invariants {final}")
+    return dict(verts=out_v, faces=out_f, fields=fields, prepared=(v, f), voxel_size=lam,
+                report=report, snapped=snapped)
