@@ -98,7 +98,145 @@ def _cmd_eval_priors(args) -> int:
     return 0
 
 
+def _check_output_path(out, *, inputs=()):
+    """Fail fast (before any heavy work) on outputs that cannot be written."""
+    import os
+    from pathlib import Path
+
+    from prs_jax.mesh.io import SUPPORTED_SUFFIXES
+
+    out = Path(out)
+    if out.suffix.lower() not in SUPPORTED_SUFFIXES:
+        raise cli.CLIError(f"{out}: unsupported output format '{out.suffix}'; "
+                           f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
+    folder = out.parent if str(out.parent) else Path(".")
+    if not folder.is_dir():
+        raise cli.CLIError(f"{out}: output folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise cli.CLIError(f"{out}: output folder {folder} is not writable")
+    for p in inputs:
+        if Path(p).resolve() == out.resolve():
+            raise cli.CLIError(f"{out}: refusing to overwrite the input; choose another output")
+
+
+def make_provider(args, log):
+    from prs_jax.priors import PriorsError, load_priors_dir
+    from prs_jax.remesh.pipeline import LearnedProvider, OracleProvider
+
+    if args.priors == "oracle":
+        if not args.gt:
+            raise cli.CLIError("--priors oracle needs --gt GT_MESH (features by dihedral angle)")
+        from prs_jax.shapes import load_mesh_with_dihedral_features
+
+        try:
+            gt = load_mesh_with_dihedral_features(args.gt, angle_deg=args.gt_angle)
+        except ValueError as exc:
+            raise cli.CLIError(str(exc).splitlines()[0]) from None
+        return OracleProvider(gt.verts, gt.faces, gt.feature_edges)
+    try:
+        fields, flip = load_priors_dir(args.priors, need_flip=not args.no_flip)
+    except PriorsError as exc:
+        raise cli.CLIError(str(exc)) from None
+    return LearnedProvider(fields, flip, refine=not args.no_refine, progress=log)
+
+
+def _cmd_remesh(args) -> int:
+    import time
+
+    import numpy as np
+
+    from prs_jax.mesh import load_mesh, save_mesh
+    from prs_jax.mesh.io import atomic_write_bytes
+    from prs_jax.remesh.pipeline import RemeshConfig, remesh
+
+    t0 = time.perf_counter()
+    _check_output_path(args.output, inputs=[args.input])
+    for extra in (args.report, args.save_fields):
+        if extra:
+            from pathlib import Path
+
+            if not Path(extra).parent.is_dir() and str(Path(extra).parent):
+                raise cli.CLIError(f"{extra}: folder does not exist")
+    if args.flip_sets < 0:
+        raise cli.CLIError("--flip-sets must be >= 0")
+    log = (lambda *a, **k: None) if args.quiet else \
+        (lambda msg: print(msg, file=sys.stderr, flush=True))
+    verts, faces = load_mesh(args.input)
+    provider = make_provider(args, log)
+    cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
+                       post=not args.no_post, flip_sets=args.flip_sets,
+                       collapse_fraction=None if args.no_collapse else args.collapse,
+                       seed=args.seed)
+    out = remesh(verts, faces, provider, cfg, log=log)
+    save_mesh(args.output, out["verts"], out["faces"], protect=[args.input])
+    rep = out["report"]
+    if args.report:
+        atomic_write_bytes(args.report, json.dumps(rep, indent=1, default=float).encode())
+    if args.save_fields:
+        import io
+
+        pv, pf = out["prepared"]
+        fields = out["fields"] or {}
+        arrays = dict(vertices=pv, faces=pf, voxel_size=np.float64(out["voxel_size"]))
+        for k in ("distance", "direction", "distance_spread", "refined"):
+            if k in fields:
+                arrays[k] = np.asarray(fields[k])
+        if out.get("improvement") is not None:
+            arrays.update(improvement_vertices=out["improvement"][0],
+                          improvement_faces=out["improvement"][1],
+                          edges=out["improvement"][2], surface_improvement=out["improvement"][3])
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        atomic_write_bytes(args.save_fields, buf.getvalue())
+    snaps = rep.get("snap", {}).get("applied", 0)
+    flips = rep.get("flip", {}).get("applied", 0) if "flip" in rep else 0
+    post = rep.get("post", {}).get("applied", 0)
+    print(f"remesh: {rep['prepare']['input_faces']} faces in -> {len(out['faces'])} out, "
+          f"{snaps} snaps, {flips} flips, {post} postprocess flips, λ = {out['voxel_size']:.5g}, "
+          f"{time.perf_counter() - t0:.1f} s -> {args.output}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from prs_jax.demo import run_demo
+
+    run_demo(args.out, seed=args.seed, resolution=args.resolution, priors=args.priors)
+    return 0
+
+
 def register(sub) -> None:
+    r = sub.add_parser("remesh", help="reconstruct sharp features of a coarse mesh")
+    r.add_argument("input", help="input mesh (typically marching cubes of an SDF)")
+    r.add_argument("-o", "--output", required=True, help="output mesh (any supported format)")
+    r.add_argument("--voxel-size", type=float, default=None,
+                   help="λ, the grid spacing of the input (default: estimated from edge lengths)")
+    r.add_argument("--priors", default="default",
+                   help="'default' (shipped weights), a weights folder, or 'oracle' (needs --gt)")
+    r.add_argument("--gt", help="ground-truth mesh for --priors oracle")
+    r.add_argument("--gt-angle", type=float, default=30.0,
+                   help="dihedral angle of GT sharp edges, degrees (default 30)")
+    r.add_argument("--flip-sets", type=int, default=2)
+    r.add_argument("--collapse", type=float, default=0.33,
+                   help="fraction of faces kept by the short-edge collapse (default 0.33)")
+    r.add_argument("--no-collapse", action="store_true")
+    r.add_argument("--no-snap", action="store_true")
+    r.add_argument("--no-flip", action="store_true")
+    r.add_argument("--no-post", action="store_true")
+    r.add_argument("--no-refine", action="store_true",
+                   help="use the learned snap targets as they are (the paper's configuration)")
+    r.add_argument("--report", help="write the stage report (JSON) here")
+    r.add_argument("--save-fields", help="write the fused fields and their mesh (npz) here")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("-q", "--quiet", action="store_true")
+    r.set_defaults(func=_cmd_remesh)
+
+    d = sub.add_parser("demo", help="generate a CAD shape, remesh its MC33 mesh, score, draw")
+    d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    d.add_argument("--seed", type=int, default=0, help="test-split shape index (default 0)")
+    d.add_argument("--resolution", type=int, default=96, help="voxels along the longest side")
+    d.add_argument("--priors", default="default", help="weights folder (default: shipped)")
+    d.set_defaults(func=_cmd_demo)
+
     t = sub.add_parser("train", help="train a prior from a config (resumes from checkpoints)")
     t.add_argument("--config", required=True,
                    help="config file or module, optionally :function (default get_config)")

@@ -1,7 +1,8 @@
 """MeshCNN surface-improvement classifier for ~1-2 h on 2 CPU cores (the cpu_default for flips).
 
 The paper pools 2280 -> 1200 edges; here pooling is absolute (edges per patch) so pool_to must be
-set for the shard's edge capacity: ~0.53 x the typical edge count.
+set for the shard's edge capacity: ~0.53 x the typical edge count. Our 500-vertex patches have
+~1400 edges, so the default pools to 900 (the paper: 2280 -> 1200 on 2000-vertex patches).
 
     .venv/bin/python -c "from experiments.configs import flip_cpu as c; from prs_jax.train.trainer \
         import Trainer; Trainer(c.get_config(data_dir='DATA'), 'runs/flip_cpu').train()"
@@ -11,7 +12,7 @@ from prs_jax.train.config import TrainConfig
 
 def get_config(data_dir: str = "") -> TrainConfig:
     return TrainConfig(
-        task="flip", data_dir=data_dir, model=dict(widths=(32, 64, 64), pool_to=(1200,), max_degree=16),
+        task="flip", data_dir=data_dir, model=dict(widths=(32, 64, 64), pool_to=(900,), max_degree=16),
         batch_size=8, val_fraction=0.1, learning_rate=1e-3, decay_steps=1000, decay_rate=0.9,
         num_steps=8000, log_every=50, eval_every=1000, eval_batches=16, checkpoint_every=500,
         patience=4, flip_loss="bce", seed=0)

@@ -213,9 +213,14 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
                 log("prepare: collapse broke an invariant; continuing without it")
         else:
             log("prepare: open mesh, skipping the short-edge collapse")
+    degenerate = check_invariants(allocate(v, f)).summary()["degenerate_faces"]
+    if degenerate:
+        log(f"prepare: {degenerate} degenerate (zero-area) faces in the input are kept as they "
+            "are (the collapse removes them)")
     report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
                   faces=int(len(f)), collapsed=collapsed, closed=closed,
-                  components=None, euler_characteristic=rep["euler_characteristic"])
+                  degenerate_faces=int(degenerate),
+                  euler_characteristic=rep["euler_characteristic"])
     return v, f, lam, report
 
 
@@ -255,6 +260,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             f"vertices moved ({report['snap']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("snap", *mesh.to_numpy())
+    first: list = []      # the first ŝ estimate, kept for --save-fields
     if config.flip and config.flip_sets > 0:
         t0 = time.perf_counter()
         threshold = provider.flip_threshold if config.flip_threshold is None \
@@ -263,6 +269,8 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         def improvement_fn(m, topology):
             mv, mf = m.to_numpy()
             edges, scores = provider.improvement(mv, mf, lam)
+            if not first:
+                first.append((mv, mf, edges, scores))
             return jnp.asarray(_aligned_scores(edges, scores, topology))
 
         mesh, frep = flip_sets(mesh, improvement_fn, n_sets=config.flip_sets,
@@ -293,7 +301,11 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     final = check_invariants(allocate(out_v, out_f)).summary()
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all
-    if not final["valid"]:
+    broken = (final["nonmanifold_edges"] or final["inconsistent_edges"] or final["duplicate_faces"]
+              or final["error"] or final["degenerate_faces"] > report["prepare"]["degenerate_faces"]
+              or final["euler_characteristic"] != report["prepare"]["euler_characteristic"]
+              or final["n_verts"] != len(v))
+    if broken:
         raise RuntimeError(f"internal error: output violates invariants {final}")
     return dict(verts=out_v, faces=out_f, fields=fields, prepared=(v, f), voxel_size=lam,
-                report=report, snapped=snapped)
+                report=report, snapped=snapped, improvement=first[0] if first else None)

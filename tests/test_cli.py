@@ -1,0 +1,165 @@
+"""The `prs` command: bad input gets one line and a non-zero exit code; nothing is written."""
+
+import json
+
+import numpy as np
+import pytest
+
+from prs_jax.cli import main
+from tests import meshes
+
+
+def run_cli(argv, capsys):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def write_obj(path, v, f):
+    lines = [f"v {x} {y} {z}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def assert_one_line_error(code, err, *words):
+    assert code == 2
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("prs: error")]
+    assert len(lines) == 1, err
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_info_on_a_cube(tmp_path, capsys):
+    p = write_obj(tmp_path / "cube.obj", *meshes.cube())
+    code, out, _ = run_cli(["info", p], capsys)
+    assert code == 0
+    assert "8 / 12" in out and "watertight:           yes" in out and "(>30°):  12" in out
+    code, out, _ = run_cli(["info", p, "--json"], capsys)
+    info = json.loads(out)
+    assert info["sharp_edges"] == 12 and info["components"] == 1 and info["boundary_edges"] == 0
+
+
+def test_info_on_an_open_mesh_with_two_components(tmp_path, capsys):
+    v1, f1 = meshes.grid(3, 3)
+    v2, f2 = meshes.tetrahedron()
+    v = np.concatenate([v1, v2 + 10])
+    f = np.concatenate([f1, f2 + len(v1)])
+    p = write_obj(tmp_path / "two.obj", v, f)
+    code, out, _ = run_cli(["info", p, "--json"], capsys)
+    info = json.loads(out)
+    assert code == 0 and info["components"] == 2 and info["boundary_edges"] == 8
+    assert not info["watertight"]
+
+
+@pytest.mark.parametrize("case", ["garbage", "empty", "nan", "quad", "missing", "nofaces"])
+def test_info_rejects_bad_input(tmp_path, capsys, case):
+    p = tmp_path / "bad.obj"
+    if case == "garbage":
+        p = tmp_path / "bad.stl"
+        p.write_bytes(b"\x00\x01 this is not a mesh" * 10)
+    elif case == "empty":
+        p.write_text("")
+    elif case == "nan":
+        p.write_text("v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n")
+    elif case == "quad":
+        p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n")
+    elif case == "nofaces":
+        p.write_text("v 0 0 0\nv 1 0 0\n")
+    else:
+        p = tmp_path / "missing.obj"
+    code, out, err = run_cli(["info", p], capsys)
+    words = {"empty": ["empty"], "nan": ["NaN"], "quad": ["not triangles"],
+             "missing": ["no such file"], "garbage": [], "nofaces": []}[case]
+    assert_one_line_error(code, err, *words)
+    assert out == ""
+
+
+def _small_case(tmp_path):
+    from prs_jax.coarse import make_coarse
+    from prs_jax.mesh import save_mesh
+    from prs_jax.shapes import box_shape
+
+    c = make_coarse(box_shape((1.0, 0.8, 0.6)), seed=3, resolution=28, collapse_fraction=None)
+    inp = tmp_path / "mc.ply"
+    save_mesh(inp, c.mc_verts, c.mc_faces)
+    gt = tmp_path / "gt.stl"
+    save_mesh(gt, c.gt_verts, c.gt_faces)
+    return inp, gt, c
+
+
+def test_remesh_oracle_end_to_end(tmp_path, capsys):
+    inp, gt, c = _small_case(tmp_path)
+    before = inp.read_bytes()
+    out = tmp_path / "out.obj"
+    rep = tmp_path / "report.json"
+    fields = tmp_path / "fields.npz"
+    code, stdout, err = run_cli(["remesh", inp, "-o", out, "--priors", "oracle", "--gt", gt,
+                                 "--voxel-size", c.voxel_size, "--report", rep,
+                                 "--save-fields", fields], capsys)
+    assert code == 0, err
+    assert "faces in ->" in stdout and "snaps" in stdout
+    assert inp.read_bytes() == before
+    from prs_jax.mesh import check_invariants, allocate, load_mesh
+
+    v, f = load_mesh(out)
+    assert check_invariants(allocate(v, f)).summary()["valid"]
+    r = json.loads(rep.read_text())
+    assert r["snap"]["applied"] > 0 and r["invariants"]["valid"]
+    z = np.load(fields)
+    assert {"vertices", "faces", "distance", "direction", "edges",
+            "surface_improvement"} <= set(z.files)
+    assert z["distance"].shape == (len(z["vertices"]),)
+    assert z["direction"].shape == (len(z["vertices"]), 3)
+    assert z["surface_improvement"].shape == (len(z["edges"]),)
+    # deterministic: same input and seed give the same output bytes
+    out2 = tmp_path / "out2.obj"
+    code, _, _ = run_cli(["remesh", inp, "-o", out2, "--priors", "oracle", "--gt", gt,
+                          "--voxel-size", c.voxel_size, "-q"], capsys)
+    assert code == 0 and out2.read_bytes() == out.read_bytes()
+
+
+def test_remesh_refuses_bad_requests_and_writes_nothing(tmp_path, capsys):
+    inp, gt, c = _small_case(tmp_path)
+    files = set(tmp_path.iterdir())
+    cases = [
+        (["remesh", inp, "-o", inp, "--priors", "oracle", "--gt", gt], "overwrite the input"),
+        (["remesh", inp, "-o", tmp_path / "nodir" / "x.ply", "--priors", "oracle", "--gt", gt],
+         "does not exist"),
+        (["remesh", inp, "-o", tmp_path / "x.xyz", "--priors", "oracle", "--gt", gt],
+         "unsupported output format"),
+        (["remesh", inp, "-o", tmp_path / "x.ply", "--priors", "oracle"], "--gt"),
+        (["remesh", inp, "-o", tmp_path / "x.ply", "--priors", tmp_path / "nope"],
+         "does not exist"),
+        (["remesh", tmp_path / "missing.ply", "-o", tmp_path / "x.ply", "--priors", "oracle",
+          "--gt", gt], "no such file"),
+        (["remesh", inp, "-o", tmp_path / "x.ply", "--priors", "oracle", "--gt", gt,
+          "--voxel-size", "1e-9"], "absurdly small"),
+    ]
+    for argv, words in cases:
+        code, _, err = run_cli(argv, capsys)
+        assert_one_line_error(code, err, words)
+    assert set(tmp_path.iterdir()) == files
+
+
+def test_remesh_rejects_corrupt_priors(tmp_path, capsys):
+    inp, gt, c = _small_case(tmp_path)
+    pri = tmp_path / "priors"
+    pri.mkdir()
+    (pri / "fields.msgpack").write_bytes(b"\x93not msgpack at all")
+    (pri / "fields.msgpack.json").write_text("{\"format\": \"prs_jax.priors/1\"}")
+    code, _, err = run_cli(["remesh", inp, "-o", tmp_path / "x.ply", "--priors", pri,
+                            "--no-flip"], capsys)
+    assert_one_line_error(code, err, "cannot load priors")
+    assert not (tmp_path / "x.ply").exists()
+
+
+def test_remesh_rejects_non_manifold_input(tmp_path, capsys):
+    v, f = meshes.cube()
+    v = np.concatenate([v, [[0.5, 0.5, -1.0]]])
+    f = np.concatenate([f, [[0, 2, 8]]])
+    p = write_obj(tmp_path / "nm.obj", v, f)
+    gt = write_obj(tmp_path / "gt.obj", *meshes.cube())
+    code, _, err = run_cli(["remesh", p, "-o", tmp_path / "x.ply", "--priors", "oracle",
+                            "--gt", gt], capsys)
+    assert_one_line_error(code, err, "non-manifold")
+    assert not (tmp_path / "x.ply").exists()
