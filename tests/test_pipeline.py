@@ -1,0 +1,153 @@
+"""The remeshing pipeline: oracle improves the measures; every output keeps the invariants."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from prs_jax.coarse import make_coarse
+from prs_jax.mesh import allocate, check_invariants
+from prs_jax.metrics import surface_measures
+from prs_jax.remesh.pipeline import (FieldProvider, OracleProvider, RemeshConfig,
+                                     estimate_voxel_size, remesh)
+from prs_jax.shapes import box_shape, generate_shape, split_seed
+from tests.shared_data import require_shared_data, shared_mesh_paths
+
+quiet = lambda *a, **k: None  # noqa: E731
+
+
+class RandomProvider(FieldProvider):
+    """Adversarial fields: random distances, directions and flip scores (invariant stress)."""
+
+    flip_threshold = 0.0
+
+    def __init__(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+    def fields(self, verts, faces, lam):
+        n = len(verts)
+        d = self.rng.uniform(0, 3, n).astype(np.float32)
+        r = self.rng.normal(size=(n, 3))
+        r /= np.linalg.norm(r, axis=1, keepdims=True)
+        return dict(distance=d, direction=r.astype(np.float32))
+
+    def improvement(self, verts, faces, lam):
+        f = np.asarray(faces)
+        e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1),
+                      axis=0)
+        return e, self.rng.normal(size=len(e)).astype(np.float32)
+
+
+def assert_valid_output(out, v_in, f_in):
+    v, f = out["verts"], out["faces"]
+    s = check_invariants(allocate(v, f)).summary()
+    pv, pf = out["prepared"]
+    s_in = check_invariants(allocate(pv, pf)).summary()
+    assert s["nonmanifold_edges"] == 0 and s["inconsistent_edges"] == 0
+    assert s["duplicate_faces"] == 0
+    assert s["degenerate_faces"] <= s_in["degenerate_faces"]
+    assert s["euler_characteristic"] == s_in["euler_characteristic"]
+    assert s["boundary_edges"] == s_in["boundary_edges"]
+    assert len(v) == len(pv)
+
+
+def test_voxel_size_estimate_is_close_on_mc_meshes():
+    for seed in (1, 2):
+        c = make_coarse(generate_shape(seed), seed=seed, resolution=48, collapse_fraction=None)
+        est = estimate_voxel_size(c.mc_verts, c.mc_faces)
+        assert abs(est / c.voxel_size - 1) < 0.06
+
+
+def test_oracle_pipeline_restores_sharp_features():
+    seed = split_seed("test", 1)
+    c = make_coarse(generate_shape(seed), seed=seed, resolution=48, collapse_fraction=None)
+    gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
+    out = remesh(c.mc_verts, c.mc_faces, OracleProvider(*gt), RemeshConfig(voxel_size=c.voxel_size),
+                 log=quiet)
+    assert_valid_output(out, c.mc_verts, c.mc_faces)
+    before = surface_measures(c.mc_verts, c.mc_faces, *gt, c.voxel_size, n_samples=40_000)
+    after = surface_measures(out["verts"], out["faces"], *gt, c.voxel_size, n_samples=40_000)
+    assert after["FN_2l"] > before["FN_2l"] + 15
+    assert after["F_2l"] > before["F_2l"] + 10
+    assert after["FN_2l"] > 95 and after["F_2l"] > 95
+    rep = out["report"]
+    assert rep["snap"]["applied"] > 0 and rep["flip"]["applied"] > 0
+    assert rep["prepare"]["collapsed"]
+
+
+def test_stages_switch_off():
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=2, resolution=24, collapse_fraction=None)
+    gt = OracleProvider(c.gt_verts, c.gt_faces, c.gt_feature_edges)
+    off = remesh(c.mc_verts, c.mc_faces, gt, RemeshConfig(
+        voxel_size=c.voxel_size, collapse_fraction=None, snap=False, flip=False, post=False),
+        log=quiet)
+    np.testing.assert_array_equal(off["faces"], c.mc_faces)
+    np.testing.assert_allclose(off["verts"], c.mc_verts, atol=1e-6)
+    snap_only = remesh(c.mc_verts, c.mc_faces, gt, RemeshConfig(
+        voxel_size=c.voxel_size, collapse_fraction=None, flip=False, post=False), log=quiet)
+    np.testing.assert_array_equal(snap_only["faces"], c.mc_faces)
+    assert "flip" not in snap_only["report"] and "post" not in snap_only["report"]
+    assert snap_only["report"]["snap"]["applied"] > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_fields_never_break_invariants(seed):
+    c = make_coarse(generate_shape(seed), seed=seed, resolution=32, collapse_fraction=None)
+    out = remesh(c.mc_verts, c.mc_faces, RandomProvider(seed), RemeshConfig(
+        voxel_size=c.voxel_size), log=quiet)
+    assert_valid_output(out, c.mc_verts, c.mc_faces)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), noise=st.floats(0.0, 0.4), n_flips=st.integers(0, 200),
+       squash=st.booleans())
+def test_perturbed_meshes_keep_invariants(seed, noise, n_flips, squash):
+    """Hypothesis-generated perturbations: vertex noise, random flips, tiny faces."""
+    import jax
+
+    from prs_jax.mesh import compute_topology
+    from prs_jax.remesh.flip import flip_edges, flip_validity, independent_edge_set
+
+    c = make_coarse(box_shape((1.0, 0.9, 0.6)), seed=seed, resolution=20, collapse_fraction=None)
+    rng = np.random.default_rng(seed)
+    v = c.mc_verts + rng.normal(size=c.mc_verts.shape) * noise * c.voxel_size
+    if squash:   # tiny faces: pull a few vertices almost onto a neighbour
+        f = c.mc_faces
+        idx = rng.choice(len(f), 20, replace=False)
+        v[f[idx, 0]] = v[f[idx, 1]] + 1e-4 * c.voxel_size
+    mesh = allocate(v, c.mc_faces)
+    if n_flips:
+        topo = jax.jit(compute_topology)(mesh)
+        ok, _ = flip_validity(mesh, topo)
+        score = jax.numpy.asarray(rng.normal(size=topo.edge_capacity), jax.numpy.float32)
+        sel = independent_edge_set(score, ok & (score > 2.0 - n_flips / 100), topo)
+        mesh = flip_edges(mesh, topo, sel)
+    pv, pf = mesh.to_numpy()
+    if not check_invariants(allocate(pv, pf)).summary()["nonmanifold_edges"] == 0:
+        return
+    provider = RandomProvider(seed) if seed % 2 else OracleProvider(
+        c.gt_verts, c.gt_faces, c.gt_feature_edges)
+    try:
+        out = remesh(pv, pf, provider, RemeshConfig(voxel_size=c.voxel_size), log=quiet)
+    except ValueError as exc:  # refused input must say why in one line
+        assert "\n" not in str(exc)
+        return
+    assert_valid_output(out, pv, pf)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", shared_mesh_paths() or [None],
+                         ids=lambda p: p.name if p else "absent")
+def test_real_meshes_remesh_with_valid_output(path):
+    if path is None:
+        require_shared_data()
+    from prs_jax.shapes import load_mesh_with_dihedral_features
+
+    shape = load_mesh_with_dihedral_features(path)
+    try:
+        c = make_coarse(shape, seed=0, resolution=64, collapse_fraction=None)
+    except ValueError as exc:
+        pytest.skip(f"{path.name}: cannot build a coarse mesh: {exc}")
+    out = remesh(c.mc_verts, c.mc_faces, OracleProvider(c.gt_verts, c.gt_faces,
+                                                        c.gt_feature_edges),
+                 RemeshConfig(voxel_size=c.voxel_size), log=quiet)
+    assert_valid_output(out, c.mc_verts, c.mc_faces)
