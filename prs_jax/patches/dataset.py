@@ -350,15 +350,16 @@ def save_patch_figure(data_dir, path, *, index: int = 0) -> None:
     with np.load(shard) as z:
         i = min(index, len(z["n_verts"]) - 1)
         # prefer a patch that actually contains a feature
+        big = z["n_verts"] >= 0.8 * z["n_verts"].max()
         near = [(j, float((z["distance"][j, : z["n_verts"][j]] < 1).mean()))
-                for j in range(len(z["n_verts"]))]
-        if index == 0:
+                for j in range(len(z["n_verts"])) if big[j]]
+        if index == 0 and near:
             i = max(near, key=lambda t: t[1])[0]
         n, m, ne = int(z["n_verts"][i]), int(z["n_faces"][i]), int(z["n_edges"][i])
         v, f = z["verts"][i, :n], z["faces"][i, :m]
         d, r = z["distance"][i, :n], z["direction"][i, :n]
         e, s, sm = z["edges"][i, :ne], z["improvement"][i, :ne], z["improvement_mask"][i, :ne]
-    fig = plt.figure(figsize=(15, 5))
+    fig = plt.figure(figsize=(15, 5.5))
     tri = v[f]
     for k, title in enumerate(["distance to feature (λ)", "direction to feature",
                                "surface improvement s(e)"]):
@@ -379,9 +380,10 @@ def save_patch_figure(data_dir, path, *, index: int = 0) -> None:
             bad = sm & (s < -0.1)
             if bad.any():
                 ax.add_collection3d(Line3DCollection(v[e[bad]], colors="blue", linewidths=0.5))
-        lim = np.abs(v).max()
-        ax.set_xlim(-lim, lim), ax.set_ylim(-lim, lim), ax.set_zlim(-lim, lim)
-        ax.set_title(title + (" (red: s > 0.1)" if k == 2 else ""))
+        c, half = 0.5 * (v.min(0) + v.max(0)), 0.5 * (v.max(0) - v.min(0)).max()
+        ax.set_xlim(c[0] - half, c[0] + half), ax.set_ylim(c[1] - half, c[1] + half)
+        ax.set_zlim(c[2] - half, c[2] + half)
+        ax.set_title(title + ("\n(red: s > 0.1, blue: s < -0.1)" if k == 2 else ""), fontsize=10)
         ax.set_axis_off()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
