@@ -276,3 +276,98 @@ def register(sub) -> None:
 
 
 cli._EXTRA_COMMANDS.append(register)
+
+
+def _cmd_bench(args) -> int:
+    from prs_jax.bench import available_methods, parse_gt_specs, run_bench
+
+    try:
+        specs = parse_gt_specs(args.gt)
+    except ValueError as exc:
+        raise cli.CLIError(str(exc)) from None
+    for spec in specs:
+        if not spec.startswith("test:"):
+            from pathlib import Path
+
+            if not Path(spec).is_file():
+                raise cli.CLIError(f"GT mesh {spec} does not exist (or use test:N / test:A-B)")
+    if any(r <= 0 for r in args.resolution):
+        raise cli.CLIError("--resolution values must be positive")
+    if args.samples <= 0:
+        raise cli.CLIError("--samples must be positive")
+    known = available_methods()
+    from prs_jax.baselines import NOT_RUN
+
+    methods = args.methods or known
+    unknown = [m for m in methods if m not in known and m not in NOT_RUN]
+    if unknown:
+        raise cli.CLIError(f"unknown method(s) {', '.join(unknown)}; available: "
+                           f"{', '.join(known)}")
+    command = "prs bench " + " ".join(
+        (f"'{a}'" if " " in a else a) for a in sys.argv[1:][sys.argv[1:].index("bench") + 1:]) \
+        if "bench" in sys.argv[1:] else "prs bench"
+    rows = run_bench(specs, args.resolution, methods, args.out, seed=args.seed,
+                     save_meshes=args.save_meshes, n_samples=args.samples,
+                     perceptual=args.perceptual, figures=not args.no_figures,
+                     progress=lambda msg: print(msg, flush=True), command=command)
+    failed = sum(r["status"] != "ok" for r in rows)
+    print(f"bench: {len(rows)} rows ({failed} failed) -> {args.out}/results.csv, "
+          f"{args.out}/summary.md")
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from prs_jax.bench import evaluate_pair
+    from prs_jax.mesh import load_mesh
+    from prs_jax.mesh.io import atomic_write_bytes
+    from prs_jax.shapes import load_mesh_with_dihedral_features
+
+    if not (args.voxel_size > 0):
+        raise cli.CLIError("--voxel-size must be positive")
+    try:
+        gt = load_mesh_with_dihedral_features(args.gt, angle_deg=args.gt_angle)
+    except ValueError as exc:
+        raise cli.CLIError(str(exc).splitlines()[0]) from None
+    rv, rf = load_mesh(args.rec)
+    res = evaluate_pair(rv, rf, gt.verts, gt.faces, gt.feature_edges, args.voxel_size,
+                        n_samples=args.samples, seed=args.seed, perceptual=args.perceptual)
+    res.update(gt=str(args.gt), rec=str(args.rec), voxel_size=args.voxel_size,
+               gt_feature_edges=int(len(gt.feature_edges)))
+    text = json.dumps(res, indent=2, default=float)
+    print(text)
+    if args.json:
+        atomic_write_bytes(args.json, text.encode())
+    return 0
+
+
+def register_bench(sub) -> None:
+    b = sub.add_parser("bench", help="benchmark PRS and the baselines (the paper's Table 2)")
+    b.add_argument("--gt", nargs="+", required=True,
+                   help="GT meshes (features by dihedral angle 30°) and/or test:N, test:A-B")
+    b.add_argument("--resolution", type=int, nargs="+", required=True,
+                   help="voxels along the longest side of the GT bounding box")
+    b.add_argument("--methods", nargs="+", default=None,
+                   help="methods to run (default: all available; see prs_jax.baselines)")
+    b.add_argument("--out", required=True, help="output folder")
+    b.add_argument("--seed", type=int, default=0, help="rotation and sampling seed")
+    b.add_argument("--save-meshes", action="store_true",
+                   help="write GT, input and every output as PLY with a meta.json")
+    b.add_argument("--samples", type=int, default=200_000, help="surface samples per mesh")
+    b.add_argument("--perceptual", action="store_true", help="also compute RMSE_v (slower)")
+    b.add_argument("--no-figures", action="store_true", help="skip the per-shape figures")
+    b.set_defaults(func=_cmd_bench)
+
+    e = sub.add_parser("eval", help="surface measures of a reconstruction against its GT")
+    e.add_argument("--gt", required=True, help="GT mesh (sharp features by dihedral angle)")
+    e.add_argument("--rec", required=True, help="reconstructed mesh")
+    e.add_argument("--voxel-size", type=float, required=True, help="λ, in mesh units")
+    e.add_argument("--gt-angle", type=float, default=30.0,
+                   help="dihedral angle of GT sharp edges, degrees (default 30)")
+    e.add_argument("--samples", type=int, default=200_000, help="surface samples per mesh")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--perceptual", action="store_true", help="also compute RMSE_v")
+    e.add_argument("--json", help="also write the measures to this JSON file")
+    e.set_defaults(func=_cmd_eval)
+
+
+cli._EXTRA_COMMANDS.append(register_bench)

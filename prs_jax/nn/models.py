@@ -82,7 +82,10 @@ class DGCNN(nn.Module):
             z = nn.leaky_relu(nn.Dense(self.head_width, name=f"{head}_hidden")(h), 0.2)
             if head == "distance":
                 z = nn.Dense(1, name="distance_out")(z)[..., 0]
-                out["distance"] = jnp.where(mask, jnp.clip(nn.softplus(z), 0.0, TRUNCATION), 0.0)
+                # ε·sigmoid: bounded to (0, ε) with a gradient everywhere. A clipped softplus
+                # has zero gradient above ε, and with 70% of training vertices at d = ε the
+                # whole head saturated there and stopped learning (seen in the first run).
+                out["distance"] = jnp.where(mask, TRUNCATION * nn.sigmoid(z), 0.0)
             elif head == "direction":
                 z = nn.Dense(3, name="direction_out")(z)
                 out["direction"] = jnp.where(m, ops.safe_normalize(z), 0.0)

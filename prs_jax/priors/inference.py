@@ -20,8 +20,9 @@ computed with segment sums, no per-vertex loop. Negative weights (which Schmelli
 allows for strongly differing variances) are clipped to 0 for robustness. ``fusion="mean"`` is
 the plain-mean ablation. The weighted spread of the estimates is returned as a confidence.
 
-Patches whose 10% quantile of ``d̂`` exceeds ``λ/2`` see no feature and are excluded from the
-distance/direction fusion (paper); vertices covered only by such patches get ``d = ε``.
+Patches whose 10% quantile of ``d̂`` exceeds a threshold see no feature and are excluded from the
+distance/direction fusion; vertices covered only by such patches get ``d = ε``. The paper's
+threshold is ``λ/2``; ours defaults to ``2λ`` (see ``InferenceConfig.exclude_threshold``).
 """
 
 from __future__ import annotations
@@ -44,7 +45,11 @@ class InferenceConfig:
     fusion: str = "schmelling"   # or "mean"
     correlation: float = 0.5
     exclude_quantile: float = 0.1
-    exclude_threshold: float = 0.5   # λ
+    # The paper drops a patch when the 10% quantile of its d̂ exceeds λ/2. On our 500-vertex
+    # patches that rule would drop 88% of the patches even with GT distances (only 12% of
+    # validation patches have q10(d) <= 0.5λ, 76% have q10(d) <= 2λ, and featureless patches have
+    # q10 = 4λ), so the default threshold is 2λ; 0.5 restores the paper's rule.
+    exclude_threshold: float = 2.0   # λ
     epsilon: float = 4.0
     seed: int = 0
 

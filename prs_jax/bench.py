@@ -1,0 +1,353 @@
+"""Benchmark of PRS against the baselines (the paper's Table 2): ``prs bench``.
+
+For each GT shape and resolution R (voxels along the longest side of the rotated GT bounding
+box): rotate the GT (seeded), build the narrow-band SDF once (band 3λ, so dual contouring's
+central differences read exact values), extract MC33 once, run every method on them, time it,
+check the output's invariants and compute the surface measures (and optionally RMSE_v).
+A method or shape that fails is recorded as a ``failed`` row with its error; the run goes on.
+
+Outputs in ``out_dir``: ``results.csv`` (one row per shape x resolution x method, rewritten
+after every row so an interrupted run keeps what it did), ``summary.md`` (means per method and
+resolution, best bold, second underlined), ``figures/<shape>_r<R>.png`` (normal-error renders
+of every successful method) and, with ``save_meshes``, ``meshes/<shape>_r<R>/`` with the GT,
+the MC33 input and every output as PLY plus ``meta.json`` (λ, rotation, sources).
+
+Host-side; not jittable. GT specs: a mesh file path (sharp features by dihedral angle 30°), or
+``test:N`` / ``test:A-B`` for generated test-split shapes (:func:`prs_jax.shapes.split_seed`).
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import io
+import json
+import math
+import re
+import subprocess
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
+           "SUMMARY_COLUMNS", "evaluate_pair"]
+
+PRS_METHODS = ("PRS", "PRS-oracle")
+SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
+                   "n_faces", "seconds"]
+_HEADER = {"F_inf": "F^∞", "F_2l": "F^2λ", "FN_inf": "F_N^∞", "FN_2l": "F_N^2λ",
+           "rmse_v": "RMSE_v", "chamfer": "chamfer (λ/100)", "hausdorff": "Hausdorff (λ)", "n_faces": "#F", "seconds": "time (s)", "n_ok": "ok/total"}
+_MEASURE_KEYS = ("P_inf", "R_inf", "F_inf", "PN_inf", "RN_inf", "FN_inf", "P_2l", "R_2l",
+                 "F_2l", "PN_2l", "RN_2l", "FN_2l", "chamfer", "hausdorff")
+
+
+def available_methods() -> list[str]:
+    """Every method name ``run_bench`` knows: the baselines that import, then PRS variants."""
+    from prs_jax.baselines import BASELINES
+
+    return list(BASELINES) + list(PRS_METHODS)
+
+
+def parse_gt_specs(specs) -> list[str]:
+    """Expand ``test:A-B`` ranges; paths and ``test:N`` pass through. Raises ValueError."""
+    out = []
+    for spec in specs:
+        m = re.fullmatch(r"test:(\d+)(?:-(\d+))?", spec)
+        if m:
+            a = int(m.group(1))
+            b = int(m.group(2)) if m.group(2) else a
+            if b < a:
+                raise ValueError(f"GT spec {spec!r}: empty range")
+            out += [f"test:{i}" for i in range(a, b + 1)]
+        elif spec.startswith("test:"):
+            raise ValueError(f"GT spec {spec!r}: use test:N or test:A-B")
+        else:
+            out.append(spec)
+    return out
+
+
+def _load_gt(spec: str):
+    from prs_jax.shapes import generate_shape, load_mesh_with_dihedral_features, split_seed
+
+    if spec.startswith("test:"):
+        shape = generate_shape(split_seed("test", int(spec[5:])))
+        return shape, f"test{int(spec[5:])}_{shape.name}"
+    shape = load_mesh_with_dihedral_features(spec, angle_deg=30.0)
+    return shape, shape.name
+
+
+def _invariant_flags(verts, faces) -> dict:
+    from prs_jax.mesh import allocate, check_invariants
+
+    s = check_invariants(allocate(verts, faces)).summary()
+    manifold = s["nonmanifold_edges"] == 0
+    return dict(manifold=manifold, watertight=manifold and s["boundary_edges"] == 0,
+                oriented=s["inconsistent_edges"] == 0, valid=s["valid"],
+                nonmanifold_edges=s["nonmanifold_edges"], boundary_edges=s["boundary_edges"],
+                degenerate_faces=s["degenerate_faces"], euler=s["euler_characteristic"])
+
+
+def _short_error(exc: BaseException) -> str:
+    msg = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {msg}"[:300]
+
+
+def _run_method(name, case, *, seed, log):
+    """(verts, faces) of one method on one case; raises on failure."""
+    from prs_jax.baselines import BASELINES, NOT_RUN
+
+    if name in BASELINES:
+        return BASELINES[name](case["grid"], case["origin"], case["lam"],
+                               mc_verts=case["mc_verts"], mc_faces=case["mc_faces"])
+    if name in PRS_METHODS:
+        from prs_jax.remesh.pipeline import (LearnedProvider, OracleProvider, RemeshConfig,
+                                             remesh)
+
+        if name == "PRS-oracle":
+            provider = OracleProvider(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
+        else:
+            from prs_jax.priors import load_priors_dir
+
+            fields, flip = load_priors_dir("default")  # PriorsError when not shipped yet
+            provider = LearnedProvider(fields, flip)
+        out = remesh(case["mc_verts"], case["mc_faces"], provider,
+                     RemeshConfig(voxel_size=case["lam"], seed=seed), log=log)
+        return out["verts"], out["faces"]
+    if name in NOT_RUN:
+        raise RuntimeError(f"{name} is not run: {NOT_RUN[name]}")
+    raise KeyError(f"unknown method {name!r}; known: {', '.join(available_methods())}")
+
+
+def evaluate_pair(rec_verts, rec_faces, gt_verts, gt_faces, gt_feature_edges, voxel_size, *,
+                  n_samples=200_000, seed=0, perceptual=False) -> dict:
+    """All measures of one reconstruction against its GT (surface, optionally RMSE_v)."""
+    from prs_jax.metrics import surface_measures
+
+    m = surface_measures(rec_verts, rec_faces, gt_verts, gt_faces, gt_feature_edges,
+                         voxel_size, n_samples=n_samples, seed=seed)
+    out = {k: m[k] for k in _MEASURE_KEYS}
+    if perceptual:
+        from prs_jax.metrics import perceptual_measures
+
+        out.update(perceptual_measures(rec_verts, rec_faces, gt_verts, gt_faces, lpips=False))
+    return out
+
+
+def _prepare_case(spec, resolution, seed):
+    from prs_jax.coarse import marching_cubes_33, random_rotation, signed_distance_grid
+
+    shape, name = _load_gt(spec)
+    rot = random_rotation(seed)
+    verts = np.asarray(shape.verts, np.float64)
+    centre = 0.5 * (verts.min(0) + verts.max(0))
+    gt_verts = (verts - centre) @ rot.T + centre
+    lam = float(np.max(gt_verts.max(0) - gt_verts.min(0))) / int(resolution)
+    t0 = time.perf_counter()
+    grid, origin = signed_distance_grid(gt_verts, shape.faces, lam, band=3.0 * lam)
+    t_sdf = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mc_verts, mc_faces = marching_cubes_33(grid, origin, lam)
+    t_mc = time.perf_counter() - t0
+    return dict(name=name, spec=spec, grid=grid, origin=origin, lam=lam, rotation=rot,
+                gt_verts=gt_verts, gt_faces=np.asarray(shape.faces, np.int32),
+                gt_feature_edges=np.asarray(shape.feature_edges, np.int32),
+                mc_verts=mc_verts, mc_faces=mc_faces, sdf_seconds=t_sdf, mc_seconds=t_mc)
+
+
+def _safe_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "method"
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10, cwd=Path(__file__).parent).stdout.strip() \
+            or "unknown"
+    except Exception:
+        return "unknown"
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    from prs_jax.mesh.io import atomic_write_bytes
+
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1) -> str:
+    """Markdown summary: per resolution, mean of each measure per method over its ok rows."""
+    from prs_jax.metrics import format_table
+
+    date = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+    lines = ["# PRS benchmark", "",
+             f"- command: `{command}`" if command else "- command: (python API)",
+             f"- commit: `{_git_commit()}`", f"- date: {date}",
+             f"- shapes ({len(shapes)}): {', '.join(shapes)}", "",
+             "Means over the shapes where a method succeeded (ok/total); F in percent, "
+             "chamfer and Hausdorff in λ; best **bold**, second <u>underlined</u>.", ""]
+    columns = [c for c in SUMMARY_COLUMNS if any(np.isfinite(_num(r.get(c))) for r in rows)]
+    ranked = [(c, None) if c in ("n_faces", "seconds") else c for c in columns]
+    for res in sorted({r["resolution"] for r in rows}):
+        table = []
+        methods = list(dict.fromkeys(r["method"] for r in rows if r["resolution"] == res))
+        for m in methods:
+            sel = [r for r in rows if r["resolution"] == res and r["method"] == m]
+            ok = [r for r in sel if r["status"] == "ok"]
+            entry = {"method": m, "n_ok": f"{len(ok)}/{len(sel)}"}
+            for c in columns:
+                vals = [_num(r.get(c)) for r in ok]
+                vals = [v for v in vals if np.isfinite(v)]
+                entry[c] = float(np.mean(vals)) if vals else math.nan
+            if "chamfer" in entry:  # shown in hundredths of λ so one decimal says something
+                entry["chamfer"] *= 100.0
+            table.append(entry)
+        lines += [f"## R = {res}", ""]
+        text = format_table(table, ranked, digits=digits, header=_HEADER)
+        out_lines = text.splitlines()  # append the ok/total column (text, never ranked)
+        out_lines[0] += f" {_HEADER['n_ok']} |"
+        out_lines[1] += " ---: |"
+        for i, entry in enumerate(table):
+            out_lines[2 + i] += f" {entry['n_ok']} |"
+        lines += out_lines + [""]
+        failed = [r for r in rows if r["resolution"] == res and r["status"] != "ok"]
+        if failed:
+            lines += ["Failures:", ""]
+            lines += [f"- {r['method']} on {r['shape']}: {r['error']}" for r in failed]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed: int = 0,
+              save_meshes: bool = False, n_samples: int = 200_000, perceptual: bool = False,
+              figures: bool = True, progress=print, command: str = "") -> list[dict]:
+    """Run ``methods`` (default: :func:`available_methods`) on every GT x resolution.
+
+    Args:
+      gt_specs: mesh paths and/or ``test:N`` / ``test:A-B``.
+      resolutions: voxels along the longest side of the rotated GT bounding box.
+      out_dir: created if missing; see the module docstring for what is written.
+      seed: the rotation seed (the same rotation for every shape) and the sampling seed.
+      save_meshes: also write GT, MC33 input and outputs as PLY with a ``meta.json``.
+      n_samples: surface samples per mesh for the measures.
+      perceptual: also compute RMSE_v (32 views x 6 lights renders; a few seconds per mesh).
+      figures: write one normal-error figure per shape x resolution.
+      progress: called with one line per (shape, resolution, method).
+
+    Returns:
+      the rows written to ``results.csv`` (dicts: shape, resolution, voxel_size, method,
+      status 'ok' | 'failed', error, seconds, n_verts, n_faces, invariant flags, measures).
+    """
+    from prs_jax.mesh import save_mesh
+    from prs_jax.mesh.io import atomic_write_bytes
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    methods = list(methods) if methods else available_methods()
+    specs = parse_gt_specs(gt_specs)
+    rows: list[dict] = []
+    shape_names: list[str] = []
+    log = (lambda msg: None)
+
+    def add(row):
+        rows.append(row)
+        _write_csv(out / "results.csv", rows)
+
+    for spec in specs:
+        for res in resolutions:
+            try:
+                case = _prepare_case(spec, res, seed)
+            except Exception as exc:  # a shape that cannot be loaded or voxelised
+                err = _short_error(exc)
+                progress(f"bench: {spec} R={res}: FAILED to prepare ({err})")
+                for m in methods:
+                    add(dict(shape=spec, resolution=res, method=m, status="failed",
+                             error=f"shape preparation failed: {err}"))
+                continue
+            if case["name"] not in shape_names:
+                shape_names.append(case["name"])
+            mesh_dir = out / "meshes" / f"{_safe_name(case['name'])}_r{res}"
+            if save_meshes:
+                mesh_dir.mkdir(parents=True, exist_ok=True)
+                save_mesh(mesh_dir / "gt.ply", case["gt_verts"], case["gt_faces"])
+                save_mesh(mesh_dir / "input_mc33.ply", case["mc_verts"], case["mc_faces"])
+            outputs = {}
+            for m in methods:
+                base = dict(shape=case["name"], spec=spec, resolution=res,
+                            voxel_size=case["lam"], method=m)
+                t0 = time.perf_counter()
+                try:
+                    rv, rf = _run_method(m, case, seed=seed, log=log)
+                    rv, rf = np.asarray(rv, np.float64), np.asarray(rf, np.int32)
+                    if len(rf) == 0:
+                        raise ValueError("empty output mesh")
+                    seconds = time.perf_counter() - t0
+                except Exception as exc:
+                    err = _short_error(exc)
+                    add(dict(base, status="failed", error=err,
+                             seconds=time.perf_counter() - t0))
+                    progress(f"bench: {case['name']} R={res} {m}: FAILED ({err})")
+                    if not isinstance(exc, (ValueError, RuntimeError, KeyError, ImportError)):
+                        log(traceback.format_exc())
+                    continue
+                row = dict(base, status="ok", error="", seconds=seconds, n_verts=len(rv),
+                           n_faces=len(rf))
+                t1 = time.perf_counter()
+                try:
+                    row.update(_invariant_flags(rv, rf))
+                    row.update(evaluate_pair(rv, rf, case["gt_verts"], case["gt_faces"],
+                                             case["gt_feature_edges"], case["lam"],
+                                             n_samples=n_samples, seed=seed,
+                                             perceptual=perceptual))
+                except Exception as exc:
+                    row.update(status="failed", error=f"evaluation failed: {_short_error(exc)}")
+                row["measure_seconds"] = time.perf_counter() - t1
+                add(row)
+                if row["status"] == "ok":
+                    outputs[m] = (rv, rf)
+                    if save_meshes:
+                        save_mesh(mesh_dir / f"{_safe_name(m)}.ply", rv, rf)
+                    progress(f"bench: {case['name']} R={res} {m}: {seconds:.2f} s, "
+                             f"{len(rf)} faces, F^2λ {row['F_2l']:.1f}, "
+                             f"F_N^2λ {row['FN_2l']:.1f}"
+                             + ("" if row["watertight"] else " (not watertight)")
+                             + ("" if row["manifold"] else " (non-manifold)"))
+                else:
+                    progress(f"bench: {case['name']} R={res} {m}: FAILED ({row['error']})")
+            if save_meshes:
+                meta = dict(shape=case["name"], spec=spec, resolution=res,
+                            voxel_size=case["lam"], seed=seed,
+                            rotation=case["rotation"].tolist(),
+                            methods=sorted(outputs), sdf_band=3.0 * case["lam"])
+                atomic_write_bytes(mesh_dir / "meta.json", json.dumps(meta, indent=1).encode())
+            if figures and outputs:
+                from prs_jax.metrics import save_error_figure
+
+                fig_dir = out / "figures"
+                fig_dir.mkdir(exist_ok=True)
+                try:
+                    save_error_figure(fig_dir / f"{_safe_name(case['name'])}_r{res}.png",
+                                      outputs, (case["gt_verts"], case["gt_faces"]),
+                                      title=f"{case['name']}, R = {res}")
+                except Exception as exc:  # a figure never fails the benchmark
+                    progress(f"bench: figure for {case['name']} R={res} failed: "
+                             f"{_short_error(exc)}")
+    _write_csv(out / "results.csv", rows)
+    atomic_write_bytes(out / "summary.md",
+                       summarize(rows, command=command, shapes=shape_names).encode())
+    return rows

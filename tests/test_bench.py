@@ -1,0 +1,87 @@
+"""The benchmark on one tiny shape: rows, failures recorded, summary; `prs eval` on itself."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from prs_jax import baselines
+from prs_jax.bench import parse_gt_specs, run_bench
+from prs_jax.cli import main
+from prs_jax.mesh import save_mesh
+from prs_jax.shapes.procedural import box_shape
+
+
+def test_parse_gt_specs():
+    assert parse_gt_specs(["test:2-4", "a.stl", "test:7"]) == [
+        "test:2", "test:3", "test:4", "a.stl", "test:7"]
+    with pytest.raises(ValueError):
+        parse_gt_specs(["test:x"])
+    with pytest.raises(ValueError):
+        parse_gt_specs(["test:5-3"])
+
+
+def test_run_bench_rows_failures_summary(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("deliberate failure")
+
+    monkeypatch.setitem(baselines.BASELINES, "Broken", broken)
+    lines = []
+    rows = run_bench(["test:0"], [24], ["MC33", "DC", "Broken"], tmp_path, n_samples=5000,
+                     save_meshes=True, progress=lines.append)
+    assert [r["method"] for r in rows] == ["MC33", "DC", "Broken"]
+    assert len(lines) == 3
+    ok = {r["method"]: r for r in rows if r["status"] == "ok"}
+    assert set(ok) == {"MC33", "DC"}
+    assert ok["MC33"]["watertight"] and ok["MC33"]["manifold"]
+    assert 0 < ok["MC33"]["F_inf"] <= 100 and ok["DC"]["seconds"] >= 0
+    bad = rows[2]
+    assert bad["status"] == "failed" and "deliberate failure" in bad["error"]
+
+    with open(tmp_path / "results.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert [r["method"] for r in table] == ["MC33", "DC", "Broken"]
+    assert table[2]["status"] == "failed" and "deliberate" in table[2]["error"]
+    assert float(table[0]["seconds"]) >= 0 and float(table[0]["FN_2l"]) > 0
+
+    summary = (tmp_path / "summary.md").read_text()
+    assert "commit:" in summary and "test0_" in summary and "## R = 24" in summary
+    assert "| MC33 |" in summary and "| Broken |" in summary and "0/1" in summary
+    assert "deliberate failure" in summary
+    assert "**" in summary
+
+    shape_dir = next((tmp_path / "meshes").iterdir())
+    meta = json.loads((shape_dir / "meta.json").read_text())
+    assert meta["voxel_size"] == pytest.approx(rows[0]["voxel_size"])
+    assert {p.name for p in shape_dir.glob("*.ply")} >= {"gt.ply", "input_mc33.ply",
+                                                         "MC33.ply", "DC.ply"}
+    assert len(list((tmp_path / "figures").glob("*.png"))) == 1
+
+
+def test_run_bench_bad_shape_recorded(tmp_path):
+    rows = run_bench([str(tmp_path / "missing.stl")], [16], ["MC33"], tmp_path,
+                     n_samples=1000, figures=False, progress=lambda m: None)
+    assert len(rows) == 1 and rows[0]["status"] == "failed"
+    assert "does not exist" in rows[0]["error"]
+
+
+def test_prs_eval_self_is_perfect(tmp_path, capsys):
+    s = box_shape((1.0, 0.7, 0.5))
+    path = tmp_path / "box.ply"
+    save_mesh(path, s.verts, s.faces)
+    out = tmp_path / "m.json"
+    code = main(["eval", "--gt", str(path), "--rec", str(path), "--voxel-size", "0.05",
+                 "--samples", "5000", "--json", str(out)])
+    assert code == 0
+    res = json.loads(out.read_text())
+    for k in ("F_inf", "F_2l", "FN_inf", "FN_2l"):
+        assert res[k] == pytest.approx(100.0)
+    assert json.loads(capsys.readouterr().out)["F_inf"] == pytest.approx(100.0)
+
+
+def test_prs_bench_cli_rejects_unknown_method(tmp_path, capsys):
+    code = main(["bench", "--gt", "test:0", "--resolution", "16", "--methods", "Nope",
+                 "--out", str(tmp_path / "o")])
+    assert code == 2 and "unknown method" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
