@@ -193,7 +193,7 @@ def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1
              f"- commit: `{_git_commit()}`", f"- date: {date}",
              f"- shapes ({len(shapes)}): {', '.join(shapes)}", "",
              "Means over the shapes where a method succeeded (ok/total); F in percent, "
-             "chamfer and Hausdorff in λ; best **bold**, second <u>underlined</u>.", ""]
+             "chamfer in hundredths of λ, Hausdorff in λ (sample-based); best **bold**, second <u>underlined</u>.", ""]
     columns = [c for c in SUMMARY_COLUMNS if any(np.isfinite(_num(r.get(c))) for r in rows)]
     ranked = [(c, None) if c in ("n_faces", "seconds") else c for c in columns]
     for res in sorted({r["resolution"] for r in rows}):
@@ -325,7 +325,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
                     progress(f"bench: {case['name']} R={res} {m}: {seconds:.2f} s, "
                              f"{len(rf)} faces, F^2λ {row['F_2l']:.1f}, "
                              f"F_N^2λ {row['FN_2l']:.1f}"
-                             + ("" if row["watertight"] else " (not watertight)")
+                             + ("" if row["boundary_edges"] == 0 else " (open)")
                              + ("" if row["manifold"] else " (non-manifold)"))
                 else:
                     progress(f"bench: {case['name']} R={res} {m}: FAILED ({row['error']})")
