@@ -11,13 +11,12 @@ Writes experiments/results/bench_remesh.md with the command and commit.
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from prs_jax.results import write_markdown
 from prs_jax.coarse import make_coarse
 from prs_jax.priors import load_priors_dir
 from prs_jax.remesh.pipeline import LearnedProvider, RemeshConfig, remesh
@@ -33,8 +32,6 @@ def main(argv=None):
     ap.add_argument("--shape", type=int, default=0)
     ap.add_argument("--out", default="experiments/results/bench_remesh.md")
     args = ap.parse_args(argv)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
     fields, flip = load_priors_dir("default")
     shape = generate_shape(split_seed("test", args.shape))
     # MC33 face count grows with resolution²: calibrate on a small grid
@@ -86,12 +83,10 @@ def main(argv=None):
         lines.append(f"| {r['faces']} | {r['resolution']} | {r['prepare']:.1f} | {r['snap']:.1f} "
                      f"| {r['flip']:.1f} | {r['post']:.1f} | {r['priors']:.1f} | "
                      f"{r['total']:.1f} | {ratio} |")
-    cmd = "python " + " ".join([sys.argv[0]] + (argv or sys.argv[1:]))
-    text = (f"# Remeshing speed versus mesh size\n\nCommand: `{cmd}`  \nCommit: `{commit}`  \n"
-            f"Shape {shape.name}; shipped priors; medians of {args.repeats} runs after a warm-up "
-            f"run, seconds on this machine (2 CPU cores).\n\n" + "\n".join(lines) + "\n")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    text = write_markdown(
+        args.out, "Remeshing speed versus mesh size",
+        f"Shape {shape.name}; shipped priors; medians of {args.repeats} runs after a warm-up run, "
+        "seconds on this machine (2 CPU cores).", "\n".join(lines), argv=argv)
     print(text)
 
 

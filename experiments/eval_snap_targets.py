@@ -13,12 +13,11 @@ Writes experiments/results/snap_targets.md with the command and commit.
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from prs_jax.results import write_markdown
 from prs_jax.coarse import make_coarse
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.priors import load_priors_dir
@@ -35,8 +34,6 @@ def main(argv=None):
     ap.add_argument("--fusion", default="schmelling", choices=["schmelling", "mean"])
     ap.add_argument("--out", default="experiments/results/snap_targets.md")
     args = ap.parse_args(argv)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
     fields, _ = load_priors_dir("default", need_flip=False)
     rows = []
     for i in range(args.shapes):
@@ -81,13 +78,11 @@ def main(argv=None):
                                                  for k in keys})]:
         lines.append("| " + " | ".join([r["shape"]] + [
             f"{r[k]:.0f}" if k == "near" else f"{r[k]:.3f}" for k in keys]) + " |")
-    cmd = "python " + " ".join([sys.argv[0]] + (argv or sys.argv[1:]))
-    text = (f"# Snap-target accuracy of the shipped priors\n\nCommand: `{cmd}`  \n"
-            f"Commit: `{commit}`  \n{args.shapes} {args.split}-split shapes, MC33 at "
-            f"{args.resolution} voxels + 33% collapse (the PRS input); errors in λ over vertices "
-            f"with GT d <= 2λ; fusion: {args.fusion}.\n\n" + "\n".join(lines) + "\n")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    text = write_markdown(
+        args.out, "Snap-target accuracy of the shipped priors",
+        f"{args.shapes} {args.split}-split shapes, MC33 at {args.resolution} voxels + 33% collapse "
+        f"(the PRS input); errors in λ over vertices with GT d <= 2λ; fusion: {args.fusion}.",
+        "\n".join(lines), argv=argv)
     print(text)
 
 

@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import subprocess
-import sys
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
+from prs_jax.results import write_markdown
 from prs_jax.coarse import make_coarse
 from prs_jax.mesh import allocate
 from prs_jax.metrics import format_table, surface_measures
@@ -36,8 +35,6 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--out", default="experiments/results/flip_sets")
     args = ap.parse_args(argv)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
     providers = {}
     try:
         fields, flip = load_priors_dir("default")
@@ -85,12 +82,11 @@ def main(argv=None):
             mean_rows.append(dict(method=f"{name}, {k} sets",
                                   **{key: float(np.mean([r[key] for r in sel]))
                                      for key in ("FN_2l", "F_2l", "FN_inf", "F_inf")}))
-    cmd = "python " + " ".join([sys.argv[0]] + (argv or sys.argv[1:]))
-    text = (f"# Measures versus flip sets (Figure 3)\n\nCommand: `{cmd}`  \nCommit: `{commit}`  \n"
-            f"{args.shapes} test-split shapes, MC33 at {args.resolution} voxels, collapse + snap "
-            f"before the flips, no postprocess; means over shapes (%).\n\n"
-            f"{format_table(mean_rows, ['FN_2l', 'F_2l', 'FN_inf', 'F_inf'])}\n")
-    out.with_suffix(".md").write_text(text)
+    text = write_markdown(
+        out.with_suffix(".md"), "Measures versus flip sets (Figure 3)",
+        f"{args.shapes} test-split shapes, MC33 at {args.resolution} voxels, collapse + snap "
+        "before the flips, no postprocess; means over shapes (%).",
+        format_table(mean_rows, ["FN_2l", "F_2l", "FN_inf", "F_inf"]), argv=argv)
     print(text)
 
 

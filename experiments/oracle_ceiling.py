@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from prs_jax.results import write_markdown
 from prs_jax.coarse import collapse_short_edges, make_coarse
 from prs_jax.metrics import format_table, surface_measures
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
@@ -65,8 +64,6 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--out", default="experiments/results/oracle_ceiling")
     args = ap.parse_args(argv)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
     rows = []
     quiet = lambda *a, **k: None  # noqa: E731
     for i in range(args.shapes):
@@ -115,11 +112,10 @@ def main(argv=None):
     mean_rows = [dict(method=m, **{k: float(np.mean([r[k] for r in rows if r["method"] == m]))
                                    for k in KEYS}) for m in methods]
     table = format_table(mean_rows, [(k, "min" if k == "chamfer" else "max") for k in KEYS])
-    cmd = "python " + " ".join([sys.argv[0]] + (argv or sys.argv[1:]))
-    text = (f"# Oracle ceiling (ground-truth fields)\n\nCommand: `{cmd}`  \nCommit: `{commit}`  \n"
-            f"Shapes: {args.shapes} test-split shapes, MC33 at {args.resolution} voxels along the"
-            f" longest side; F-scores in %, chamfer in λ; means over shapes.\n\n{table}\n")
-    out.with_suffix(".md").write_text(text)
+    text = write_markdown(
+        out.with_suffix(".md"), "Oracle ceiling (ground-truth fields)",
+        f"Shapes: {args.shapes} test-split shapes, MC33 at {args.resolution} voxels along the "
+        "longest side; F-scores in %, chamfer in λ; means over shapes.", table, argv=argv)
     print(text)
 
 
