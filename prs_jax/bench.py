@@ -34,7 +34,9 @@ import numpy as np
 __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
            "SUMMARY_COLUMNS", "evaluate_pair"]
 
-PRS_METHODS = ("PRS", "PRS-oracle")
+# "PRS" is the product default (learned priors + geometric refinement of snap targets);
+# "PRS (paper)" uses the learned targets as they are, the paper's configuration.
+PRS_METHODS = ("PRS", "PRS (paper)", "PRS-oracle")
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
                    "n_faces", "seconds"]
 _HEADER = {"F_inf": "F^∞", "F_2l": "F^2λ", "FN_inf": "F_N^∞", "FN_2l": "F_N^2λ",
@@ -111,7 +113,7 @@ def _run_method(name, case, *, seed, log):
             from prs_jax.priors import load_priors_dir
 
             fields, flip = load_priors_dir("default")  # PriorsError when not shipped yet
-            provider = LearnedProvider(fields, flip)
+            provider = LearnedProvider(fields, flip, refine=(name == "PRS"))
         out = remesh(case["mc_verts"], case["mc_faces"], provider,
                      RemeshConfig(voxel_size=case["lam"], seed=seed), log=log)
         return out["verts"], out["faces"]
