@@ -117,4 +117,8 @@ def collapse_short_edges(
         np.asfortranarray(verts, dtype=np.float64), np.asfortranarray(faces, dtype=np.int32),
         target,
     )
+    if len(g) == 0:
+        raise ValueError(f"short-edge collapse failed (libigl decimate returned an empty mesh on "
+                         f"{len(faces)} faces); the input is probably not an edge-manifold "
+                         "closed mesh: check it with `prs info`")
     return np.ascontiguousarray(u, np.float64), np.ascontiguousarray(g, np.int32)

@@ -190,6 +190,11 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     res = int(rng.integers(lo, hi + 1))
     coarse = make_coarse(shape, seed=seed, resolution=res,
                          collapse_fraction=config.collapse_fraction)
+    from prs_jax.mesh import allocate, check_invariants
+
+    check = check_invariants(allocate(coarse.verts, coarse.faces)).summary()
+    if not check["valid"]:
+        raise ValueError(f"shape {shape.name}: coarse mesh violates invariants {check}")
     t1 = time.perf_counter()
     if config.stages not in ("raw", "snapped", "both"):
         raise ValueError(f"stages must be raw, snapped or both, not {config.stages!r}")
