@@ -32,6 +32,8 @@ def main(argv=None):
     ap.add_argument("--resolution", type=int, default=96)
     ap.add_argument("--split", default="val")
     ap.add_argument("--fusion", default="schmelling", choices=["schmelling", "mean"])
+    ap.add_argument("--refine", default="tol1", choices=["tol1", "tol2", "nohint"],
+                    help="refinement variant reported in the main columns")
     ap.add_argument("--out", default="experiments/results/snap_targets.md")
     args = ap.parse_args(argv)
     fields, _ = load_priors_dir("default", need_flip=False)
@@ -52,10 +54,15 @@ def main(argv=None):
         near_true = d <= 2.0
         near_pred = pred["distance"] <= 2.0
         learned_t = v + (pred["distance"] * lam)[:, None] * pred["direction"]
-        tg, ok = refine_snap_targets(v, f, near_pred, lam, hint=learned_t)
-        refined_t = np.where(ok[:, None], tg, learned_t)
+        variants = {}
+        for label, kw in (("tol1", dict(hint=learned_t, hint_tolerance=1.0)),
+                          ("tol2", dict(hint=learned_t, hint_tolerance=2.0)),
+                          ("nohint", dict())):
+            tg, ok_v = refine_snap_targets(v, f, near_pred, lam, **kw)
+            t = np.where(ok_v[:, None], tg, learned_t)
+            variants[label] = (np.linalg.norm(t - q, axis=1)[near_true] / lam, ok_v)
         e_l = np.linalg.norm(learned_t - q, axis=1)[near_true] / lam
-        e_r = np.linalg.norm(refined_t - q, axis=1)[near_true] / lam
+        e_r, ok = variants[args.refine]
         other = rows_fusion["mean" if args.fusion == "schmelling" else "schmelling"]
         e_o = np.linalg.norm(v + (other["distance"] * lam)[:, None] * other["direction"] - q,
                              axis=1)[near_true] / lam
@@ -65,15 +72,18 @@ def main(argv=None):
                    learned_median=float(np.median(e_l)), learned_q90=float(np.quantile(e_l, 0.9)),
                    other_fusion_median=float(np.median(e_o)),
                    refined_median=float(np.median(e_r)), refined_q90=float(np.quantile(e_r, 0.9)),
-                   refined_fraction=float(np.mean(ok[near_true])))
+                   refined_fraction=float(np.mean(ok[near_true])),
+                   **{f"{k}_median": float(np.median(e)) for k, (e, _) in variants.items()},
+                   **{f"{k}_q90": float(np.quantile(e, 0.9)) for k, (e, _) in variants.items()})
         rows.append(row)
         print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                        for k, v in row.items()), flush=True)
     keys = [k for k in rows[0] if k not in ("shape",)]
     other = "mean" if args.fusion == "schmelling" else "schmelling"
     head = ("| shape | near verts | recall(2λ) | FPR(2λ) | learned median | learned q90 | "
-            f"learned median ({other} fusion) | refined median | refined q90 | refined fraction |")
-    lines = [head, "|" + " --- |" * 10]
+            f"learned median ({other} fusion) | refined median | refined q90 | refined fraction | "
+            + " | ".join(k for k in keys[9:]) + " |")
+    lines = [head, "|" + " --- |" * (len(keys) + 1)]
     for r in rows + [dict(shape="**mean**", **{k: float(np.mean([x[k] for x in rows]))
                                                  for k in keys})]:
         lines.append("| " + " | ".join([r["shape"]] + [
