@@ -48,9 +48,9 @@ def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
 
 
 def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
-                        radius: float = 5.0, min_points: int = 6, min_angle_deg: float = 20.0,
+                        radius: float = 8.0, min_points: int = 6, min_angle_deg: float = 20.0,
                         max_move: float = 2.5, n_sides: int = 3, hint=None,
-                        hint_tolerance: float = 1.0):
+                        hint_tolerance: float = 1.0, query=None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -59,6 +59,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
       min_points: points a side needs within ``radius`` to be fitted.
       min_angle_deg: smallest angle between two side planes that counts as a feature.
       n_sides: how many nearest sides are paired (3 handles vertices near corners).
+      query: optional ``bool[V]``: the vertices that get targets (default ``near``); ``near``
+        then only decides which faces are dropped before the sides are found.
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -86,7 +88,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     if len(side_idx) < min_points:
         return targets, ok
     tree = cKDTree(v[side_idx])
-    qi = np.nonzero(near)[0]
+    qi = np.nonzero(near if query is None else np.asarray(query, bool))[0]
     lists = tree.query_ball_point(v[qi], radius * lam, return_sorted=False)
     counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
     if counts.sum() == 0:
