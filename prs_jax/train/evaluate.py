@@ -4,9 +4,8 @@ Measures (λ units; masks exclude padding):
 * distance: Recall(λ) = P(d̂ < λ | d < λ), FPR(λ) = P(d̂ < λ | d >= λ), RMSE over real vertices,
   RMSE-q95 = 95% quantile over patches of the per-patch RMSE.
 * direction (near-feature vertices, d < 4): Recall(10°) = P(angle(r̂, r) < 10°), FPR(10°) =
-  P(d̂ < 4 | d >= 4) (vertices the model would give a direction to although none exists; needs
-  a distance head, NaN otherwise), RMSE = sqrt(mean |r̂ - r|^2), q95 = 95% quantile of the angle
-  error in degrees.
+  1 - Recall(10°) (the appendix's definition), RMSE = sqrt(mean |r̂ - r|^2), q95 = 95% quantile
+  of the angle error in degrees.
 * flip: IoU of {sigmoid(logit) > 0.5} with {s > α_s} over valid flips.
 * snap-target error: median |d̂ r̂ - d r| (= |(v + d̂ r̂) - (v + d r)|) over vertices with d < 2.
 """
@@ -76,7 +75,8 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
                    distance_rmse_q95=float(np.quantile(cat["patch_rmse"], 0.95)) if len(cat["patch_rmse"]) else np.nan)
     if len(cat["ang"]):
         out.update(direction_recall=_frac(cat["ang"] < angle_deg),
-                   direction_fpr=_frac(cat["far_active"]) if len(cat["d"]) else float("nan"),
+                   # the appendix defines FPR(T) = 1 - Recall(T) for directions
+                   direction_fpr=1.0 - _frac(cat["ang"] < angle_deg),
                    direction_rmse=float(np.sqrt(np.mean(cat["sq"]))) if len(cat["sq"]) else float("nan"),
                    direction_angle_q95=float(np.quantile(cat["ang"], 0.95)) if len(cat["ang"]) else float("nan"))
     if len(cat["snap"]):
