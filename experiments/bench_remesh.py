@@ -43,7 +43,11 @@ def main(argv=None):
         res = int(round(np.sqrt(target / per_res2)))
         c = make_coarse(shape, seed=0, resolution=res, collapse_fraction=None)
         times = {s: [] for s in STAGES + ("priors", "total")}
-        for rep in range(args.repeats + 1):
+        # one warm-up run (compilation of the patch-bucket model and stages) at the first size
+        # only; later sizes compile just the mesh-capacity buckets of the jitted stages, which
+        # is part of what a user pays and is reported.
+        warmup = 1 if target == args.faces[0] else 0
+        for rep in range(args.repeats + warmup):
             prov = LearnedProvider(fields, flip)
             calls = []
             orig_fields, orig_imp = prov.fields, prov.improvement
@@ -65,7 +69,7 @@ def main(argv=None):
             out = remesh(c.mc_verts, c.mc_faces, prov, RemeshConfig(voxel_size=c.voxel_size),
                          log=quiet)
             total = time.perf_counter() - t0
-            if rep == 0:
+            if rep < warmup:
                 continue    # warm-up: compilation
             for s in STAGES:
                 times[s].append(out["report"].get(s, {}).get("seconds", 0.0))
@@ -85,8 +89,9 @@ def main(argv=None):
                      f"{r['total']:.1f} | {ratio} |")
     text = write_markdown(
         args.out, "Remeshing speed versus mesh size",
-        f"Shape {shape.name}; shipped priors; medians of {args.repeats} runs after a warm-up run, "
-        "seconds on this machine (2 CPU cores).", "\n".join(lines), argv=argv)
+        f"Shape {shape.name}; shipped priors; medians of {args.repeats} runs (one warm-up run "
+        "before the first size), seconds on this machine (2 CPU cores, shared with other "
+        "benchmark jobs while this ran, so absolute times are pessimistic).", "\n".join(lines), argv=argv)
     print(text)
 
 
