@@ -64,7 +64,12 @@ def random_rotation(seed: int) -> np.ndarray:
 
     A normalised 4D Gaussian is a uniform unit quaternion; q and -q give the same rotation.
     """
-    q = np.random.default_rng([int(seed), 0x5EED]).normal(size=4)
+    return rotation_from_rng(np.random.default_rng([int(seed), 0x5EED]))
+
+
+def rotation_from_rng(rng: np.random.Generator) -> np.ndarray:
+    """f64[3, 3] uniform rotation from a numpy generator (a normalised 4D Gaussian quaternion)."""
+    q = rng.normal(size=4)
     q /= np.linalg.norm(q)
     w, x, y, z = q
     return np.array([

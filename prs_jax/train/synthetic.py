@@ -109,14 +109,9 @@ def _cube_feature_distance(p: np.ndarray, half: float):
 
 
 def _random_rotation(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    from prs_jax.coarse.pipeline import rotation_from_rng
+
+    return rotation_from_rng(rng)
 
 
 def make_patches(n_patches: int, *, nv: int = 128, nf: int = 256, ne: int = 384, radius: float = 4.5,
