@@ -15,7 +15,9 @@ def _cmd_data_make(args) -> int:
         raise cli.CLIError(f"--patch-size must be 500 or 2000, not {args.patch_size}")
     if args.shapes <= 0:
         raise cli.CLIError("--shapes must be positive")
-    cfg = DataConfig(patch_size=args.patch_size, stages=args.stages,
+    if not 0 <= args.seed <= 9:
+        raise cli.CLIError(f"--seed must be in 0..9, not {args.seed}")
+    cfg = DataConfig(patch_size=args.patch_size, stages=args.stages, seed=args.seed,
                      resolution_range=(args.resolution[0], args.resolution[-1]))
     res = make_dataset(args.out, split=args.split, n_shapes=args.shapes, config=cfg,
                        start=args.start, workers=args.workers)
@@ -259,8 +261,9 @@ def register(sub) -> None:
     m.add_argument("--shapes", type=int, required=True, help="number of shapes")
     m.add_argument("--out", required=True, help="output folder (resumable)")
     m.add_argument("--start", type=int, default=0, help="index of the first shape (default 0)")
-    m.add_argument("--seed", type=int, default=None,
-                   help="ignored: shapes are seeded by split and index (split_seed)")
+    m.add_argument("--seed", type=int, default=0,
+                   help="dataset seed 0..9: shape i is split_seed(split, seed*10^6 + i), so "
+                        "different seeds give disjoint shapes (default 0)")
     m.add_argument("--patch-size", type=int, default=500, help="n_v: 500 or 2000")
     m.add_argument("--stages", choices=["raw", "snapped", "both"], default="raw",
                    help="raw coarse meshes, GT-snapped meshes (flip training) or both")

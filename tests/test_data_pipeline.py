@@ -149,6 +149,14 @@ def test_shards_are_deterministic(tmp_path):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+def test_dataset_seed_selects_disjoint_shapes():
+    a = make_shape_record("val", 0, DataConfig(resolution_range=(32, 32), seed=0))["meta"]
+    b = make_shape_record("val", 0, DataConfig(resolution_range=(32, 32), seed=1))["meta"]
+    assert a["seed"] != b["seed"] and a["seed"] == 10_000_000 and b["seed"] == 11_000_000
+    with pytest.raises(ValueError, match="0..9"):
+        make_shape_record("val", 0, DataConfig(seed=10))
+
+
 def test_make_dataset_resumes_and_logs_failures(tmp_path, monkeypatch):
     cfg = DataConfig(patch_size=500, resolution_range=(40, 40))
     res = make_dataset(tmp_path, split="val", n_shapes=2, config=cfg, progress=None)

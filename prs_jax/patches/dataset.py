@@ -61,6 +61,9 @@ class DataConfig:
     # direction priors), "snapped" after the GT snap (stage 1, the refinement-based augmentation
     # the flip prior trains on), or "both".
     stages: str = "raw"
+    # Dataset seed: shape i of a split is generated from split_seed(split, seed·10⁶ + i), so
+    # datasets made with different seeds hold disjoint shapes (0 <= seed <= 9).
+    seed: int = 0
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
@@ -183,7 +186,9 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     from prs_jax.shapes import generate_shape, split_seed
 
     t0 = time.perf_counter()
-    seed = split_seed(split, index)
+    if not 0 <= config.seed <= 9:
+        raise ValueError(f"dataset seed must be in 0..9, not {config.seed}")
+    seed = split_seed(split, config.seed * 1_000_000 + index)
     shape = generate_shape(seed)
     rng = np.random.default_rng([seed, 7])
     lo, hi = config.resolution_range
