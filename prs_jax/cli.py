@@ -67,16 +67,30 @@ def _load_extra_commands() -> None:
                 raise
 
 
+def _user_errors() -> tuple:
+    """Exception types that mean bad input (one line, exit 2), imported lazily."""
+    import sys as _sys
+
+    from prs_jax.mesh.padded import MeshError
+
+    types = [MeshError, CLIError, FileNotFoundError, PermissionError, IsADirectoryError]
+    if "prs_jax.priors" in _sys.modules:
+        types.append(_sys.modules["prs_jax.priors"].PriorsError)
+    if "prs_jax.train.trainer" in _sys.modules:
+        types.append(_sys.modules["prs_jax.train.trainer"].CheckpointError)
+    return tuple(types)
+
+
 def main(argv=None) -> int:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     _load_extra_commands()
     parser = build_parser()
     args = parser.parse_args(argv)
-    from prs_jax.mesh.padded import MeshError
-
     try:
         return int(args.func(args) or 0)
-    except (MeshError, CLIError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+    except Exception as exc:  # noqa: BLE001 - user errors get one line; others re-raise
+        if not isinstance(exc, _user_errors()):
+            raise
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"prs: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT

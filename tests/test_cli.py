@@ -163,3 +163,12 @@ def test_remesh_rejects_non_manifold_input(tmp_path, capsys):
                             "--gt", gt], capsys)
     assert_one_line_error(code, err, "non-manifold")
     assert not (tmp_path / "x.ply").exists()
+
+
+def test_train_and_eval_priors_report_missing_data_in_one_line(tmp_path, capsys):
+    code, _, err = run_cli(["train", "--config", "experiments/configs/tiny.py", "--data",
+                            tmp_path / "nodata", "--workdir", tmp_path / "run"], capsys)
+    assert_one_line_error(code, err)
+    code, _, err = run_cli(["eval-priors", "--data", tmp_path / "nodata", "--priors",
+                            tmp_path / "missing.msgpack"], capsys)
+    assert_one_line_error(code, err, "cannot load priors")

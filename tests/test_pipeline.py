@@ -31,9 +31,9 @@ class RandomProvider(FieldProvider):
         return dict(distance=d, direction=r.astype(np.float32))
 
     def improvement(self, verts, faces, lam):
-        f = np.asarray(faces)
-        e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1),
-                      axis=0)
+        from prs_jax.shapes.cad_shape import unique_edges
+
+        e = unique_edges(np.asarray(faces))[0]
         return e, self.rng.normal(size=len(e)).astype(np.float32)
 
 

@@ -9,9 +9,8 @@ at ``origin + λ (i, j, k)``); outputs are oriented outward (positive enclosed v
 from __future__ import annotations
 
 import numpy as np
-from skimage import measure
 
-from prs_jax.coarse.extract import _refine_edge_vertices, collapse_short_edges, marching_cubes_33
+from prs_jax.coarse.extract import collapse_short_edges, marching_cubes_33
 
 __all__ = ["mc33", "mc33_collapse", "mc_lorensen", "orient_outward"]
 
@@ -45,12 +44,5 @@ def mc_lorensen(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=None, *
     the benchmark reports them (``watertight``) instead of repairing them. Vertices are
     re-interpolated in float64 like :func:`~prs_jax.coarse.marching_cubes_33`.
     """
-    g = np.asarray(sdf_grid, np.float64)
-    g = np.where(g == 0.0, 1e-9 * voxel_size, g)  # keep vertices off grid points
-    if not (np.any(g < 0) and np.any(g > 0)):
-        raise ValueError("SDF grid has no sign change; the surface is outside the grid or empty")
-    v32, faces, _, _ = measure.marching_cubes(g, 0.0, method="lorensen")
-    idx = _refine_edge_vertices(v32, g)
-    verts = np.asarray(origin, np.float64)[None, :] + voxel_size * idx
-    faces = faces.astype(np.int32)
-    return verts, orient_outward(verts, faces)
+    # marching_cubes_33 already checks the orientation and flips when needed
+    return marching_cubes_33(sdf_grid, origin, voxel_size, method="lorensen")

@@ -55,7 +55,8 @@ def _refine_edge_vertices(idx_f32: np.ndarray, grid: np.ndarray) -> np.ndarray:
 
 
 def marching_cubes_33(
-    grid: np.ndarray, origin: np.ndarray, voxel_size: float, level: float = 0.0
+    grid: np.ndarray, origin: np.ndarray, voxel_size: float, level: float = 0.0,
+    method: str = "lewiner",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Zero level set of a signed distance grid by MC33 (host-side, not jittable).
 
@@ -79,7 +80,8 @@ def marching_cubes_33(
     g = np.where(g == 0.0, 1e-9 * voxel_size, g)
     if not (np.any(g < 0) and np.any(g > 0)):
         raise ValueError("SDF grid has no sign change; the surface is outside the grid or empty")
-    v32, faces, _, _ = measure.marching_cubes(g, 0.0, method="lewiner")
+    # method="lewiner" is MC33; "lorensen" the classic tables (a baseline)
+    v32, faces, _, _ = measure.marching_cubes(g, 0.0, method=method)
     idx = _refine_edge_vertices(v32, g)
     verts = np.asarray(origin, np.float64)[None, :] + voxel_size * idx
     faces = faces.astype(np.int32)

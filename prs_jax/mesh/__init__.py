@@ -2,7 +2,7 @@
 
 from prs_jax.mesh.padded import (ERROR_EDGE_OVERFLOW, ERROR_FACE_OVERFLOW, ERROR_NONMANIFOLD_EDGE,
                                  ERROR_VERT_OVERFLOW, MeshError, PaddedMesh, allocate,
-                                 bucket_capacity, decode_error, default_edge_capacity,
+                                 bucket_capacity, decode_error, pad_rows, default_edge_capacity,
                                  validate_arrays)
 from prs_jax.mesh.topology import (MeshTopology, compute_topology, connected_components,
                                    edge_exists, find_edges)

@@ -18,8 +18,6 @@ Conventions (documented once, used everywhere):
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -177,6 +175,15 @@ def validate_arrays(verts, faces) -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
+def pad_rows(values, capacity: int, fill) -> np.ndarray:
+    """Pad per-element values ``[n, ...]`` to ``[capacity, ...]`` with ``fill`` (host side), e.g.
+    per-vertex fields for a :class:`PaddedMesh` of vertex capacity ``capacity``."""
+    values = np.asarray(values)
+    out = np.full((capacity,) + values.shape[1:], fill, values.dtype)
+    out[: len(values)] = values
+    return out
+
+
 def allocate(verts, faces, *, vert_capacity: int | None = None,
              face_capacity: int | None = None, edge_capacity: int | None = None) -> PaddedMesh:
     """Validate and pad a mesh into a :class:`PaddedMesh` (host side; NOT jittable).
@@ -216,7 +223,3 @@ def allocate(verts, faces, *, vert_capacity: int | None = None,
                       n_verts=jnp.int32(nv), n_faces=jnp.int32(nf),
                       error=jnp.int32(error), edge_capacity=ec)
 
-
-class MeshArrays(NamedTuple):
-    verts: np.ndarray
-    faces: np.ndarray

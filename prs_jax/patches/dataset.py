@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from prs_jax.patches import extract_patches, poisson_disk_seeds
+from prs_jax.patches.inputs import edge_keys
 
 SPLITS = ("train", "val", "test")
 
@@ -71,21 +72,15 @@ class DataConfig:
         return d
 
 
-def _edge_keys(edges: np.ndarray) -> np.ndarray:
-    from prs_jax.patches.inputs import edge_keys
-
-    return edge_keys(edges)
-
-
 def gt_feature_faces(gt_verts, gt_faces, gt_feature_edges) -> np.ndarray:
     """``i64[K, 2]`` the two GT faces adjacent to each feature edge (-1 when missing)."""
     f = np.asarray(gt_faces, np.int64)
     he = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     fid = np.tile(np.arange(len(f)), 3)
-    keys = _edge_keys(he)
+    keys = edge_keys(he)
     order = np.argsort(keys, kind="stable")
     keys, fid = keys[order], fid[order]
-    fk = _edge_keys(gt_feature_edges)
+    fk = edge_keys(gt_feature_edges)
     pos = np.searchsorted(keys, fk)
     out = np.full((len(fk), 2), -1, np.int64)
     for j in range(2):
@@ -110,7 +105,7 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
 
     # Full-mesh surface improvement (each interior edge's isolated flip).
     si = surface_improvement(v, f, gt_verts, gt_faces, k=config.samples_k)
-    full_keys = _edge_keys(si["edges"])
+    full_keys = edge_keys(si["edges"])
 
     # π_c→g per coarse face: GT faces closest to k*k samples of the face.
     gtq = _GTQuery(gt_verts, gt_faces)
@@ -144,7 +139,7 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
         dist[row, :n] = d
         dirs[row, :n] = r
         ne = int(inp["n_edges"][row])
-        gkeys = _edge_keys(inp["edge_global"][row, :ne])
+        gkeys = edge_keys(inp["edge_global"][row, :ne])
         pos = np.clip(np.searchsorted(full_keys, gkeys), 0, len(full_keys) - 1)
         ok = (full_keys[pos] == gkeys) & inp["edge_interior"][row, :ne]
         imp[row, :ne][ok] = si["improvement"][pos[ok]]
@@ -164,18 +159,15 @@ def gt_snap(verts, faces, gt_verts, gt_feature_edges, voxel_size, *, threshold: 
     import jax.numpy as jnp
 
     from prs_jax.fields.feature_fields import distance_direction_to_feature
-    from prs_jax.mesh import allocate, compute_topology
+    from prs_jax.mesh import allocate, compute_topology, pad_rows
     from prs_jax.remesh.snap import snap_vertices
 
     segs = np.asarray(gt_verts, np.float64)[np.asarray(gt_feature_edges, np.int64)]
     d, r, _ = distance_direction_to_feature(verts, segs, voxel_size)
     mesh = allocate(verts, faces)
     vc = mesh.vert_capacity
-    dp = np.full(vc, 4.0, np.float32)
-    dp[: len(d)] = d
-    rp = np.zeros((vc, 3), np.float32)
-    rp[: len(r)] = r
-    new, _ = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(dp), jnp.asarray(rp),
+    new, _ = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(pad_rows(d, vc, 4.0)),
+                           jnp.asarray(pad_rows(r, vc, 0.0)),
                            voxel_size=float(voxel_size), threshold=threshold)
     return np.asarray(new.verts[: len(verts)], np.float64)
 

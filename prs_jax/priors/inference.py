@@ -189,8 +189,7 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     nvs = inp["n_verts"]
     nv_cap = inp["verts"].shape[1]
     real = np.arange(nv_cap)[None] < nvs[:, None]
-    dist = np.where(real, out["distance"], np.inf)
-    q = np.array([np.quantile(dist[i, : nvs[i]], cfg.exclude_quantile) for i in range(len(nvs))])
+    q = np.nanquantile(np.where(real, out["distance"], np.nan), cfg.exclude_quantile, axis=1)
     use = q <= cfg.exclude_threshold
     rows = real & use[:, None]
     vid = inp["vert_ids"][rows]
@@ -226,8 +225,9 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     out = run_model(prior, inp, cfg.batch_size)
     prob = 1.0 / (1.0 + np.exp(-out["flip_logits"].astype(np.float64)))
-    all_e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    edges = np.unique(np.sort(all_e, 1), axis=0)
+    from prs_jax.shapes.cad_shape import unique_edges
+
+    edges = unique_edges(f)[0]
     keys = edge_keys(edges)
     sel = inp["edge_interior"]
     pk = edge_keys(inp["edge_global"][sel])

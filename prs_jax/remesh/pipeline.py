@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology
+from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology, pad_rows
 from prs_jax.patches.inputs import edge_keys
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.invariants import RemeshLimits
@@ -58,8 +58,9 @@ class RemeshConfig:
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
     """λ from the median edge length, assuming a marching-cubes mesh (or one collapsed by our
     pipeline when ``collapsed``)."""
-    f = np.asarray(faces, np.int64)
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0)
+    from prs_jax.shapes.cad_shape import unique_edges
+
+    e = unique_edges(np.asarray(faces, np.int64))[0]
     med = float(np.median(np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)))
     return med / (COLLAPSED_EDGE_PER_VOXEL if collapsed else MC_EDGE_PER_VOXEL)
 
@@ -146,13 +147,6 @@ class LearnedProvider(FieldProvider):
         out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference)
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
         return out["edges"], score
-
-
-def _pad_vertex(values, capacity, fill):
-    values = np.asarray(values)
-    out = np.full((capacity,) + values.shape[1:], fill, values.dtype)
-    out[: len(values)] = values
-    return out
 
 
 def _aligned_scores(edges, scores, topology) -> np.ndarray:
@@ -247,13 +241,11 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         fields = provider.fields(v, f, lam)
         topo = jax.jit(compute_topology)(mesh)
         vc = mesh.vert_capacity
-        d = jnp.asarray(_pad_vertex(fields["distance"], vc, 4.0))
-        r = jnp.asarray(_pad_vertex(fields["direction"], vc, 0.0))
+        d = jnp.asarray(pad_rows(fields["distance"], vc, 4.0))
+        r = jnp.asarray(pad_rows(fields["direction"], vc, 0.0))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits)
-        moved = np.any(np.asarray(new_mesh.verts[: len(v)]) != np.asarray(mesh.verts[: len(v)]),
-                       axis=1)
-        snapped = moved | (np.asarray(fields["distance"]) <= 1e-3)
+        snapped = np.asarray(srep.moved[: len(v)]) | (np.asarray(fields["distance"]) <= 1e-3)
         mesh = new_mesh
         report["snap"] = dict(srep.to_dict(), seconds=time.perf_counter() - t0)
         log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
@@ -283,15 +275,16 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             stage_callback("flip", *mesh.to_numpy())
     if config.post:
         t0 = time.perf_counter()
-        protected = None
+        protected_fn = None
         if config.protect_features and snapped.any():
-            on_feature = jnp.asarray(_pad_vertex(snapped, mesh.vert_capacity, False))
+            on_feature = jnp.asarray(pad_rows(snapped, mesh.vert_capacity, False))
 
-            def protected(m, topology):
+            # a callable (re-evaluated per iteration) so edges created on the feature are kept too
+            def protected_fn(m, topology):
                 e = jnp.clip(topology.edges, 0, m.vert_capacity - 1)
                 return topology.edge_mask & on_feature[e[:, 0]] & on_feature[e[:, 1]]
 
-        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected,
+        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected_fn,
                                  max_iters=config.post_max_iters, limits=config.limits)
         report["post"] = dict(prep, seconds=time.perf_counter() - t0)
         log(f"postprocess: {prep['applied']} edges flipped ({report['post']['seconds']:.1f} s)")
