@@ -1,7 +1,9 @@
 """The ``prs`` command line.
 
 Every subcommand reports bad input as one line on stderr (``prs: error: ...``) and exits with a
-non-zero code: 2 for bad arguments or input, 1 for internal failures.
+non-zero code: 2 for bad arguments or input, 1 for internal failures. An internal failure (an
+unexpected exception, i.e. a bug or an environment problem) is also one line, naming the command
+and the exception; ``prs --debug COMMAND ...`` shows the full traceback instead.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import os
 import sys
 
 EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 1
 
 
 class CLIError(Exception):
@@ -36,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="PRS: learned sharp-feature priors for resolution-free surface remeshing.")
     parser.add_argument("--version", action="version",
                         version=f"prs_jax {__import__('prs_jax').__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback when a command fails unexpectedly")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -87,17 +92,25 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        from prs_jax.runtime import enable_compilation_cache
+
+        enable_compilation_cache()
         return int(args.func(args) or 0)
-    except Exception as exc:  # noqa: BLE001 - user errors get one line; others re-raise
-        if not isinstance(exc, _user_errors()):
-            raise
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"prs: error: {msg}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("prs: interrupted", file=sys.stderr)
         return 130
-
+    except Exception as exc:  # noqa: BLE001 - every failure becomes one line unless --debug
+        user_error = isinstance(exc, _user_errors())
+        if args.debug and not user_error:
+            raise
+        text = str(exc).strip()
+        msg = text.splitlines()[0] if text else type(exc).__name__
+        if user_error:
+            print(f"prs: error: {msg}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        print(f"prs: internal error in '{args.command}': {type(exc).__name__}: {msg} "
+              f"(run 'prs --debug {args.command} ...' for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -168,7 +168,7 @@ def _cmd_remesh(args) -> int:
     cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
                        post=not args.no_post, flip_sets=args.flip_sets,
                        collapse_fraction=None if args.no_collapse else args.collapse,
-                       seed=args.seed)
+                       seed=args.seed, require_mc_like=not args.force)
     out = remesh(verts, faces, provider, cfg, log=log)
     save_mesh(args.output, out["verts"], out["faces"], protect=[args.input])
     rep = out["report"]
@@ -228,7 +228,12 @@ def register(sub) -> None:
                    help="use the learned snap targets as they are (the paper's configuration)")
     r.add_argument("--report", help="write the stage report (JSON) here")
     r.add_argument("--save-fields", help="write the fused fields and their mesh (npz) here")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0,
+                   help="seeds the learned priors' patch covering (Poisson-disk patch seeds); "
+                        "the same input and seed give the same output bytes")
+    r.add_argument("--force", action="store_true",
+                   help="remesh even an input that does not look like marching-cubes output "
+                        "(a CAD tessellation, a decimated or remeshed mesh), which PRS may damage")
     r.add_argument("-q", "--quiet", action="store_true")
     r.set_defaults(func=_cmd_remesh)
 

@@ -87,6 +87,7 @@ def _small_case(tmp_path):
     return inp, gt, c
 
 
+@pytest.mark.slow   # 70 s end to end: the slow job runs it
 def test_remesh_oracle_end_to_end(tmp_path, capsys):
     inp, gt, c = _small_case(tmp_path)
     before = inp.read_bytes()
@@ -172,3 +173,22 @@ def test_train_and_eval_priors_report_missing_data_in_one_line(tmp_path, capsys)
     code, _, err = run_cli(["eval-priors", "--data", tmp_path / "nodata", "--priors",
                             tmp_path / "missing.msgpack"], capsys)
     assert_one_line_error(code, err, "cannot load priors")
+
+
+def test_internal_error_is_one_line_and_debug_shows_the_traceback(tmp_path, capsys, monkeypatch):
+    """An unexpected exception (a bug, not bad input) is one line with exit 1; --debug re-raises."""
+    import prs_jax.mesh as mesh_mod
+
+    def broken(*_args, **_kwargs):
+        raise ZeroDivisionError("simulated bug\nsecond line")
+
+    monkeypatch.setattr(mesh_mod, "mesh_info", broken)
+    p = write_obj(tmp_path / "cube.obj", *meshes.cube())
+    code, out, err = run_cli(["info", p], capsys)
+    assert code == 1 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "internal error in 'info'" in lines[0] and "ZeroDivisionError: simulated bug" in lines[0]
+    assert "--debug" in lines[0] and "Traceback" not in err
+    with pytest.raises(ZeroDivisionError, match="simulated bug"):
+        main(["--debug", "info", str(p)])

@@ -238,11 +238,18 @@ def _compare_padded(v, f, jit):
     assert a["report"].summary() == b["report"].summary()
 
 
-@pytest.mark.parametrize("jit", JIT_MODES)
 @pytest.mark.parametrize("which", ["quad", "cube", "icosphere", "grid"])
-def test_padding_invariance(which, jit):
+def test_padding_invariance(which):
     v, f = getattr(meshes, which)()
-    _compare_padded(v, f, jit)
+    _compare_padded(v, f, jit=True)
+
+
+# Op by op (no jit) only on the tiny meshes: the same code paths, a tenth of the time
+# (the icosphere and grid ran 70 s each without jit).
+@pytest.mark.parametrize("which", ["quad", "cube"])
+def test_padding_invariance_without_jit(which):
+    v, f = getattr(meshes, which)()
+    _compare_padded(v, f, jit=False)
 
 
 # ----------------------------------------------------------------------- overflow and buckets

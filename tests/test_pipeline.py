@@ -97,6 +97,7 @@ def test_random_fields_never_break_invariants(seed):
     assert_valid_output(out, c.mc_verts, c.mc_faces)
 
 
+@pytest.mark.slow   # 125 s: the slow job runs it
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), noise=st.floats(0.0, 0.4), n_flips=st.integers(0, 200),
        squash=st.booleans())
@@ -127,7 +128,8 @@ def test_perturbed_meshes_keep_invariants(seed, noise, n_flips, squash):
     provider = RandomProvider(seed) if seed % 2 else OracleProvider(
         c.gt_verts, c.gt_faces, c.gt_feature_edges)
     try:
-        out = remesh(pv, pf, provider, RemeshConfig(voxel_size=c.voxel_size), log=quiet)
+        out = remesh(pv, pf, provider, RemeshConfig(voxel_size=c.voxel_size, require_mc_like=False),
+                     log=quiet)
     except ValueError as exc:  # refused input must say why in one line
         assert "\n" not in str(exc)
         return
@@ -151,3 +153,19 @@ def test_real_meshes_remesh_with_valid_output(path):
                                                         c.gt_feature_edges),
                  RemeshConfig(voxel_size=c.voxel_size), log=quiet)
     assert_valid_output(out, c.mc_verts, c.mc_faces)
+
+
+def test_remesh_seed_reaches_the_learned_patch_covering():
+    """`prs remesh --seed` is real: RemeshConfig.seed seeds the learned provider's patch seeds."""
+    from prs_jax.patches import poisson_disk_seeds
+    from prs_jax.remesh.pipeline import LearnedProvider
+
+    base = LearnedProvider([], None)
+    other = base.seeded(7)
+    assert other.inference.seed == 7 and base.inference.seed == 0 and other is not base
+    oracle = OracleProvider(*[np.zeros((3, 3)), np.array([[0, 1, 2]]), np.zeros((0, 2), int)])
+    assert oracle.seeded(7) is oracle            # deterministic providers ignore the seed
+    pts = np.random.default_rng(0).uniform(size=(400, 3))
+    a = poisson_disk_seeds(pts, 0.1, seed=base.inference.seed)
+    b = poisson_disk_seeds(pts, 0.1, seed=other.inference.seed)
+    assert not np.array_equal(np.sort(a), np.sort(b))

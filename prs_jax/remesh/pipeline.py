@@ -14,6 +14,7 @@ Units: fields are in λ (the voxel size); meshes in world units.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from typing import Callable
@@ -23,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology, pad_rows
+from prs_jax.mesh.host import input_profile
 from prs_jax.patches.inputs import edge_keys
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.invariants import RemeshLimits
@@ -52,7 +54,10 @@ class RemeshConfig:
     post_max_iters: int = 20
     protect_features: bool = True        # postprocess never flips edges on the snapped feature
     limits: RemeshLimits = RemeshLimits()
-    seed: int = 0
+    seed: int = 0                        # seeds the provider (learned: the patch covering)
+    # Refuse inputs that do not look like marching-cubes output (mesh.host.input_profile);
+    # False (the CLI's --force) remeshes them anyway.
+    require_mc_like: bool = True
 
 
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
@@ -76,6 +81,10 @@ class FieldProvider:
 
     def improvement(self, verts, faces, lam) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover
+
+    def seeded(self, seed: int) -> "FieldProvider":
+        """This provider with its randomness seeded by ``seed`` (deterministic ones: itself)."""
+        return self
 
 
 class OracleProvider(FieldProvider):
@@ -119,6 +128,12 @@ class LearnedProvider(FieldProvider):
         self.refine = refine
         self.refine_tolerance = refine_tolerance
         self.progress = progress
+
+    def seeded(self, seed: int) -> "LearnedProvider":
+        """A copy whose patch covering (the Poisson-disk seeds) is drawn with ``seed``."""
+        other = copy.copy(self)
+        other.inference = dataclasses.replace(self.inference, seed=int(seed))
+        return other
 
     def fields(self, verts, faces, lam) -> dict:
         from prs_jax.priors.inference import predict_fields
@@ -180,6 +195,14 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
         raise MeshError(f"input has {rep['duplicate_faces']} duplicate faces; remove them first")
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
+    profile = input_profile(v, f)
+    if config.require_mc_like and not profile.looks_like_marching_cubes:
+        raise MeshError(f"input does not look like a marching-cubes mesh: {profile.reason}; "
+                        "PRS would damage it. Pass --force (RemeshConfig(require_mc_like=False)) "
+                        "to remesh it anyway")
+    if not profile.looks_like_marching_cubes:
+        log(f"prepare: WARNING, input does not look like a marching-cubes mesh "
+            f"({profile.reason}); remeshing anyway (forced)")
     closed = rep["boundary_edges"] == 0
     if config.voxel_size is not None:
         if not (config.voxel_size > 0 and np.isfinite(config.voxel_size)):
@@ -214,7 +237,8 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
                   faces=int(len(f)), collapsed=collapsed, closed=closed,
                   degenerate_faces=int(degenerate),
-                  euler_characteristic=rep["euler_characteristic"])
+                  euler_characteristic=rep["euler_characteristic"],
+                  input_profile=profile.to_dict())
     return v, f, lam, report
 
 
@@ -227,6 +251,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
     """
     t_all = time.perf_counter()
+    provider = provider.seeded(config.seed)
     report: dict = {}
     t0 = time.perf_counter()
     v, f, lam, report["prepare"] = prepare(verts, faces, config, log=log)

@@ -21,6 +21,8 @@ import dataclasses
 
 import numpy as np
 
+from prs_jax.mesh.host import unique_edges  # noqa: F401 - re-exported for old callers
+
 __all__ = [
     "CADShape",
     "unique_edges",
@@ -70,25 +72,6 @@ class CADShape:
     @property
     def n_faces(self) -> int:
         return int(self.faces.shape[0])
-
-
-def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unique undirected edges of a triangle mesh.
-
-    Args:
-      faces: int[F, 3].
-
-    Returns:
-      edges: i64[E, 2] sorted rows (min, max), lexicographically sorted.
-      edge_of_halfedge: i64[3F] index into ``edges`` of half-edge ``3 f + j`` (the edge from
-        corner j to corner j+1 of face f).
-      counts: i64[E] number of half-edges (faces) on each edge (2 for an interior manifold edge).
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    half = np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)  # [3F, 2]
-    und = np.sort(half, axis=1)
-    edges, inverse, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    return edges, inverse.reshape(-1), counts
 
 
 def face_normals(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

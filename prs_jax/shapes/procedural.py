@@ -654,7 +654,8 @@ def shape_from_manifold(
     """
     if solid.is_empty() or solid.num_tri() == 0:
         return None, "empty solid"
-    if str(solid.status()) not in ("Error.NoError", "NoError"):
+    # Compare with the enum member: its str() form changed between manifold3d 3 and 4.
+    if solid.status() != m3d.Error.NoError:
         return None, f"manifold status {solid.status()}"
     if len(solid.decompose()) != 1:
         return None, "more than one connected component"
