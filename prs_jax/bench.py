@@ -4,7 +4,8 @@ For each GT shape and resolution R (voxels along the longest side of the rotated
 box): rotate the GT (seeded), build the narrow-band SDF once (band 3λ, so dual contouring's
 central differences read exact values), extract MC33 once, run every method on them, time it,
 check the output's invariants and compute the surface measures (and optionally RMSE_v).
-A method or shape that fails is recorded as a ``failed`` row with its error; the run goes on.
+A method or shape that fails is recorded as a ``failed`` row with its error (the traceback goes
+to ``failures.log``); the run goes on.
 
 Outputs in ``out_dir``: ``results.csv`` (one row per shape x resolution x method, rewritten
 after every row so an interrupted run keeps what it did), ``summary.md`` (means per method and
@@ -303,9 +304,10 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
                     err = _short_error(exc)
                     add(dict(base, status="failed", error=err,
                              seconds=time.perf_counter() - t0))
-                    progress(f"bench: {case['name']} R={res} {m}: FAILED ({err})")
-                    if not isinstance(exc, (ValueError, RuntimeError, KeyError, ImportError)):
-                        log(traceback.format_exc())
+                    progress(f"bench: {case['name']} R={res} {m}: FAILED ({err}; traceback in "
+                             f"{out / 'failures.log'})")
+                    with open(out / "failures.log", "a") as fh:   # the traceback is kept
+                        fh.write(f"=== {case['name']} R={res} {m}\n{traceback.format_exc()}\n")
                     continue
                 row = dict(base, status="ok", error="", seconds=seconds, n_verts=len(rv),
                            n_faces=len(rf))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from prs_jax.metrics.features import point_segment_distance_auto
+from prs_jax.params import TRUNCATION
 
 
 def feature_segments(verts: np.ndarray, feature_edges: np.ndarray) -> np.ndarray:
@@ -14,7 +15,7 @@ def feature_segments(verts: np.ndarray, feature_edges: np.ndarray) -> np.ndarray
 
 
 def distance_direction_to_feature(points: np.ndarray, segments: np.ndarray, voxel_size: float, *,
-                                  epsilon: float = 4.0):
+                                  epsilon: float = TRUNCATION):
     """Eq. 1 at ``points`` against feature ``segments``.
 
     Args:

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import optax
 
 from prs_jax.nn import ops
+from prs_jax.params import PAPER, TRUNCATION
 
-TRUNCATION = 4.0
-FLIP_THRESHOLD = 0.1  # α_s
+FLIP_THRESHOLD = PAPER.flip_label_threshold  # α_s
 
 
 def distance_loss(pred, target, *, vertex_mask, edges, cot_weights, edge_mask, log_eps: float = 1e-2,

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from prs_jax.nn import ops
 
-TRUNCATION = 4.0  # ε = 4λ
+from prs_jax.params import TRUNCATION  # ε = 4λ
 
 
 class EdgeConvLayer(nn.Module):

@@ -42,6 +42,7 @@ import numpy as np
 
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import edge_keys
+from prs_jax.params import PAPER, TRUNCATION
 
 SPLITS = ("train", "val", "test")
 
@@ -56,7 +57,7 @@ class DataConfig:
     seed_spacing: float = 16.0       # in λ
     patch_radius: float = 32.0       # in λ
     max_seeds: int = 1000
-    epsilon: float = 4.0             # truncation, in λ
+    epsilon: float = TRUNCATION      # truncation, in λ
     samples_k: int = 3               # k*k samples per triangle for nc / s
     # Which meshes patches are cut from: "raw" coarse meshes (stage 0, for the distance and
     # direction priors), "snapped" after the GT snap (stage 1, the refinement-based augmentation
@@ -166,7 +167,7 @@ def gt_snap(verts, faces, gt_verts, gt_feature_edges, voxel_size, *, threshold: 
     d, r, _ = distance_direction_to_feature(verts, segs, voxel_size)
     mesh = allocate(verts, faces)
     vc = mesh.vert_capacity
-    new, _ = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(pad_rows(d, vc, 4.0)),
+    new, _ = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(pad_rows(d, vc, TRUNCATION)),
                            jnp.asarray(pad_rows(r, vc, 0.0)),
                            voxel_size=float(voxel_size), threshold=threshold)
     return np.asarray(new.verts[: len(verts)], np.float64)
@@ -328,7 +329,7 @@ def summarize_dataset(data_dir) -> dict:
             total += int(mask.sum())
             m = z["improvement_mask"]
             s_valid += int(m.sum())
-            s_pos += int((z["improvement"][m] > 0.1).sum())
+            s_pos += int((z["improvement"][m] > PAPER.flip_label_threshold).sum())
             verts.append(nvs)
     nv = np.concatenate(verts)
     return dict(shards=len(paths), patches=n_p, shapes=len(shapes), stages=stages,
@@ -376,10 +377,10 @@ def save_patch_figure(data_dir, path, *, index: int = 0) -> None:
         ax.add_collection3d(Poly3DCollection(tri, facecolors=col, edgecolor=(0, 0, 0, 0.15),
                                              linewidths=0.2))
         if k == 2:
-            good = sm & (s > 0.1)
+            good = sm & (s > PAPER.flip_label_threshold)
             if good.any():
                 ax.add_collection3d(Line3DCollection(v[e[good]], colors="red", linewidths=1.5))
-            bad = sm & (s < -0.1)
+            bad = sm & (s < -PAPER.flip_label_threshold)
             if bad.any():
                 ax.add_collection3d(Line3DCollection(v[e[bad]], colors="blue", linewidths=0.5))
         c, half = 0.5 * (v.min(0) + v.max(0)), 0.5 * (v.max(0) - v.min(0)).max()

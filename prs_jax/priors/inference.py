@@ -34,6 +34,7 @@ import numpy as np
 
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import edge_keys, patch_inputs
+from prs_jax.params import TRUNCATION
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +51,7 @@ class InferenceConfig:
     # validation patches have q10(d) <= 0.5λ, 76% have q10(d) <= 2λ, and featureless patches have
     # q10 = 4λ), so the default threshold is 2λ; 0.5 restores the paper's rule.
     exclude_threshold: float = 2.0   # λ
-    epsilon: float = 4.0
+    epsilon: float = TRUNCATION
     seed: int = 0
 
 

@@ -20,6 +20,7 @@ not jittable. Units: world units; ``voxel_size`` is λ.
 from __future__ import annotations
 
 import numpy as np
+from prs_jax.params import TRUNCATION
 
 
 def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
@@ -241,7 +242,7 @@ def _project_to_intersection(p, x, surfaces, iters: int = 8):
     return x - np.einsum("qkd,qk->qd", J, lam2)
 
 
-def targets_to_fields(verts, targets, ok, voxel_size: float, *, epsilon: float = 4.0):
+def targets_to_fields(verts, targets, ok, voxel_size: float, *, epsilon: float = TRUNCATION):
     """Distance (λ) and unit direction fields that make the snap rule move vertices to
     ``targets`` where ``ok`` (distance ε and zero direction elsewhere)."""
     v = np.asarray(verts, np.float64)

@@ -25,6 +25,7 @@ import numpy as np
 
 from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology, pad_rows
 from prs_jax.mesh.host import input_profile
+from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.patches.inputs import edge_keys
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.invariants import RemeshLimits
@@ -42,15 +43,15 @@ class RemeshConfig:
     """Settings of :func:`remesh` (paper defaults unless noted)."""
 
     voxel_size: float | None = None      # λ; estimated from the mesh when None
-    collapse_fraction: float | None = 0.33   # faces kept by the short-edge collapse; None: off
+    collapse_fraction: float | None = PAPER.collapse_fraction   # faces kept by the short-edge collapse; None: off
     snap: bool = True
     flip: bool = True
     post: bool = True
-    snap_threshold: float = 2.0          # λ
-    flip_sets: int = 2
+    snap_threshold: float = PAPER.snap_band   # λ
+    flip_sets: int = PAPER.flip_sets
     flip_max_iters: int = 10
     flip_threshold: float | None = None  # None: the provider's default
-    post_dot: float = 0.95
+    post_dot: float = PAPER.post_dot
     post_max_iters: int = 20
     protect_features: bool = True        # postprocess never flips edges on the snapped feature
     limits: RemeshLimits = RemeshLimits()
@@ -73,7 +74,7 @@ def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
 class FieldProvider:
     """Interface: ``fields(verts, faces, lam)`` and ``improvement(verts, faces, lam)``."""
 
-    flip_threshold: float = 0.01
+    flip_threshold: float = PAPER.flip_stop
     name = "provider"
 
     def fields(self, verts, faces, lam) -> dict:  # pragma: no cover - interface
@@ -91,7 +92,7 @@ class OracleProvider(FieldProvider):
     """Ground-truth fields: eq. 1 against the GT feature segments, s(e) against the GT mesh."""
 
     name = "oracle"
-    flip_threshold = 0.01
+    flip_threshold = PAPER.flip_stop
 
     def __init__(self, gt_verts, gt_faces, gt_feature_edges, *, samples_k: int = 3):
         self.gt_verts = np.asarray(gt_verts, np.float64)
@@ -128,6 +129,9 @@ class LearnedProvider(FieldProvider):
         self.refine = refine
         self.refine_tolerance = refine_tolerance
         self.progress = progress
+        # The refinement fits targets for the vertices that will snap: remesh() sets this to
+        # RemeshConfig.snap_threshold (it was a hard-coded 2.0 that ignored the setting).
+        self.snap_band = PAPER.snap_band
 
     def seeded(self, seed: int) -> "LearnedProvider":
         """A copy whose patch covering (the Poisson-disk seeds) is drawn with ``seed``."""
@@ -143,7 +147,7 @@ class LearnedProvider(FieldProvider):
         if self.refine:
             from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
 
-            near = out["distance"] <= 2.0
+            near = out["distance"] <= self.snap_band
             hint = verts + (out["distance"] * lam)[:, None] * out["direction"]
             tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
                                          hint_tolerance=self.refine_tolerance)
@@ -160,6 +164,7 @@ class LearnedProvider(FieldProvider):
         if self.flip_prior is None:
             raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
         out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference)
+        # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
         return out["edges"], score
 
@@ -211,7 +216,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     else:
         lam, lam_source = estimate_voxel_size(v, f), "estimated from the median edge length"
     extent = float(np.max(v.max(0) - v.min(0)))
-    if extent / lam > 5000:
+    if extent / lam > PAPER.max_voxels_per_extent:
         raise MeshError(f"voxel size {lam:.4g} is absurdly small for a mesh of extent "
                         f"{extent:.4g} ({extent / lam:.0f} voxels); pass --voxel-size")
     nb = rep["boundary_edges"]
@@ -252,6 +257,9 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     """
     t_all = time.perf_counter()
     provider = provider.seeded(config.seed)
+    if hasattr(provider, "snap_band"):
+        provider = copy.copy(provider)
+        provider.snap_band = float(config.snap_threshold)
     report: dict = {}
     t0 = time.perf_counter()
     v, f, lam, report["prepare"] = prepare(verts, faces, config, log=log)
@@ -266,11 +274,11 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         fields = provider.fields(v, f, lam)
         topo = jax.jit(compute_topology)(mesh)
         vc = mesh.vert_capacity
-        d = jnp.asarray(pad_rows(fields["distance"], vc, 4.0))
+        d = jnp.asarray(pad_rows(fields["distance"], vc, TRUNCATION))
         r = jnp.asarray(pad_rows(fields["direction"], vc, 0.0))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits)
-        snapped = np.asarray(srep.moved[: len(v)]) | (np.asarray(fields["distance"]) <= 1e-3)
+        snapped = np.asarray(srep.moved[: len(v)]) | (np.asarray(fields["distance"]) <= PAPER.on_feature)
         mesh = new_mesh
         report["snap"] = dict(srep.to_dict(), seconds=time.perf_counter() - t0)
         log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "

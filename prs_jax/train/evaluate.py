@@ -20,9 +20,8 @@ from flax import serialization
 
 from prs_jax.train.config import TrainConfig
 from prs_jax.train.data import ShardDataset, iterate_once
+from prs_jax.params import TRUNCATION
 from prs_jax.train.trainer import apply_model, build_model, device_batch, knn_k
-
-TRUNCATION = 4.0
 
 
 def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0):

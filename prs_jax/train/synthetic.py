@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+from prs_jax.params import TRUNCATION
 
 
 def cube_grid_mesh(n: int = 12, size: float = 12.0) -> tuple[np.ndarray, np.ndarray]:
@@ -147,8 +148,8 @@ def make_patches(n_patches: int, *, nv: int = 128, nf: int = 256, ne: int = 384,
         p_world = jitter[used]
         d, q = _cube_feature_distance(p_world, size / 2)
         direction = (q - p_world) / np.maximum(d, 1e-12)[:, None]
-        d = np.minimum(d, 4.0)
-        direction[d >= 4.0] = 0.0
+        d = np.minimum(d, TRUNCATION)
+        direction[d >= TRUNCATION] = 0.0
         p = (p_world - verts0[seed_v]) @ rot.T
         cw = cot_weights(p, quads)
         # a learnable stand-in for the surface improvement: large where the edge crosses a ridge
