@@ -6,7 +6,6 @@ Medians of a few runs after one compile run. Writes experiments/results/bench_nn
 """
 import argparse
 import os
-import subprocess
 import sys
 import time
 
@@ -17,6 +16,7 @@ import optax
 
 from prs_jax.nn import ops
 from prs_jax.nn.models import DGCNN
+from prs_jax.results import git_commit
 
 
 def _median_time(fn, runs):
@@ -70,12 +70,7 @@ def main():
         t_knn = _median_time(lambda: ops.knn(verts, mask=mask, k=args.k), args.runs)
         print(f"N={n} ops.knn {1e3 * t_knn / args.batch:.1f} ms/patch")
         rows.append((n, "ops.knn (lax.top_k)", "-", 1e3 * t_knn / args.batch, float("nan")))
-    try:
-        commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
-        dirty = subprocess.call(["git", "diff", "--quiet"]) != 0
-        commit += " (+uncommitted changes)" if dirty else ""
-    except Exception:  # noqa: BLE001
-        commit = "unknown"
+    commit = git_commit()
     out = os.path.join(os.path.dirname(__file__), "results", "bench_nn.md")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as f:

@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 
-from prs_jax.results import write_markdown
 from prs_jax.coarse import make_coarse
 from prs_jax.priors import load_priors_dir
-from prs_jax.remesh.pipeline import LearnedProvider, RemeshConfig, remesh
+from prs_jax.priors.providers import LearnedProvider
+from prs_jax.remesh.pipeline import RemeshConfig, remesh
+from prs_jax.results import write_markdown
 from prs_jax.shapes import generate_shape, split_seed
 
 STAGES = ("prepare", "snap", "flip", "post")

@@ -12,13 +12,13 @@ import argparse
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 
 import numpy as np
 
 from prs_jax.coarse import collapse_short_edges, marching_cubes_33, signed_distance_grid
+from prs_jax.results import git_commit
 from prs_jax.shapes import generate_shape
 
 
@@ -58,11 +58,7 @@ def main():
                      t_mc, len(f), t_col, len(cf)))
         print(rows[-1], flush=True)
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=os.path.dirname(__file__)).stdout.strip()
-    except OSError:
-        commit = "unknown"
+    commit = git_commit(short=False)
     lines = [
         "# SDF grid: narrow band vs dense",
         "",

@@ -13,17 +13,15 @@ Writes experiments/results/snap_targets.md with the command and commit.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
-from prs_jax.results import write_markdown
-from prs_jax.coarse import make_coarse
+from prs_jax.coarse import split_cases
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import InferenceConfig, predict_fields
 from prs_jax.priors.refine import refine_snap_targets
-from prs_jax.shapes import generate_shape, split_seed
+from prs_jax.results import write_markdown
 
 
 def main(argv=None):
@@ -38,10 +36,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     fields, _ = load_priors_dir("default", need_flip=False)
     rows = []
-    for i in range(args.shapes):
-        seed = split_seed(args.split, i)
-        shape = generate_shape(seed)
-        c = make_coarse(shape, seed=seed, resolution=args.resolution)   # collapsed: PRS input
+    # collapsed (the default fraction): the PRS input
+    for shape, c in split_cases(args.split, args.shapes, resolution=args.resolution,
+                                collapse_fraction=0.33):
         lam = c.voxel_size
         v, f = c.verts, c.faces
         d, r, q = distance_direction_to_feature(v, feature_segments(c.gt_verts, c.gt_feature_edges),

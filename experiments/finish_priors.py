@@ -17,8 +17,7 @@ from pathlib import Path
 
 from prs_jax.results import git_commit
 from prs_jax.train.data import ShardDataset
-from prs_jax.train.evaluate import evaluate, export_weights, field_measures, load_priors, \
-    predict_split
+from prs_jax.train.evaluate import evaluate, export_weights, field_measures, load_priors, predict_split
 
 
 def data_summary(folder) -> dict:

@@ -10,21 +10,19 @@ experiments/results/flip_sets.csv and .md with the command and commit.
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
-from prs_jax.results import write_markdown
-from prs_jax.coarse import make_coarse
+from prs_jax.coarse import split_cases
 from prs_jax.mesh import allocate
 from prs_jax.metrics import format_table, surface_measures
 from prs_jax.priors import PriorsError, load_priors_dir
+from prs_jax.priors.providers import LearnedProvider, OracleProvider
 from prs_jax.remesh.flip import flip_set
-from prs_jax.remesh.pipeline import (LearnedProvider, OracleProvider, RemeshConfig,
-                                     _aligned_scores, remesh)
-from prs_jax.shapes import generate_shape, split_seed
+from prs_jax.remesh.pipeline import RemeshConfig, aligned_scores, remesh
+from prs_jax.results import write_csv, write_markdown
 
 
 def main(argv=None):
@@ -43,10 +41,7 @@ def main(argv=None):
         print(f"learned priors unavailable: {exc}")
     rows = []
     quiet = lambda *a, **k: None  # noqa: E731
-    for i in range(args.shapes):
-        seed = split_seed("test", i)
-        shape = generate_shape(seed)
-        c = make_coarse(shape, seed=seed, resolution=args.resolution, collapse_fraction=None)
+    for shape, c in split_cases("test", args.shapes, resolution=args.resolution):
         lam = c.voxel_size
         gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
         for name, prov in [("oracle", OracleProvider(*gt))] + list(providers.items()):
@@ -57,7 +52,7 @@ def main(argv=None):
             def improvement_fn(m, topology, prov=prov):
                 mv, mf = m.to_numpy()
                 e, s = prov.improvement(mv, mf, lam)
-                return jnp.asarray(_aligned_scores(e, s, topology))
+                return jnp.asarray(aligned_scores(e, s, topology))
 
             for k in range(args.max_sets + 1):
                 if k:
@@ -70,11 +65,7 @@ def main(argv=None):
                 print(f"{shape.name:>16} {name:<8} sets={k} FN_2l={m['FN_2l']:.1f} "
                       f"F_2l={m['F_2l']:.1f}", flush=True)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out.with_suffix(".csv"), "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out.with_suffix(".csv"), rows)
     mean_rows = []
     for name in dict.fromkeys(r["provider"] for r in rows):
         for k in range(args.max_sets + 1):

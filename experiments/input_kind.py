@@ -22,7 +22,7 @@ import numpy as np
 import trimesh
 
 from prs_jax.coarse import make_coarse
-from prs_jax.mesh.host import (MAX_LONG_EDGE_RATIO, MIN_SLIVER_ANGLE_FRACTION, input_profile)
+from prs_jax.mesh.host import MAX_LONG_EDGE_RATIO, MIN_SLIVER_ANGLE_FRACTION, input_profile
 from prs_jax.results import write_markdown
 from prs_jax.shapes import generate_shape, split_seed
 

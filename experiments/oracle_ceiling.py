@@ -12,18 +12,17 @@ Writes experiments/results/oracle_ceiling.md (+ .csv) with the command and commi
 from __future__ import annotations
 
 import argparse
-import csv
 import time
 from pathlib import Path
 
 import numpy as np
 
-from prs_jax.results import write_markdown
-from prs_jax.coarse import collapse_short_edges, make_coarse
+from prs_jax.coarse import collapse_short_edges, split_cases
 from prs_jax.metrics import format_table, surface_measures
+from prs_jax.priors.providers import OracleProvider
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
-from prs_jax.remesh.pipeline import OracleProvider, RemeshConfig, remesh
-from prs_jax.shapes import generate_shape, split_seed
+from prs_jax.remesh.pipeline import RemeshConfig, remesh
+from prs_jax.results import write_csv, write_markdown
 
 KEYS = ("FN_2l", "F_2l", "FN_inf", "F_inf", "chamfer")
 
@@ -66,10 +65,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     rows = []
     quiet = lambda *a, **k: None  # noqa: E731
-    for i in range(args.shapes):
-        seed = split_seed("test", i)
-        shape = generate_shape(seed)
-        c = make_coarse(shape, seed=seed, resolution=args.resolution, collapse_fraction=None)
+    for shape, c in split_cases("test", args.shapes, resolution=args.resolution):
         lam = c.voxel_size
         gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
         oracle = OracleProvider(*gt)
@@ -92,9 +88,9 @@ def main(argv=None):
             ("snap + flips (no collapse)", oracle, RemeshConfig(voxel_size=lam,
                                                                 collapse_fraction=None, post=False)),
             ("PRS-oracle (paper pipeline)", oracle, RemeshConfig(voxel_size=lam)),
-            ("PRS-oracle, target noise 0.05λ", NoisyOracle(*gt, noise=0.05, seed=seed),
+            ("PRS-oracle, target noise 0.05λ", NoisyOracle(*gt, noise=0.05, seed=c.seed),
              RemeshConfig(voxel_size=lam)),
-            ("PRS-oracle, target noise 0.1λ", NoisyOracle(*gt, noise=0.1, seed=seed),
+            ("PRS-oracle, target noise 0.1λ", NoisyOracle(*gt, noise=0.1, seed=c.seed),
              RemeshConfig(voxel_size=lam)),
             ("PRS, GT near-mask + refinement", RefinedOracle(*gt), RemeshConfig(voxel_size=lam)),
         ]
@@ -103,11 +99,7 @@ def main(argv=None):
             out = remesh(c.mc_verts, c.mc_faces, prov, cfg, log=quiet)
             score(name, out["verts"], out["faces"], time.perf_counter() - t0)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out.with_suffix(".csv"), "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out.with_suffix(".csv"), rows)
     methods = list(dict.fromkeys(r["method"] for r in rows))
     mean_rows = [dict(method=m, **{k: float(np.mean([r[k] for r in rows if r["method"] == m]))
                                    for k in KEYS}) for m in methods]

@@ -25,7 +25,8 @@ OUT = Path(os.environ.get("PRS_NOTEBOOK_OUT", REPO / "notebook_out")); OUT.mkdir
 quiet = lambda *a, **k: None'''
 
 PROVIDERS = '''from prs_jax.priors import PriorsError, load_priors_dir
-from prs_jax.remesh.pipeline import LearnedProvider, OracleProvider, RemeshConfig, remesh
+from prs_jax.priors.providers import LearnedProvider, OracleProvider
+from prs_jax.remesh.pipeline import RemeshConfig, remesh
 try:
     field_priors, flip_prior = load_priors_dir("default")
     learned = LearnedProvider(field_priors, flip_prior)
@@ -142,7 +143,8 @@ from prs_jax.metrics import distance_field_measures, snap_target_error
 print("distance measures:", distance_field_measures(d_hat, d_gt, voxel_size=1.0))
 near = d_gt <= 2
 err = np.linalg.norm(v + (fields["distance"] * lam)[:, None] * fields["direction"] - q_gt, axis=1) / lam
-print(f"snap-target error near features: median {np.median(err[near]):.3f} λ, q90 {np.quantile(err[near], 0.9):.3f} λ")'''),
+print(f"snap-target error near features: median {np.median(err[near]):.3f} λ, "
+      f"q90 {np.quantile(err[near], 0.9):.3f} λ")'''),
         new_markdown_cell("## Snap"),
         new_code_cell('''import jax, jax.numpy as jnp
 from prs_jax.mesh import allocate, compute_topology
@@ -155,7 +157,7 @@ snapped, snap_report = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(p
 print("snap report:", snap_report.to_dict())'''),
         new_markdown_cell("## Predicted surface improvement and the flip sets"),
         new_code_cell('''from prs_jax.remesh.flip import flip_set
-from prs_jax.remesh.pipeline import _aligned_scores
+from prs_jax.remesh.pipeline import aligned_scores
 provider = learned if learned else OracleProvider(c.gt_verts, c.gt_faces, c.gt_feature_edges)
 sv, sf = snapped.to_numpy()
 edges, scores = provider.improvement(sv, sf, lam)
@@ -163,17 +165,17 @@ thr = provider.flip_threshold
 print(f"{int((scores > thr).sum())} of {len(edges)} edges predicted to improve (score > {thr})")
 def improvement_fn(m, topology):
     mv, mf = m.to_numpy(); e, s = provider.improvement(mv, mf, lam)
-    return jnp.asarray(_aligned_scores(e, s, topology))
+    return jnp.asarray(aligned_scores(e, s, topology))
 current = snapped
 for k in range(N_SETS):
     current, rep = flip_set(current, improvement_fn, threshold=thr)
-    print(f"flip set {k + 1}:", rep.to_dict()["sets"][-1][:3], "...")'''),
+    print(f"flip set {k + 1}:", rep.to_dict())'''),
         new_markdown_cell("## Postprocess and the final comparison"),
         new_code_cell('''from prs_jax.remesh.postprocess import postprocess
 from prs_jax.metrics import surface_measures
 from prs_jax.metrics.render import save_error_figure
 final, post_report = postprocess(current)
-print("postprocess flips:", post_report["applied"])
+print("postprocess:", post_report.to_dict())
 meshes = {"MC33": (c.mc_verts, c.mc_faces), "snapped": snapped.to_numpy(), "flipped": current.to_numpy(),
           "final": final.to_numpy()}
 gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
@@ -198,7 +200,8 @@ def train_tiny():
         new_code_cell('''from prs_jax.patches.dataset import DataConfig, make_dataset
 data_dir = OUT / "tiny_data"
 t0 = time.perf_counter()
-res = make_dataset(data_dir, split="train", n_shapes=N_SHAPES, config=DataConfig(resolution_range=RESOLUTION), progress=None)
+res = make_dataset(data_dir, split="train", n_shapes=N_SHAPES,
+                   config=DataConfig(resolution_range=RESOLUTION), progress=None)
 print(res, f"{time.perf_counter() - t0:.0f} s")'''),
         new_code_cell('''from prs_jax.train.config import TrainConfig
 from prs_jax.train.trainer import Trainer
@@ -228,7 +231,8 @@ print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in me
         new_markdown_cell("## Use it in place of the shipped field prior"),
         new_code_cell('''from prs_jax.coarse import make_coarse
 from prs_jax.metrics import surface_measures
-from prs_jax.remesh.pipeline import LearnedProvider, RemeshConfig, remesh
+from prs_jax.priors.providers import LearnedProvider
+from prs_jax.remesh.pipeline import RemeshConfig, remesh
 from prs_jax.priors import PriorsError, load_priors_dir
 from prs_jax.shapes import generate_shape, split_seed
 try:
@@ -237,7 +241,8 @@ except PriorsError:
     flip_prior = None
 c = make_coarse(generate_shape(split_seed("test", 2)), seed=0, resolution=48, collapse_fraction=None)
 prov = LearnedProvider([tiny], flip_prior)
-out = remesh(c.mc_verts, c.mc_faces, prov, RemeshConfig(voxel_size=c.voxel_size, flip=flip_prior is not None), log=print)
+out = remesh(c.mc_verts, c.mc_faces, prov,
+             RemeshConfig(voxel_size=c.voxel_size, flip=flip_prior is not None), log=print)
 gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
 for name, (mv, mf) in {"MC33": (c.mc_verts, c.mc_faces), "PRS (tiny prior)": (out["verts"], out["faces"])}.items():
     m = surface_measures(mv, mf, *gt, c.voxel_size, n_samples=40_000)
@@ -261,7 +266,8 @@ def read(name):
         return list(csv.DictReader(fh))
 stage_rows = read("oracle_ceiling.csv")
 methods = list(dict.fromkeys(r["method"] for r in stage_rows))
-means = {m: {k: np.mean([float(r[k]) for r in stage_rows if r["method"] == m]) for k in ("FN_2l", "F_2l")} for m in methods}
+means = {m: {k: np.mean([float(r[k]) for r in stage_rows if r["method"] == m]) for k in ("FN_2l", "F_2l")}
+         for m in methods}
 if means:
     fig, ax = plt.subplots(figsize=(9, 4))
     x = np.arange(len(methods))
@@ -277,7 +283,8 @@ if flip_rows:
     for prov in sorted(set(r["provider"] for r in flip_rows)):
         sets = sorted(set(int(r["flip_sets"]) for r in flip_rows if r["provider"] == prov))
         for key, style in (("FN_2l", "-o"), ("F_2l", "--s")):
-            ys = [np.mean([float(r[key]) for r in flip_rows if r["provider"] == prov and int(r["flip_sets"]) == s]) for s in sets]
+            ys = [np.mean([float(r[key]) for r in flip_rows
+                           if r["provider"] == prov and int(r["flip_sets"]) == s]) for s in sets]
             ax.plot(sets, ys, style, label=f"{prov} {key}")
     ax.set_xlabel("number of flip sets"); ax.set_ylabel("F-score within 2λ (%)"); ax.legend()
     ax.set_title("measures versus flip sets (Figure 3)")

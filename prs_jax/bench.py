@@ -25,12 +25,13 @@ import io
 import json
 import math
 import re
-import subprocess
 import time
 import traceback
 from pathlib import Path
 
 import numpy as np
+
+from prs_jax.results import git_commit
 
 __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
            "SUMMARY_COLUMNS", "evaluate_pair"]
@@ -41,7 +42,8 @@ PRS_METHODS = ("PRS", "PRS (paper)", "PRS-oracle")
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
                    "n_faces", "seconds"]
 _HEADER = {"F_inf": "F^∞", "F_2l": "F^2λ", "FN_inf": "F_N^∞", "FN_2l": "F_N^2λ",
-           "rmse_v": "RMSE_v", "chamfer": "chamfer (λ/100)", "hausdorff": "Hausdorff (λ)", "n_faces": "#F", "seconds": "time (s)", "n_ok": "ok/total"}
+           "rmse_v": "RMSE_v", "chamfer": "chamfer (λ/100)", "hausdorff": "Hausdorff (λ)", "n_faces": "#F",
+           "seconds": "time (s)", "n_ok": "ok/total"}
 _MEASURE_KEYS = ("P_inf", "R_inf", "F_inf", "PN_inf", "RN_inf", "FN_inf", "P_2l", "R_2l",
                  "F_2l", "PN_2l", "RN_2l", "FN_2l", "chamfer", "hausdorff")
 
@@ -105,8 +107,8 @@ def _run_method(name, case, *, seed, log):
         return BASELINES[name](case["grid"], case["origin"], case["lam"],
                                mc_verts=case["mc_verts"], mc_faces=case["mc_faces"])
     if name in PRS_METHODS:
-        from prs_jax.remesh.pipeline import (LearnedProvider, OracleProvider, RemeshConfig,
-                                             remesh)
+        from prs_jax.priors.providers import LearnedProvider, OracleProvider
+        from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
         if name == "PRS-oracle":
             provider = OracleProvider(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
@@ -163,15 +165,6 @@ def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "method"
 
 
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10, cwd=Path(__file__).parent).stdout.strip() \
-            or "unknown"
-    except Exception:
-        return "unknown"
-
-
 def _write_csv(path: Path, rows: list[dict]) -> None:
     from prs_jax.mesh.io import atomic_write_bytes
 
@@ -193,7 +186,7 @@ def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1
     date = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     lines = ["# PRS benchmark", "",
              f"- command: `{command}`" if command else "- command: (python API)",
-             f"- commit: `{_git_commit()}`", f"- date: {date}",
+             f"- commit: `{git_commit()}`", f"- date: {date}",
              f"- shapes ({len(shapes)}): {', '.join(shapes)}", "",
              "Means over the shapes where a method succeeded (ok/total); F in percent, "
              "chamfer in hundredths of λ, Hausdorff in λ (sample-based); best **bold**, second <u>underlined</u>.", ""]

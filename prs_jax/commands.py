@@ -123,7 +123,7 @@ def _check_output_path(out, *, inputs=()):
 
 def make_provider(args, log):
     from prs_jax.priors import PriorsError, load_priors_dir
-    from prs_jax.remesh.pipeline import LearnedProvider, OracleProvider
+    from prs_jax.priors.providers import LearnedProvider, OracleProvider
 
     if args.priors == "oracle":
         if not args.gt:

@@ -13,8 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 
 def run_demo(out_dir, *, seed: int = 0, resolution: int = 96, priors="default",
              log=lambda m: print(m, file=sys.stderr, flush=True)) -> dict:
@@ -24,7 +22,8 @@ def run_demo(out_dir, *, seed: int = 0, resolution: int = 96, priors="default",
     from prs_jax.metrics import surface_measures
     from prs_jax.metrics.render import save_error_figure
     from prs_jax.priors import PriorsError, load_priors_dir
-    from prs_jax.remesh.pipeline import LearnedProvider, OracleProvider, RemeshConfig, remesh
+    from prs_jax.priors.providers import LearnedProvider, OracleProvider
+    from prs_jax.remesh.pipeline import RemeshConfig, remesh
     from prs_jax.shapes import generate_shape, split_seed
 
     t_start = time.perf_counter()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import datetime
 import subprocess
 import sys
@@ -12,12 +13,24 @@ def git_commit(short: bool = True) -> str:
     """The current commit (``unknown`` outside a git checkout); ``+dirty`` when uncommitted."""
     args = ["git", "rev-parse"] + (["--short"] if short else []) + ["HEAD"]
     try:
-        commit = subprocess.run(args, capture_output=True, text=True, check=True).stdout.strip()
+        here = Path(__file__).resolve().parent
+        commit = subprocess.run(args, capture_output=True, text=True, check=True, cwd=here,
+                                timeout=10).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
+                               capture_output=True, text=True, cwd=here, timeout=10).stdout.strip()
+    except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired):
         return "unknown"
     return commit + ("+dirty" if dirty else "")
+
+
+def write_csv(path, rows: list[dict]) -> None:
+    """Write ``rows`` (dicts with the same keys) as CSV, creating the folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else [])
+        w.writeheader()
+        w.writerows(rows)
 
 
 def command_line(argv=None) -> str:

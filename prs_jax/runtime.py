@@ -30,7 +30,7 @@ def enable_compilation_cache() -> Path | None:
     Returns the folder, or None when disabled or not writable (then JAX compiles as usual).
     Call before the first compilation.
     """
-    import jax
+    import jax  # lazy: `prs --help` must not pay for importing jax
 
     folder = compilation_cache_dir()
     if folder is None:

@@ -5,8 +5,7 @@ import pytest
 
 from prs_jax.baselines import BASELINES, NOT_RUN, dual_contouring
 from prs_jax.baselines.dual_contouring import trilinear
-from prs_jax.baselines.normal_filtering import (bilateral_normal_filter, face_normals_areas,
-                                                guided_normal_filter)
+from prs_jax.baselines.normal_filtering import bilateral_normal_filter, face_normals_areas, guided_normal_filter
 from prs_jax.coarse import marching_cubes_33, random_rotation, signed_distance_grid
 from prs_jax.mesh import allocate, check_invariants
 from prs_jax.metrics import surface_measures

@@ -100,7 +100,7 @@ def test_remesh_oracle_end_to_end(tmp_path, capsys):
     assert code == 0, err
     assert "faces in ->" in stdout and "snaps" in stdout
     assert inp.read_bytes() == before
-    from prs_jax.mesh import check_invariants, allocate, load_mesh
+    from prs_jax.mesh import allocate, check_invariants, load_mesh
 
     v, f = load_mesh(out)
     assert check_invariants(allocate(v, f)).summary()["valid"]

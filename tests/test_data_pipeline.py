@@ -6,30 +6,16 @@ import numpy as np
 import pytest
 
 from prs_jax.coarse import make_coarse
-from prs_jax.fields import (distance_direction_to_feature, feature_segments, surface_improvement,
-                            surface_improvement_reference)
+from prs_jax.fields import (
+    distance_direction_to_feature,
+    feature_segments,
+    surface_improvement,
+    surface_improvement_reference,
+)
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.dataset import DataConfig, build_patches, make_dataset, make_shape_record
 from prs_jax.shapes import box_shape, generate_shape
-
-
-def _box_edge_distance(p, h):
-    """Analytic distance from points p [N,3] to the 12 edges of the cube [-h, h]^3."""
-    best = np.full(len(p), np.inf)
-    closest = np.zeros_like(p)
-    for axis in range(3):
-        o = [a for a in range(3) if a != axis]
-        for s1 in (-h, h):
-            for s2 in (-h, h):
-                q = np.empty_like(p)
-                q[:, axis] = np.clip(p[:, axis], -h, h)
-                q[:, o[0]] = s1
-                q[:, o[1]] = s2
-                d = np.linalg.norm(p - q, axis=1)
-                better = d < best
-                best[better] = d[better]
-                closest[better] = q[better]
-    return best, closest
+from tests.synthetic import cube_edge_distance
 
 
 @pytest.mark.parametrize("rotate", [False, True])
@@ -43,14 +29,14 @@ def test_distance_field_on_a_cube_matches_the_analytic_distance(rotate):
     centre = 0.5 * (box.verts.min(0) + box.verts.max(0))
     p = (c.verts - centre) @ c.rotation + 0
     h = 0.5 * (box.verts.max(0) - box.verts.min(0))[0]
-    ref, ref_q = _box_edge_distance(p, h)
+    ref, ref_q = cube_edge_distance(p, h)
     np.testing.assert_allclose(d, np.minimum(ref / lam, 4.0), atol=1e-4)
     near = ref / lam < 3.9
     assert near.sum() > 50
     # directions point to a nearest edge point (ties between edges allowed): the snap target
     # v + d r lies on the cube's edges
     target_box = p[near] + (d[near] * lam)[:, None] * (r[near] @ c.rotation)
-    on_edge, _ = _box_edge_distance(target_box, h)
+    on_edge, _ = cube_edge_distance(target_box, h)
     assert on_edge.max() < 1e-4 * lam + 1e-9
     assert np.all(r[~near & (d >= 4)] == 0)
     np.testing.assert_allclose(np.linalg.norm(r[d < 4], axis=1), 1.0, atol=1e-5)

@@ -1,6 +1,5 @@
 """Mesh core: PaddedMesh, topology, geometry, invariants, against known answers and references."""
 
-import contextlib
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +9,6 @@ import pytest
 from prs_jax import mesh as M
 from tests import meshes
 from tests.shared_data import require_shared_data, shared_mesh_paths
-
 
 JIT_MODES = [pytest.param(True, id="jit"), pytest.param(False, id="nojit")]
 
@@ -421,3 +419,16 @@ def test_save_is_atomic_and_protects_input(tmp_path):
     assert [x.name for x in tmp_path.iterdir()] == ["cube.ply"]
     lv, lf = M.load_mesh(p)
     assert len(lv) == 8 and len(lf) == 12
+
+
+def test_output_violations_flags_each_broken_invariant():
+    from prs_jax.mesh.invariants import output_violations
+
+    ref = M.check_invariants(M.allocate(*meshes.cube())).summary()
+    assert output_violations(ref, ref) == []
+    for key, value in (("nonmanifold_edges", 1), ("inconsistent_edges", 2), ("duplicate_faces", 1),
+                       ("error", 4), ("degenerate_faces", ref["degenerate_faces"] + 1),
+                       ("n_verts", ref["n_verts"] - 1), ("euler_characteristic", 0),
+                       ("boundary_edges", 3)):
+        broken = output_violations(dict(ref, **{key: value}), ref)
+        assert len(broken) == 1 and key in broken[0], (key, broken)

@@ -8,11 +8,23 @@ import numpy as np
 import pytest
 import trimesh
 
-from prs_jax.metrics import (closest_points, direction_field_measures, distance_field_measures,
-                             flip_iou, format_table, normal_error_colors, perceptual_measures,
-                             point_segment_distance, point_segment_distance_kdtree, rasterize,
-                             render_views, sample_surface, save_error_figure, snap_target_error,
-                             surface_measures)
+from prs_jax.metrics import (
+    closest_points,
+    direction_field_measures,
+    distance_field_measures,
+    flip_iou,
+    format_table,
+    normal_error_colors,
+    perceptual_measures,
+    point_segment_distance,
+    point_segment_distance_kdtree,
+    rasterize,
+    render_views,
+    sample_surface,
+    save_error_figure,
+    snap_target_error,
+    surface_measures,
+)
 from prs_jax.metrics.features import point_segment_distance_auto
 
 LAM = 1.0  # voxel size λ

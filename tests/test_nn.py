@@ -6,7 +6,7 @@ import pytest
 
 from prs_jax.nn import losses, ops
 from prs_jax.nn.models import DGCNN, MeshCNN
-from prs_jax.train.synthetic import cube_grid_mesh, make_patches, mesh_topology
+from tests.synthetic import cube_grid_mesh, make_patches, mesh_topology
 
 JIT = pytest.mark.parametrize("jit", [False, True], ids=["eager", "jit"])
 
@@ -197,7 +197,8 @@ def test_mesh_pool_never_touches_boundary():
     ne = p["edge_neighbors"].shape[1]
     emask = jnp.asarray(np.arange(ne)[None] < p["n_edges"][:, None])
     x = jnp.asarray(np.random.default_rng(0).normal(size=(2, ne, 2)), jnp.float32)
-    pooled, info = ops.mesh_pool(x, edge_quads=jnp.asarray(p["edge_quads"]), edge_neighbors=jnp.asarray(p["edge_neighbors"]),
+    pooled, info = ops.mesh_pool(x, edge_quads=jnp.asarray(p["edge_quads"]),
+                                 edge_neighbors=jnp.asarray(p["edge_neighbors"]),
                                  edge_mask=emask, n_verts=p["verts"].shape[1], target_edges=128, capacity=ne)
     e2p = np.asarray(info.edge_to_pooled)
     for b in range(2):
@@ -282,8 +283,9 @@ def test_direction_and_flip_losses(jit):
     s = jnp.asarray([[0.5, 0.0, 0.2, 0.9]])
     m = jnp.asarray([[True, True, True, False]])
     y = np.array([1, 0, 1.0])
-    ref = -np.mean(y * np.log(1 / (1 + np.exp(-logits[0, :3]))) + (1 - y) * np.log(1 - 1 / (1 + np.exp(-logits[0, :3]))))
+    sig = 1 / (1 + np.exp(-logits[0, :3]))
+    ref = -np.mean(y * np.log(sig) + (1 - y) * np.log(1 - sig))
     np.testing.assert_allclose(maybe_jit(losses.flip_bce, jit)(logits, s, mask=m), ref, rtol=1e-5)
     w = 1 / 2  # (N - n_pos) / n_pos
-    refw = -np.mean(w * y * np.log(1 / (1 + np.exp(-logits[0, :3]))) + (1 - y) * np.log(1 - 1 / (1 + np.exp(-logits[0, :3]))))
+    refw = -np.mean(w * y * np.log(sig) + (1 - y) * np.log(1 - sig))
     np.testing.assert_allclose(maybe_jit(losses.flip_wce, jit)(logits, s, mask=m), refw, rtol=1e-5)

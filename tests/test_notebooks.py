@@ -1,6 +1,5 @@
 """Execute the four notebooks top to bottom (headless), as a new user would (slow job)."""
 
-import os
 import time
 from pathlib import Path
 

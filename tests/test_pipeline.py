@@ -2,13 +2,15 @@
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from prs_jax.coarse import make_coarse
 from prs_jax.mesh import allocate, check_invariants
+from prs_jax.mesh.invariants import output_violations
 from prs_jax.metrics import surface_measures
-from prs_jax.remesh.pipeline import (FieldProvider, OracleProvider, RemeshConfig,
-                                     estimate_voxel_size, remesh)
+from prs_jax.priors.providers import OracleProvider
+from prs_jax.remesh.pipeline import FieldProvider, RemeshConfig, estimate_voxel_size, remesh
 from prs_jax.shapes import box_shape, generate_shape, split_seed
 from tests.shared_data import require_shared_data, shared_mesh_paths
 
@@ -38,16 +40,9 @@ class RandomProvider(FieldProvider):
 
 
 def assert_valid_output(out, v_in, f_in):
-    v, f = out["verts"], out["faces"]
-    s = check_invariants(allocate(v, f)).summary()
-    pv, pf = out["prepared"]
-    s_in = check_invariants(allocate(pv, pf)).summary()
-    assert s["nonmanifold_edges"] == 0 and s["inconsistent_edges"] == 0
-    assert s["duplicate_faces"] == 0
-    assert s["degenerate_faces"] <= s_in["degenerate_faces"]
-    assert s["euler_characteristic"] == s_in["euler_characteristic"]
-    assert s["boundary_edges"] == s_in["boundary_edges"]
-    assert len(v) == len(pv)
+    s = check_invariants(allocate(out["verts"], out["faces"])).summary()
+    s_in = check_invariants(allocate(*out["prepared"])).summary()
+    assert output_violations(s, s_in) == []
 
 
 def test_voxel_size_estimate_is_close_on_mc_meshes():
@@ -158,13 +153,14 @@ def test_real_meshes_remesh_with_valid_output(path):
 def test_remesh_seed_reaches_the_learned_patch_covering():
     """`prs remesh --seed` is real: RemeshConfig.seed seeds the learned provider's patch seeds."""
     from prs_jax.patches import poisson_disk_seeds
-    from prs_jax.remesh.pipeline import LearnedProvider
+    from prs_jax.priors.providers import LearnedProvider
 
     base = LearnedProvider([], None)
-    other = base.seeded(7)
-    assert other.inference.seed == 7 and base.inference.seed == 0 and other is not base
+    other = base.for_config(RemeshConfig(seed=7, snap_threshold=1.5))
+    assert other.inference.seed == 7 and other.snap_band == 1.5 and other is not base
+    assert base.inference.seed == 0 and base.snap_band == 2.0
     oracle = OracleProvider(*[np.zeros((3, 3)), np.array([[0, 1, 2]]), np.zeros((0, 2), int)])
-    assert oracle.seeded(7) is oracle            # deterministic providers ignore the seed
+    assert oracle.for_config(RemeshConfig(seed=7)) is oracle   # deterministic: unchanged
     pts = np.random.default_rng(0).uniform(size=(400, 3))
     a = poisson_disk_seeds(pts, 0.1, seed=base.inference.seed)
     b = poisson_disk_seeds(pts, 0.1, seed=other.inference.seed)

@@ -232,7 +232,7 @@ def test_snap_grid_onto_line_moves_exactly_the_near_vertices(jit):
     inner = [vid(3, j) for j in range(1, N - 1)]
     expect[inner, 0] = 3.2
     np.testing.assert_allclose(new, expect, atol=1e-6)
-    assert np.asarray(rep.moved).sum() == N - 2 and np.asarray(rep.moved)[inner].all()
+    assert np.asarray(rep.extra["moved"]).sum() == N - 2 and np.asarray(rep.extra["moved"])[inner].all()
     assert faces_of(out).tolist() == faces_of(mesh).tolist()
     assert_valid(out, mesh)
 
@@ -249,8 +249,8 @@ def test_snap_that_folds_a_face_is_withdrawn():
     out, rep = R.snap_vertices(mesh, t, jnp.asarray(dist), jnp.asarray(direction),
                                voxel_size=1.0, limits=LIMITS)
     assert rep.to_dict()["rejected"] == {"normal_flip": 1}
-    assert np.asarray(rep.reason)[fold] == Reason.NORMAL_FLIP
-    moved = np.asarray(rep.moved)
+    assert np.asarray(rep.extra["reason"])[fold] == Reason.NORMAL_FLIP
+    moved = np.asarray(rep.extra["moved"])
     assert moved[fine] and not moved[fold] and moved.sum() == 1
     np.testing.assert_allclose(np.asarray(out.verts)[fine], [5, 5.2, 0], atol=1e-6)
     np.testing.assert_allclose(np.asarray(out.verts)[fold], [3, 3, 0])
@@ -269,7 +269,7 @@ def test_snap_collapsing_columns_reaches_a_valid_fixed_point():
     assert d["unsure"] == 1 and d["proposed"] == 4 * N - 1
     assert d["applied"] > 0 and d["rejected"].get("degenerate", 0) > 0
     assert d["applied"] + sum(d["rejected"].values()) == d["proposed"]
-    assert not np.asarray(rep.moved)[vid(2, 2)]
+    assert not np.asarray(rep.extra["moved"])[vid(2, 2)]
     assert_valid(out, mesh)
     # a tighter round budget (whole faces withdrawn sooner) is still valid
     out2, _ = R.snap_vertices(mesh, t, dist, direction, voxel_size=1.0, limits=LIMITS,
@@ -290,12 +290,14 @@ def test_random_stages_on_perturbed_icosphere_keep_invariants():
     mesh = M.allocate(v, f, **CAPS)
     assert_valid(mesh)
     out, rep = R.flip_sets(mesh, random_improvement(1), n_sets=2, limits=LIMITS)
-    assert rep.applied > 0 and len(rep.sets) == 2
+    d = rep.to_dict()
+    assert d["applied"] > 0 and d["sets"] == 2 and d["iterations"] >= 2
     assert_valid(out, mesh)
     out2, prep = R.postprocess(out, limits=LIMITS)
-    assert prep["applied"] > 0
-    gains = [it["gain"] for it in prep["iterations"]]
-    assert all(g > 0 for g in gains[:-1])
+    p = prep.to_dict()
+    assert p["applied"] > 0
+    assert p["min_gain"] > 0            # every iteration that flipped raised the alignment
+    assert p["gain"] >= p["min_gain"]
     assert_valid(out2, mesh)
     # snap with random fields: about half the vertices propose moves of up to 0.4
     vc = out2.vert_capacity
@@ -313,9 +315,10 @@ def test_random_flips_on_noisy_grid_keep_boundary_and_invariants():
     mesh = grid_mesh(noise=0.1, seed=2)
     assert_valid(mesh)
     out, rep = R.flip_sets(mesh, random_improvement(7), n_sets=3, limits=LIMITS)
-    assert rep.applied > 0
-    rejected = {k for s in rep.sets for it in s for k in it["rejected"]}
-    assert "boundary" in rejected
+    d = rep.to_dict()
+    assert d["applied"] > 0 and d["sets"] == 3
+    assert "boundary" in d["rejected"]
+    assert d["applied"] + sum(d["rejected"].values()) <= d["proposed"]
     assert_valid(out, mesh)
     out2, _ = R.postprocess(out, limits=LIMITS)
     assert_valid(out2, mesh)
@@ -397,7 +400,7 @@ def test_chamfered_ridge_is_repaired_by_oracle_flips_and_kept_by_postprocess():
     edges = edge_set(out)
     assert all(e in edges for e in crease_edges())
     assert not any(e in edges for e in chamfer_edges())
-    assert rep.applied == N - 1
+    assert int(rep.applied) == N - 1
     normals = np.asarray(M.face_normals(out))[: int(out.n_faces)]
     np.testing.assert_allclose(normals, true_face_normals(out), atol=1e-5)
 
@@ -408,7 +411,7 @@ def test_chamfered_ridge_is_repaired_by_oracle_flips_and_kept_by_postprocess():
     crease[np.asarray(find_edges(t.edges, t.n_edges, jnp.asarray(ce[:, 0]),
                                    jnp.asarray(ce[:, 1])))] = True
     out2, prep = R.postprocess(out, protected_edges=jnp.asarray(crease), limits=LIMITS)
-    assert prep["applied"] == 0
+    assert int(prep.applied) == 0 and int(prep.iterations) == 1
     assert faces_of(out2).tolist() == faces_of(out).tolist()
 
 
@@ -417,10 +420,10 @@ def test_postprocess_repairs_chamfers_unless_protected():
     # unprotected: the chamfer faces agree with none of their neighbours, and flipping their
     # diagonal onto the crease raises the summed neighbour alignment
     out, rep = R.postprocess(mesh, limits=LIMITS)
-    assert rep["iterations"][0]["misaligned"] == 2 * (N - 1)
+    assert rep.to_dict()["misaligned_first"] == 2 * (N - 1)
     assert_valid(out, mesh)
     assert all(e in edge_set(out) for e in crease_edges())
-    assert rep["iterations"][-1]["misaligned"] == 0
+    assert rep.to_dict()["misaligned_last"] == 0
 
     # protected (a callable, re-evaluated each iteration): the chamfer diagonals stay
     chamfer = np.array(chamfer_edges())
@@ -432,6 +435,38 @@ def test_postprocess_repairs_chamfers_unless_protected():
         return jnp.zeros(t.edge_capacity, bool).at[idx].set(True, mode="drop")
 
     out2, rep2 = R.postprocess(mesh, protected_edges=protect, limits=LIMITS)
-    assert rep2["iterations"][0]["rejected"].get("protected", 0) == N - 1
+    assert rep2.to_dict()["rejected_first"].get("protected", 0) == N - 1
     assert all(tuple(e) in edge_set(out2) for e in chamfer.tolist())
     assert_valid(out2, mesh)
+
+
+def test_postprocess_loop_equals_a_host_loop_of_steps():
+    """The lax.while_loop postprocess makes exactly the flips of the obvious host loop."""
+    mesh = grid_mesh(noise=0.15, seed=4)
+    out, rep = R.postprocess(mesh, limits=LIMITS, max_iters=6)
+    m, t = mesh, topo(mesh)
+    protected = jnp.zeros((t.edge_capacity,), bool)
+    applied, iterations = 0, 0
+    for _ in range(6):
+        m, t, protected, stats = R.postprocess_step(m, t, protected, jnp.float32(0.95), limits=LIMITS)
+        iterations += 1
+        applied += int(stats.applied)
+        if int(stats.applied) == 0:
+            break
+    assert faces_of(out).tolist() == faces_of(m).tolist()
+    assert int(rep.applied) == applied and int(rep.iterations) == iterations
+    assert applied > 0
+
+
+def test_postprocess_protected_vertices_keep_edges_between_them():
+    """The pipeline's protection: edges whose both endpoints are protected never flip."""
+    mesh = chamfered_ridge()
+    chamfer = np.array(chamfer_edges())
+    pv = np.zeros(mesh.vert_capacity, bool)
+    pv[chamfer.reshape(-1)] = True
+    out, rep = R.postprocess(mesh, protected_vertices=jnp.asarray(pv), limits=LIMITS)
+    assert all(tuple(e) in edge_set(out) for e in chamfer.tolist())
+    assert rep.to_dict()["rejected_first"].get("protected", 0) >= N - 1
+    assert_valid(out, mesh)
+    with pytest.raises(ValueError, match="protected_vertices"):
+        R.postprocess(mesh, protected_vertices=jnp.zeros(3, bool))

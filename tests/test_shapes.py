@@ -16,11 +16,11 @@ from prs_jax.shapes import (
     generate_shape,
     load_abc,
     load_mesh_with_dihedral_features,
+    procedural,
     signed_volume,
     split_seed,
     unique_edges,
 )
-from prs_jax.shapes import procedural
 from prs_jax.shapes.loaders import _parse_abc_yml_minimal
 
 # --------------------------------------------------------------------------- generator

@@ -8,8 +8,8 @@ import pytest
 from experiments.configs import tiny
 from prs_jax.train.data import BatchIterator, ShardDataset
 from prs_jax.train.evaluate import evaluate, export_weights, load_priors
-from prs_jax.train.synthetic import write_synthetic_shards
 from prs_jax.train.trainer import CheckpointError, Trainer
+from tests.synthetic import write_synthetic_shards
 
 QUIET = dict(print_fn=lambda *a, **k: None)
 
@@ -27,7 +27,8 @@ def _params_equal(a, b):
 
 
 def test_loader_split_and_seeded_order(data_dir):
-    train, val = ShardDataset(data_dir, split="train", val_fraction=0.25), ShardDataset(data_dir, split="val", val_fraction=0.25)
+    train = ShardDataset(data_dir, split="train", val_fraction=0.25)
+    val = ShardDataset(data_dir, split="val", val_fraction=0.25)
     assert len(train) + len(val) == 32 and len(val) > 0
     assert not set(train.gather(train.items)["shape_id"]) & set(val.gather(val.items)["shape_id"])
     a, b = BatchIterator(train, 4, seed=1, knn_k=6), BatchIterator(train, 4, seed=1, knn_k=6)

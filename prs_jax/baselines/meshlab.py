@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from prs_jax.baselines.extraction import orient_outward
+from prs_jax.baselines.normal_filtering import _mc_input
+
 __all__ = ["available", "isotropic_remesh"]
 
 
 def available() -> bool:
     try:
-        import pymeshlab  # noqa: F401
+        import pymeshlab  # noqa: F401 - optional extra [baselines]
     except Exception:  # ImportError, or a broken binary wheel
         return False
     return True
@@ -26,10 +29,8 @@ def isotropic_remesh(sdf_grid=None, origin=None, voxel_size=None, *, mc_verts=No
                      mc_faces=None, target_length: float = 1.0, feature_deg: float = 30.0,
                      iterations: int = 10, **params):
     """Isotropic remeshing of the MC33 mesh; ``target_length`` in λ. Returns (verts, faces)."""
-    import pymeshlab
+    import pymeshlab  # optional extra [baselines]
 
-    from prs_jax.baselines.extraction import orient_outward
-    from prs_jax.baselines.normal_filtering import _mc_input
 
     v, f = _mc_input(sdf_grid, origin, voxel_size, mc_verts, mc_faces)
     ms = pymeshlab.MeshSet()

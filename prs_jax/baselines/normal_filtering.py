@@ -32,15 +32,16 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from prs_jax.coarse import marching_cubes_33
+from prs_jax.mesh import host
+
 __all__ = ["bilateral_normal_filter", "guided_normal_filter", "update_vertices",
            "face_normals_areas"]
 
 
 def face_normals_areas(verts, faces):
     """Unit face normals f64[F, 3] and areas f64[F] (degenerate faces get a zero normal)."""
-    cr = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
-    nrm = np.linalg.norm(cr, axis=1)
-    return cr / np.maximum(nrm, 1e-300)[:, None], 0.5 * nrm
+    return host.face_normals(verts, faces)[0], host.face_areas(verts, faces)
 
 
 def _vertex_ring_pairs(faces, n_verts):
@@ -221,7 +222,6 @@ def _mc_input(sdf_grid, origin, voxel_size, mc_verts, mc_faces):
         return np.asarray(mc_verts, np.float64), np.asarray(mc_faces, np.int64)
     if sdf_grid is None:
         raise ValueError("pass an SDF grid or the MC33 mesh (mc_verts, mc_faces)")
-    from prs_jax.coarse import marching_cubes_33
 
     v, f = marching_cubes_33(sdf_grid, origin, voxel_size)
     return v, f.astype(np.int64)

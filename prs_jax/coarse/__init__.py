@@ -16,6 +16,7 @@ from prs_jax.coarse.pipeline import (
     feature_curve_extents,
     make_coarse,
     random_rotation,
+    split_cases,
 )
 from prs_jax.coarse.sdf import MAX_GRID_SIDE, grid_shape, signed_distance_at, signed_distance_grid
 
@@ -28,6 +29,7 @@ __all__ = [
     "feature_curve_extents",
     "grid_shape",
     "make_coarse",
+    "split_cases",
     "marching_cubes_33",
     "random_rotation",
     "signed_distance_at",

@@ -19,6 +19,7 @@ import numpy as np
 from prs_jax.coarse.extract import collapse_short_edges, marching_cubes_33
 from prs_jax.coarse.sdf import MAX_GRID_SIDE, signed_distance_grid
 from prs_jax.shapes.cad_shape import CADShape
+from prs_jax.shapes.procedural import generate_shape, split_seed
 
 __all__ = [
     "CoarseSample",
@@ -27,6 +28,7 @@ __all__ = [
     "characteristic_size",
     "adaptive_voxel_size",
     "make_coarse",
+    "split_cases",
 ]
 
 
@@ -168,3 +170,18 @@ def make_coarse(
         gt_feature_edges=np.asarray(shape.feature_edges, np.int32),
         voxel_size=lam, rotation=rot, shape_name=shape.name, seed=int(seed),
     )
+
+
+def split_cases(split: str, n_shapes: int, *, resolution: int, collapse_fraction: float | None = None,
+                first: int = 0):
+    """Yield ``(shape, coarse)`` for shapes ``first .. first + n_shapes - 1`` of a split.
+
+    The loop every experiment runs: shape ``i`` is ``generate_shape(split_seed(split, i))`` and its
+    coarse mesh is rotated with the same seed (``make_coarse(shape, seed=seed, ...)``), so a table
+    made by any script names the same inputs. Host-side; not jittable.
+    """
+    for i in range(first, first + n_shapes):
+        seed = split_seed(split, i)
+        shape = generate_shape(seed)
+        yield shape, make_coarse(shape, seed=seed, resolution=resolution,
+                                 collapse_fraction=collapse_fraction)

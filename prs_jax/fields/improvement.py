@@ -15,10 +15,15 @@ positive labels ``s > α_s``; since ``nc`` measures normal *deviation*, we store
 
 from __future__ import annotations
 
+import igl
+import jax
 import numpy as np
 
+from prs_jax.mesh import allocate, compute_topology, find_edges
+from prs_jax.metrics.sampling import closest_points, sample_surface
 
-def _barycentric_pattern(k: int) -> np.ndarray:
+
+def barycentric_pattern(k: int) -> np.ndarray:
     """``f64[k*k, 3]`` barycentric centroids of the k x k subdivision of a triangle."""
     pts = []
     for i in range(k):
@@ -38,7 +43,7 @@ def _tri_normals_areas(tri: np.ndarray):
     return n, 0.5 * norm
 
 
-class _GTQuery:
+class GTQuery:
     """Closest-point queries against the GT mesh, returning GT face normals."""
 
     def __init__(self, gt_verts, gt_faces):
@@ -47,7 +52,6 @@ class _GTQuery:
         self.n, _ = _tri_normals_areas(self.v[self.f])
 
     def closest(self, points: np.ndarray):
-        import igl
 
         sq, fid, cp = igl.point_mesh_squared_distance(np.ascontiguousarray(points), self.v, self.f)
         return np.asarray(sq), np.asarray(fid).reshape(-1), np.asarray(cp)
@@ -56,10 +60,10 @@ class _GTQuery:
         return self.n[self.closest(points)[1]]
 
 
-def triangle_normal_consistency(tri: np.ndarray, gt: _GTQuery, *, k: int = 3):
+def triangle_normal_consistency(tri: np.ndarray, gt: GTQuery, *, k: int = 3):
     """``nc`` of arbitrary triangles ``f[T, 3, 3]`` against the GT: mean over ``k*k`` samples of
     ``|n_tri - n_gt(closest(p))|`` (range [0, 2]). Returns ``(nc f64[T], area f64[T])``."""
-    bary = _barycentric_pattern(k)                                  # [S, 3]
+    bary = barycentric_pattern(k)                                  # [S, 3]
     n, area = _tri_normals_areas(tri)
     pts = np.einsum("sc,tcd->tsd", bary, tri).reshape(-1, 3)        # [T*S, 3]
     ngt = gt.normals_at(pts).reshape(len(tri), len(bary), 3)
@@ -71,7 +75,7 @@ def face_normal_consistency(verts, faces, gt_verts, gt_faces, *, k: int = 3):
     """``nc(f)`` for every coarse face (appendix eq.), ``f64[F]``, and face areas ``f64[F]``."""
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
-    return triangle_normal_consistency(v[f], _GTQuery(gt_verts, gt_faces), k=k)
+    return triangle_normal_consistency(v[f], GTQuery(gt_verts, gt_faces), k=k)
 
 
 def edge_flip_quads(verts, faces):
@@ -82,9 +86,7 @@ def edge_flip_quads(verts, faces):
     (c in f0, d in f1; -1 if missing), ``interior bool[E]`` and ``valid bool[E]``: interior edge
     whose flipped diagonal (c, d) does not exist yet and with ``c != d``.
     """
-    import jax
 
-    from prs_jax.mesh import allocate, compute_topology, find_edges
 
     mesh = allocate(verts, faces)
     topo = jax.jit(compute_topology)(mesh)
@@ -133,7 +135,7 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     q = edge_flip_quads(v, f) if quads is None else quads
-    gt = _GTQuery(gt_verts, gt_faces)
+    gt = GTQuery(gt_verts, gt_faces)
     if face_nc is None:
         face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
     else:
@@ -186,7 +188,7 @@ def surface_improvement_reference(verts, faces, gt_verts, gt_faces, edge_index: 
         return None
     if any({c, d} == {x, y} for x, y in edges):
         return None
-    gt = _GTQuery(gt_verts, gt_faces)
+    gt = GTQuery(gt_verts, gt_faces)
     old = v[f[[f0, f1]]]
     nc_o, ar_o = triangle_normal_consistency(old, gt, k=k)
     f[f0] = [a, d, c]
@@ -204,7 +206,6 @@ def correspondence_maps(verts, faces, gt_verts, gt_faces, *, n_samples: int = 10
     ``gt_points, gt_face, gt_to_coarse_face`` (face indices ``i64``), plus the dense per-face
     summaries ``coarse_face_to_gt_faces`` (list of arrays of GT faces hit from each coarse face).
     """
-    from prs_jax.metrics.sampling import closest_points, sample_surface
 
     cp, cf, _ = sample_surface(verts, faces, n_samples, seed=seed)
     gp, gf, _ = sample_surface(gt_verts, gt_faces, n_samples, seed=seed + 1)

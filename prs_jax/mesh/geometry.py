@@ -19,16 +19,20 @@ from prs_jax.mesh.topology import MeshTopology
 _TINY_SQ = 1e-35
 
 
-def safe_norm(x: jax.Array, axis: int = -1, keepdims: bool = False) -> jax.Array:
-    """Euclidean norm with a finite gradient at zero."""
+def safe_norm(x: jax.Array, axis: int = -1, keepdims: bool = False, eps: float = _TINY_SQ) -> jax.Array:
+    """Euclidean norm with a finite gradient at zero; 0 where ``|x|² <= eps``.
+
+    The one definition for the mesh core and the networks (which pass ``eps=1e-12``: their
+    inputs are in λ units, so anything below 1e-6 λ is noise).
+    """
     sq = jnp.sum(x * x, axis=axis, keepdims=keepdims)
-    pos = sq > _TINY_SQ
+    pos = sq > eps
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
-def safe_normalize(x: jax.Array, axis: int = -1) -> jax.Array:
-    """``x / |x|``, zero where ``|x| == 0`` (finite gradients)."""
-    n = safe_norm(x, axis=axis, keepdims=True)
+def safe_normalize(x: jax.Array, axis: int = -1, eps: float = _TINY_SQ) -> jax.Array:
+    """``x / |x|``, zero where ``|x|² <= eps`` (finite gradients)."""
+    n = safe_norm(x, axis=axis, keepdims=True, eps=eps)
     return jnp.where(n > 0, x / jnp.where(n > 0, n, 1.0), 0.0)
 
 

@@ -49,6 +49,35 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return edges, inverse.reshape(-1), counts
 
 
+def edge_keys(edges: np.ndarray) -> np.ndarray:
+    """``i64`` keys of undirected edges (order independent), for searchsorted lookups."""
+    e = np.sort(np.asarray(edges, np.int64), axis=1)
+    return e[:, 0] * (1 << 31) + e[:, 1]
+
+
+def face_normals(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face normals f64[F, 3] (right-hand rule) and a bool[F] mask of non-degenerate faces.
+
+    Degenerate faces (zero cross product) get a zero normal and ``False`` in the mask. The one
+    host-side definition (the jitted one on a PaddedMesh is ``prs_jax.mesh.geometry``).
+    """
+    v = np.asarray(verts, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    length = np.linalg.norm(n, axis=1)
+    ok = length > 0
+    n[ok] /= length[ok, None]
+    n[~ok] = 0.0
+    return n, ok
+
+
+def face_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """f64[F] triangle areas."""
+    v = np.asarray(verts, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+
+
 def corner_angles_deg(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """f64[F, 3] interior angle (degrees) at each corner; 0 for degenerate corners."""
     p = np.asarray(verts, np.float64)[np.asarray(faces, np.int64)]           # [F, 3, 3]

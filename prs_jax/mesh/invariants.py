@@ -113,3 +113,23 @@ def check_invariants(mesh: PaddedMesh, topology: MeshTopology | None = None, *,
         n_verts=nv.astype(jnp.int32), n_edges=topo.n_edges, n_faces=mesh.n_faces,
         error=topo.error,
     )
+
+
+def output_violations(out: dict, reference: dict) -> list[str]:
+    """What an edited mesh broke, from two :meth:`InvariantReport.summary` dicts (host side).
+
+    The one output-validity rule of the remeshing pipeline, its benchmark and its tests: no
+    non-manifold, inconsistently oriented or duplicate faces, no error bit, no more degenerate
+    faces than ``reference`` (the mesh the edits started from), and the same vertex count,
+    Euler characteristic and number of boundary edges. Returns ``[]`` when the output is valid.
+    """
+    problems = []
+    for key in ("nonmanifold_edges", "inconsistent_edges", "duplicate_faces", "error"):
+        if out[key]:
+            problems.append(f"{key}={out[key]}")
+    if out["degenerate_faces"] > reference["degenerate_faces"]:
+        problems.append(f"degenerate_faces {reference['degenerate_faces']} -> {out['degenerate_faces']}")
+    for key in ("n_verts", "euler_characteristic", "boundary_edges"):
+        if out[key] != reference[key]:
+            problems.append(f"{key} {reference[key]} -> {out[key]}")
+    return problems

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from prs_jax.mesh.padded import MeshError, validate_arrays
 
@@ -73,7 +74,6 @@ def load_mesh(path, *, merge: bool = True) -> tuple[np.ndarray, np.ndarray]:
     Raises :class:`MeshError` (one line) when the file is missing, unreadable, not a mesh, empty,
     has NaN/inf coordinates or non-triangle faces.
     """
-    import trimesh
 
     path = Path(path)
     if not path.exists():
@@ -136,7 +136,6 @@ def save_mesh(path, verts, faces, *, protect=()) -> None:
     Args:
       protect: paths that must never be overwritten (e.g. the input file); raises MeshError.
     """
-    import trimesh
 
     path = Path(path)
     for p in protect:

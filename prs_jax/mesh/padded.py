@@ -18,9 +18,11 @@ Conventions (documented once, used everywhere):
 from __future__ import annotations
 
 import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import trimesh
 
 # Error bits shared by the mesh core and the remeshing stages.
 ERROR_VERT_OVERFLOW = 1 << 0
@@ -107,7 +109,6 @@ class PaddedMesh:
 
     def to_trimesh(self):
         """A ``trimesh.Trimesh`` of the real elements (host side, no processing)."""
-        import trimesh
 
         v, f = self.to_numpy()
         return trimesh.Trimesh(vertices=v, faces=f, process=False)

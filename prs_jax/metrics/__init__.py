@@ -11,12 +11,24 @@
 Units: λ is the sampling distance (voxel size); measures in percent unless stated.
 """
 
-from prs_jax.metrics.features import (direction_field_measures, distance_field_measures,
-                                      flip_iou, point_segment_distance,
+from prs_jax.metrics.features import (
+                                      direction_field_measures,
+                                      distance_field_measures,
+                                      flip_iou,
+                                      point_segment_distance,
                                       point_segment_distance_auto,
-                                      point_segment_distance_kdtree, snap_target_error)
-from prs_jax.metrics.render import (lpips_available, normal_error_colors, perceptual_measures,
-                                    rasterize, render_views, save_error_figure, view_directions)
+                                      point_segment_distance_kdtree,
+                                      snap_target_error,
+)
+from prs_jax.metrics.render import (
+                                      lpips_available,
+                                      normal_error_colors,
+                                      perceptual_measures,
+                                      rasterize,
+                                      render_views,
+                                      save_error_figure,
+                                      view_directions,
+)
 from prs_jax.metrics.sampling import closest_points, face_areas, face_normals, sample_surface
 from prs_jax.metrics.surface import feature_segments, format_table, surface_measures
 

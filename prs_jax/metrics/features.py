@@ -30,6 +30,8 @@ unless a function says it divides by ``voxel_size``.
 
 from __future__ import annotations
 
+import igl
+import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -234,7 +236,6 @@ def point_segment_distance_igl(points, segments):
     Usually the fastest choice for points far from the features or sparse segment sets.
     """
     points, segments = _check_points_segments(points, segments)
-    import igl
     verts = np.ascontiguousarray(segments.reshape(-1, 3))
     edges = np.arange(len(verts), dtype=np.int64).reshape(-1, 2)
     sq, index, closest = igl.point_mesh_squared_distance(np.ascontiguousarray(points), verts,
@@ -270,7 +271,6 @@ def _xp(*arrays):
     """The array module of the inputs: jax.numpy if any input is a jax array, else numpy."""
     for x in arrays:
         if type(x).__module__.startswith("jax") or hasattr(x, "aval"):
-            import jax.numpy as jnp
             return jnp
     return np
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 import igl
 import numpy as np
 
+from prs_jax.mesh import host
+
 __all__ = ["face_normals", "face_areas", "sample_surface", "closest_points"]
 
 
@@ -32,18 +34,12 @@ def _as_mesh(verts, faces):
 
 def face_normals(verts, faces):
     """Unit face normals ``f64[F, 3]`` (right-hand rule); degenerate faces get a zero normal."""
-    verts, faces = _as_mesh(verts, faces)
-    tri = verts[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.where(norm > 0, n / np.where(norm > 0, norm, 1.0), 0.0)
+    return host.face_normals(*_as_mesh(verts, faces))[0]
 
 
 def face_areas(verts, faces):
     """Face areas ``f64[F]`` (units of the vertices, squared)."""
-    verts, faces = _as_mesh(verts, faces)
-    tri = verts[faces]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return host.face_areas(*_as_mesh(verts, faces))
 
 
 def sample_surface(verts, faces, n: int, seed: int = 0):

@@ -111,7 +111,8 @@ def surface_measures(rec_verts, rec_faces, gt_verts, gt_faces, gt_feature_edges,
       ``"2l"``, within δ of the features): ``P_s, R_s, F_s`` (distance, percent), ``PN_s, RN_s,
       FN_s`` (normals, percent); ``n_rec_s, n_gt_s`` (sample counts used); ``chamfer`` (mean of
       the two directions' mean distances, λ) and ``hausdorff`` (the larger of the two directions'
-      maximum sample distances, λ; sample-based, so a lower bound of the true one). With ``return_samples``, ``samples`` holds ``rec_points,
+      maximum sample distances, λ; sample-based, so a lower bound of the true one). With
+      ``return_samples``, ``samples`` holds ``rec_points,
       rec_dist, rec_angle, rec_near, gt_points, gt_dist, gt_angle, gt_near`` (distances in λ,
       angles in degrees).
 

@@ -9,11 +9,9 @@ from __future__ import annotations
 from typing import Sequence
 
 import flax.linen as nn
-import jax
 import jax.numpy as jnp
 
 from prs_jax.nn import ops
-
 from prs_jax.params import TRUNCATION  # ε = 4λ
 
 

@@ -19,6 +19,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from prs_jax.mesh import geometry
+
+# Squared-norm floor of the networks' safe norms (inputs are in λ units).
+NN_EPS = 1e-12
+
 _BIG = jnp.float32(1e30)
 
 
@@ -35,17 +40,14 @@ def gather_rows(x: jax.Array, idx: jax.Array) -> jax.Array:
     return jax.vmap(lambda a, i: a[i])(xp, idx)
 
 
-def safe_norm(x: jax.Array, axis: int = -1, keepdims: bool = False, eps: float = 1e-12) -> jax.Array:
-    """Euclidean norm with a finite gradient at zero."""
-    sq = jnp.sum(x * x, axis=axis, keepdims=keepdims)
-    safe = jnp.where(sq > eps, sq, 1.0)
-    return jnp.where(sq > eps, jnp.sqrt(safe), 0.0)
+def safe_norm(x: jax.Array, axis: int = -1, keepdims: bool = False) -> jax.Array:
+    """:func:`prs_jax.mesh.geometry.safe_norm` with the networks' floor ``NN_EPS``."""
+    return geometry.safe_norm(x, axis=axis, keepdims=keepdims, eps=NN_EPS)
 
 
-def safe_normalize(x: jax.Array, axis: int = -1, eps: float = 1e-12) -> jax.Array:
-    """x / |x| along ``axis``; zero vectors stay zero (finite gradients)."""
-    n = safe_norm(x, axis=axis, keepdims=True, eps=eps)
-    return x / jnp.where(n > 0, n, 1.0)
+def safe_normalize(x: jax.Array, axis: int = -1) -> jax.Array:
+    """:func:`prs_jax.mesh.geometry.safe_normalize` with the networks' floor ``NN_EPS``."""
+    return geometry.safe_normalize(x, axis=axis, eps=NN_EPS)
 
 
 def masked_max(x: jax.Array, *, mask: jax.Array, axis: int = 1) -> jax.Array:
@@ -360,7 +362,8 @@ def mesh_pool(
     """Vectorised MeshCNN-style pooling by parallel edge collapse.
 
     x: f[B, E, C] edge features; edge_quads: i32[B, E, 4] (only the endpoints (u, v) are used,
-    vertex sentinel ``n_verts``; an i32[B, E, 2] array of endpoints is accepted too); edge_neighbors: i32[B, E, 4] (sentinel E); edge_mask: bool[B, E].
+    vertex sentinel ``n_verts``; an i32[B, E, 2] array of endpoints is accepted too);
+    edge_neighbors: i32[B, E, 4] (sentinel E); edge_mask: bool[B, E].
     Returns (pooled f[B, T, C], PoolInfo) with T = ``capacity`` (default ``target_edges``).
 
     What it does, exactly: rounds (``lax.while_loop``, at most ``max_rounds``) each collapse, in

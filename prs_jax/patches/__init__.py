@@ -20,6 +20,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 PATCH_CAPACITIES = {
     # n_v: (vertex, face, edge) capacities
@@ -43,7 +46,6 @@ def poisson_disk_seeds(verts: np.ndarray, spacing: float, *, seed: int,
     Dart throwing over the vertices in a seeded random order (a vertex-restricted Poisson disk
     sample); stops at ``max_seeds``. Deterministic in ``seed``.
     """
-    from scipy.spatial import cKDTree
 
     v = np.asarray(verts, np.float64)
     order = np.random.default_rng(seed).permutation(len(v))
@@ -61,7 +63,6 @@ def poisson_disk_seeds(verts: np.ndarray, spacing: float, *, seed: int,
 
 
 def _edge_graph(verts, faces):
-    from scipy.sparse import coo_matrix
 
     f = np.asarray(faces, np.int64)
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -89,7 +90,6 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     """Connected sub-meshes within ``radius`` (edge-path distance) of each seed, capped at
     ``max_verts`` vertices (the nearest ones). Returns one :class:`Patch` per seed (patches with
     fewer than 3 faces are skipped)."""
-    from scipy.sparse.csgraph import dijkstra
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)

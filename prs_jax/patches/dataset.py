@@ -32,17 +32,25 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing as mp
 import os
 import sys
 import time
 import traceback
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
-from prs_jax.patches import extract_patches, poisson_disk_seeds
-from prs_jax.patches.inputs import edge_keys
+from prs_jax.coarse import make_coarse
+from prs_jax.fields.feature_fields import distance_direction_to_feature
+from prs_jax.fields.improvement import GTQuery, barycentric_pattern, surface_improvement
+from prs_jax.mesh import allocate, check_invariants, compute_topology, pad_rows
 from prs_jax.params import PAPER, TRUNCATION
+from prs_jax.patches import extract_patches, poisson_disk_seeds
+from prs_jax.patches.inputs import edge_keys, patch_inputs
+from prs_jax.remesh.snap import snap_vertices
+from prs_jax.shapes import generate_shape, split_seed
 
 SPLITS = ("train", "val", "test")
 
@@ -94,11 +102,7 @@ def gt_feature_faces(gt_verts, gt_faces, gt_feature_edges) -> np.ndarray:
 def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size: float, *,
                   config: DataConfig, seed: int, shape_id: int, stage: int = 0) -> dict:
     """All patches of one coarse mesh with their fields, padded (see the module docstring)."""
-    from prs_jax.fields.feature_fields import distance_direction_to_feature
-    from prs_jax.fields.improvement import (_barycentric_pattern, _GTQuery,
-                                            surface_improvement)
 
-    from prs_jax.patches.inputs import patch_inputs
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
@@ -109,8 +113,8 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
     full_keys = edge_keys(si["edges"])
 
     # π_c→g per coarse face: GT faces closest to k*k samples of the face.
-    gtq = _GTQuery(gt_verts, gt_faces)
-    bary = _barycentric_pattern(2)
+    gtq = GTQuery(gt_verts, gt_faces)
+    bary = barycentric_pattern(2)
     pts = np.einsum("sc,tcd->tsd", bary, v[f]).reshape(-1, 3)
     c2g = gtq.closest(pts)[1].reshape(len(f), len(bary))
     feat_faces = gt_feature_faces(gt_verts, gt_faces, gt_feature_edges)
@@ -157,11 +161,7 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
 def gt_snap(verts, faces, gt_verts, gt_feature_edges, voxel_size, *, threshold: float = 2.0):
     """GT-guided snap for augmentation: vertices within ``threshold`` λ of a GT feature move onto
     it, through the remeshing snap stage (invariants enforced). Returns new verts."""
-    import jax.numpy as jnp
 
-    from prs_jax.fields.feature_fields import distance_direction_to_feature
-    from prs_jax.mesh import allocate, compute_topology, pad_rows
-    from prs_jax.remesh.snap import snap_vertices
 
     segs = np.asarray(gt_verts, np.float64)[np.asarray(gt_feature_edges, np.int64)]
     d, r, _ = distance_direction_to_feature(verts, segs, voxel_size)
@@ -175,8 +175,6 @@ def gt_snap(verts, faces, gt_verts, gt_feature_edges, voxel_size, *, threshold: 
 
 def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     """Generate shape ``index`` of ``split`` and all its patches (both stages)."""
-    from prs_jax.coarse import make_coarse
-    from prs_jax.shapes import generate_shape, split_seed
 
     t0 = time.perf_counter()
     if not 0 <= config.seed <= 9:
@@ -188,7 +186,6 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     res = int(rng.integers(lo, hi + 1))
     coarse = make_coarse(shape, seed=seed, resolution=res,
                          collapse_fraction=config.collapse_fraction)
-    from prs_jax.mesh import allocate, check_invariants
 
     check = check_invariants(allocate(coarse.verts, coarse.faces)).summary()
     if not check["valid"]:
@@ -270,7 +267,6 @@ def make_dataset(out_dir, *, split: str, n_shapes: int, config: DataConfig, star
     n_ok = n_fail = n_patches = 0
     jobs = [(split, i, config, str(out)) for i in todo]
     if workers > 1:
-        import multiprocessing as mp
 
         pool = mp.get_context("spawn").Pool(workers)
         results = pool.imap_unordered(_work, jobs)
@@ -343,6 +339,7 @@ def summarize_dataset(data_dir) -> dict:
 
 def save_patch_figure(data_dir, path, *, index: int = 0) -> None:
     """Picture of one patch coloured by distance, direction and surface improvement (headless)."""
+    # lazy: matplotlib costs ~0.5 s to import and only figures need it
     import matplotlib
 
     matplotlib.use("Agg")

@@ -6,17 +6,18 @@ Host side: the per-patch topology is computed by the jitted mesh core at one fix
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
+from prs_jax.mesh import PaddedMesh, compute_topology, cotangent_weights, vertex_normals
+from prs_jax.mesh.host import edge_keys  # noqa: F401 - re-exported for old callers
 from prs_jax.patches import Patch, capacities_for
 
 _TOPO_CACHE: dict = {}
 
 
 def _patch_topology_fn(nv: int, nf: int, ne: int):
-    import jax
 
-    from prs_jax.mesh import PaddedMesh, compute_topology, cotangent_weights, vertex_normals
 
     @jax.jit
     def fn(verts, faces, n_verts, n_faces):
@@ -28,12 +29,6 @@ def _patch_topology_fn(nv: int, nf: int, ne: int):
                 topo.error)
 
     return fn
-
-
-def edge_keys(edges: np.ndarray) -> np.ndarray:
-    """``i64`` keys of undirected edges (order independent), for searchsorted lookups."""
-    e = np.sort(np.asarray(edges, np.int64), axis=1)
-    return e[:, 0] * (1 << 31) + e[:, 1]
 
 
 def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: int) -> dict:

@@ -17,7 +17,7 @@ class PriorsError(ValueError):
 
 def load_prior_file(path):
     """``(model, params, config)`` from an exported ``.msgpack`` (+ ``.json`` card)."""
-    from prs_jax.train.evaluate import load_priors
+    from prs_jax.priors.weights import load_priors  # lazy: keeps `import prs_jax.priors` light
 
     path = Path(path)
     if not path.exists():

@@ -30,11 +30,15 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from prs_jax.patches import extract_patches, poisson_disk_seeds
-from prs_jax.patches.inputs import edge_keys, patch_inputs
+from prs_jax.mesh.host import edge_keys, unique_edges
+from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
+from prs_jax.patches import extract_patches, poisson_disk_seeds
+from prs_jax.patches.inputs import patch_inputs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,10 +91,6 @@ _APPLY_CACHE: dict = {}
 
 
 def _apply_fn(model, config):
-    import jax
-
-    from prs_jax.train.trainer import apply_model
-
     key = (id(model), config.task)
     if key not in _APPLY_CACHE:
         _APPLY_CACHE[key] = jax.jit(lambda params, batch: apply_model(model, params, config,
@@ -99,8 +99,6 @@ def _apply_fn(model, config):
 
 
 def _batches(inp: dict, batch_size: int, knn_k):
-    from prs_jax.train.data import add_masks
-
     P = len(inp["kept"])
     keys = ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces", "edges", "edge_quads",
             "edge_neighbors", "cot_weights")
@@ -113,10 +111,6 @@ def _batches(inp: dict, batch_size: int, knn_k):
 
 def run_model(prior, inp: dict, batch_size: int) -> dict:
     """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs."""
-    import jax.numpy as jnp
-
-    from prs_jax.train.trainer import device_batch, knn_k
-
     model, params, config = prior
     fn = _apply_fn(model, config)
     outs: dict = {}
@@ -226,8 +220,6 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     out = run_model(prior, inp, cfg.batch_size)
     prob = 1.0 / (1.0 + np.exp(-out["flip_logits"].astype(np.float64)))
-    from prs_jax.shapes.cad_shape import unique_edges
-
     edges = unique_edges(f)[0]
     keys = edge_keys(edges)
     sel = inp["edge_interior"]

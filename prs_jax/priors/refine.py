@@ -20,13 +20,15 @@ not jittable. Units: world units; ``voxel_size`` is λ.
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
 from prs_jax.params import TRUNCATION
 
 
 def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """Labels of edge-connected components of the kept faces (-1 for dropped faces)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     f = np.asarray(faces, np.int64)
     idx = np.nonzero(keep)[0]
@@ -68,7 +70,6 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     Returns:
       ``targets f64[V, 3]`` (the vertex itself where there is none) and ``ok bool[V]``.
     """
-    from scipy.spatial import cKDTree
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)

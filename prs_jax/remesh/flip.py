@@ -19,7 +19,6 @@ jitted :func:`flip_step` (the improvement function may be a network run on patch
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from typing import Callable
 
@@ -29,9 +28,14 @@ import jax.numpy as jnp
 from prs_jax.mesh.geometry import padded_verts
 from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology, compute_topology, find_edges
-from prs_jax.remesh.invariants import (Reason, RemeshLimits, count_reasons,
-                                       flip_geometry_reasons, mean_face_area,
-                                       reason_counts_to_dict)
+from prs_jax.remesh.invariants import (
+    Reason,
+    RemeshLimits,
+    count_reasons,
+    flip_geometry_reasons,
+    mean_face_area,
+)
+from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import boundary_vertices
 
 ImprovementFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
@@ -217,30 +221,6 @@ def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, f
 
 
 # ------------------------------------------------------------------------------------ flip sets
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class FlipStepStats:
-    """Counts of one flip iteration (``i32[]`` each; ``rejected`` is ``i32[N_REASONS]``).
-
-    proposed: fresh real edges with ``score > threshold``; stale: edges above the threshold
-    whose quad was modified earlier in the set (not proposed); rejected: proposed and not
-    flipped, by reason (invariants, or ``CONFLICT`` when withdrawn for a simultaneous flip);
-    deferred: valid but not picked this round (a picked conflicting edge scored higher);
-    applied: flipped.
-    """
-
-    proposed: jax.Array
-    stale: jax.Array
-    rejected: jax.Array
-    deferred: jax.Array
-    applied: jax.Array
-
-    def to_dict(self) -> dict:
-        return dict(proposed=int(self.proposed), stale=int(self.stale),
-                    rejected=reason_counts_to_dict(self.rejected),
-                    deferred=int(self.deferred), applied=int(self.applied))
-
-
 def _modified_faces(modified, topology, flipped):
     fc = modified.shape[0]
     f = jnp.where(flipped[:, None], topology.edge_faces, fc)
@@ -256,7 +236,11 @@ def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
     earlier in the set (``modified_faces bool[Fc]``); an independent set of them, highest score
     first, is flipped at once. Returns ``(mesh, topology, score, modified_faces, stats)`` with
     the new topology, the scores carried over by vertex pair (new diagonals get ``-inf``) and
-    the faces of the flipped quads marked modified.
+    the faces of the flipped quads marked modified. ``stats`` is a :class:`StageReport`:
+    proposed = fresh real edges above the threshold; rejected = proposed and not flipped, by
+    reason (``CONFLICT`` when withdrawn for a simultaneous flip); ``extra``: ``stale`` (above
+    the threshold, but the quad was modified earlier in the set), ``deferred`` (valid, not
+    picked this round: a conflicting edge scored higher).
     """
     ok, reason = flip_validity(mesh, topology, limits=limits)
     f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
@@ -272,29 +256,15 @@ def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
     new_topology = compute_topology(new_mesh)
     new_score = carry_edge_values(topology, new_topology, s, -jnp.inf)
     why = jnp.where(ok, jnp.where(picked & ~final, Reason.CONFLICT, Reason.OK), reason)
-    stats = FlipStepStats(
+    stats = StageReport(
         proposed=jnp.sum(proposed.astype(jnp.int32)),
-        stale=jnp.sum((above & stale).astype(jnp.int32)),
+        applied=jnp.sum(final.astype(jnp.int32)),
         rejected=count_reasons(why, proposed & ~final & (why != Reason.OK)),
-        deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)),
-        applied=jnp.sum(final.astype(jnp.int32)))
+        iterations=jnp.int32(1), seconds=jnp.float32(0),
+        extra=dict(stale=jnp.sum((above & stale).astype(jnp.int32)),
+                   deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)), sets=jnp.int32(0)))
     return (new_mesh, new_topology, new_score,
             _modified_faces(modified_faces, topology, final), stats)
-
-
-@dataclasses.dataclass
-class FlipReport:
-    """Host-side record of flip sets: ``sets[i][j]`` is iteration ``j`` of set ``i``
-    (:meth:`FlipStepStats.to_dict`)."""
-
-    sets: list = dataclasses.field(default_factory=list)
-
-    @property
-    def applied(self) -> int:
-        return sum(it["applied"] for s in self.sets for it in s)
-
-    def to_dict(self) -> dict:
-        return dict(applied=self.applied, sets=self.sets)
 
 
 _topology = jax.jit(compute_topology)
@@ -308,41 +278,59 @@ def _score(improvement_fn, mesh, topology):
     return s
 
 
-def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: float = 0.01,
-             max_iters: int = 10, limits: RemeshLimits = RemeshLimits(),
-             report: FlipReport | None = None):
-    """One set of flips (host loop around :func:`flip_step`; not jittable itself).
+@functools.partial(jax.jit, static_argnames=("limits",))
+def flip_iterations(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, threshold, max_iters, *,
+                    limits: RemeshLimits = RemeshLimits()):
+    """The iterations of one flip set as one ``lax.while_loop`` (jitted, no host round trips).
 
-    ``improvement_fn(mesh, topology) -> f32[Ec]`` (ŝ aligned to ``topology.edges``) is
-    evaluated once, at the start; iterations flip independent sets of fresh candidates until
-    none is left (an iteration applies nothing) or ``max_iters``. Returns ``(mesh, FlipReport)``.
+    Runs :func:`flip_step` until an iteration applies nothing or ``max_iters`` iterations ran
+    (at least one). Returns ``(mesh, StageReport)``: the counts summed over the iterations.
     """
-    report = FlipReport() if report is None else report
+    def cond(state):
+        _, _, _, _, rep, last = state
+        return (rep.iterations < max_iters) & ((rep.iterations == 0) | (last > 0))
+
+    def body(state):
+        m, t, s, mod, rep, _ = state
+        m, t, s, mod, stats = flip_step(m, t, s, mod, threshold, limits=limits)
+        return m, t, s, mod, rep.merge(stats), stats.applied
+
+    state0 = (mesh, topology, score, jnp.zeros((mesh.face_capacity,), bool),
+              StageReport.zeros(stale=jnp.int32(0), deferred=jnp.int32(0), sets=jnp.int32(0)),
+              jnp.int32(0))
+    mesh, _, _, _, report, _ = jax.lax.while_loop(cond, body, state0)
+    return mesh, report
+
+
+def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: float = 0.01,
+             max_iters: int = 10, limits: RemeshLimits = RemeshLimits()):
+    """One set of flips: ŝ from ``improvement_fn`` once, then :func:`flip_iterations`.
+
+    ``improvement_fn(mesh, topology) -> f32[Ec]`` (ŝ aligned to ``topology.edges``) is a host
+    function (the priors run on the host), evaluated once, at the start; iterations flip
+    independent sets of fresh candidates until none is left or ``max_iters``.
+    Returns ``(mesh, StageReport)`` with ``extra["sets"] == 1``.
+    """
     topology = _topology(mesh)
     score = _score(improvement_fn, mesh, topology)
-    modified = jnp.zeros((mesh.face_capacity,), bool)
-    iterations = []
-    for _ in range(max_iters):
-        mesh, topology, score, modified, stats = flip_step(
-            mesh, topology, score, modified, jnp.float32(threshold), limits=limits)
-        iterations.append(stats.to_dict())
-        if iterations[-1]["applied"] == 0:
-            break
-    report.sets.append(iterations)
-    return mesh, report
+    mesh, report = flip_iterations(mesh, topology, score, jnp.float32(threshold), jnp.int32(max_iters),
+                                   limits=limits)
+    return mesh, report.merge(StageReport.zeros(stale=0, deferred=0, sets=1))
 
 
 def flip_sets(mesh: PaddedMesh, improvement_fn: ImprovementFn, n_sets: int = 2, *,
               threshold: float = 0.01, max_iters: int = 10,
               limits: RemeshLimits = RemeshLimits()):
-    """``n_sets`` flip sets (the paper does 2), re-estimating ŝ at the start of each (host)."""
-    report = FlipReport()
+    """``n_sets`` flip sets (the paper does 2), re-estimating ŝ at the start of each (host loop:
+    the estimate runs the priors). Returns ``(mesh, StageReport)`` summed over the sets."""
+    report = StageReport.zeros(stale=0, deferred=0, sets=0)
     for _ in range(n_sets):
-        mesh, report = flip_set(mesh, improvement_fn, threshold=threshold, max_iters=max_iters,
-                                limits=limits, report=report)
+        mesh, rep = flip_set(mesh, improvement_fn, threshold=threshold, max_iters=max_iters,
+                             limits=limits)
+        report = report.merge(rep)
     return mesh, report
 
 
 __all__ = ["flip_edges", "flip_validity", "independent_edge_set", "second_ring_conflicts",
            "resolve_simultaneous_flips", "carry_edge_values", "flip_step", "flip_set",
-           "flip_sets", "FlipReport", "FlipStepStats", "quad_vertices"]
+           "flip_sets", "flip_iterations", "quad_vertices"]

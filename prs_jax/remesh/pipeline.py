@@ -2,19 +2,14 @@
 
 Each stage is a function ``(mesh, fields, config) -> (mesh, report)`` built on the jitted stages
 in :mod:`prs_jax.remesh` and can be switched off (the ablation of the paper's Table 4). Priors
-come from a *field provider*:
-
-* :class:`OracleProvider` - ground-truth fields from a GT mesh with sharp-feature edges (the
-  upper bound of every benchmark);
-* :class:`LearnedProvider` - the shipped (or user-trained) DGCNN / MeshCNN priors, fused over
-  dense overlapping patches, optionally with the geometric refinement of snap targets.
+come from a :class:`FieldProvider`; the oracle and learned ones are in
+:mod:`prs_jax.priors.providers` (a layer above this one).
 
 Units: fields are in λ (the voxel size); meshes in world units.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import time
 from typing import Callable
@@ -23,10 +18,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from prs_jax.coarse import collapse_short_edges
 from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology, pad_rows
-from prs_jax.mesh.host import input_profile
+from prs_jax.mesh.host import edge_keys, input_profile, unique_edges
+from prs_jax.mesh.invariants import output_violations
 from prs_jax.params import PAPER, TRUNCATION
-from prs_jax.patches.inputs import edge_keys
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.invariants import RemeshLimits
 from prs_jax.remesh.postprocess import postprocess
@@ -64,8 +60,6 @@ class RemeshConfig:
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
     """λ from the median edge length, assuming a marching-cubes mesh (or one collapsed by our
     pipeline when ``collapsed``)."""
-    from prs_jax.shapes.cad_shape import unique_edges
-
     e = unique_edges(np.asarray(faces, np.int64))[0]
     med = float(np.median(np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)))
     return med / (COLLAPSED_EDGE_PER_VOXEL if collapsed else MC_EDGE_PER_VOXEL)
@@ -83,93 +77,13 @@ class FieldProvider:
     def improvement(self, verts, faces, lam) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover
 
-    def seeded(self, seed: int) -> "FieldProvider":
-        """This provider with its randomness seeded by ``seed`` (deterministic ones: itself)."""
+    def for_config(self, config: "RemeshConfig") -> "FieldProvider":
+        """This provider adapted to one run's settings (its seed, the snap band); providers
+        without such settings return themselves."""
         return self
 
 
-class OracleProvider(FieldProvider):
-    """Ground-truth fields: eq. 1 against the GT feature segments, s(e) against the GT mesh."""
-
-    name = "oracle"
-    flip_threshold = PAPER.flip_stop
-
-    def __init__(self, gt_verts, gt_faces, gt_feature_edges, *, samples_k: int = 3):
-        self.gt_verts = np.asarray(gt_verts, np.float64)
-        self.gt_faces = np.asarray(gt_faces, np.int64)
-        self.segments = self.gt_verts[np.asarray(gt_feature_edges, np.int64).reshape(-1, 2)]
-        self.samples_k = samples_k
-
-    def fields(self, verts, faces, lam) -> dict:
-        from prs_jax.fields import distance_direction_to_feature
-
-        d, r, _ = distance_direction_to_feature(verts, self.segments, lam)
-        return dict(distance=d, direction=r)
-
-    def improvement(self, verts, faces, lam):
-        from prs_jax.fields import surface_improvement
-
-        s = surface_improvement(verts, faces, self.gt_verts, self.gt_faces, k=self.samples_k)
-        return s["edges"], np.where(s["mask"], s["improvement"], -np.inf)
-
-
-class LearnedProvider(FieldProvider):
-    """Learned priors fused over dense patches; flip scores are ``P(s > α_s) - 0.5``."""
-
-    name = "learned"
-    flip_threshold = 0.0
-
-    def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
-                 refine_tolerance: float = 1.0, progress=None):
-        from prs_jax.priors.inference import InferenceConfig
-
-        self.field_priors = list(field_priors)
-        self.flip_prior = flip_prior
-        self.inference = inference or InferenceConfig()
-        self.refine = refine
-        self.refine_tolerance = refine_tolerance
-        self.progress = progress
-        # The refinement fits targets for the vertices that will snap: remesh() sets this to
-        # RemeshConfig.snap_threshold (it was a hard-coded 2.0 that ignored the setting).
-        self.snap_band = PAPER.snap_band
-
-    def seeded(self, seed: int) -> "LearnedProvider":
-        """A copy whose patch covering (the Poisson-disk seeds) is drawn with ``seed``."""
-        other = copy.copy(self)
-        other.inference = dataclasses.replace(self.inference, seed=int(seed))
-        return other
-
-    def fields(self, verts, faces, lam) -> dict:
-        from prs_jax.priors.inference import predict_fields
-
-        out = predict_fields(self.field_priors, verts, faces, lam, self.inference,
-                             progress=self.progress)
-        if self.refine:
-            from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
-
-            near = out["distance"] <= self.snap_band
-            hint = verts + (out["distance"] * lam)[:, None] * out["direction"]
-            tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
-                                         hint_tolerance=self.refine_tolerance)
-            d2, r2 = targets_to_fields(verts, tg, ok, lam)
-            out["learned_distance"], out["learned_direction"] = out["distance"], out["direction"]
-            out["distance"] = np.where(ok, d2, out["distance"]).astype(np.float32)
-            out["direction"] = np.where(ok[:, None], r2, out["direction"]).astype(np.float32)
-            out["refined"] = ok
-        return out
-
-    def improvement(self, verts, faces, lam):
-        from prs_jax.priors.inference import predict_improvement
-
-        if self.flip_prior is None:
-            raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
-        out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference)
-        # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
-        score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
-        return out["edges"], score
-
-
-def _aligned_scores(edges, scores, topology) -> np.ndarray:
+def aligned_scores(edges, scores, topology) -> np.ndarray:
     """Scores keyed by vertex pair, aligned to ``topology.edges`` (-inf where unknown)."""
     ne = int(topology.n_edges)
     te = np.asarray(topology.edges[:ne], np.int64)
@@ -225,8 +139,6 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     collapsed = False
     if config.collapse_fraction is not None and config.collapse_fraction < 1:
         if closed:
-            from prs_jax.coarse import collapse_short_edges
-
             v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
             check = check_invariants(allocate(v2, f2)).summary()
             if check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]:
@@ -256,10 +168,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
     """
     t_all = time.perf_counter()
-    provider = provider.seeded(config.seed)
-    if hasattr(provider, "snap_band"):
-        provider = copy.copy(provider)
-        provider.snap_band = float(config.snap_threshold)
+    provider = provider.for_config(config)
     report: dict = {}
     t0 = time.perf_counter()
     v, f, lam, report["prepare"] = prepare(verts, faces, config, log=log)
@@ -267,6 +176,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     if stage_callback:
         stage_callback("prepare", v, f)
     mesh = allocate(v, f)
+    prepared_summary = check_invariants(mesh).summary()
     fields = None
     snapped = np.zeros(len(v), bool)
     if config.snap:
@@ -278,9 +188,9 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         r = jnp.asarray(pad_rows(fields["direction"], vc, 0.0))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits)
-        snapped = np.asarray(srep.moved[: len(v)]) | (np.asarray(fields["distance"]) <= PAPER.on_feature)
+        snapped = np.asarray(srep.extra["moved"][: len(v)]) | (np.asarray(fields["distance"]) <= PAPER.on_feature)
         mesh = new_mesh
-        report["snap"] = dict(srep.to_dict(), seconds=time.perf_counter() - t0)
+        report["snap"] = srep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
             f"vertices moved ({report['snap']['seconds']:.1f} s)")
         if stage_callback:
@@ -296,42 +206,35 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             edges, scores = provider.improvement(mv, mf, lam)
             if not first:
                 first.append((mv, mf, edges, scores))
-            return jnp.asarray(_aligned_scores(edges, scores, topology))
+            return jnp.asarray(aligned_scores(edges, scores, topology))
 
         mesh, frep = flip_sets(mesh, improvement_fn, n_sets=config.flip_sets,
                                threshold=threshold, max_iters=config.flip_max_iters,
                                limits=config.limits)
-        report["flip"] = dict(frep.to_dict(), seconds=time.perf_counter() - t0)
-        log(f"flip: {frep.applied} edges flipped in {config.flip_sets} sets "
+        report["flip"] = frep.with_seconds(time.perf_counter() - t0).to_dict()
+        log(f"flip: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
             f"({report['flip']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("flip", *mesh.to_numpy())
     if config.post:
         t0 = time.perf_counter()
-        protected_fn = None
+        # edges between two snapped vertices (on the feature) are never flipped; re-evaluated
+        # every iteration, so edges created on the feature are kept too
+        on_feature = None
         if config.protect_features and snapped.any():
             on_feature = jnp.asarray(pad_rows(snapped, mesh.vert_capacity, False))
-
-            # a callable (re-evaluated per iteration) so edges created on the feature are kept too
-            def protected_fn(m, topology):
-                e = jnp.clip(topology.edges, 0, m.vert_capacity - 1)
-                return topology.edge_mask & on_feature[e[:, 0]] & on_feature[e[:, 1]]
-
-        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected_fn,
+        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_vertices=on_feature,
                                  max_iters=config.post_max_iters, limits=config.limits)
-        report["post"] = dict(prep, seconds=time.perf_counter() - t0)
-        log(f"postprocess: {prep['applied']} edges flipped ({report['post']['seconds']:.1f} s)")
+        report["post"] = prep.with_seconds(time.perf_counter() - t0).to_dict()
+        log(f"postprocess: {report['post']['applied']} edges flipped ({report['post']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("post", *mesh.to_numpy())
     out_v, out_f = mesh.to_numpy()
     final = check_invariants(allocate(out_v, out_f)).summary()
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all
-    broken = (final["nonmanifold_edges"] or final["inconsistent_edges"] or final["duplicate_faces"]
-              or final["error"] or final["degenerate_faces"] > report["prepare"]["degenerate_faces"]
-              or final["euler_characteristic"] != report["prepare"]["euler_characteristic"]
-              or final["n_verts"] != len(v))
+    broken = output_violations(final, prepared_summary)
     if broken:
-        raise RuntimeError(f"internal error: output violates invariants {final}")
+        raise RuntimeError(f"internal error: output violates invariants ({', '.join(broken)})")
     return dict(verts=out_v, faces=out_f, fields=fields, prepared=(v, f), voxel_size=lam,
                 report=report, snapped=snapped, improvement=first[0] if first else None)

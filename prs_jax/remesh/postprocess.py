@@ -19,12 +19,11 @@ Positive-gain candidates are chosen as an independent set whose conflicts are th
 edge, so their gains add up exactly and every iteration strictly raises the objective. Edges
 marked protected (on the predicted feature) are never flipped: on dense meshes the
 postprocess otherwise re-flattens true sharp edges (DESIGN.md). Iterates to a fixed point or
-``max_iters`` (host loop around the jitted :func:`postprocess_step`).
+``max_iters``, inside one ``lax.while_loop`` (:func:`postprocess_loop`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from typing import Callable
 
@@ -34,11 +33,17 @@ import jax.numpy as jnp
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology, compute_topology
-from prs_jax.remesh.flip import (carry_edge_values, flip_edges, flip_validity,
-                                 independent_edge_set, quad_vertices,
-                                 resolve_simultaneous_flips, second_ring_conflicts)
-from prs_jax.remesh.invariants import (Reason, RemeshLimits, count_reasons,
-                                       reason_counts_to_dict, triangle_measures)
+from prs_jax.remesh.flip import (
+    carry_edge_values,
+    flip_edges,
+    flip_validity,
+    independent_edge_set,
+    quad_vertices,
+    resolve_simultaneous_flips,
+    second_ring_conflicts,
+)
+from prs_jax.remesh.invariants import N_REASONS, Reason, RemeshLimits, count_reasons, triangle_measures
+from prs_jax.remesh.report import StageReport
 
 ProtectedFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
 
@@ -94,34 +99,15 @@ def alignment_gain(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
     return jnp.where(topology.interior_edge_mask, new - old, 0.0)
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class PostprocessStats:
-    """Counts of one postprocess iteration (``i32[]``; ``rejected`` ``i32[N_REASONS]``;
-    ``gain`` ``f32[]`` the summed gain of the applied flips)."""
-
-    misaligned: jax.Array
-    proposed: jax.Array
-    rejected: jax.Array
-    no_gain: jax.Array
-    deferred: jax.Array
-    applied: jax.Array
-    gain: jax.Array
-
-    def to_dict(self) -> dict:
-        return dict(misaligned=int(self.misaligned), proposed=int(self.proposed),
-                    rejected=reason_counts_to_dict(self.rejected), no_gain=int(self.no_gain),
-                    deferred=int(self.deferred), applied=int(self.applied),
-                    gain=float(self.gain))
-
-
 @functools.partial(jax.jit, static_argnames=("limits",))
 def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Array,
                      dot_threshold, *, limits: RemeshLimits = RemeshLimits()):
     """One postprocess iteration (jitted). ``protected: bool[Ec]`` aligned to ``topology``.
 
     Returns ``(mesh, topology, protected, stats)`` with the protection carried over by vertex
-    pair to the new topology.
+    pair to the new topology; ``stats`` is a :class:`StageReport` whose ``extra`` holds
+    ``misaligned`` (faces), ``no_gain`` and ``deferred`` (candidates) and ``gain`` (the summed
+    gain of the applied flips).
     """
     misaligned, _ = misaligned_faces(mesh, topology, dot_threshold)
     ok, reason = flip_validity(mesh, topology, limits=limits)
@@ -139,14 +125,15 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
     new_mesh = flip_edges(mesh, topology, final)
     new_topology = compute_topology(new_mesh)
     why = jnp.where(ok, jnp.where(picked & ~final, Reason.CONFLICT, Reason.OK), reason)
-    stats = PostprocessStats(
-        misaligned=jnp.sum(misaligned.astype(jnp.int32)),
+    stats = StageReport(
         proposed=jnp.sum(proposed.astype(jnp.int32)),
-        rejected=count_reasons(why, proposed & (why != Reason.OK)),
-        no_gain=jnp.sum((proposed & ok & ~positive).astype(jnp.int32)),
-        deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)),
         applied=jnp.sum(final.astype(jnp.int32)),
-        gain=jnp.sum(jnp.where(final, gain, 0.0)))
+        rejected=count_reasons(why, proposed & (why != Reason.OK)),
+        iterations=jnp.int32(1), seconds=jnp.float32(0),
+        extra=dict(misaligned=jnp.sum(misaligned.astype(jnp.int32)),
+                   no_gain=jnp.sum((proposed & ok & ~positive).astype(jnp.int32)),
+                   deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)),
+                   gain=jnp.sum(jnp.where(final, gain, 0.0))))
     return (new_mesh, new_topology, carry_edge_values(topology, new_topology, protected, False),
             stats)
 
@@ -154,40 +141,91 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
 _topology = jax.jit(compute_topology)
 
 
+def _vertex_protection(topology: MeshTopology, protected_vertices: jax.Array) -> jax.Array:
+    """Edges whose two endpoints are protected vertices."""
+    pv = jnp.concatenate([protected_vertices, jnp.zeros((1,), bool)])
+    return topology.edge_mask & pv[topology.edges[:, 0]] & pv[topology.edges[:, 1]]
+
+
+@functools.partial(jax.jit, static_argnames=("limits", "protected_fn"))
+def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: jax.Array,
+                     protected_vertices: jax.Array, dot_threshold, max_iters, *,
+                     protected_fn: ProtectedFn | None = None, limits: RemeshLimits = RemeshLimits()):
+    """All postprocess iterations as one ``lax.while_loop`` (jitted, no host round trips).
+
+    An edge is protected when ``protected_edges`` marks it (carried to later topologies by
+    vertex pair), when both its endpoints are ``protected_vertices`` (re-evaluated every
+    iteration, so edges created on the feature are protected too), or when the static
+    ``protected_fn(mesh, topology)`` marks it. Stops at the first iteration that applies
+    nothing (at least one runs) or after ``max_iters``. Returns ``(mesh, StageReport)``, the
+    counts summed over the iterations; ``extra`` adds ``misaligned_first`` / ``misaligned_last``
+    (faces before the first / the last iteration), ``min_gain`` (smallest summed gain of an
+    iteration that applied flips; +inf when none did) and ``rejected_first``.
+    """
+    def protection(m, t, carried):
+        p = carried | _vertex_protection(t, protected_vertices)
+        return p | protected_fn(m, t) if protected_fn is not None else p
+
+    def cond(state):
+        _, _, _, rep, last = state
+        return (rep.iterations < max_iters) & ((rep.iterations == 0) | (last > 0))
+
+    def body(state):
+        m, t, carried, rep, _ = state
+        m, t, carried, stats = postprocess_step(m, t, protection(m, t, carried), dot_threshold,
+                                                limits=limits)
+        first = rep.iterations == 0
+        min_gain = jnp.where(stats.applied > 0, jnp.minimum(rep.extra["min_gain"], stats.extra["gain"]),
+                             rep.extra["min_gain"])
+        merged = rep.merge(stats,
+                           misaligned_first=jnp.where(first, stats.extra["misaligned"],
+                                                      rep.extra["misaligned_first"]),
+                           misaligned_last=stats.extra["misaligned"], min_gain=min_gain,
+                           rejected_first=jnp.where(first, stats.rejected, rep.extra["rejected_first"]))
+        return m, t, carried, merged, stats.applied
+
+    rep0 = StageReport.zeros(misaligned=jnp.int32(0), no_gain=jnp.int32(0), deferred=jnp.int32(0),
+                             gain=jnp.float32(0), misaligned_first=jnp.int32(0),
+                             misaligned_last=jnp.int32(0), min_gain=jnp.float32(jnp.inf),
+                             rejected_first=jnp.zeros((N_REASONS,), jnp.int32))
+    state0 = (mesh, topology, protected_edges, rep0, jnp.int32(0))
+    mesh, _, _, report, _ = jax.lax.while_loop(cond, body, state0)
+    return mesh, report
+
+
 def postprocess(mesh: PaddedMesh, *, dot_threshold: float = 0.95,
-                protected_edges: jax.Array | ProtectedFn | None = None, max_iters: int = 20,
+                protected_edges: jax.Array | ProtectedFn | None = None,
+                protected_vertices: jax.Array | None = None, max_iters: int = 20,
                 limits: RemeshLimits = RemeshLimits()):
-    """Flip edges of misaligned faces while the summed neighbour alignment rises (host loop).
+    """Flip edges of misaligned faces while the summed neighbour alignment rises.
 
     Args:
       mesh: the refined mesh.
       dot_threshold: faces whose best neighbour dot is below it are misaligned.
       protected_edges: edges never flipped: ``bool[Ec]`` aligned to ``compute_topology(mesh)``
-        (carried to later topologies by vertex pair), or a callable ``(mesh, topology) ->
-        bool[Ec]`` re-evaluated every iteration (so that edges created on the feature are
-        protected too), or ``None``.
+        (carried to later topologies by vertex pair), or a jax-traceable callable ``(mesh,
+        topology) -> bool[Ec]`` re-evaluated every iteration (static: one compilation per
+        callable), or ``None``.
+      protected_vertices: ``bool[Vc]``: edges between two of them are never flipped
+        (re-evaluated every iteration; what the pipeline passes: the snapped vertices).
       max_iters: iteration cap.  limits: :class:`RemeshLimits`.
     Returns:
-      ``(mesh, report)`` with ``report = {"iterations": [PostprocessStats.to_dict(), ...],
-      "applied": total}``. Stops at the first iteration that applies nothing.
+      ``(mesh, StageReport)``; see :func:`postprocess_loop`.
     """
     topology = _topology(mesh)
-    if protected_edges is None:
-        protected = jnp.zeros((topology.edge_capacity,), bool)
-    elif callable(protected_edges):
-        protected = None
+    protected_fn = protected_edges if callable(protected_edges) else None
+    if protected_edges is None or protected_fn is not None:
+        carried = jnp.zeros((topology.edge_capacity,), bool)
     else:
-        protected = jnp.asarray(protected_edges, bool)
-        if protected.shape != (topology.edge_capacity,):
+        carried = jnp.asarray(protected_edges, bool)
+        if carried.shape != (topology.edge_capacity,):
             raise ValueError(f"protected_edges must be bool[{topology.edge_capacity}], "
-                             f"got shape {protected.shape}")
-    iterations = []
-    for _ in range(max_iters):
-        if callable(protected_edges):
-            protected = jnp.asarray(protected_edges(mesh, topology), bool)
-        mesh, topology, protected, stats = postprocess_step(
-            mesh, topology, protected, jnp.float32(dot_threshold), limits=limits)
-        iterations.append(stats.to_dict())
-        if iterations[-1]["applied"] == 0:
-            break
-    return mesh, dict(iterations=iterations, applied=sum(i["applied"] for i in iterations))
+                             f"got shape {carried.shape}")
+    if protected_vertices is None:
+        pv = jnp.zeros((mesh.vert_capacity,), bool)
+    else:
+        pv = jnp.asarray(protected_vertices, bool)
+        if pv.shape != (mesh.vert_capacity,):
+            raise ValueError(f"protected_vertices must be bool[{mesh.vert_capacity}], got shape {pv.shape}")
+    return postprocess_loop(mesh, topology, carried, pv, jnp.float32(dot_threshold), jnp.int32(max_iters),
+                            protected_fn=protected_fn, limits=limits)

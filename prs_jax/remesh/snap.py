@@ -20,7 +20,6 @@ so the vertex count and the Euler characteristic are unchanged by construction.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -29,38 +28,8 @@ import jax.numpy as jnp
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology
-from prs_jax.remesh.invariants import (Reason, RemeshLimits, count_reasons,
-                                       reason_counts_to_dict, snap_face_reasons)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class SnapReport:
-    """What the snap proposed, rejected and applied (pytree of jnp values).
-
-    Attributes:
-      proposed: ``i32[]`` real vertices with finite fields, ``distance <= threshold`` and enough
-        confidence.  applied: ``i32[]`` vertices moved.
-      unsure: ``i32[]`` near vertices skipped for low confidence (not proposed).
-      rejected: ``i32[N_REASONS]`` proposed but not applied, by :class:`Reason`.
-      rounds: ``i32[]`` withdrawal rounds run.
-      moved: ``bool[Vc]`` which vertices moved.  reason: ``i32[Vc]`` why a proposed vertex did
-        not move (``OK`` otherwise); a vertex withdrawn for several faces keeps the largest code.
-    """
-
-    proposed: jax.Array
-    applied: jax.Array
-    unsure: jax.Array
-    rejected: jax.Array
-    rounds: jax.Array
-    moved: jax.Array
-    reason: jax.Array
-
-    def to_dict(self) -> dict:
-        """Host-side counts (not jittable)."""
-        return dict(proposed=int(self.proposed), applied=int(self.applied),
-                    unsure=int(self.unsure), rounds=int(self.rounds),
-                    rejected=reason_counts_to_dict(self.rejected))
+from prs_jax.remesh.invariants import Reason, RemeshLimits, count_reasons, snap_face_reasons
+from prs_jax.remesh.report import StageReport
 
 
 def boundary_vertices(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
@@ -86,7 +55,10 @@ def snap_vertices(mesh: PaddedMesh, topology: MeshTopology, distance: jax.Array,
         rounds before whole faces are withdrawn.
       confidence: optional ``f32[Vc]``; vertices with ``confidence < min_confidence`` are skipped.
     Returns:
-      ``(mesh, SnapReport)``; only ``verts`` changes.
+      ``(mesh, StageReport)``; only ``verts`` changes. ``iterations`` counts withdrawal rounds;
+      ``extra``: ``unsure`` (near vertices skipped for low confidence, not proposed),
+      ``moved bool[Vc]`` and ``reason i32[Vc]`` (why a proposed vertex did not move, ``OK``
+      otherwise; a vertex withdrawn for several faces keeps the largest code).
     """
     vc = mesh.vert_capacity
     verts = mesh.verts
@@ -132,10 +104,11 @@ def snap_vertices(mesh: PaddedMesh, topology: MeshTopology, distance: jax.Array,
     state0 = (moving0, reason0, jnp.int32(0), face_reasons(moving0))
     moving, reason, rounds, _ = jax.lax.while_loop(cond, body, state0)
     new_verts = jnp.where(moving[:, None], target, verts)
-    report = SnapReport(
+    report = StageReport(
         proposed=jnp.sum(proposed.astype(jnp.int32)),
         applied=jnp.sum(moving.astype(jnp.int32)),
-        unsure=jnp.sum((near & ~sure).astype(jnp.int32)),
         rejected=count_reasons(reason, proposed & ~moving),
-        rounds=rounds, moved=moving, reason=jnp.where(proposed, reason, Reason.OK))
+        iterations=rounds, seconds=jnp.float32(0),
+        extra=dict(unsure=jnp.sum((near & ~sure).astype(jnp.int32)), moved=moving,
+                   reason=jnp.where(proposed, reason, Reason.OK)))
     return mesh.replace(verts=new_verts), report

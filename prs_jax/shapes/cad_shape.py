@@ -20,8 +20,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
-from prs_jax.mesh.host import unique_edges  # noqa: F401 - re-exported for old callers
+from prs_jax.mesh.host import face_areas, face_normals, unique_edges  # noqa: F401 - re-exported
 
 __all__ = [
     "CADShape",
@@ -72,28 +74,6 @@ class CADShape:
     @property
     def n_faces(self) -> int:
         return int(self.faces.shape[0])
-
-
-def face_normals(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit face normals f64[F, 3] and a bool[F] mask of non-degenerate faces.
-
-    Degenerate faces (zero cross product) get a zero normal and ``False`` in the mask.
-    """
-    v = np.asarray(verts, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    length = np.linalg.norm(n, axis=1)
-    ok = length > 0
-    n[ok] /= length[ok, None]
-    n[~ok] = 0.0
-    return n, ok
-
-
-def face_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """f64[F] triangle areas."""
-    v = np.asarray(verts, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
 
 
 def signed_volume(verts: np.ndarray, faces: np.ndarray) -> float:
@@ -240,8 +220,6 @@ def closed_manifold_problems(verts: np.ndarray, faces: np.ndarray) -> list[str]:
 
 def _count_link_components(f: np.ndarray, n_verts: int) -> int:
     """Total number of corner-fan components over all vertices (== V for a manifold)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     nf = len(f)
     # corner id c = 3 * face + j, at vertex f[face, j]. Two corners at the same vertex are

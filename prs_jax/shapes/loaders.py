@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from prs_jax.shapes.cad_shape import (
     CADShape,
@@ -91,7 +92,7 @@ def _check_arrays(verts: np.ndarray, faces: np.ndarray, path) -> None:
 
 def _load_yaml(path: Path):
     try:
-        import yaml
+        import yaml  # lazy: only ABC feature files need it (PyYAML comes with flax)
     except ImportError:  # pragma: no cover - PyYAML is installed in the project environment
         return _parse_abc_yml_minimal(path.read_text())
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -220,7 +221,6 @@ def load_mesh_with_dihedral_features(
     Raises:
       ValueError: missing / unreadable file, no triangles, or NaN/inf coordinates.
     """
-    import trimesh
 
     path = Path(path)
     if not path.is_file():

@@ -17,7 +17,8 @@ import os
 from collections import OrderedDict
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from prs_jax.nn.registry import add_masks  # noqa: F401 - re-exported for old callers
 
 KEYS = ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces", "edges", "edge_quads",
         "edge_neighbors", "distance", "direction", "improvement", "improvement_mask", "cot_weights",
@@ -93,31 +94,6 @@ class ShardDataset:
             rows = self.items[self.items[:, 0] == s]
             order.append(rows[rng.permutation(len(rows))])
         return np.concatenate(order) if order else self.items[:0]
-
-
-def add_masks(batch: dict, *, knn_k: int | None = None) -> dict:
-    """Derive vertex/edge masks from the counts; optionally add a KD-tree xyz k-NN graph.
-
-    Adds vertex_mask bool[B, Nv], edge_mask bool[B, Ne] and (knn_k) neighbors i32[B, Nv, k]
-    following ``prs_jax.nn.ops.knn``'s conventions (self included; padded points never chosen;
-    padded queries and missing slots hold the query index).
-    """
-    nv, ne = batch["verts"].shape[1], batch["edges"].shape[1]
-    out = dict(batch)
-    out["vertex_mask"] = np.arange(nv)[None] < batch["n_verts"][:, None]
-    out["edge_mask"] = np.arange(ne)[None] < batch["n_edges"][:, None]
-    if knn_k:
-        b = len(batch["verts"])
-        nb = np.broadcast_to(np.arange(nv, dtype=np.int32)[None, :, None], (b, nv, knn_k)).copy()
-        for i in range(b):
-            n = int(batch["n_verts"][i])
-            if n == 0:
-                continue
-            kk = min(knn_k, n)
-            _, idx = cKDTree(batch["verts"][i, :n]).query(batch["verts"][i, :n], k=kk)
-            nb[i, :n, :kk] = np.asarray(idx).reshape(n, kk)
-        out["neighbors"] = nb
-    return out
 
 
 class BatchIterator:

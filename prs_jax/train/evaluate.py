@@ -18,10 +18,12 @@ import jax
 import numpy as np
 from flax import serialization
 
+from prs_jax.nn.registry import apply_model, device_batch, knn_k
+from prs_jax.params import TRUNCATION
+from prs_jax.priors.weights import load_priors  # noqa: F401 - re-exported for old callers
 from prs_jax.train.config import TrainConfig
 from prs_jax.train.data import ShardDataset, iterate_once
-from prs_jax.params import TRUNCATION
-from prs_jax.train.trainer import apply_model, build_model, device_batch, knn_k
+from prs_jax.train.trainer import Trainer
 
 
 def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0):
@@ -48,7 +50,8 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
         d = batch["distance"]
         if "distance" in pred:
             dh = pred["distance"]
-            acc["d"].append(d[valid]); acc["dh"].append(dh[valid])
+            acc["d"].append(d[valid])
+            acc["dh"].append(dh[valid])
             se = np.where(valid, (dh - d) ** 2, 0.0).sum(1) / np.maximum(valid.sum(1), 1)
             acc["patch_rmse"].append(np.sqrt(se[batch["valid"] & (valid.sum(1) > 0)]))
             acc["far_active"].append((dh < TRUNCATION)[valid & (d >= TRUNCATION)])
@@ -60,11 +63,13 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
             acc["sq"].append(np.sum((r - rh) ** 2, -1)[near])
         if "distance" in pred and "direction" in pred:
             close = valid & (d < 2.0)
-            err = np.linalg.norm(pred["distance"][..., None] * pred["direction"] - d[..., None] * batch["direction"], axis=-1)
+            err = np.linalg.norm(pred["distance"][..., None] * pred["direction"]
+                                 - d[..., None] * batch["direction"], axis=-1)
             acc["snap"].append(err[close])
         if "flip_logits" in pred:
             m = batch["valid"][:, None] & batch["edge_mask"] & batch["improvement_mask"]
-            acc["fl"].append((batch["improvement"] > flip_threshold)[m]); acc["fp"].append((pred["flip_logits"] > 0)[m])
+            acc["fl"].append((batch["improvement"] > flip_threshold)[m])
+            acc["fp"].append((pred["flip_logits"] > 0)[m])
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in acc.items()}
     out = {}
     if len(cat["d"]):
@@ -103,7 +108,6 @@ def export_weights(workdir: str, out_path: str, *, use_best: bool = True, extra_
     Uses ``workdir/best_params.msgpack`` (best validation) when present and ``use_best``, else
     the latest checkpoint's params. Writes ``out_path`` and ``out_path + '.json'``; returns the card.
     """
-    from prs_jax.train.trainer import Trainer  # local: heavy
 
     with open(os.path.join(workdir, "config.json")) as f:
         config = TrainConfig.from_dict(json.load(f))
@@ -131,34 +135,3 @@ def export_weights(workdir: str, out_path: str, *, use_best: bool = True, extra_
     with open(out_path + ".json", "w") as f:
         json.dump(card, f, indent=1)
     return card
-
-
-def load_priors(path: str):
-    """(model, params, config) from ``export_weights`` output (``path`` = the msgpack file)."""
-    with open(path + ".json") as f:
-        card = json.load(f)
-    config = TrainConfig.from_dict(card["config"])
-    model = build_model(config)
-    with open(path, "rb") as f:
-        params = serialization.msgpack_restore(f.read())
-    # check the structure against a fresh abstract init (no compute)
-    expected = _abstract_params(model, config)
-    got = jax.tree_util.tree_map(lambda x: (tuple(np.shape(x)), str(np.asarray(x).dtype)), params)
-    want = jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), expected)
-    if got != want:
-        raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
-    return model, params, config
-
-
-def _abstract_params(model, config: TrainConfig):
-    import jax.numpy as jnp
-
-    b, e = 1, 16
-    n = max(8, int(config.model.get('k', 16)) + 1)
-    if config.task == "flip":
-        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), edge_quads=jnp.zeros((b, e, 4), jnp.int32),
-                                edge_neighbors=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
-    else:
-        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
-                                normals=jnp.zeros((b, n, 3)))
-    return jax.eval_shape(fn)["params"]

@@ -23,56 +23,13 @@ import orbax.checkpoint as ocp
 from flax import serialization
 
 from prs_jax.nn import losses
-from prs_jax.nn.models import DGCNN, MeshCNN
-from prs_jax.train.config import TrainConfig
+from prs_jax.nn.config import TrainConfig
+from prs_jax.nn.registry import TASKS, apply_model, build_model, device_batch, knn_k, uses_pipeline_knn  # noqa: F401
 from prs_jax.train.data import BatchIterator, ShardDataset, add_masks, iterate_once
-
-TASKS = ("distance", "direction", "joint", "flip")
 
 
 class CheckpointError(RuntimeError):
     """A checkpoint could not be restored (corrupt, or written for another model)."""
-
-
-def build_model(config: TrainConfig):
-    if config.task not in TASKS:
-        raise ValueError(f"task must be one of {TASKS}, not {config.task!r}")
-    if config.task == "flip":
-        kw = dict(config.model)
-        if kw.get("pool_to") is not None:
-            kw["pool_to"] = tuple(kw["pool_to"])
-        if "widths" in kw:
-            kw["widths"] = tuple(kw["widths"])
-        return MeshCNN(**kw)
-    heads = {"distance": ("distance",), "direction": ("direction",), "joint": ("distance", "direction")}
-    return DGCNN(heads=heads[config.task], **config.model)
-
-
-def uses_pipeline_knn(config: TrainConfig) -> bool:
-    return config.task != "flip" and config.knn_in_pipeline and not config.model.get("dynamic", False)
-
-
-def knn_k(config: TrainConfig) -> int | None:
-    return int(config.model.get("k", 16)) if uses_pipeline_knn(config) else None
-
-
-_DGCNN_KEYS = ("verts", "normals", "vertex_mask", "edges", "cot_weights", "edge_mask", "distance", "direction")
-_FLIP_KEYS = ("verts", "edge_quads", "edge_neighbors", "edge_mask", "improvement", "improvement_mask")
-
-
-def device_batch(config: TrainConfig, batch: dict) -> dict:
-    """The arrays of a host batch that the task's step needs, as jnp arrays."""
-    keys = _FLIP_KEYS if config.task == "flip" else _DGCNN_KEYS + (("neighbors",) if "neighbors" in batch else ())
-    return {k: jnp.asarray(batch[k]) for k in keys}
-
-
-def apply_model(model, params, config: TrainConfig, batch: dict) -> dict:
-    if config.task == "flip":
-        logits = model.apply({"params": params}, batch["verts"], edge_quads=batch["edge_quads"],
-                             edge_neighbors=batch["edge_neighbors"], edge_mask=batch["edge_mask"])
-        return {"flip_logits": logits}
-    return model.apply({"params": params}, batch["verts"], mask=batch["vertex_mask"],
-                       normals=batch["normals"], neighbors=batch.get("neighbors"))
 
 
 def compute_loss(params, model, config: TrainConfig, batch: dict):
@@ -128,7 +85,8 @@ class Trainer:
             json.dump(config.to_dict(), f, indent=1)
         self.model = build_model(config)
         self.tx, self.schedule = make_optimizer(config)
-        self.train_set = ShardDataset(config.data_dir, split="train", val_fraction=config.val_fraction, seed=config.seed)
+        self.train_set = ShardDataset(config.data_dir, split="train", val_fraction=config.val_fraction,
+                                      seed=config.seed)
         self.val_set = ShardDataset(config.data_dir, split="val", val_fraction=config.val_fraction, seed=config.seed)
         self.iterator = BatchIterator(self.train_set, config.batch_size, seed=config.seed, knn_k=knn_k(config))
         self.state = self.init_state()
@@ -182,7 +140,8 @@ class Trainer:
         try:
             step = self.manager.latest_step() if step is None else step
         except Exception as e:  # noqa: BLE001 - orbax raises many types; report one clear line
-            raise CheckpointError(f"cannot read checkpoints in {directory}: {type(e).__name__}: {_first_line(e)}") from None
+            raise CheckpointError(f"cannot read checkpoints in {directory}: {type(e).__name__}: "
+                                  f"{_first_line(e)}") from None
         if step is None:
             return False
         try:

@@ -1,4 +1,4 @@
-"""Tiny synthetic training shards (host-side numpy, not jittable), for tests and smoke runs.
+"""Tiny synthetic training shards (host-side numpy), for the tests only (moved out of the package).
 
 Patches are cut from a grid-triangulated cube whose 12 edges are the sharp features. They follow
 the shard data contract of ``prs_jax.train.data`` exactly (padding sentinel == capacity), so tests
@@ -9,6 +9,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
+from prs_jax.coarse.pipeline import rotation_from_rng
 from prs_jax.params import TRUNCATION
 
 
@@ -93,8 +95,9 @@ def cot_weights(verts: np.ndarray, quads: np.ndarray) -> np.ndarray:
     return w
 
 
-def _cube_feature_distance(p: np.ndarray, half: float):
-    """Closest point on the 12 cube edges (segments) for points p [N, 3]."""
+def cube_edge_distance(p: np.ndarray, half: float):
+    """Analytic distance and closest point on the 12 edges of the cube [-half, half]^3, for
+    points p [N, 3] (the reference the data-pipeline tests check against)."""
     best_d, best_q = np.full(len(p), np.inf), np.zeros_like(p)
     for axis in range(3):
         others = [i for i in range(3) if i != axis]
@@ -110,7 +113,6 @@ def _cube_feature_distance(p: np.ndarray, half: float):
 
 
 def _random_rotation(rng):
-    from prs_jax.coarse.pipeline import rotation_from_rng
 
     return rotation_from_rng(rng)
 
@@ -146,7 +148,7 @@ def make_patches(n_patches: int, *, nv: int = 128, nf: int = 256, ne: int = 384,
             continue
         rot = _random_rotation(rng)
         p_world = jitter[used]
-        d, q = _cube_feature_distance(p_world, size / 2)
+        d, q = cube_edge_distance(p_world, size / 2)
         direction = (q - p_world) / np.maximum(d, 1e-12)[:, None]
         d = np.minimum(d, TRUNCATION)
         direction[d >= TRUNCATION] = 0.0
@@ -166,7 +168,9 @@ def make_patches(n_patches: int, *, nv: int = 128, nf: int = 256, ne: int = 384,
         nbrs_s = np.where(nbrs >= 0, nbrs, ne)
         out["verts"].append(pad(p, nv, 0.0, np.float32))
         out["normals"].append(pad(vnorm0[used] @ rot.T, nv, 0.0, np.float32))
-        out["n_verts"].append(len(used)); out["n_faces"].append(len(faces)); out["n_edges"].append(len(edges))
+        out["n_verts"].append(len(used))
+        out["n_faces"].append(len(faces))
+        out["n_edges"].append(len(edges))
         out["faces"].append(pad(faces, nf, nv, np.int32))
         out["edges"].append(pad(edges, ne, nv, np.int32))
         out["edge_quads"].append(pad(quads_s, ne, nv, np.int32))

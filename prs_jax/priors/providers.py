@@ -1,0 +1,95 @@
+"""Field providers: where the remeshing stages get their fields from.
+
+* :class:`OracleProvider` - ground-truth fields from a GT mesh with sharp-feature edges (the
+  upper bound of every benchmark);
+* :class:`LearnedProvider` - the shipped (or user-trained) DGCNN / MeshCNN priors, fused over
+  dense overlapping patches, optionally with the geometric refinement of snap targets.
+
+Both implement :class:`prs_jax.remesh.pipeline.FieldProvider`. Units: fields in λ.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+
+from prs_jax.fields import distance_direction_to_feature, surface_improvement
+from prs_jax.params import PAPER
+from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
+from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
+from prs_jax.remesh.pipeline import FieldProvider, RemeshConfig
+
+__all__ = ["OracleProvider", "LearnedProvider"]
+
+
+class OracleProvider(FieldProvider):
+    """Ground-truth fields: eq. 1 against the GT feature segments, s(e) against the GT mesh."""
+
+    name = "oracle"
+    flip_threshold = PAPER.flip_stop
+
+    def __init__(self, gt_verts, gt_faces, gt_feature_edges, *, samples_k: int = 3):
+        self.gt_verts = np.asarray(gt_verts, np.float64)
+        self.gt_faces = np.asarray(gt_faces, np.int64)
+        self.segments = self.gt_verts[np.asarray(gt_feature_edges, np.int64).reshape(-1, 2)]
+        self.samples_k = samples_k
+
+    def fields(self, verts, faces, lam) -> dict:
+        d, r, _ = distance_direction_to_feature(verts, self.segments, lam)
+        return dict(distance=d, direction=r)
+
+    def improvement(self, verts, faces, lam):
+        s = surface_improvement(verts, faces, self.gt_verts, self.gt_faces, k=self.samples_k)
+        return s["edges"], np.where(s["mask"], s["improvement"], -np.inf)
+
+
+class LearnedProvider(FieldProvider):
+    """Learned priors fused over dense patches; flip scores are ``P(s > α_s) - 0.5``."""
+
+    name = "learned"
+    flip_threshold = 0.0
+
+    def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
+                 refine_tolerance: float = 1.0, progress=None):
+        self.field_priors = list(field_priors)
+        self.flip_prior = flip_prior
+        self.inference = inference or InferenceConfig()
+        self.refine = refine
+        self.refine_tolerance = refine_tolerance
+        self.progress = progress
+        # The refinement fits targets for the vertices that will snap; for_config() sets it to
+        # RemeshConfig.snap_threshold (it was a hard-coded 2.0 that ignored the setting).
+        self.snap_band = PAPER.snap_band
+
+    def for_config(self, config: RemeshConfig) -> "LearnedProvider":
+        """A copy for one run: the patch covering (Poisson-disk seeds) is drawn with
+        ``config.seed`` and the refinement fits the vertices within ``config.snap_threshold``."""
+        other = copy.copy(self)
+        other.inference = dataclasses.replace(self.inference, seed=int(config.seed))
+        other.snap_band = float(config.snap_threshold)
+        return other
+
+    def fields(self, verts, faces, lam) -> dict:
+        out = predict_fields(self.field_priors, verts, faces, lam, self.inference,
+                             progress=self.progress)
+        if self.refine:
+            near = out["distance"] <= self.snap_band
+            hint = verts + (out["distance"] * lam)[:, None] * out["direction"]
+            tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
+                                         hint_tolerance=self.refine_tolerance)
+            d2, r2 = targets_to_fields(verts, tg, ok, lam)
+            out["learned_distance"], out["learned_direction"] = out["distance"], out["direction"]
+            out["distance"] = np.where(ok, d2, out["distance"]).astype(np.float32)
+            out["direction"] = np.where(ok[:, None], r2, out["direction"]).astype(np.float32)
+            out["refined"] = ok
+        return out
+
+    def improvement(self, verts, faces, lam):
+        if self.flip_prior is None:
+            raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
+        out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference)
+        # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
+        score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
+        return out["edges"], score

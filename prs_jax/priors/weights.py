@@ -1,0 +1,42 @@
+"""Loading exported priors: ``(model, params, config)`` from a ``.msgpack`` and its model card."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from prs_jax.nn.config import TrainConfig
+from prs_jax.nn.registry import build_model
+
+
+def load_priors(path: str):
+    """(model, params, config) from ``export_weights`` output (``path`` = the msgpack file)."""
+    with open(path + ".json") as f:
+        card = json.load(f)
+    config = TrainConfig.from_dict(card["config"])
+    model = build_model(config)
+    with open(path, "rb") as f:
+        params = serialization.msgpack_restore(f.read())
+    # check the structure against a fresh abstract init (no compute)
+    expected = _abstract_params(model, config)
+    got = jax.tree_util.tree_map(lambda x: (tuple(np.shape(x)), str(np.asarray(x).dtype)), params)
+    want = jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), expected)
+    if got != want:
+        raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
+    return model, params, config
+
+
+def _abstract_params(model, config: TrainConfig):
+    b, e = 1, 16
+    n = max(8, int(config.model.get('k', 16)) + 1)
+    if config.task == "flip":
+        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), edge_quads=jnp.zeros((b, e, 4), jnp.int32),
+                                edge_neighbors=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
+    else:
+        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
+                                normals=jnp.zeros((b, n, 3)))
+    return jax.eval_shape(fn)["params"]

@@ -1,0 +1,78 @@
+"""The one report every remeshing stage returns: ``stage(mesh, ...) -> (mesh, StageReport)``.
+
+A :class:`StageReport` is a pytree of jnp values, so stages build it inside ``jit`` and
+``lax`` loops accumulate it (:meth:`StageReport.merge`); the host turns it into plain numbers
+with :meth:`StageReport.to_dict` once, after the stage. ``seconds`` is filled in on the host.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from prs_jax.remesh.invariants import N_REASONS, reason_counts_to_dict
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class StageReport:
+    """What a stage proposed, rejected and applied.
+
+    Attributes:
+      proposed: ``i32[]`` edits proposed (vertices for the snap, edges for flips).
+      applied: ``i32[]`` edits applied.
+      rejected: ``i32[N_REASONS]`` proposed edits not applied, by
+        :class:`~prs_jax.remesh.invariants.Reason`.
+      iterations: ``i32[]`` rounds (snap withdrawals) or iterations (flips) run.
+      seconds: ``f32[]`` wall time of the stage (set on the host; 0 inside jit).
+      extra: stage-specific values (``i32[]`` / ``f32[]`` counts, or per-element arrays such
+        as the snap's ``moved bool[Vc]``); scalars are summed by :meth:`merge`.
+    """
+
+    proposed: jax.Array
+    applied: jax.Array
+    rejected: jax.Array
+    iterations: jax.Array
+    seconds: jax.Array
+    extra: dict
+
+    @staticmethod
+    def zeros(**extra) -> "StageReport":
+        """An empty report whose ``extra`` has the given initial values (for loop carries)."""
+        return StageReport(proposed=jnp.int32(0), applied=jnp.int32(0),
+                           rejected=jnp.zeros((N_REASONS,), jnp.int32), iterations=jnp.int32(0),
+                           seconds=jnp.float32(0), extra={k: jnp.asarray(v) for k, v in extra.items()})
+
+    def merge(self, other: "StageReport", **extra) -> "StageReport":
+        """The sum of two reports (jittable); ``extra`` entries given here replace the summed
+        ones (use it for minima, first values or per-element arrays)."""
+        summed = {k: self.extra[k] + other.extra[k] for k in self.extra if k in other.extra}
+        summed.update(extra)
+        return StageReport(proposed=self.proposed + other.proposed,
+                           applied=self.applied + other.applied,
+                           rejected=self.rejected + other.rejected,
+                           iterations=self.iterations + other.iterations,
+                           seconds=self.seconds + other.seconds, extra=summed)
+
+    def with_seconds(self, seconds: float) -> "StageReport":
+        return dataclasses.replace(self, seconds=jnp.float32(seconds))
+
+    def to_dict(self) -> dict:
+        """Host-side plain numbers (not jittable): counts as ints, ``rejected`` as
+        ``{reason name: count}``, scalar extras as numbers; per-element arrays are left out."""
+        out = dict(proposed=int(self.proposed), applied=int(self.applied),
+                   rejected=reason_counts_to_dict(self.rejected), iterations=int(self.iterations),
+                   seconds=float(self.seconds))
+        for key, value in self.extra.items():
+            arr = np.asarray(value)
+            if arr.ndim == 0:
+                out[key] = arr.item()
+            elif key.startswith("rejected") and arr.shape == (N_REASONS,):
+                out[key] = reason_counts_to_dict(arr)
+        return out
+
+
+__all__ = ["StageReport"]
