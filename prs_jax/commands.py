@@ -139,7 +139,8 @@ def make_provider(args, log):
         fields, flip = load_priors_dir(args.priors, need_flip=not args.no_flip)
     except PriorsError as exc:
         raise cli.CLIError(str(exc)) from None
-    return LearnedProvider(fields, flip, refine=not args.no_refine, progress=log)
+    return LearnedProvider(fields, flip, refine=not args.no_refine, progress=log,
+                           show_progress=not getattr(args, "quiet", False))
 
 
 def _cmd_remesh(args) -> int:

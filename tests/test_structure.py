@@ -1,7 +1,7 @@
 """Structure: the package's imports form a layered DAG, and the code passes ruff.
 
 Layers, bottom to top (a module may import its own layer's package and lower layers only):
-params/runtime/results < mesh < shapes < coarse, metrics < fields, nn < remesh < patches
+params/runtime/results/progress < mesh < shapes < coarse, metrics < fields, nn < remesh < patches
 < priors < train, baselines < bench, demo < commands, cli. Imports inside functions are allowed
 in the application layer (cli, commands, bench, demo: so `prs --help` starts fast) and, in the
 library, only for optional extras or heavy plotting, each marked with a comment.
@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "prs_jax"
 
 LAYERS = [
-    {"params", "runtime", "results", "weights"},
+    {"params", "runtime", "results", "progress", "weights"},
     {"mesh"},
     {"shapes"},
     {"coarse", "metrics"},

@@ -39,6 +39,7 @@ from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import patch_inputs
+from prs_jax.progress import track
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,12 +110,17 @@ def _batches(inp: dict, batch_size: int, knn_k):
         yield idx, add_masks(batch, knn_k=knn_k)
 
 
-def run_model(prior, inp: dict, batch_size: int) -> dict:
-    """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs."""
+def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False) -> dict:
+    """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs
+    (``show_progress``: a :class:`~prs_jax.progress.Progress` over the patches on stderr)."""
     model, params, config = prior
     fn = _apply_fn(model, config)
     outs: dict = {}
-    for idx, batch in _batches(inp, batch_size, knn_k(config)):
+    n_batches = -(-len(inp["kept"]) // batch_size)
+    batches = track(_batches(inp, batch_size, knn_k(config)), n_batches,
+                    f"priors ({config.task}, {len(inp['kept'])} patches)", unit=" batches",
+                    enabled=show_progress)
+    for idx, batch in batches:
         dev = {k: jnp.asarray(v) for k, v in device_batch(config, {
             **batch, "distance": np.zeros(batch["verts"].shape[:2], np.float32),
             "direction": np.zeros(batch["verts"].shape, np.float32),
@@ -160,7 +166,7 @@ def fuse_vertex_values(values, vert_ids, weights_sigma, n_verts: int, *, fusion:
 
 
 def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig = InferenceConfig(),
-                   *, patches=None, progress=None) -> dict:
+                   *, patches=None, progress=None, show_progress: bool = False) -> dict:
     """Fused distance (λ) and direction fields of a full mesh from the field priors.
 
     ``priors`` is a list of ``(model, params, config)`` whose tasks cover distance and direction
@@ -178,7 +184,7 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
         raise ValueError("no patch could be built from this mesh")
     out: dict = {}
     for prior in priors:
-        out.update(run_model(prior, inp, cfg.batch_size))
+        out.update(run_model(prior, inp, cfg.batch_size, show_progress=show_progress))
     if "distance" not in out or "direction" not in out:
         raise ValueError("the priors must predict both distance and direction")
     nvs = inp["n_verts"]
@@ -208,7 +214,8 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
 
 
 def predict_improvement(prior, verts, faces, voxel_size: float,
-                        cfg: InferenceConfig = InferenceConfig(), *, patches=None) -> dict:
+                        cfg: InferenceConfig = InferenceConfig(), *, patches=None,
+                        show_progress: bool = False) -> dict:
     """Fused flip probabilities ``P(s > α_s)`` on the edges of a full mesh (plain mean over the
     patches in which an edge is interior, as in the paper). Returns ``edges i64[E, 2]`` (sorted
     unique edges of the mesh), ``probability f32[E]`` (0 where no patch saw the edge),
@@ -218,7 +225,7 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     lam = float(voxel_size)
     patches = dense_patches(v, f, lam, cfg) if patches is None else patches
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
-    out = run_model(prior, inp, cfg.batch_size)
+    out = run_model(prior, inp, cfg.batch_size, show_progress=show_progress)
     prob = 1.0 / (1.0 + np.exp(-out["flip_logits"].astype(np.float64)))
     edges = unique_edges(f)[0]
     keys = edge_keys(edges)

@@ -52,13 +52,14 @@ class LearnedProvider(FieldProvider):
     flip_threshold = 0.0
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
-                 refine_tolerance: float = 1.0, progress=None):
+                 refine_tolerance: float = 1.0, progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
         self.inference = inference or InferenceConfig()
         self.refine = refine
         self.refine_tolerance = refine_tolerance
         self.progress = progress
+        self.show_progress = show_progress   # progress bars over the patches (stderr)
         # The refinement fits targets for the vertices that will snap; for_config() sets it to
         # RemeshConfig.snap_threshold (it was a hard-coded 2.0 that ignored the setting).
         self.snap_band = PAPER.snap_band
@@ -73,7 +74,7 @@ class LearnedProvider(FieldProvider):
 
     def fields(self, verts, faces, lam) -> dict:
         out = predict_fields(self.field_priors, verts, faces, lam, self.inference,
-                             progress=self.progress)
+                             progress=self.progress, show_progress=self.show_progress)
         if self.refine:
             near = out["distance"] <= self.snap_band
             hint = verts + (out["distance"] * lam)[:, None] * out["direction"]
@@ -89,7 +90,8 @@ class LearnedProvider(FieldProvider):
     def improvement(self, verts, faces, lam):
         if self.flip_prior is None:
             raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
-        out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference)
+        out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference,
+                                  show_progress=self.show_progress)
         # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
         return out["edges"], score
