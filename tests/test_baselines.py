@@ -62,11 +62,42 @@ def test_baseline_closed_outward_on_box(name, rotated_box):
     assert _volume(v, f) == pytest.approx(true_volume, rel=0.08)  # positive: outward
 
 
+def _distance_to_box_edges(v, half):
+    """Distance from points to the 12 edges of the axis-aligned box [-half, half]."""
+    best = np.full(len(v), np.inf)
+    for axis in range(3):
+        o = [a for a in range(3) if a != axis]
+        for s1 in (-1, 1):
+            for s2 in (-1, 1):
+                q = np.empty_like(v)
+                q[:, axis] = np.clip(v[:, axis], -half[axis], half[axis])
+                q[:, o[0]], q[:, o[1]] = s1 * half[o[0]], s2 * half[o[1]]
+                best = np.minimum(best, np.linalg.norm(v - q, axis=1))
+    return best
+
+
 def test_baselines_extract_mc33_themselves(aligned_box):
+    """Exact answers on an axis-aligned box: the SDF is linear across every face, so MC33
+    vertices away from the edges lie exactly on the face planes and the bounding box is exact."""
     c = aligned_box
+    half = 0.5 * np.asarray(SIZE)
     for name in ("MC33", "BNF"):
         v, f = BASELINES[name](c["grid"], c["origin"], c["lam"])
-        assert _volume(v, f) > 0
+        if name == "MC33":   # extracting itself gives exactly the shared MC33 extraction
+            np.testing.assert_array_equal(v, c["mc"][0])
+            np.testing.assert_array_equal(f, c["mc"][1])
+        far = _distance_to_box_edges(v, half) > 2 * c["lam"]
+        assert far.sum() > len(v) // 2
+        on_plane = np.min(np.abs(np.abs(v[far]) - half), axis=1)
+        # MC33 is exact there; the bilateral filter moves flat-face vertices a little (its
+        # vertex update spreads the edge corrections), never by more than a quarter voxel
+        tol = 1e-6 if name == "MC33" else 0.25 * c["lam"]
+        assert on_plane.max() < tol, (name, on_plane.max())
+        np.testing.assert_allclose(np.abs(v).max(0), half, atol=tol)
+        assert np.all(np.abs(v) <= half + tol)
+        # the chamfered edges cost volume, but at most the edge band: 12 edges x λ² cross-section
+        lost = float(np.prod(SIZE)) - _volume(v, f)
+        assert 0 < lost < 4 * sum(SIZE) * c["lam"] ** 2, (name, lost)
 
 
 def test_dc_manifold_on_axis_aligned_box(aligned_box):

@@ -289,3 +289,37 @@ def test_direction_and_flip_losses(jit):
     w = 1 / 2  # (N - n_pos) / n_pos
     refw = -np.mean(w * y * np.log(sig) + (1 - y) * np.log(1 - sig))
     np.testing.assert_allclose(maybe_jit(losses.flip_wce, jit)(logits, s, mask=m), refw, rtol=1e-5)
+
+
+def test_mesh_pool_octahedron_to_known_bipyramid():
+    """A known pooled mesh: collapsing one octahedron edge gives the triangular bipyramid."""
+    verts = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    faces = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+                      [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    e, q, nb = mesh_topology(faces)
+    E, V = len(e), len(verts)
+    assert E == 12
+    target = [i for i, (a, b) in enumerate(e.tolist()) if {a, b} == {0, 2}][0]
+    x = np.arange(1.0, E + 1.0)[:, None] + 1.0
+    x[target] = 0.1                             # the smallest feature: this edge collapses first
+    x = jnp.asarray(x[None], jnp.float32)
+    pooled, info = ops.mesh_pool(x, edge_quads=jnp.asarray(np.where(q >= 0, q, V))[None],
+                                 edge_neighbors=jnp.asarray(np.where(nb >= 0, nb, E))[None],
+                                 edge_mask=jnp.ones((1, E), bool), n_verts=V, target_edges=9)
+    assert int(info.n_collapsed[0]) == 1 and int(info.edge_mask[0].sum()) == 9
+    ends = np.asarray(info.edge_ends[0])[np.asarray(info.edge_mask[0])]
+    pooled_edges = {tuple(sorted(p)) for p in ends.tolist()}
+    assert len(pooled_edges) == 9                                 # no duplicate edge
+    merged = ({0, 2} & {v for p in pooled_edges for v in p}).pop()  # the vertex that stays
+    degree = np.bincount(ends.reshape(-1), minlength=V)
+    assert degree[{0, 2}.difference({merged}).pop()] == 0           # the other one is gone
+    assert degree[merged] == 4 and degree[1] == 4 and degree[3] == 4  # the equator triangle
+    assert degree[4] == 3 and degree[5] == 3                        # the two apexes
+    assert {tuple(sorted((merged, w))) for w in (1, 3, 4, 5)} <= pooled_edges
+    # features: each pooled edge is the mean of the input edges merged into it
+    e2p = np.asarray(info.edge_to_pooled[0])
+    xs = np.asarray(x[0, :, 0])
+    for slot in range(9):
+        np.testing.assert_allclose(float(pooled[0, slot, 0]), xs[e2p == slot].mean(), rtol=1e-6)
+    # two wing pairs merge; the collapsed edge joins its first face's pair: groups 3, 2, 1 x 7
+    assert sorted(np.bincount(e2p, minlength=9).tolist()) == [1] * 7 + [2, 3]

@@ -165,3 +165,22 @@ def test_remesh_seed_reaches_the_learned_patch_covering():
     a = poisson_disk_seeds(pts, 0.1, seed=base.inference.seed)
     b = poisson_disk_seeds(pts, 0.1, seed=other.inference.seed)
     assert not np.array_equal(np.sort(a), np.sort(b))
+
+
+def test_inference_settings_come_from_the_model_cards():
+    """Training and inference cannot drift apart: patch size and radius are read from the cards."""
+    from prs_jax.priors.inference import InferenceConfig
+    from prs_jax.priors.providers import LearnedProvider
+    from prs_jax.priors.weights import Prior
+
+    card = {"data": {"settings": {"patch_size": 2000, "patch_radius": 24.0, "epsilon": 4.0}}}
+    fields = Prior(None, None, None, card)
+    provider = LearnedProvider([fields], None)
+    assert provider.inference.patch_size == 2000 and provider.inference.radius == 24.0
+    assert InferenceConfig.from_cards([fields], batch_size=2).batch_size == 2
+    assert InferenceConfig.from_cards([Prior(None, None, None)]) == InferenceConfig()   # no card
+    other = Prior(None, None, None, {"data": {"settings": {"patch_size": 500}}})
+    with pytest.raises(ValueError, match="disagree on patch_size"):
+        InferenceConfig.from_cards([fields, other])
+    model, params, config = fields            # still unpacks as (model, params, config)
+    assert model is None and fields.card is card

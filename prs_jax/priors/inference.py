@@ -59,6 +59,26 @@ class InferenceConfig:
     epsilon: float = TRUNCATION
     seed: int = 0
 
+    @classmethod
+    def from_cards(cls, priors, **overrides) -> "InferenceConfig":
+        """The settings the priors were trained with: ``patch_size``, ``radius`` and ``epsilon`` (λ) from
+        their model cards (``card["data"]["settings"]``), so training and inference cannot
+        drift apart. Priors without a card keep the defaults.
+
+        Raises:
+          ValueError: two priors were trained on different patch sizes or radii.
+        """
+        seen = {}
+        for prior in priors:
+            settings = (getattr(prior, "card", None) or {}).get("data", {}).get("settings", {})
+            for ours, theirs in (("patch_size", "patch_size"), ("radius", "patch_radius"), ("epsilon", "epsilon")):
+                if theirs in settings:
+                    value = type(getattr(cls, ours))(settings[theirs])
+                    if seen.setdefault(ours, value) != value:
+                        raise ValueError(f"the priors disagree on {ours}: {seen[ours]} and {value}; "
+                                         "use priors trained on the same patches")
+        return cls(**{**seen, **overrides})
+
 
 def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
     """Overlapping patches covering every vertex (Poisson-disk seeds, then uncovered vertices

@@ -55,7 +55,9 @@ class LearnedProvider(FieldProvider):
                  refine_tolerance: float = 1.0, progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
-        self.inference = inference or InferenceConfig()
+        # the patch settings the weights were trained with (their model cards), unless given
+        self.inference = inference or InferenceConfig.from_cards(
+            self.field_priors + ([flip_prior] if flip_prior is not None else []))
         self.refine = refine
         self.refine_tolerance = refine_tolerance
         self.progress = progress

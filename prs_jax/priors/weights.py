@@ -13,8 +13,22 @@ from prs_jax.nn.config import TrainConfig
 from prs_jax.nn.registry import build_model
 
 
-def load_priors(path: str):
-    """(model, params, config) from ``export_weights`` output (``path`` = the msgpack file)."""
+class Prior(tuple):
+    """``(model, params, config)`` of one exported prior, with its model card as ``.card``.
+
+    Unpacks as the 3-tuple the inference code uses; ``card`` carries what the weights were
+    trained on (``card["data"]["settings"]``: patch size, patch radius, ...), so inference can
+    match it (:meth:`prs_jax.priors.inference.InferenceConfig.from_cards`).
+    """
+
+    def __new__(cls, model, params, config, card: dict | None = None):
+        self = super().__new__(cls, (model, params, config))
+        self.card = card or {}
+        return self
+
+
+def load_priors(path: str) -> Prior:
+    """:class:`Prior` from ``export_weights`` output (``path`` = the msgpack file)."""
     with open(path + ".json") as f:
         card = json.load(f)
     config = TrainConfig.from_dict(card["config"])
@@ -27,7 +41,7 @@ def load_priors(path: str):
     want = jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), expected)
     if got != want:
         raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
-    return model, params, config
+    return Prior(model, params, config, card)
 
 
 def _abstract_params(model, config: TrainConfig):
