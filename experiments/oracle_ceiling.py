@@ -19,9 +19,10 @@ import numpy as np
 
 from prs_jax.coarse import collapse_short_edges, split_cases
 from prs_jax.metrics import format_table, surface_measures
+from prs_jax.params import PAPER
 from prs_jax.priors.providers import OracleProvider
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
-from prs_jax.remesh.pipeline import RemeshConfig, remesh
+from prs_jax.remesh.pipeline import FeatureFields, RemeshConfig, remesh
 from prs_jax.results import write_csv, write_markdown
 
 KEYS = ("FN_2l", "F_2l", "FN_inf", "F_inf", "chamfer")
@@ -37,12 +38,12 @@ class NoisyOracle(OracleProvider):
     def fields(self, verts, faces, lam):
         out = super().fields(verts, faces, lam)
         rng = np.random.default_rng(self.seed)
-        near = out["distance"] <= 2.0
-        tgt = verts + (out["distance"] * lam)[:, None] * out["direction"]
+        near = out.distance <= PAPER.snap_band
+        tgt = verts + (out.distance * lam)[:, None] * out.direction
         tgt = tgt + rng.normal(size=tgt.shape) * (self.noise / np.sqrt(3)) * lam
         ok = near
         d, r = targets_to_fields(verts, tgt, ok, lam)
-        return dict(distance=d, direction=r)
+        return FeatureFields(distance=d, direction=r)
 
 
 class RefinedOracle(OracleProvider):
@@ -50,10 +51,10 @@ class RefinedOracle(OracleProvider):
 
     def fields(self, verts, faces, lam):
         out = super().fields(verts, faces, lam)
-        near = out["distance"] <= 2.0
+        near = out.distance <= PAPER.snap_band
         tg, ok = refine_snap_targets(verts, faces, near, lam)
         d, r = targets_to_fields(verts, tg, ok, lam)
-        return dict(distance=d, direction=r)
+        return FeatureFields(distance=d, direction=r)
 
 
 def main(argv=None):

@@ -104,7 +104,7 @@ def stages():
         new_code_cell(PROVIDERS),
         new_code_cell('''from prs_jax.coarse import make_coarse
 from prs_jax.shapes import generate_shape, split_seed
-from prs_jax.remesh.pipeline import prepare
+from prs_jax.remesh.pipeline import FeatureFields, prepare
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 shape = generate_shape(split_seed("test", SHAPE_INDEX))
 c = make_coarse(shape, seed=0, resolution=RESOLUTION, collapse_fraction=None)
@@ -132,8 +132,8 @@ fig.savefig(OUT / "stages_patches.png", dpi=80); plt.close(fig); display(Image(s
         new_markdown_cell("## Predicted distance and direction fields next to the ground truth"),
         new_code_cell('''segs = feature_segments(c.gt_verts, c.gt_feature_edges)
 d_gt, r_gt, q_gt = distance_direction_to_feature(v, segs, lam)
-fields = learned.fields(v, f, lam) if learned else dict(distance=d_gt, direction=r_gt)
-d_hat = fields.get("learned_distance", fields["distance"])
+fields = learned.fields(v, f, lam) if learned else FeatureFields(distance=d_gt, direction=r_gt)
+d_hat = fields.learned_distance if fields.learned_distance is not None else fields.distance
 fig = plt.figure(figsize=(12, 6))
 for k, (d, title) in enumerate([(d_gt, "GT distance (λ)"), (d_hat, "predicted distance (λ)")]):
     ax = fig.add_subplot(1, 2, k + 1, projection="3d")
@@ -142,7 +142,7 @@ fig.savefig(OUT / "stages_fields.png", dpi=80); plt.close(fig); display(Image(st
 from prs_jax.metrics import distance_field_measures, snap_target_error
 print("distance measures:", distance_field_measures(d_hat, d_gt, voxel_size=1.0))
 near = d_gt <= 2
-err = np.linalg.norm(v + (fields["distance"] * lam)[:, None] * fields["direction"] - q_gt, axis=1) / lam
+err = np.linalg.norm(v + (fields.distance * lam)[:, None] * fields.direction - q_gt, axis=1) / lam
 print(f"snap-target error near features: median {np.median(err[near]):.3f} λ, "
       f"q90 {np.quantile(err[near], 0.9):.3f} λ")'''),
         new_markdown_cell("## Snap"),
@@ -152,8 +152,8 @@ from prs_jax.remesh.snap import snap_vertices
 mesh = allocate(v, f)
 vc = mesh.vert_capacity
 pad = lambda a, fill: np.concatenate([a, np.full((vc - len(a),) + a.shape[1:], fill, a.dtype)])
-snapped, snap_report = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(pad(fields["distance"], 4.0)),
-                                     jnp.asarray(pad(fields["direction"], 0.0)), voxel_size=lam)
+snapped, snap_report = snap_vertices(mesh, compute_topology(mesh), jnp.asarray(pad(fields.distance, 4.0)),
+                                     jnp.asarray(pad(fields.direction, 0.0)), voxel_size=lam)
 print("snap report:", snap_report.to_dict())'''),
         new_markdown_cell("## Predicted surface improvement and the flip sets"),
         new_code_cell('''from prs_jax.remesh.flip import flip_set

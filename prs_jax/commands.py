@@ -179,11 +179,9 @@ def _cmd_remesh(args) -> int:
         import io
 
         pv, pf = out["prepared"]
-        fields = out["fields"] or {}
         arrays = dict(vertices=pv, faces=pf, voxel_size=np.float64(out["voxel_size"]))
-        for k in ("distance", "direction", "distance_spread", "refined"):
-            if k in fields:
-                arrays[k] = np.asarray(fields[k])
+        if out["fields"] is not None:
+            arrays.update(out["fields"].arrays())
         if out.get("improvement") is not None:
             arrays.update(improvement_vertices=out["improvement"][0],
                           improvement_faces=out["improvement"][1],

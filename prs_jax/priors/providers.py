@@ -19,7 +19,7 @@ from prs_jax.fields import distance_direction_to_feature, surface_improvement
 from prs_jax.params import PAPER
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
-from prs_jax.remesh.pipeline import FieldProvider, RemeshConfig
+from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
 __all__ = ["OracleProvider", "LearnedProvider"]
 
@@ -38,7 +38,7 @@ class OracleProvider(FieldProvider):
 
     def fields(self, verts, faces, lam) -> dict:
         d, r, _ = distance_direction_to_feature(verts, self.segments, lam)
-        return dict(distance=d, direction=r)
+        return FeatureFields(distance=d, direction=r)
 
     def improvement(self, verts, faces, lam):
         s = surface_improvement(verts, faces, self.gt_verts, self.gt_faces, k=self.samples_k)
@@ -74,20 +74,22 @@ class LearnedProvider(FieldProvider):
         other.snap_band = float(config.snap_threshold)
         return other
 
-    def fields(self, verts, faces, lam) -> dict:
+    def fields(self, verts, faces, lam) -> FeatureFields:
         out = predict_fields(self.field_priors, verts, faces, lam, self.inference,
                              progress=self.progress, show_progress=self.show_progress)
-        if self.refine:
-            near = out["distance"] <= self.snap_band
-            hint = verts + (out["distance"] * lam)[:, None] * out["direction"]
-            tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
-                                         hint_tolerance=self.refine_tolerance)
-            d2, r2 = targets_to_fields(verts, tg, ok, lam)
-            out["learned_distance"], out["learned_direction"] = out["distance"], out["direction"]
-            out["distance"] = np.where(ok, d2, out["distance"]).astype(np.float32)
-            out["direction"] = np.where(ok[:, None], r2, out["direction"]).astype(np.float32)
-            out["refined"] = ok
-        return out
+        d, r = out.pop("distance"), out.pop("direction")
+        spread = out.pop("distance_spread")
+        if not self.refine:
+            return FeatureFields(distance=d, direction=r, distance_spread=spread, stats=out)
+        near = d <= self.snap_band
+        hint = verts + (d * lam)[:, None] * r
+        tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
+                                     hint_tolerance=self.refine_tolerance)
+        d2, r2 = targets_to_fields(verts, tg, ok, lam)
+        return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
+                             direction=np.where(ok[:, None], r2, r).astype(np.float32),
+                             distance_spread=spread, refined=ok, learned_distance=d,
+                             learned_direction=r, stats=out)
 
     def improvement(self, verts, faces, lam):
         if self.flip_prior is None:

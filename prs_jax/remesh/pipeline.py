@@ -65,13 +65,57 @@ def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
     return med / (COLLAPSED_EDGE_PER_VOXEL if collapsed else MC_EDGE_PER_VOXEL)
 
 
+@dataclasses.dataclass(frozen=True)
+class FeatureFields:
+    """The fields a provider gives the snap, on the prepared mesh's vertices (host numpy).
+
+    Attributes:
+      distance: ``f32[V]`` distance to the nearest feature, in λ (truncated at ε).
+      direction: ``f32[V, 3]`` unit direction towards it (0 where unknown).
+      distance_spread: ``f32[V]`` or None: the fusion spread (a confidence) of learned fields.
+      refined: ``bool[V]`` or None: vertices whose target the geometric refinement replaced.
+      learned_distance, learned_direction: the network's fields before the refinement, or None.
+      stats: anything else the provider reports (patch counts, seconds).
+    """
+
+    distance: np.ndarray
+    direction: np.ndarray
+    distance_spread: np.ndarray | None = None
+    refined: np.ndarray | None = None
+    learned_distance: np.ndarray | None = None
+    learned_direction: np.ndarray | None = None
+    stats: dict = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def coerce(cls, value, n_verts: int) -> "FeatureFields":
+        """Accept :class:`FeatureFields` or a dict with at least ``distance`` and ``direction``
+        (what user-written providers may return), and check the shapes (one-line errors)."""
+        if isinstance(value, dict):
+            if "distance" not in value or "direction" not in value:
+                raise ValueError("a field provider must return distance and direction")
+            names = {f.name for f in dataclasses.fields(cls)} - {"stats"}
+            value = cls(**{k: v for k, v in value.items() if k in names},
+                        stats={k: v for k, v in value.items() if k not in names})
+        d, r = np.asarray(value.distance), np.asarray(value.direction)
+        if d.shape != (n_verts,) or r.shape != (n_verts, 3):
+            raise ValueError(f"fields must be distance f32[{n_verts}] and direction f32[{n_verts}, 3], "
+                             f"got {d.shape} and {r.shape}")
+        return value
+
+    def arrays(self) -> dict:
+        """The per-vertex arrays that are present, by name (for saving)."""
+        return {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)
+                if f.name != "stats" and getattr(self, f.name) is not None}
+
+
 class FieldProvider:
-    """Interface: ``fields(verts, faces, lam)`` and ``improvement(verts, faces, lam)``."""
+    """Interface: ``fields(verts, faces, lam) -> FeatureFields`` and
+    ``improvement(verts, faces, lam) -> (edges i64[E, 2], scores f32[E])``."""
 
     flip_threshold: float = PAPER.flip_stop
     name = "provider"
 
-    def fields(self, verts, faces, lam) -> dict:  # pragma: no cover - interface
+    def fields(self, verts, faces, lam) -> FeatureFields:  # pragma: no cover - interface
         raise NotImplementedError
 
     def improvement(self, verts, faces, lam) -> tuple[np.ndarray, np.ndarray]:
@@ -181,14 +225,14 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     snapped = np.zeros(len(v), bool)
     if config.snap:
         t0 = time.perf_counter()
-        fields = provider.fields(v, f, lam)
+        fields = FeatureFields.coerce(provider.fields(v, f, lam), len(v))
         topo = jax.jit(compute_topology)(mesh)
         vc = mesh.vert_capacity
-        d = jnp.asarray(pad_rows(fields["distance"], vc, TRUNCATION))
-        r = jnp.asarray(pad_rows(fields["direction"], vc, 0.0))
+        d = jnp.asarray(pad_rows(fields.distance, vc, TRUNCATION))
+        r = jnp.asarray(pad_rows(fields.direction, vc, 0.0))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits)
-        snapped = np.asarray(srep.extra["moved"][: len(v)]) | (np.asarray(fields["distance"]) <= PAPER.on_feature)
+        snapped = np.asarray(srep.extra["moved"][: len(v)]) | (np.asarray(fields.distance) <= PAPER.on_feature)
         mesh = new_mesh
         report["snap"] = srep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
