@@ -15,7 +15,7 @@ from pathlib import Path
 
 
 def run_demo(out_dir, *, seed: int = 0, resolution: int = 96, priors="default",
-             log=lambda m: print(m, file=sys.stderr, flush=True)) -> dict:
+             log=lambda m: print(m, file=sys.stderr, flush=True), show_progress: bool = True) -> dict:
     from prs_jax.coarse import make_coarse
     from prs_jax.mesh import save_mesh
     from prs_jax.mesh.io import atomic_write_bytes
@@ -40,7 +40,7 @@ def run_demo(out_dir, *, seed: int = 0, resolution: int = 96, priors="default",
     reports = {}
     try:
         fields, flip = load_priors_dir(priors)
-        learned = LearnedProvider(fields, flip, progress=log)
+        learned = LearnedProvider(fields, flip, progress=log, show_progress=show_progress)
     except PriorsError as exc:
         learned = None
         log(f"demo: no learned priors ({exc}); showing the oracle only")
