@@ -13,6 +13,8 @@ from pathlib import Path
 
 # Cache every compilation that takes longer than this (JAX's default, 1 s, misses most stages).
 MIN_COMPILE_SECONDS_TO_CACHE = 0.1
+# Least-recently-used entries are evicted past this size (JAX's default is unbounded).
+MAX_CACHE_BYTES = 1 << 30
 
 
 def compilation_cache_dir() -> Path | None:
@@ -44,4 +46,5 @@ def enable_compilation_cache() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS_TO_CACHE)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_max_size", MAX_CACHE_BYTES)
     return folder
