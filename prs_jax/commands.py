@@ -143,7 +143,8 @@ def make_provider(args, log):
                            show_progress=not getattr(args, "quiet", False))
 
 
-def _cmd_remesh(args) -> int:
+def _remesh_one(args, input_path, output_path, *, report=None, save_fields=None) -> dict:
+    """Remesh one file (what `prs remesh IN -o OUT` does); returns a summary row."""
     import time
 
     import numpy as np
@@ -153,29 +154,20 @@ def _cmd_remesh(args) -> int:
     from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
     t0 = time.perf_counter()
-    _check_output_path(args.output, inputs=[args.input])
-    for extra in (args.report, args.save_fields):
-        if extra:
-            from pathlib import Path
-
-            if not Path(extra).parent.is_dir() and str(Path(extra).parent):
-                raise cli.CLIError(f"{extra}: folder does not exist")
-    if args.flip_sets < 0:
-        raise cli.CLIError("--flip-sets must be >= 0")
     log = (lambda *a, **k: None) if args.quiet else \
         (lambda msg: print(msg, file=sys.stderr, flush=True))
-    verts, faces = load_mesh(args.input)
+    verts, faces = load_mesh(input_path)
     provider = make_provider(args, log)
     cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
                        post=not args.no_post, flip_sets=args.flip_sets,
                        collapse_fraction=None if args.no_collapse else args.collapse,
                        seed=args.seed, require_mc_like=not args.force)
     out = remesh(verts, faces, provider, cfg, log=log)
-    save_mesh(args.output, out["verts"], out["faces"], protect=[args.input])
+    save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
-    if args.report:
-        atomic_write_bytes(args.report, json.dumps(rep, indent=1, default=float).encode())
-    if args.save_fields:
+    if report:
+        atomic_write_bytes(report, json.dumps(rep, indent=1, default=float).encode())
+    if save_fields:
         import io
 
         pv, pf = out["prepared"]
@@ -188,14 +180,130 @@ def _cmd_remesh(args) -> int:
                           edges=out["improvement"][2], surface_improvement=out["improvement"][3])
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
-        atomic_write_bytes(args.save_fields, buf.getvalue())
+        atomic_write_bytes(save_fields, buf.getvalue())
     snaps = rep.get("snap", {}).get("applied", 0)
     flips = rep.get("flip", {}).get("applied", 0) if "flip" in rep else 0
     post = rep.get("post", {}).get("applied", 0)
+    seconds = time.perf_counter() - t0
     print(f"remesh: {rep['prepare']['input_faces']} faces in -> {len(out['faces'])} out, "
           f"{snaps} snaps, {flips} flips, {post} postprocess flips, λ = {out['voxel_size']:.5g}, "
-          f"{time.perf_counter() - t0:.1f} s -> {args.output}")
+          f"{seconds:.1f} s -> {output_path}", flush=True)
+    return dict(input=str(input_path), output=str(output_path), status="ok", error="",
+                faces_in=int(rep["prepare"]["input_faces"]), faces_out=int(len(out["faces"])),
+                voxel_size=float(out["voxel_size"]), seconds=round(seconds, 2))
+
+
+def _batch_worker(job) -> dict:
+    """One file of a batch: never raises, the error becomes the row's one-line message."""
+    args, input_path, output_path = job
+    try:
+        return _remesh_one(args, input_path, output_path)
+    except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
+        text = str(exc).strip()
+        msg = text.splitlines()[0] if text else type(exc).__name__
+        return dict(input=str(input_path), output=str(output_path), status="failed",
+                    error=f"{type(exc).__name__}: {msg}"[:300], faces_in="", faces_out="",
+                    voxel_size="", seconds="")
+
+
+def _expand_inputs(items) -> list:
+    """Files as given, folders as the mesh files below them (sorted)."""
+    from pathlib import Path
+
+    from prs_jax.mesh.io import SUPPORTED_SUFFIXES
+
+    files = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() in SUPPORTED_SUFFIXES)
+            if not found:
+                raise cli.CLIError(f"{p}: folder holds no mesh file ({', '.join(SUPPORTED_SUFFIXES)})")
+            files.extend(found)
+        else:
+            files.append(p)   # a missing file is reported by the run, as a failed row
+    return files
+
+
+def _cmd_remesh(args) -> int:
+    from pathlib import Path
+
+    if args.flip_sets < 0:
+        raise cli.CLIError("--flip-sets must be >= 0")
+    if args.jobs < 1:
+        raise cli.CLIError("--jobs must be >= 1")
+    inputs = _expand_inputs(args.input)
+    out = Path(args.output)
+    single = len(args.input) == 1 and not Path(args.input[0]).is_dir() and out.suffix != ""
+    if single:
+        _check_output_path(out, inputs=inputs)
+        for extra in (args.report, args.save_fields):
+            if extra and not Path(extra).parent.is_dir() and str(Path(extra).parent):
+                raise cli.CLIError(f"{extra}: folder does not exist")
+        _remesh_one(args, inputs[0], out, report=args.report, save_fields=args.save_fields)
+        return 0
+    return _remesh_batch(args, inputs, out)
+
+
+def _remesh_batch(args, inputs, out) -> int:
+    """`prs remesh IN... -o OUTDIR`: every input to OUTDIR/<stem><format>, a summary CSV."""
+    import concurrent.futures
+    import multiprocessing as mp
+
+    from prs_jax.mesh.io import SUPPORTED_SUFFIXES, atomic_write_bytes
+
+    if out.suffix.lower() in SUPPORTED_SUFFIXES:
+        raise cli.CLIError(f"{out}: several inputs need an output folder, not a mesh file")
+    if args.report or args.save_fields:
+        raise cli.CLIError("--report and --save-fields take one input; a batch writes summary.csv")
+    suffix = "." + args.format.lstrip(".").lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        raise cli.CLIError(f"--format {args.format}: use one of {', '.join(SUPPORTED_SUFFIXES)}")
+    stems = [p.stem for p in inputs]
+    clash = sorted({s for s in stems if stems.count(s) > 1})
+    if clash:
+        raise cli.CLIError(f"inputs share the name(s) {', '.join(clash)}: their outputs would collide; "
+                           "remesh them in separate batches")
+    out.mkdir(parents=True, exist_ok=True)
+    outputs = [out / f"{p.stem}{suffix}" for p in inputs]
+    for p, o in zip(inputs, outputs):
+        if p.exists() and o.exists() and p.resolve() == o.resolve():
+            raise cli.CLIError(f"{o}: refusing to overwrite the input; choose another output folder")
+    jobs = [(args, p, o) for p, o in zip(inputs, outputs)]
+    rows = []
+    if args.jobs == 1:
+        results = map(_batch_worker, jobs)
+        pool = None
+    else:
+        pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn"))
+        results = pool.map(_batch_worker, jobs)
+    try:
+        for k, row in enumerate(results, 1):
+            rows.append(row)
+            status = "ok" if row["status"] == "ok" else f"FAILED ({row['error']})"
+            print(f"remesh [{k}/{len(jobs)}] {row['input']}: {status}", file=sys.stderr, flush=True)
+            atomic_write_bytes(out / "summary.csv", _csv_bytes(rows))
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    failed = [r for r in rows if r["status"] != "ok"]
+    print(f"remesh: {len(rows) - len(failed)} of {len(rows)} inputs remeshed -> {out} "
+          f"(summary.csv)", flush=True)
+    if failed:
+        raise cli.CLIError(f"{len(failed)} of {len(rows)} inputs failed (first: {failed[0]['input']}: "
+                           f"{failed[0]['error']}); see {out / 'summary.csv'}")
     return 0
+
+
+def _csv_bytes(rows) -> bytes:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue().encode()
 
 
 def _cmd_demo(args) -> int:
@@ -207,8 +315,13 @@ def _cmd_demo(args) -> int:
 
 def register(sub) -> None:
     r = sub.add_parser("remesh", help="reconstruct sharp features of a coarse mesh")
-    r.add_argument("input", help="input mesh (typically marching cubes of an SDF)")
-    r.add_argument("-o", "--output", required=True, help="output mesh (any supported format)")
+    r.add_argument("input", nargs="+",
+                   help="input mesh (typically marching cubes of an SDF); several files or folders "
+                        "make a batch")
+    r.add_argument("-o", "--output", required=True,
+                   help="output mesh (any supported format), or the output folder of a batch")
+    r.add_argument("--jobs", type=int, default=1, help="batch: meshes remeshed in parallel (processes)")
+    r.add_argument("--format", default="ply", help="batch: output format (default ply)")
     r.add_argument("--voxel-size", type=float, default=None,
                    help="λ, the grid spacing of the input (default: estimated from edge lengths)")
     r.add_argument("--priors", default="default",

@@ -13,7 +13,8 @@ from pathlib import Path
 
 # Cache every compilation that takes longer than this (JAX's default, 1 s, misses most stages).
 MIN_COMPILE_SECONDS_TO_CACHE = 0.1
-# Least-recently-used entries are evicted past this size (JAX's default is unbounded).
+# Least-recently-used entries are evicted past this size (JAX's default is unbounded; JAX needs
+# the `filelock` package for this, so without it the cap is not set).
 MAX_CACHE_BYTES = 1 << 30
 
 
@@ -46,5 +47,10 @@ def enable_compilation_cache() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS_TO_CACHE)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    jax.config.update("jax_compilation_cache_max_size", MAX_CACHE_BYTES)
+    try:   # JAX enforces the size cap only with filelock (absent: the cache is unbounded)
+        import filelock  # noqa: F401  # lazy: optional
+    except ImportError:
+        pass
+    else:
+        jax.config.update("jax_compilation_cache_max_size", MAX_CACHE_BYTES)
     return folder

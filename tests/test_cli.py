@@ -192,3 +192,54 @@ def test_internal_error_is_one_line_and_debug_shows_the_traceback(tmp_path, caps
     assert "--debug" in lines[0] and "Traceback" not in err
     with pytest.raises(ZeroDivisionError, match="simulated bug"):
         main(["--debug", "info", str(p)])
+
+
+def _batch_inputs(tmp_path):
+    from prs_jax.coarse import make_coarse
+    from prs_jax.mesh import save_mesh
+    from prs_jax.shapes import box_shape
+
+    shape = box_shape((1.0, 0.8, 0.6))
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for res in (20, 24):
+        c = make_coarse(shape, seed=0, resolution=res, rotate=False, collapse_fraction=None)
+        save_mesh(folder / f"box{res}.ply", c.mc_verts, c.mc_faces)
+    (folder / "broken.stl").write_bytes(b"\x00\x01 not a mesh" * 10)
+    gt = tmp_path / "gt.stl"
+    save_mesh(gt, c.gt_verts, c.gt_faces)
+    return folder, gt
+
+
+def test_batch_remesh_skips_a_bad_file_and_writes_a_summary(tmp_path, capsys):
+    import csv
+
+    folder, gt = _batch_inputs(tmp_path)
+    out = tmp_path / "out"
+    code, stdout, err = run_cli(["remesh", folder, "-o", out, "--priors", "oracle", "--gt", gt, "-q"], capsys)
+    assert code == 2
+    assert "1 of 3 inputs failed" in err and "broken.stl" in err
+    assert (out / "box20.ply").exists() and (out / "box24.ply").exists() and not (out / "broken.ply").exists()
+    rows = list(csv.DictReader(open(out / "summary.csv")))
+    assert [r["status"] for r in rows] == ["ok", "ok", "failed"]      # sorted: box20, box24, broken
+    assert rows[2]["error"] and "\n" not in rows[2]["error"]
+    assert int(rows[0]["faces_out"]) > 0 and float(rows[0]["seconds"]) > 0
+    # the batch refuses what would collide or cannot be written, before any work
+    code, _, err = run_cli(["remesh", folder, "-o", tmp_path / "x.ply", "--priors", "oracle", "--gt", gt],
+                           capsys)
+    assert_one_line_error(code, err, "output folder")
+    code, _, err = run_cli(["remesh", folder, "-o", out, "--report", tmp_path / "r.json", "--priors", "oracle",
+                            "--gt", gt], capsys)
+    assert_one_line_error(code, err, "--report")
+
+
+@pytest.mark.slow   # spawns worker processes (each imports jax and compiles)
+def test_batch_with_two_jobs_gives_the_same_bytes(tmp_path, capsys):
+    folder, gt = _batch_inputs(tmp_path)
+    (folder / "broken.stl").unlink()
+    code1, _, _ = run_cli(["remesh", folder, "-o", tmp_path / "a", "--priors", "oracle", "--gt", gt, "-q"], capsys)
+    code2, _, _ = run_cli(["remesh", folder, "-o", tmp_path / "b", "--priors", "oracle", "--gt", gt, "-q",
+                           "--jobs", "2"], capsys)
+    assert code1 == 0 and code2 == 0
+    for name in ("box20.ply", "box24.ply"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()

@@ -43,8 +43,22 @@ def test_cad_tessellation_and_isotropic_meshes_are_refused():
     shape = generate_shape(split_seed("test", 1))
     cad = input_profile(shape.verts, shape.faces)
     assert not cad.looks_like_marching_cubes and "long edges" in cad.reason
-    ico = input_profile(*meshes.icosphere(3))
+    ico = input_profile(*meshes.icosphere(3))   # symmetric: shares coordinates, but off any lattice
+    assert ico.grid_aligned_fraction == 0.0
     assert not ico.looks_like_marching_cubes and "angles are below" in ico.reason
+
+
+def test_axis_aligned_marching_cubes_is_accepted_by_its_grid():
+    """MC of an axis-aligned box: regular right triangles on the faces (no slivers), but every
+    vertex on a grid edge; rotated after extraction it is off the grid and without slivers."""
+    from prs_jax.coarse import random_rotation
+
+    c = make_coarse(box_shape((1.0, 0.8, 0.6)), seed=0, resolution=20, rotate=False, collapse_fraction=None)
+    p = input_profile(c.mc_verts, c.mc_faces)
+    assert p.sliver_angle_fraction < 0.01 and p.grid_aligned_fraction == 1.0
+    assert p.looks_like_marching_cubes
+    q = input_profile(c.mc_verts @ random_rotation(1).T, c.mc_faces)
+    assert q.grid_aligned_fraction == 0.0 and not q.looks_like_marching_cubes
 
 
 def test_prepare_refuses_in_one_line_and_force_overrides():

@@ -6,9 +6,10 @@ voxel, many thin slivers where the surface passes near grid corners, no edge muc
 voxel diagonal. A CAD tessellation (long slivers spanning whole faces), a decimated mesh or an
 isotropic / quad-dominant remesh has none of that, and remeshing it as if it were MC output
 damages it (the collapse and λ estimate assume voxel-sized edges). :func:`input_profile` measures
-the two statistics that separate these cases, independent of the mesh's orientation and scale;
-``experiments/input_kind.py`` measured the thresholds on generated shapes (never on the real
-evaluation meshes) and wrote ``experiments/results/input_kind.md``.
+the two statistics that separate these cases, independent of the mesh's orientation and scale.
+A third, grid alignment, keeps MC output on an axis-aligned grid (no slivers on its flat faces)
+from being taken for a remesh. ``experiments/input_kind.py`` measured the thresholds on
+generated shapes (never on the real evaluation meshes): ``experiments/results/input_kind.md``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ MAX_LONG_EDGE_RATIO = 2.2
 # faces has at most 0.2 %, triangulated quads and isotropic remeshes none.
 MIN_SLIVER_ANGLE_FRACTION = 0.04
 SLIVER_ANGLE_DEG = 20.0
+# ... unless the mesh is MC output on an axis-aligned grid: a flat, axis-aligned face comes out
+# of MC as regular right triangles (no slivers), but every MC vertex lies on a grid edge, so two
+# of its three coordinates sit on lattice planes shared with many other vertices. Axis-aligned
+# MC33 meshes have this for ~all vertices, rotated or non-grid meshes for ~none.
+MIN_GRID_ALIGNED_FRACTION = 0.5
 
 
 def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -95,6 +101,7 @@ class InputProfile:
 
     long_edge_ratio: float        # 99th-percentile / median edge length
     sliver_angle_fraction: float  # fraction of corner angles below SLIVER_ANGLE_DEG
+    grid_aligned_fraction: float  # vertices with 2 coordinates on shared axis-aligned planes
     looks_like_marching_cubes: bool
     reason: str                   # empty when it looks like MC output
 
@@ -115,12 +122,53 @@ def input_profile(verts: np.ndarray, faces: np.ndarray) -> InputProfile:
     ratio = float(np.percentile(length, 99) / med) if med > 0 else float("inf")
     angles = corner_angles_deg(v, f)
     slivers = float(np.mean(angles < SLIVER_ANGLE_DEG))
+    grid = grid_aligned_fraction(v, spacing_hint=med)
     reasons = []
     if ratio > MAX_LONG_EDGE_RATIO:
         reasons.append(f"its long edges are {ratio:.1f}x the median edge (marching cubes: "
                        f"<= {MAX_LONG_EDGE_RATIO}; a CAD tessellation or decimated mesh?)")
-    if slivers < MIN_SLIVER_ANGLE_FRACTION:
+    if slivers < MIN_SLIVER_ANGLE_FRACTION and grid < MIN_GRID_ALIGNED_FRACTION:
         reasons.append(f"only {100 * slivers:.1f}% of its angles are below "
                        f"{SLIVER_ANGLE_DEG:.0f}° (marching cubes: >= "
                        f"{100 * MIN_SLIVER_ANGLE_FRACTION:.0f}%; an isotropic or quad remesh?)")
-    return InputProfile(ratio, slivers, not reasons, "; ".join(reasons))
+    return InputProfile(ratio, slivers, grid, not reasons, "; ".join(reasons))
+
+
+def grid_aligned_fraction(verts: np.ndarray, *, spacing_hint: float | None = None, min_shared: int = 3) -> float:
+    """Fraction of vertices with at least two coordinates on the planes of one regular lattice:
+    what marching cubes on an axis-aligned grid produces (its vertices lie on grid edges).
+
+    Per axis: the coordinate values that at least ``min_shared`` vertices share exactly (after
+    rounding to 1e-9 of the extent) are candidate planes; the lattice spacing is their most
+    common gap (within 0.3-3x ``spacing_hint``, the median edge length, when given) and its
+    offset the most common residue. Planes on that lattice count; others (the flat faces of an
+    axis-aligned part, which lie between grid planes) do not. A symmetric mesh such as an
+    icosphere shares coordinates too, but they do not form one lattice, so few vertices count.
+    """
+    v = np.asarray(verts, np.float64)
+    if len(v) == 0:
+        return 0.0
+    extent = float(np.max(v.max(0) - v.min(0))) or 1.0
+    scale = 1e9 / extent
+    on_lattice = np.zeros(v.shape, bool)
+    for axis in range(3):
+        key = np.round((v[:, axis] - v[:, axis].min()) * scale).astype(np.int64)
+        values, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        shared = counts >= min_shared
+        planes = values[shared]
+        if len(planes) < 3:
+            continue
+        gaps, gap_counts = np.unique(np.diff(planes), return_counts=True)
+        h = int(gaps[np.argmax(gap_counts)])
+        if h <= 0 or (spacing_hint is not None and not 0.3 <= h / (spacing_hint * scale) <= 3.0):
+            continue
+        tol = max(int(1e-3 * h), 1)
+        residue = np.mod(planes, h)
+        res_values, res_counts = np.unique(residue // tol, return_counts=True)
+        offset = int(res_values[np.argmax(res_counts)]) * tol
+        dist = np.abs(residue - offset)
+        on = np.minimum(dist, h - dist) <= 2 * tol
+        plane_ok = np.zeros(len(values), bool)
+        plane_ok[np.flatnonzero(shared)[on]] = True
+        on_lattice[:, axis] = plane_ok[inverse.reshape(-1)]
+    return float(np.mean(on_lattice.sum(1) >= 2))
