@@ -158,9 +158,18 @@ def grid_aligned_fraction(verts: np.ndarray, *, spacing_hint: float | None = Non
         planes = values[shared]
         if len(planes) < 3:
             continue
-        gaps, gap_counts = np.unique(np.diff(planes), return_counts=True)
-        h = int(gaps[np.argmax(gap_counts)])
-        if h <= 0 or (spacing_hint is not None and not 0.3 <= h / (spacing_hint * scale) <= 3.0):
+        # the spacing: the most common difference between nearby planes (not just neighbours:
+        # the flat faces of an axis-aligned part add planes between the lattice planes)
+        diffs = np.concatenate([planes[k:] - planes[:-k] for k in range(1, min(6, len(planes)))])
+        if spacing_hint is not None:
+            lo, hi = 0.3 * spacing_hint * scale, 3.0 * spacing_hint * scale
+            diffs = diffs[(diffs >= lo) & (diffs <= hi)]
+        if len(diffs) == 0:
+            continue
+        width = max(int(1e-3 * np.median(diffs)), 1)     # bins absorb the 1e-9 rounding
+        bins, bin_counts = np.unique(diffs // width, return_counts=True)
+        h = int(np.median(diffs[diffs // width == bins[np.argmax(bin_counts)]]))
+        if h <= 0:
             continue
         tol = max(int(1e-3 * h), 1)
         residue = np.mod(planes, h)
