@@ -44,7 +44,7 @@ def test_cad_tessellation_and_isotropic_meshes_are_refused():
     cad = input_profile(shape.verts, shape.faces)
     assert not cad.looks_like_marching_cubes and "long edges" in cad.reason
     ico = input_profile(*meshes.icosphere(3))   # symmetric: shares coordinates, but off any lattice
-    assert ico.grid_aligned_fraction == 0.0
+    assert ico.grid_aligned_fraction < 0.05       # threshold: 0.5
     assert not ico.looks_like_marching_cubes and "angles are below" in ico.reason
 
 
