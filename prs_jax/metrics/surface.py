@@ -33,6 +33,7 @@ import numpy as np
 
 from prs_jax.metrics.features import point_segment_distance_auto
 from prs_jax.metrics.sampling import closest_points, face_areas, face_normals, sample_surface
+from prs_jax.params import PAPER
 
 __all__ = ["feature_segments", "surface_measures", "format_table", "HIGHER_IS_BETTER",
            "LOWER_IS_BETTER"]
@@ -85,8 +86,9 @@ def _sample_count(verts, faces, voxel_size, n_samples, samples_per_area, max_sam
 
 def surface_measures(rec_verts, rec_faces, gt_verts, gt_faces, gt_feature_edges, voxel_size, *,
                      n_samples: int = 200_000, samples_per_area: float | None = None,
-                     max_samples: int = 2_000_000, seed: int = 0, delta: float = 2.0,
-                     dist_threshold: float = 1.0 / 16.0, angle_threshold_deg: float = 10.0,
+                     max_samples: int = 2_000_000, seed: int = 0, delta: float = PAPER.near_feature_band,
+                     dist_threshold: float = PAPER.distance_threshold,
+                     angle_threshold_deg: float = PAPER.normals_threshold_deg,
                      oriented: bool = True, return_samples: bool = False) -> dict:
     """Distance / normals P, R, F globally and near GT sharp features, plus Chamfer / Hausdorff.
 
