@@ -19,9 +19,7 @@ Host-side; not jittable. GT specs: a mesh file path (sharp features by dihedral 
 
 from __future__ import annotations
 
-import csv
 import datetime
-import io
 import json
 import math
 import re
@@ -31,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prs_jax.results import git_commit
+from prs_jax.results import git_commit, write_csv
 
 __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
            "SUMMARY_COLUMNS", "evaluate_pair"]
@@ -165,20 +163,6 @@ def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "method"
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    from prs_jax.mesh.io import atomic_write_bytes
-
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: ("" if v is None else v) for k, v in r.items()})
-    atomic_write_bytes(path, buf.getvalue().encode())
-
-
 def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1) -> str:
     """Markdown summary: per resolution, mean of each measure per method over its ok rows."""
     from prs_jax.metrics import format_table
@@ -262,7 +246,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
 
     def add(row):
         rows.append(row)
-        _write_csv(out / "results.csv", rows)
+        write_csv(out / "results.csv", rows)
 
     for spec in specs:
         for res in resolutions:
@@ -344,7 +328,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
                 except Exception as exc:  # a figure never fails the benchmark
                     progress(f"bench: figure for {case['name']} R={res} failed: "
                              f"{_short_error(exc)}")
-    _write_csv(out / "results.csv", rows)
+    write_csv(out / "results.csv", rows)
     atomic_write_bytes(out / "summary.md",
                        summarize(rows, command=command, shapes=shape_names).encode())
     return rows

@@ -143,8 +143,9 @@ def make_provider(args, log):
                            show_progress=not getattr(args, "quiet", False))
 
 
-def _remesh_one(args, input_path, output_path, *, report=None, save_fields=None) -> dict:
-    """Remesh one file (what `prs remesh IN -o OUT` does); returns a summary row."""
+def _remesh_one(args, input_path, output_path, *, provider=None, report=None, save_fields=None) -> dict:
+    """Remesh one file (what `prs remesh IN -o OUT` does); returns a summary row. A batch passes
+    one ``provider`` for all its files: the priors load (and their jitted apply compiles) once."""
     import time
 
     import numpy as np
@@ -157,7 +158,7 @@ def _remesh_one(args, input_path, output_path, *, report=None, save_fields=None)
     log = (lambda *a, **k: None) if args.quiet else \
         (lambda msg: print(msg, file=sys.stderr, flush=True))
     verts, faces = load_mesh(input_path)
-    provider = make_provider(args, log)
+    provider = make_provider(args, log) if provider is None else provider
     cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
                        post=not args.no_post, flip_sets=args.flip_sets,
                        collapse_fraction=None if args.no_collapse else args.collapse,
@@ -193,11 +194,16 @@ def _remesh_one(args, input_path, output_path, *, report=None, save_fields=None)
                 voxel_size=float(out["voxel_size"]), seconds=round(seconds, 2))
 
 
+_WORKER_PROVIDER: list = []   # the provider of this batch process, made on its first file
+
+
 def _batch_worker(job) -> dict:
     """One file of a batch: never raises, the error becomes the row's one-line message."""
     args, input_path, output_path = job
     try:
-        return _remesh_one(args, input_path, output_path)
+        if not _WORKER_PROVIDER:
+            _WORKER_PROVIDER.append(make_provider(args, lambda *a, **k: None))
+        return _remesh_one(args, input_path, output_path, provider=_WORKER_PROVIDER[0])
     except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
         text = str(exc).strip()
         msg = text.splitlines()[0] if text else type(exc).__name__
@@ -250,7 +256,8 @@ def _remesh_batch(args, inputs, out) -> int:
     import concurrent.futures
     import multiprocessing as mp
 
-    from prs_jax.mesh.io import SUPPORTED_SUFFIXES, atomic_write_bytes
+    from prs_jax.mesh.io import SUPPORTED_SUFFIXES
+    from prs_jax.results import write_csv
 
     if out.suffix.lower() in SUPPORTED_SUFFIXES:
         raise cli.CLIError(f"{out}: several inputs need an output folder, not a mesh file")
@@ -264,11 +271,13 @@ def _remesh_batch(args, inputs, out) -> int:
     if clash:
         raise cli.CLIError(f"inputs share the name(s) {', '.join(clash)}: their outputs would collide; "
                            "remesh them in separate batches")
-    out.mkdir(parents=True, exist_ok=True)
+    # bad priors (missing, corrupt, --priors oracle without --gt) stop the batch before any work
+    _WORKER_PROVIDER[:] = [make_provider(args, lambda *a, **k: None)]
     outputs = [out / f"{p.stem}{suffix}" for p in inputs]
     for p, o in zip(inputs, outputs):
         if p.exists() and o.exists() and p.resolve() == o.resolve():
             raise cli.CLIError(f"{o}: refusing to overwrite the input; choose another output folder")
+    out.mkdir(parents=True, exist_ok=True)
     jobs = [(args, p, o) for p, o in zip(inputs, outputs)]
     rows = []
     if args.jobs == 1:
@@ -282,7 +291,7 @@ def _remesh_batch(args, inputs, out) -> int:
             rows.append(row)
             status = "ok" if row["status"] == "ok" else f"FAILED ({row['error']})"
             print(f"remesh [{k}/{len(jobs)}] {row['input']}: {status}", file=sys.stderr, flush=True)
-            atomic_write_bytes(out / "summary.csv", _csv_bytes(rows))
+            write_csv(out / "summary.csv", rows)
     finally:
         if pool is not None:
             pool.shutdown()
@@ -293,17 +302,6 @@ def _remesh_batch(args, inputs, out) -> int:
         raise cli.CLIError(f"{len(failed)} of {len(rows)} inputs failed (first: {failed[0]['input']}: "
                            f"{failed[0]['error']}); see {out / 'summary.csv'}")
     return 0
-
-
-def _csv_bytes(rows) -> bytes:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    return buf.getvalue().encode()
 
 
 def _cmd_demo(args) -> int:

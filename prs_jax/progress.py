@@ -1,4 +1,6 @@
-"""Progress of long steps, one implementation for every stage (patches, priors, flips, bench, data).
+"""Progress of long steps: one implementation to use for every long stage (today: the priors'
+patch batches in ``prs remesh`` and ``prs demo``; the data, bench and training loops still
+print their own per-item lines).
 
 :class:`Progress` shows counts, rate and ETA. On a terminal it redraws one line; when the stream
 is not a TTY (CI logs, pipes) it prints plain lines: one at the start, then at most one every
@@ -33,6 +35,7 @@ class Progress:
         self.plain_every = plain_every
         self.clock = clock
         self.done = 0
+        self._closed = False
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self._t0 = clock()
         self._last_plain = -1.0
@@ -73,14 +76,14 @@ class Progress:
             self._print(self.line())
 
     def close(self) -> None:
-        if not self.enabled or self.done < 0:
+        if not self.enabled or self._closed:
             return
+        self._closed = True
         if self.tty:
             self.stream.write("\r" + self.line() + "\n")
             self.stream.flush()
         else:
             self._print(self.line() + " done")
-        self.done = -1   # closed: a second close prints nothing
 
     def _print(self, text: str) -> None:
         self._last_plain = self.clock()

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import csv
 import datetime
+import io
 import subprocess
 import sys
 from pathlib import Path
+
+from prs_jax.mesh.io import atomic_write_bytes
 
 
 def git_commit(short: bool = True) -> str:
@@ -24,13 +27,20 @@ def git_commit(short: bool = True) -> str:
 
 
 def write_csv(path, rows: list[dict]) -> None:
-    """Write ``rows`` (dicts with the same keys) as CSV, creating the folder."""
+    """Write ``rows`` as CSV atomically (the folder is created): the columns are the union of
+    the rows' keys in first-seen order, missing or None values are empty. Rewriting after every
+    row is how the benchmark and batch runs keep what they did when interrupted."""
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None else v) for k, v in r.items()})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else [])
-        w.writeheader()
-        w.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def command_line(argv=None) -> str:

@@ -231,6 +231,9 @@ def test_batch_remesh_skips_a_bad_file_and_writes_a_summary(tmp_path, capsys):
     code, _, err = run_cli(["remesh", folder, "-o", out, "--report", tmp_path / "r.json", "--priors", "oracle",
                             "--gt", gt], capsys)
     assert_one_line_error(code, err, "--report")
+    code, _, err = run_cli(["remesh", folder, "-o", tmp_path / "never", "--priors", tmp_path / "nope"], capsys)
+    assert_one_line_error(code, err, "nope")
+    assert not (tmp_path / "never").exists()        # refused before anything was written
 
 
 @pytest.mark.slow   # spawns worker processes (each imports jax and compiles)

@@ -1,7 +1,7 @@
 """Structure: the package's imports form a layered DAG, and the code passes ruff.
 
 Layers, bottom to top (a module may import its own layer's package and lower layers only):
-params/runtime/results/progress < mesh < shapes < coarse, metrics < fields, nn < remesh < patches
+params/runtime/progress < mesh < shapes, results < coarse, metrics < fields, nn < remesh < patches
 < priors < train, baselines < bench, demo < commands, cli. Imports inside functions are allowed
 in the application layer (cli, commands, bench, demo: so `prs --help` starts fast) and, in the
 library, only for optional extras or heavy plotting, each marked with a comment.
@@ -19,9 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "prs_jax"
 
 LAYERS = [
-    {"params", "runtime", "results", "progress", "weights"},
+    {"params", "runtime", "progress", "weights"},
     {"mesh"},
-    {"shapes"},
+    {"shapes", "results"},
     {"coarse", "metrics"},
     {"fields", "nn"},
     {"remesh"},

@@ -19,6 +19,7 @@ jitted :func:`flip_step` (the improvement function may be a network run on patch
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Callable
 
@@ -315,7 +316,7 @@ def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: floa
     score = _score(improvement_fn, mesh, topology)
     mesh, report = flip_iterations(mesh, topology, score, jnp.float32(threshold), jnp.int32(max_iters),
                                    limits=limits)
-    return mesh, report.merge(StageReport.zeros(stale=0, deferred=0, sets=1))
+    return mesh, dataclasses.replace(report, extra={**report.extra, "sets": jnp.int32(1)})
 
 
 def flip_sets(mesh: PaddedMesh, improvement_fn: ImprovementFn, n_sets: int = 2, *,

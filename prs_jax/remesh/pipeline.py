@@ -180,18 +180,19 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     nb = rep["boundary_edges"]
     shape_note = "closed" if closed else f"open ({nb} boundary edges kept fixed)"
     log(f"prepare: {len(v)} vertices, {len(f)} faces, λ = {lam:.6g} ({lam_source}), {shape_note}")
-    collapsed = False
+    collapsed, prepared = False, rep      # prepared: the invariants the output is checked against
     if config.collapse_fraction is not None and config.collapse_fraction < 1:
         if closed:
             v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
             check = check_invariants(allocate(v2, f2)).summary()
             if check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]:
                 v, f, collapsed = np.asarray(v2, np.float64), np.asarray(f2, np.int64), True
+                prepared = check
             else:
                 log("prepare: collapse broke an invariant; continuing without it")
         else:
             log("prepare: open mesh, skipping the short-edge collapse")
-    degenerate = check_invariants(allocate(v, f)).summary()["degenerate_faces"]
+    degenerate = prepared["degenerate_faces"]
     if degenerate:
         log(f"prepare: {degenerate} degenerate (zero-area) faces in the input are kept as they "
             "are (the collapse removes them)")
@@ -199,7 +200,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
                   faces=int(len(f)), collapsed=collapsed, closed=closed,
                   degenerate_faces=int(degenerate),
                   euler_characteristic=rep["euler_characteristic"],
-                  input_profile=profile.to_dict())
+                  input_profile=profile.to_dict(), invariants=prepared)
     return v, f, lam, report
 
 
@@ -220,7 +221,6 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     if stage_callback:
         stage_callback("prepare", v, f)
     mesh = allocate(v, f)
-    prepared_summary = check_invariants(mesh).summary()
     fields = None
     snapped = np.zeros(len(v), bool)
     if config.snap:
@@ -277,7 +277,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     final = check_invariants(allocate(out_v, out_f)).summary()
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all
-    broken = output_violations(final, prepared_summary)
+    broken = output_violations(final, report["prepare"]["invariants"])
     if broken:
         raise RuntimeError(f"internal error: output violates invariants ({', '.join(broken)})")
     return dict(verts=out_v, faces=out_f, fields=fields, prepared=(v, f), voxel_size=lam,
