@@ -19,6 +19,7 @@ Host-side; not jittable. GT specs: a mesh file path (sharp features by dihedral 
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import math
@@ -36,7 +37,21 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are, the paper's configuration.
-PRS_METHODS = ("PRS", "PRS (paper)", "PRS-oracle")
+# Ablation variants: name -> (priors, RemeshConfig overrides). The defaults are no collapse and
+# the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
+# 33% short-edge collapse (unbounded), no guard.
+_PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)
+PRS_VARIANTS = {
+    "PRS": ("learned", {}),
+    "PRS (paper)": ("paper", _PAPER_PIPELINE),
+    "PRS-oracle": ("oracle", {}),
+    "PRS no-guard": ("learned", dict(guard=None)),
+    "PRS collapse": ("learned", dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)),
+    "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33)),
+    "PRS-oracle no-guard": ("oracle", dict(guard=None)),
+    "PRS-oracle collapse": ("oracle", dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)),
+}
+PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
                    "n_faces", "seconds"]
 _HEADER = {"F_inf": "F^∞", "F_2l": "F^2λ", "FN_inf": "F_N^∞", "FN_2l": "F_N^2λ",
@@ -108,15 +123,16 @@ def _run_method(name, case, *, seed, log):
         from prs_jax.priors.providers import LearnedProvider, OracleProvider
         from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
-        if name == "PRS-oracle":
+        priors, overrides = PRS_VARIANTS[name]
+        if priors == "oracle":
             provider = OracleProvider(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
         else:
             from prs_jax.priors import load_priors_dir
 
             fields, flip = load_priors_dir("default")  # PriorsError when not shipped yet
-            provider = LearnedProvider(fields, flip, refine=(name == "PRS"))
-        out = remesh(case["mc_verts"], case["mc_faces"], provider,
-                     RemeshConfig(voxel_size=case["lam"], seed=seed), log=log)
+            provider = LearnedProvider(fields, flip, refine=(priors == "learned"))
+        config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
+        out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)
         return out["verts"], out["faces"]
     if name in NOT_RUN:
         raise RuntimeError(f"{name} is not run: {NOT_RUN[name]}")

@@ -152,6 +152,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
 
     from prs_jax.mesh import load_mesh, save_mesh
     from prs_jax.mesh.io import atomic_write_bytes
+    from prs_jax.remesh.guard import GuardConfig
     from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
     t0 = time.perf_counter()
@@ -162,7 +163,8 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
     cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
                        post=not args.no_post, flip_sets=args.flip_sets,
                        collapse_fraction=None if args.no_collapse else args.collapse,
-                       seed=args.seed, require_mc_like=not args.force)
+                       seed=args.seed, require_mc_like=not args.force,
+                       guard=None if args.no_guard else GuardConfig())
     out = remesh(verts, faces, provider, cfg, log=log)
     save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
@@ -328,9 +330,13 @@ def register(sub) -> None:
     r.add_argument("--gt-angle", type=float, default=30.0,
                    help="dihedral angle of GT sharp edges, degrees (default 30)")
     r.add_argument("--flip-sets", type=int, default=2)
-    r.add_argument("--collapse", type=float, default=0.33,
-                   help="fraction of faces kept by the short-edge collapse (default 0.33)")
-    r.add_argument("--no-collapse", action="store_true")
+    r.add_argument("--collapse", type=float, default=None,
+                   help="keep this fraction of the faces by the paper's short-edge collapse (the paper: "
+                        "0.33; default: no collapse); skipped where it would move the surface off the input")
+    r.add_argument("--no-collapse", action="store_true", help="no collapse (the default; kept for scripts)")
+    r.add_argument("--no-guard", action="store_true",
+                   help="switch off the do-no-harm guard (regions where the output leaves the input "
+                        "are otherwise redone with their vertices frozen)")
     r.add_argument("--no-snap", action="store_true")
     r.add_argument("--no-flip", action="store_true")
     r.add_argument("--no-post", action="store_true")

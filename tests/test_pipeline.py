@@ -63,10 +63,11 @@ def test_oracle_pipeline_restores_sharp_features():
     after = surface_measures(out["verts"], out["faces"], *gt, c.voxel_size, n_samples=40_000)
     assert after["FN_2l"] > before["FN_2l"] + 15
     assert after["F_2l"] > before["F_2l"] + 10
-    assert after["FN_2l"] > 95 and after["F_2l"] > 95
+    assert after["FN_2l"] > 92 and after["F_2l"] > 92   # R48, no collapse: 94 / 97
     rep = out["report"]
     assert rep["snap"]["applied"] > 0 and rep["flip"]["applied"] > 0
-    assert rep["prepare"]["collapsed"]
+    assert not rep["prepare"]["collapsed"]      # the default: no collapse
+    assert rep["guard"]["frozen_fraction"] < 0.05   # the guard leaves right edits alone
 
 
 def test_stages_switch_off():

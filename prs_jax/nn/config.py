@@ -28,6 +28,11 @@ class TrainConfig:
     keep_checkpoints: int = 2
     patience: int = 0  # evaluations without improvement before stopping; 0 disables early stopping
     seed: int = 0
+    # Data-parallel training over all devices (a 1-D mesh, axis "data"): each batch is split along
+    # its leading axis, params and optimiser state are replicated, XLA all-reduces the gradients.
+    # batch_size is the global batch and must be divisible by the device count. With one device
+    # (or False) training runs exactly as without it.
+    data_parallel: bool = True
     # losses
     log_eps: float = 1e-2
     laplacian_weight: float = 0.1

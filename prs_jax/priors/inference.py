@@ -246,7 +246,8 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     patches = dense_patches(v, f, lam, cfg) if patches is None else patches
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     out = run_model(prior, inp, cfg.batch_size, show_progress=show_progress)
-    prob = 1.0 / (1.0 + np.exp(-out["flip_logits"].astype(np.float64)))
+    # sigmoid without overflow: exp of a large negative logit under/overflows harmlessly here
+    prob = 0.5 * (1.0 + np.tanh(0.5 * out["flip_logits"].astype(np.float64)))
     edges = unique_edges(f)[0]
     keys = edge_keys(edges)
     sel = inp["edge_interior"]

@@ -24,6 +24,7 @@ from prs_jax.mesh.host import edge_keys, input_profile, unique_edges
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.remesh.flip import flip_sets
+from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm, surface_distance
 from prs_jax.remesh.invariants import RemeshLimits
 from prs_jax.remesh.postprocess import postprocess
 from prs_jax.remesh.snap import snap_vertices
@@ -39,7 +40,13 @@ class RemeshConfig:
     """Settings of :func:`remesh` (paper defaults unless noted)."""
 
     voxel_size: float | None = None      # λ; estimated from the mesh when None
-    collapse_fraction: float | None = PAPER.collapse_fraction   # faces kept by the short-edge collapse; None: off
+    # Faces kept by the paper's short-edge collapse (PAPER.collapse_fraction = 0.33); None: off,
+    # our default. On generated test shapes at 64 voxels the collapse costs PRS 23 points of
+    # near-feature F (experiments/results/collapse.md) and leaves every region the priors
+    # miss worse than the input. When on, it is bounded: skipped when more than
+    # collapse_max_harm of the input vertices end farther than the guard tolerance from it.
+    collapse_fraction: float | None = None
+    collapse_max_harm: float = 0.01
     snap: bool = True
     flip: bool = True
     post: bool = True
@@ -55,6 +62,9 @@ class RemeshConfig:
     # Refuse inputs that do not look like marching-cubes output (mesh.host.input_profile);
     # False (the CLI's --force) remeshes them anyway.
     require_mc_like: bool = True
+    # The do-no-harm guard (remesh.guard): regions where the output leaves the input mesh are
+    # redone with their vertices frozen. None: off (the paper's pipeline).
+    guard: GuardConfig | None = GuardConfig()
 
 
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
@@ -181,15 +191,22 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     shape_note = "closed" if closed else f"open ({nb} boundary edges kept fixed)"
     log(f"prepare: {len(v)} vertices, {len(f)} faces, λ = {lam:.6g} ({lam_source}), {shape_note}")
     collapsed, prepared = False, rep      # prepared: the invariants the output is checked against
+    collapse_harm = None
     if config.collapse_fraction is not None and config.collapse_fraction < 1:
         if closed:
             v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
             check = check_invariants(allocate(v2, f2)).summary()
-            if check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]:
+            tol = (config.guard or GuardConfig()).tolerance
+            collapse_harm = float(np.mean(surface_distance(v, v2, f2) > tol * lam))
+            if not (check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]):
+                log("prepare: collapse broke an invariant; continuing without it")
+            elif collapse_harm > config.collapse_max_harm:
+                log(f"prepare: the collapse would leave {100 * collapse_harm:.1f}% of the input vertices "
+                    f"farther than {tol:g}λ from the mesh (bound {100 * config.collapse_max_harm:g}%); "
+                    "skipping it")
+            else:
                 v, f, collapsed = np.asarray(v2, np.float64), np.asarray(f2, np.int64), True
                 prepared = check
-            else:
-                log("prepare: collapse broke an invariant; continuing without it")
         else:
             log("prepare: open mesh, skipping the short-edge collapse")
     degenerate = prepared["degenerate_faces"]
@@ -197,64 +214,52 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
         log(f"prepare: {degenerate} degenerate (zero-area) faces in the input are kept as they "
             "are (the collapse removes them)")
     report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
-                  faces=int(len(f)), collapsed=collapsed, closed=closed,
+                  faces=int(len(f)), collapsed=collapsed, collapse_harm=collapse_harm, closed=closed,
                   degenerate_faces=int(degenerate),
                   euler_characteristic=rep["euler_characteristic"],
                   input_profile=profile.to_dict(), invariants=prepared)
     return v, f, lam, report
 
 
-def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshConfig(), *,
-           log: Callable = print, stage_callback: Callable | None = None) -> dict:
-    """Run the whole pipeline. Returns a dict with ``verts``, ``faces``, ``fields`` (the fused
-    fields used for the snap, on the prepared mesh), ``prepared`` ``(verts, faces)``,
-    ``report`` (per stage: proposed / rejected by reason / applied, seconds) and ``voxel_size``.
-
-    ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
-    """
-    t_all = time.perf_counter()
-    provider = provider.for_config(config)
+def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
+          frozen: np.ndarray | None, *, log, stage_callback):
+    """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``; vertices marked
+    ``frozen`` keep their position and every face around them (the guard's re-runs).
+    Returns ``(mesh, snapped bool[V], report)``."""
     report: dict = {}
-    t0 = time.perf_counter()
-    v, f, lam, report["prepare"] = prepare(verts, faces, config, log=log)
-    report["prepare"]["seconds"] = time.perf_counter() - t0
-    if stage_callback:
-        stage_callback("prepare", v, f)
     mesh = allocate(v, f)
-    fields = None
+    vc = mesh.vert_capacity
+    frozen_pad = None if frozen is None or not frozen.any() else jnp.asarray(pad_rows(frozen, vc, False))
     snapped = np.zeros(len(v), bool)
-    if config.snap:
+    if fields is not None:
         t0 = time.perf_counter()
-        fields = FeatureFields.coerce(provider.fields(v, f, lam), len(v))
         topo = jax.jit(compute_topology)(mesh)
-        vc = mesh.vert_capacity
-        d = jnp.asarray(pad_rows(fields.distance, vc, TRUNCATION))
+        dist = np.asarray(fields.distance, np.float32)
+        if frozen_pad is not None:
+            dist = np.where(frozen, np.float32(TRUNCATION), dist)
+        d = jnp.asarray(pad_rows(dist, vc, TRUNCATION))
         r = jnp.asarray(pad_rows(fields.direction, vc, 0.0))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits)
-        snapped = np.asarray(srep.extra["moved"][: len(v)]) | (np.asarray(fields.distance) <= PAPER.on_feature)
+        snapped = np.asarray(srep.extra["moved"][: len(v)]) | (dist <= PAPER.on_feature)
         mesh = new_mesh
         report["snap"] = srep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
             f"vertices moved ({report['snap']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("snap", *mesh.to_numpy())
-    first: list = []      # the first ŝ estimate, kept for --save-fields
-    if config.flip and config.flip_sets > 0:
+    if improvement_fn is not None:
         t0 = time.perf_counter()
-        threshold = provider.flip_threshold if config.flip_threshold is None \
-            else config.flip_threshold
+        threshold = config.flip_threshold
 
-        def improvement_fn(m, topology):
-            mv, mf = m.to_numpy()
-            edges, scores = provider.improvement(mv, mf, lam)
-            if not first:
-                first.append((mv, mf, edges, scores))
-            return jnp.asarray(aligned_scores(edges, scores, topology))
+        def scores(m, topology):
+            s = improvement_fn(m, topology)
+            if frozen_pad is not None:
+                s = jnp.where(frozen_edge_mask(topology, frozen_pad), -jnp.inf, s)
+            return s
 
-        mesh, frep = flip_sets(mesh, improvement_fn, n_sets=config.flip_sets,
-                               threshold=threshold, max_iters=config.flip_max_iters,
-                               limits=config.limits)
+        mesh, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
+                               max_iters=config.flip_max_iters, limits=config.limits)
         report["flip"] = frep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"flip: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
             f"({report['flip']['seconds']:.1f} s)")
@@ -267,12 +272,102 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         on_feature = None
         if config.protect_features and snapped.any():
             on_feature = jnp.asarray(pad_rows(snapped, mesh.vert_capacity, False))
-        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_vertices=on_feature,
-                                 max_iters=config.post_max_iters, limits=config.limits)
+        protected = None
+        if frozen_pad is not None:
+            protected = frozen_edge_mask(jax.jit(compute_topology)(mesh), frozen_pad)
+        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected,
+                                 protected_vertices=on_feature, max_iters=config.post_max_iters,
+                                 limits=config.limits)
         report["post"] = prep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"postprocess: {report['post']['applied']} edges flipped ({report['post']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("post", *mesh.to_numpy())
+    return mesh, snapped, report
+
+
+def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshConfig(), *,
+           log: Callable = print, stage_callback: Callable | None = None) -> dict:
+    """Run the whole pipeline. Returns a dict with ``verts``, ``faces``, ``fields`` (the fused
+    fields used for the snap, on the prepared mesh), ``prepared`` ``(verts, faces)``,
+    ``report`` (per stage: proposed / rejected by reason / applied, seconds; ``guard``: what
+    the do-no-harm guard froze), ``voxel_size`` and ``frozen`` (``bool[V]`` or None).
+
+    With ``config.guard`` set, the output is measured against the input mesh
+    (:mod:`prs_jax.remesh.guard`) and the edits are redone with the harmed regions frozen, up
+    to ``guard.rounds`` times. The flip scores of the first run are reused by the re-runs
+    (keyed by vertex pair: outside the frozen regions the mesh is the same), so a re-run costs
+    the jitted stages only, not the priors.
+
+    ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
+    """
+    t_all = time.perf_counter()
+    provider = provider.for_config(config)
+    t0 = time.perf_counter()
+    v, f, lam, prep_report = prepare(verts, faces, config, log=log)
+    prep_report["seconds"] = time.perf_counter() - t0
+    if stage_callback:
+        stage_callback("prepare", v, f)
+    fields = None
+    if config.snap:
+        t0 = time.perf_counter()
+        fields = FeatureFields.coerce(provider.fields(v, f, lam), len(v))
+        fields.stats.setdefault("seconds", time.perf_counter() - t0)
+    first: list = []      # the first ŝ estimate, kept for --save-fields
+    cache: list = []      # ŝ per flip set of the first run: (edges, scores)
+    calls = [0]
+    improvement_fn = None
+    if config.flip and config.flip_sets > 0:
+        def improvement_fn(m, topology):
+            i = calls[0]
+            calls[0] += 1
+            if i < len(cache):           # a guard re-run: the first run's estimate of this set
+                edges, scores = cache[i % len(cache)]
+            else:
+                mv, mf = m.to_numpy()
+                edges, scores = provider.improvement(mv, mf, lam)
+                cache.append((edges, scores))
+                if not first:
+                    first.append((mv, mf, edges, scores))
+            return jnp.asarray(aligned_scores(edges, scores, topology))
+
+    if config.flip_threshold is None:
+        config = dataclasses.replace(config, flip_threshold=provider.flip_threshold)
+    frozen = None
+    guard_log = []
+    rounds = config.guard.rounds if config.guard is not None else 0
+    for round_ in range(rounds + 1):
+        calls[0] = 0
+        mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
+                                      stage_callback=stage_callback if round_ == 0 else None)
+        if config.guard is None:
+            break
+        out_v, out_f = mesh.to_numpy()
+        harm = measure_harm(verts, faces, out_v, out_f, lam, config.guard)
+        entry = dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary())
+        guard_log.append(entry)
+        if harm.count == 0 or round_ == rounds:
+            break
+        region = harm_region(harm, verts, v, out_v, lam, config.guard)
+        grown = region if frozen is None else (region | frozen)
+        if frozen is not None and np.array_equal(grown, frozen):
+            break
+        frozen = grown
+        log(f"guard: {harm.summary()['bad_samples']} input vertices farther than "
+            f"{config.guard.tolerance:g}λ from the output, {harm.summary()['bad_vertices']} output "
+            f"vertices farther than {config.guard.vertex_tolerance:g}λ from the input; redoing the "
+            f"edits with {int(frozen.sum())} vertices frozen")
+    report = {"prepare": prep_report, **report}
+    if config.guard is not None:
+        last = guard_log[-1]
+        report["guard"] = dict(rounds=len(guard_log) - 1, frozen=last["frozen"],
+                               frozen_fraction=last["frozen"] / max(len(v), 1),
+                               remaining_bad_samples=last["bad_samples"],
+                               remaining_bad_vertices=last["bad_vertices"], history=guard_log)
+        if len(guard_log) > 1:
+            log(f"guard: {last['frozen']} of {len(v)} vertices left as prepared; "
+                f"{last['bad_samples'] + last['bad_vertices']} deviations remain")
+    if fields is not None and "seconds" in fields.stats and "snap" in report:
+        report["snap"]["fields_seconds"] = float(fields.stats["seconds"])
     out_v, out_f = mesh.to_numpy()
     final = check_invariants(allocate(out_v, out_f)).summary()
     report["invariants"] = final
@@ -280,5 +375,8 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     broken = output_violations(final, report["prepare"]["invariants"])
     if broken:
         raise RuntimeError(f"internal error: output violates invariants ({', '.join(broken)})")
+    if stage_callback and frozen is not None:
+        stage_callback("guard", out_v, out_f)
     return dict(verts=out_v, faces=out_f, fields=fields, prepared=(v, f), voxel_size=lam,
-                report=report, snapped=snapped, improvement=first[0] if first else None)
+                report=report, snapped=snapped, improvement=first[0] if first else None,
+                frozen=frozen)

@@ -6,6 +6,27 @@ and early-stopping state are all saved), a progress line, and metrics as CSV + J
 
     trainer = Trainer(config, workdir)   # resumes from workdir/checkpoints if present
     trainer.train()                      # up to config.num_steps (total, not additional)
+
+Several devices (data parallel). With ``config.data_parallel`` (the default) the trainer uses every
+device JAX sees: a 1-D mesh with axis ``"data"``; each batch is split along its leading axis
+(``NamedSharding(mesh, P("data"))``), params and optimiser state are replicated (``P()``), and
+the same jitted step runs on all of them, XLA inserting the gradient all-reduce. ``batch_size`` is
+the global batch (it must be divisible by the device count; per device it is batch_size / n), so
+a run gives the same losses on 1 or n devices up to float summation order, and checkpoints are
+interchangeable between device counts (restore lays the arrays out for the current mesh).
+
+- One machine, several GPUs: nothing to do, ``prs train ...`` as usual (``CUDA_VISIBLE_DEVICES``
+  picks the GPUs). The first line printed says how many devices and the per-device batch.
+- Several hosts: start the same program on every host and call ``jax.distributed.initialize()``
+  before the Trainer is constructed (``prs train`` does not call it yet: a launcher script that
+  does, then builds the Trainer; SLURM, Open MPI and Kubernetes are detected, elsewhere pass
+  coordinator_address, num_processes, process_id); the mesh then spans the devices of all hosts.
+  Every process reads the same seeded batch order and hands its devices their rows; orbax writes
+  the checkpoints collectively; only process 0 writes config.json, metrics and best_params. The
+  workdir must be on a file system all hosts share. (Multi-host is untested here; every host
+  loads the full global batch from the shards, which costs I/O but keeps the batches identical.)
+- CPU test of the sharded path: ``XLA_FLAGS=--xla_force_host_platform_device_count=2``
+  (see tests/test_data_parallel.py).
 """
 from __future__ import annotations
 
@@ -21,6 +42,8 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 from flax import serialization
+from jax.sharding import AxisType, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from prs_jax.nn import losses
 from prs_jax.nn.config import TrainConfig
@@ -77,12 +100,44 @@ def _fmt_eta(seconds: float) -> str:
     return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
 
 
+def data_parallel_mesh(config: TrainConfig):
+    """The 1-D ("data",) mesh over all devices, or None for single-device training (one device,
+    or ``config.data_parallel`` off). Raises ValueError (one line) when the batch does not split."""
+    n = jax.device_count()
+    if not config.data_parallel or n == 1:
+        return None
+    if config.batch_size % n:
+        raise ValueError(f"batch_size {config.batch_size} is not divisible by the {n} devices of data-parallel "
+                         f"training: use a multiple of {n}, or set data_parallel=False to train on one device")
+    return jax.make_mesh((n,), ("data",), axis_types=(AxisType.Auto,))
+
+
+def _global_array(x, sharding: NamedSharding) -> jax.Array:
+    """A jax.Array with the value of the host array ``x`` (the same on every process), laid out by
+    ``sharding``; each process only transfers the slices its own devices hold."""
+    x = np.asarray(x)
+    return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+
 class Trainer:
     def __init__(self, config: TrainConfig, workdir: str, *, print_fn=print, resume: bool = True):
         self.config, self.workdir, self.print = config, workdir, print_fn
+        self.mesh = data_parallel_mesh(config)
+        self.replicated = None if self.mesh is None else NamedSharding(self.mesh, P())
+        self.batch_sharding = None if self.mesh is None else NamedSharding(self.mesh, P("data"))
+        self._batch_keys = None
+        self.is_primary = jax.process_index() == 0  # writes config, metrics, best params
         os.makedirs(workdir, exist_ok=True)
-        with open(os.path.join(workdir, "config.json"), "w") as f:
-            json.dump(config.to_dict(), f, indent=1)
+        if self.is_primary:
+            with open(os.path.join(workdir, "config.json"), "w") as f:
+                json.dump(config.to_dict(), f, indent=1)
+        n, platform = jax.device_count(), jax.devices()[0].platform
+        if self.mesh is not None:
+            self.print(f"data parallel: {n} {platform} devices, batch {config.batch_size} = "
+                       f"{config.batch_size // n} per device", flush=True)
+        else:
+            self.print(f"single device ({platform}), batch {config.batch_size}"
+                       + (f"; data_parallel=False leaves {n - 1} more devices idle" if n > 1 else ""), flush=True)
         self.model = build_model(config)
         self.tx, self.schedule = make_optimizer(config)
         self.train_set = ShardDataset(config.data_dir, split="train", val_fraction=config.val_fraction,
@@ -92,8 +147,17 @@ class Trainer:
         self.state = self.init_state()
         self.best_val, self.bad_evals, self.records = float("inf"), 0, []
         self.train_seconds = 0.0
-        self._step_fn = jax.jit(functools.partial(_train_step, self.model, self.tx, config), donate_argnums=())
-        self._loss_fn = jax.jit(lambda p, b: compute_loss(p, self.model, config, b)[1])
+        step_fn = functools.partial(_train_step, self.model, self.tx, config)
+        loss_fn = lambda p, b: compute_loss(p, self.model, config, b)[1]
+        if self.mesh is None:
+            self._step_fn = jax.jit(step_fn, donate_argnums=())
+            self._loss_fn = jax.jit(loss_fn)
+        else:  # the same functions; shardings only say where the arrays live (a prefix per argument)
+            self.state = jax.tree_util.tree_map(lambda x: _global_array(x, self.replicated), self.state)
+            self._step_fn = jax.jit(step_fn, in_shardings=(self.replicated, self.batch_sharding),
+                                    out_shardings=(self.replicated, self.replicated), donate_argnums=())
+            self._loss_fn = jax.jit(loss_fn, in_shardings=(self.replicated, self.batch_sharding),
+                                    out_shardings=self.replicated)
         self.manager = ocp.CheckpointManager(
             os.path.abspath(os.path.join(workdir, "checkpoints")),
             options=ocp.CheckpointManagerOptions(max_to_keep=config.keep_checkpoints, create=True,
@@ -104,12 +168,24 @@ class Trainer:
 
     # ------------------------------------------------------------------------------ state
     def example_batch(self) -> dict:
+        return self.to_device(self._example_host_batch())
+
+    def _example_host_batch(self) -> dict:
         items = self.train_set.items[: self.config.batch_size]
-        return device_batch(self.config, add_masks(self.train_set.gather(items), knn_k=knn_k(self.config)))
+        return add_masks(self.train_set.gather(items), knn_k=knn_k(self.config))
+
+    def to_device(self, batch: dict) -> dict:
+        """The arrays of a host batch that the step needs, on the device; data parallel: split
+        along the batch axis over the mesh."""
+        if self.batch_sharding is None:
+            return device_batch(self.config, batch)
+        if self._batch_keys is None:  # which keys the task uses (device_batch's choice, on empty slices)
+            self._batch_keys = tuple(device_batch(self.config, {k: v[:0] for k, v in batch.items()}))
+        return {k: _global_array(batch[k], self.batch_sharding) for k in self._batch_keys}
 
     def init_state(self) -> dict:
         rng, init_rng = jax.random.split(jax.random.PRNGKey(self.config.seed))
-        b = self.example_batch()
+        b = device_batch(self.config, self._example_host_batch())  # one device; __init__ replicates
         if self.config.task == "flip":
             variables = self.model.init(init_rng, b["verts"], edge_quads=b["edge_quads"],
                                         edge_neighbors=b["edge_neighbors"], edge_mask=b["edge_mask"])
@@ -176,7 +252,7 @@ class Trainer:
             if self.config.eval_batches and i >= self.config.eval_batches:
                 break
             w = float(batch["valid"].mean())
-            m = jax.device_get(self._loss_fn(self.state["params"], device_batch(self.config, batch)))
+            m = jax.device_get(self._loss_fn(self.state["params"], self.to_device(batch)))
             for k, v in m.items():
                 sums[k] = sums.get(k, 0.0) + w * float(v)
             count += w
@@ -184,6 +260,8 @@ class Trainer:
 
     def _log(self, record: dict) -> None:
         self.records.append(record)
+        if not self.is_primary:
+            return
         with open(os.path.join(self.workdir, "metrics.json"), "w") as f:
             json.dump(self.records, f, indent=0)
         with open(os.path.join(self.workdir, "metrics.csv"), "w", newline="") as f:
@@ -205,7 +283,7 @@ class Trainer:
         t_last, s_last = time.perf_counter(), self.step
         while self.step < total and not stopped:
             t0 = time.perf_counter()
-            batch = device_batch(cfg, next(self.iterator))
+            batch = self.to_device(next(self.iterator))
             self.state, metrics = self._step_fn(self.state, batch)
             step = self.step  # blocks on the step
             self.train_seconds += time.perf_counter() - t0
@@ -222,8 +300,9 @@ class Trainer:
                 self._log({"step": step, "split": "val", **val})
                 if val["loss"] < self.best_val:
                     self.best_val, self.bad_evals = val["loss"], 0
-                    with open(os.path.join(self.workdir, "best_params.msgpack"), "wb") as f:
-                        f.write(serialization.to_bytes(jax.device_get(self.state["params"])))
+                    if self.is_primary:
+                        with open(os.path.join(self.workdir, "best_params.msgpack"), "wb") as f:
+                            f.write(serialization.to_bytes(jax.device_get(self.state["params"])))
                 else:
                     self.bad_evals += 1
                     stopped = bool(cfg.patience) and self.bad_evals >= cfg.patience

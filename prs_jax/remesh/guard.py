@@ -1,0 +1,135 @@
+"""The do-no-harm guard: measure a remesh against its own input, and freeze where it harms.
+
+A marching-cubes mesh samples the true surface: its vertices lie on grid edges where the signed
+distance crosses zero, so they are (up to interpolation error) points *of* the surface. A good
+remesh keeps passing through them, a sharp crease included (the vertices next to a chamfer lie
+on the two sides that meet there). A wrong snap or flip pulls the surface away from them. So,
+with nothing but the input mesh:
+
+* **sample deviation**: distance from every input vertex to the output surface, in λ;
+* **vertex deviation**: distance from every output vertex to the input surface, in λ (a snapped
+  vertex legitimately leaves the chamfer by up to its depth, so this bound is looser).
+
+An input vertex farther than ``tolerance`` λ, or an output vertex farther than
+``vertex_tolerance`` λ, marks harm. Every prepared-mesh vertex within ``radius`` λ of a harm
+(measured both where the vertex was and where it went) is *frozen*, and the edits are redone
+with the frozen vertices left exactly as they were: they do not snap, and no flip may change a
+face that touches one (:func:`frozen_edge_mask`). Frozen regions stay as the prepared mesh had
+them; the remaining regions keep their edits. The loop runs ``rounds`` times at most (the
+pipeline, :func:`prs_jax.remesh.pipeline.remesh`, drives it); the report says how many vertices
+were frozen and how many harms are left.
+
+Host side (numpy, libigl's AABB tree, scipy's k-d tree): a few tenths of a second per round on
+100k-vertex meshes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import igl
+import jax.numpy as jnp
+import numpy as np
+from scipy.spatial import cKDTree
+
+from prs_jax.mesh.topology import MeshTopology
+
+
+@dataclasses.dataclass(frozen=True)
+class GuardConfig:
+    """Bounds of the do-no-harm guard (in λ). The defaults were chosen on generated validation
+    shapes (``experiments/guard_tolerance.py``), never on the real meshes.
+
+    Attributes:
+      tolerance: an input vertex farther than this from the output marks harm.
+      vertex_tolerance: an output vertex farther than this from the input marks harm.
+      radius: vertices within this distance of a harm are frozen.
+      rounds: at most this many re-runs of the edits.
+    """
+
+    tolerance: float = 0.25
+    vertex_tolerance: float = 1.0
+    radius: float = 2.5
+    rounds: int = 3
+
+    def __post_init__(self):
+        for name in ("tolerance", "vertex_tolerance", "radius"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"guard {name} must be a positive number of λ, got {value}")
+        if self.rounds < 0:
+            raise ValueError(f"guard rounds must be >= 0, got {self.rounds}")
+
+
+def surface_distance(points, verts, faces) -> np.ndarray:
+    """``f64[P]``: distance from each point to the triangle mesh ``(verts, faces)``."""
+    sq, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(points, np.float64),
+                                               np.ascontiguousarray(verts, np.float64),
+                                               np.ascontiguousarray(faces, np.int64))
+    return np.sqrt(np.maximum(sq, 0.0))
+
+
+@dataclasses.dataclass
+class Harm:
+    """Where an output deviates from its input (distances in λ).
+
+    Attributes:
+      sample_deviation: ``f64[S]`` per input vertex.  vertex_deviation: ``f64[V]`` per output vertex.
+      bad_samples: ``bool[S]``.  bad_vertices: ``bool[V]``.
+    """
+
+    sample_deviation: np.ndarray
+    vertex_deviation: np.ndarray
+    bad_samples: np.ndarray
+    bad_vertices: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.bad_samples.sum() + self.bad_vertices.sum())
+
+    def summary(self) -> dict:
+        return dict(bad_samples=int(self.bad_samples.sum()), bad_vertices=int(self.bad_vertices.sum()),
+                    max_sample_deviation=float(self.sample_deviation.max(initial=0.0)),
+                    max_vertex_deviation=float(self.vertex_deviation.max(initial=0.0)))
+
+
+def measure_harm(input_verts, input_faces, out_verts, out_faces, lam: float,
+                 config: GuardConfig = GuardConfig()) -> Harm:
+    """Both deviations of an output against its input mesh, and which exceed the bounds."""
+    ds = surface_distance(input_verts, out_verts, out_faces) / lam
+    dv = surface_distance(out_verts, input_verts, input_faces) / lam
+    return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
+
+
+def harm_region(harm: Harm, input_verts, prepared_verts, out_verts, lam: float,
+                config: GuardConfig = GuardConfig()) -> np.ndarray:
+    """``bool[V]``: prepared-mesh vertices within ``radius`` λ of a harm, by where they were
+    (``prepared_verts``) or where the edits put them (``out_verts``, same indexing)."""
+    n = len(prepared_verts)
+    frozen = np.zeros(n, bool)
+    points = np.concatenate([np.asarray(input_verts)[harm.bad_samples],
+                             np.asarray(prepared_verts)[harm.bad_vertices],
+                             np.asarray(out_verts)[harm.bad_vertices]], 0)
+    if len(points) == 0:
+        return frozen
+    r = config.radius * lam
+    for positions in (prepared_verts, out_verts):
+        hits = cKDTree(np.asarray(positions)).query_ball_point(points, r)
+        ids = np.fromiter((i for h in hits for i in h), np.int64)
+        frozen[ids] = True
+    frozen[np.flatnonzero(harm.bad_vertices)] = True
+    return frozen
+
+
+def frozen_edge_mask(topology: MeshTopology, frozen_padded) -> jnp.ndarray:
+    """``bool[Ec]``: edges whose flip quad ``(a, b, c, d)`` touches a frozen vertex. A flip
+    rewrites exactly the quad's two faces, so forbidding these flips leaves every face around
+    a frozen vertex unchanged."""
+    pv = jnp.concatenate([jnp.asarray(frozen_padded, bool), jnp.zeros((1,), bool)])
+    quad = jnp.stack([topology.edges[:, 0], topology.edges[:, 1],
+                      topology.edge_opposite[:, 0], topology.edge_opposite[:, 1]], -1)
+    return jnp.any(pv[quad], axis=1)
+
+
+__all__ = ["GuardConfig", "Harm", "measure_harm", "harm_region", "frozen_edge_mask",
+           "surface_distance"]
