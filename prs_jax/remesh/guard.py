@@ -48,7 +48,7 @@ class GuardConfig:
     """
 
     tolerance: float = 0.25
-    vertex_tolerance: float = 1.0
+    vertex_tolerance: float = 0.75
     radius: float = 2.5
     rounds: int = 3
 
