@@ -1,10 +1,14 @@
 """Where PRS loses on the real meshes: per mesh and resolution, PRS against its MC33 input and
 against the oracle pipeline, with the regime each case falls in, and figures of the worst cases.
 
-    .venv/bin/python experiments/real_mesh_losses.py --bench experiments/results/bench_real
+    .venv/bin/python experiments/real_mesh_losses.py --bench OUT_R64 OUT_R96 OUT_R128 \
+        --out experiments/results/bench_real
 
-Reads ``results.csv`` of a ``prs bench ... --methods MC33 DC PRS PRS-oracle --save-meshes`` run
-(the meshes are read from ``--meshes``, default ``BENCH/meshes``). Regimes, from the measures:
+Reads ``results.csv`` of one or more ``prs bench ... --methods MC33 DC PRS PRS-oracle
+--save-meshes`` runs (the meshes are read from each run's ``meshes`` folder). With several runs
+it also writes their union as ``results.csv`` and ``summary.md`` in ``--out``. It checks the
+real-mesh issue's targets: per case no worse than MC33 on F^2λ, F^∞ and Chamfer, Hausdorff at
+most MC33's + 0.5λ; per resolution mean F_N^2λ >= 1.25x and F^2λ >= 1.15x MC33. Regimes:
   - ``ok``: PRS is no worse than MC33 on F^2λ, F^∞ and Chamfer;
   - ``priors``: the oracle pipeline reaches >= 95 F^2λ, so the loss is in the learned fields
     (missed or wrong detections, wrong snap targets);
@@ -19,9 +23,10 @@ import argparse
 import csv
 from pathlib import Path
 
+from prs_jax.bench import summarize
 from prs_jax.mesh import load_mesh
 from prs_jax.metrics import save_error_figure
-from prs_jax.results import write_markdown
+from prs_jax.results import write_csv, write_markdown
 
 
 def regime(mc: dict, prs: dict, oracle: dict | None) -> str:
@@ -35,15 +40,34 @@ def regime(mc: dict, prs: dict, oracle: dict | None) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bench", required=True, help="a prs bench output folder (results.csv)")
-    ap.add_argument("--meshes", default=None, help="saved meshes (default BENCH/meshes)")
-    ap.add_argument("--out", default=None, help="output folder (default: the bench folder)")
+    ap.add_argument("--bench", required=True, nargs="+", help="prs bench output folders (results.csv)")
+    ap.add_argument("--out", default=None, help="output folder (default: the one bench folder)")
     ap.add_argument("--worst", type=int, default=2, help="figures of the N worst cases")
     args = ap.parse_args(argv)
-    bench = Path(args.bench)
-    out = Path(args.out) if args.out else bench
-    meshes = Path(args.meshes) if args.meshes else bench / "meshes"
-    rows = [r for r in csv.DictReader(open(bench / "results.csv")) if r["status"] == "ok"]
+    benches = [Path(b) for b in args.bench]
+    if args.out is None and len(benches) > 1:
+        ap.error("--out is required with several bench folders")
+    out = Path(args.out) if args.out else benches[0]
+    all_rows, commands = [], []
+    for b in benches:
+        all_rows += list(csv.DictReader(open(b / "results.csv")))
+        head = (b / "summary.md").read_text().splitlines() if (b / "summary.md").exists() else []
+        commands += [line for line in head[:6] if line.startswith(("- command", "- commit"))]
+    if len(benches) > 1:
+        write_csv(out / "results.csv", all_rows)
+        shapes = list(dict.fromkeys(r["shape"] for r in all_rows))
+        text = summarize(all_rows, command=" ; ".join(c.split("`")[1] for c in commands
+                                                      if c.startswith("- command")), shapes=shapes)
+        text = text.replace("- commit:", "- runs: " + "; ".join(c.split("`")[1] for c in commands
+                                                                if c.startswith("- commit")) + "\n- merged at:", 1)
+        (out / "summary.md").write_text(text)
+    rows = [r for r in all_rows if r["status"] == "ok"]
+
+    def meshes_of(shape, res):
+        for b in benches:
+            if (b / "meshes" / f"{shape}_r{res}" / "gt.ply").exists():
+                return b / "meshes" / f"{shape}_r{res}"
+        return None
     keys = ("F_2l", "F_inf", "FN_2l", "chamfer", "hausdorff")
     by = {}
     for r in rows:
@@ -62,13 +86,28 @@ def main(argv=None):
                      f"{100 * mc['chamfer']:.1f} | {100 * prs['chamfer']:.1f} | "
                      f"{prs['F_2l'] - mc['F_2l']:+.1f} | {reg} |")
     counts = {k: sum(c[3] == k for c in cases) for k in ("ok", "priors", "pipeline")}
+    targets = ["", "Targets of the real-mesh issue:", "",
+               "| R | cases | worse F^2λ | worse F^∞ | worse chamfer | Hausdorff > MC33 + 0.5λ | "
+               "mean F_N^2λ PRS / MC33 (≥ 1.25) | mean F^2λ PRS / MC33 (≥ 1.15) |",
+               "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for res in sorted({r for _, r in by}):
+        sel = [m for (_, r), m in by.items() if r == res and "MC33" in m and "PRS" in m]
+        if not sel:
+            continue
+        worse = {k: sum((m["PRS"][k] > m["MC33"][k]) if k == "chamfer" else (m["PRS"][k] < m["MC33"][k])
+                        for m in sel) for k in ("F_2l", "F_inf", "chamfer")}
+        haus = sum(m["PRS"]["hausdorff"] > m["MC33"]["hausdorff"] + 0.5 for m in sel)
+        ratio = {k: sum(m["PRS"][k] for m in sel) / max(sum(m["MC33"][k] for m in sel), 1e-9)
+                 for k in ("FN_2l", "F_2l")}
+        targets.append(f"| {res} | {len(sel)} | {worse['F_2l']} | {worse['F_inf']} | {worse['chamfer']} | "
+                       f"{haus} | {ratio['FN_2l']:.2f} | {ratio['F_2l']:.2f} |")
     desc = (f"{len(cases)} mesh × resolution cases: {counts['ok']} ok, {counts['priors']} lost in the learned "
             f"priors (the oracle pipeline reaches ≥ 95 F^2λ), {counts['pipeline']} lost in the pipeline itself. "
             "F in %, chamfer in hundredths of λ.")
     figures = []
     for delta, shape, res, _ in sorted(cases)[: args.worst]:
-        folder = meshes / f"{shape}_r{res}"
-        if not (folder / "gt.ply").exists():
+        folder = meshes_of(shape, res)
+        if folder is None:
             continue
         shown = {}
         for name, file in (("MC33", "input_mc33.ply"), ("PRS", "PRS.ply"), ("PRS-oracle", "PRS-oracle.ply")):
@@ -79,7 +118,7 @@ def main(argv=None):
         save_error_figure(fig, shown, load_mesh(folder / "gt.ply"),
                           title=f"{shape}, R = {res}: PRS {delta:+.1f} F^2λ against MC33")
         figures.append(f"![{shape} R={res}](figures/{fig.name})")
-    body = "\n".join(table) + ("\n\nWorst cases (normal error 5° blue to 20° red):\n\n" + "\n".join(figures)
+    body = "\n".join(table + targets) + ("\n\nWorst cases (normal error 5° blue to 20° red):\n\n" + "\n".join(figures)
                                if figures else "")
     print(write_markdown(out / "losses.md", "Where PRS loses on the real meshes", desc, body))
 

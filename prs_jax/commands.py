@@ -37,8 +37,9 @@ def _cmd_data_show(args) -> int:
     return 0
 
 
-def _load_config(spec: str, data_dir: str | None):
-    """``path/to/config.py`` or ``module.path``, optionally ``:function`` (default get_config)."""
+def load_config_module(spec: str):
+    """(module, function name) of a config spec: ``path/to/config.py`` or ``module.path``,
+    optionally ``:function`` (default get_config). Raises CLIError (one line)."""
     import importlib
     import importlib.util
     from pathlib import Path
@@ -59,6 +60,12 @@ def _load_config(spec: str, data_dir: str | None):
             raise cli.CLIError(f"cannot import config module {target!r}: {exc}") from None
     if not hasattr(module, fn):
         raise cli.CLIError(f"config {target} has no function {fn}()")
+    return module, fn
+
+
+def _load_config(spec: str, data_dir: str | None):
+    """The TrainConfig of a config spec (see :func:`load_config_module`)."""
+    module, fn = load_config_module(spec)
     return getattr(module, fn)(data_dir=data_dir or "")
 
 
@@ -188,12 +195,15 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
     flips = rep.get("flip", {}).get("applied", 0) if "flip" in rep else 0
     post = rep.get("post", {}).get("applied", 0)
     seconds = time.perf_counter() - t0
+    guard = rep.get("guard")
+    kept = f", {guard['frozen']} vertices kept as input by the guard" if guard and guard["frozen"] else ""
     print(f"remesh: {rep['prepare']['input_faces']} faces in -> {len(out['faces'])} out, "
-          f"{snaps} snaps, {flips} flips, {post} postprocess flips, λ = {out['voxel_size']:.5g}, "
+          f"{snaps} snaps, {flips} flips, {post} postprocess flips{kept}, λ = {out['voxel_size']:.5g}, "
           f"{seconds:.1f} s -> {output_path}", flush=True)
     return dict(input=str(input_path), output=str(output_path), status="ok", error="",
                 faces_in=int(rep["prepare"]["input_faces"]), faces_out=int(len(out["faces"])),
-                voxel_size=float(out["voxel_size"]), seconds=round(seconds, 2))
+                voxel_size=float(out["voxel_size"]), seconds=round(seconds, 2),
+                guard_frozen=int(guard["frozen"]) if guard else 0)
 
 
 _WORKER_PROVIDER: list = []   # the provider of this batch process, made on its first file

@@ -43,16 +43,18 @@ def write_csv(path, rows: list[dict]) -> None:
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
-def command_line(argv=None) -> str:
-    """How the running script was invoked (``python script.py args``)."""
-    return "python " + " ".join([sys.argv[0]] + list(sys.argv[1:] if argv is None else argv))
+def command_line(argv=None, prog: str | None = None) -> str:
+    """How the running script was invoked (``python script.py args``); ``prog`` replaces
+    ``sys.argv[0]`` (for a ``main(argv)`` called in-process, e.g. from a test)."""
+    return "python " + " ".join([prog or sys.argv[0]] + list(sys.argv[1:] if argv is None else argv))
 
 
-def write_markdown(path, title: str, description: str, body: str, *, argv=None) -> str:
-    """Write a results table with its command, commit and date; returns the text."""
-    text = (f"# {title}\n\nCommand: `{command_line(argv)}`  \nCommit: `{git_commit()}`  \n"
+def write_markdown(path, title: str, description: str, body: str, *, argv=None, prog: str | None = None) -> str:
+    """Write a results table with its command, commit and date, atomically (a reader never sees
+    half a file, so it can be rewritten after every row); returns the text."""
+    text = (f"# {title}\n\nCommand: `{command_line(argv, prog)}`  \nCommit: `{git_commit()}`  \n"
             f"Date: {datetime.date.today().isoformat()}  \n{description}\n\n{body}\n")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+    atomic_write_bytes(path, text.encode())
     return text

@@ -106,6 +106,7 @@ def test_remesh_oracle_end_to_end(tmp_path, capsys):
     assert check_invariants(allocate(v, f)).summary()["valid"]
     r = json.loads(rep.read_text())
     assert r["snap"]["applied"] > 0 and r["invariants"]["valid"]
+    assert r["guard"]["remaining_bad_samples"] == 0 and not r["prepare"]["collapsed"]
     z = np.load(fields)
     assert {"vertices", "faces", "distance", "direction", "edges",
             "surface_improvement"} <= set(z.files)
@@ -117,6 +118,14 @@ def test_remesh_oracle_end_to_end(tmp_path, capsys):
     code, _, _ = run_cli(["remesh", inp, "-o", out2, "--priors", "oracle", "--gt", gt,
                           "--voxel-size", c.voxel_size, "-q"], capsys)
     assert code == 0 and out2.read_bytes() == out.read_bytes()
+    # the paper's pipeline: collapse, no guard
+    rep3 = tmp_path / "report3.json"
+    code, _, err = run_cli(["remesh", inp, "-o", tmp_path / "out3.obj", "--priors", "oracle", "--gt", gt,
+                            "--voxel-size", c.voxel_size, "-q", "--no-guard", "--collapse", "0.33",
+                            "--report", rep3], capsys)
+    r3 = json.loads(rep3.read_text())
+    assert code == 0, err
+    assert "guard" not in r3 and r3["prepare"]["collapse_harm"] is not None
 
 
 def test_remesh_refuses_bad_requests_and_writes_nothing(tmp_path, capsys):

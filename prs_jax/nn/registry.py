@@ -6,6 +6,8 @@ neither the trainer nor orbax. Host-side batch preparation (:func:`add_masks`) i
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
@@ -28,6 +30,15 @@ def build_model(config: TrainConfig):
         return MeshCNN(**kw)
     heads = {"distance": ("distance",), "direction": ("direction",), "joint": ("distance", "direction")}
     return DGCNN(heads=heads[config.task], **config.model)
+
+
+def model_keys(task: str) -> tuple[str, ...]:
+    """The keys ``config.model`` may hold for ``task``: the fields of its network (MeshCNN for
+    'flip', DGCNN otherwise), less ``heads`` (derived from the task) and flax's own fields."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, not {task!r}")
+    cls = MeshCNN if task == "flip" else DGCNN
+    return tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name not in ("heads", "parent", "name"))
 
 
 def uses_pipeline_knn(config: TrainConfig) -> bool:

@@ -312,6 +312,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         t0 = time.perf_counter()
         fields = FeatureFields.coerce(provider.fields(v, f, lam), len(v))
         fields.stats.setdefault("seconds", time.perf_counter() - t0)
+        log(f"fields: {provider.name} priors on {len(v)} vertices ({fields.stats['seconds']:.1f} s)")
     first: list = []      # the first ŝ estimate, kept for --save-fields
     cache: list = []      # ŝ per flip set of the first run: (edges, scores)
     calls = [0]
