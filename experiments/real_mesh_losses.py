@@ -50,7 +50,8 @@ def main(argv=None):
     out = Path(args.out) if args.out else benches[0]
     all_rows, commands = [], []
     for b in benches:
-        all_rows += list(csv.DictReader(open(b / "results.csv")))
+        for r in csv.DictReader(open(b / "results.csv")):
+            all_rows.append({**r, "resolution": int(r["resolution"])})
         head = (b / "summary.md").read_text().splitlines() if (b / "summary.md").exists() else []
         commands += [line for line in head[:6] if line.startswith(("- command", "- commit"))]
     if len(benches) > 1:

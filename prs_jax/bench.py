@@ -179,14 +179,16 @@ def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "method"
 
 
-def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1) -> str:
-    """Markdown summary: per resolution, mean of each measure per method over its ok rows."""
+def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1,
+              commit: str | None = None) -> str:
+    """Markdown summary: per resolution, mean of each measure per method over its ok rows.
+    ``commit``: the code the rows were made with (default: the checkout's commit now)."""
     from prs_jax.metrics import format_table
 
     date = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     lines = ["# PRS benchmark", "",
              f"- command: `{command}`" if command else "- command: (python API)",
-             f"- commit: `{git_commit()}`", f"- date: {date}",
+             f"- commit: `{commit or git_commit()}`", f"- date: {date}",
              f"- shapes ({len(shapes)}): {', '.join(shapes)}", "",
              "Means over the shapes where a method succeeded (ok/total); F in percent, "
              "chamfer in hundredths of λ, Hausdorff in λ (sample-based); best **bold**, second <u>underlined</u>.", ""]
@@ -256,6 +258,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
     out.mkdir(parents=True, exist_ok=True)
     methods = list(methods) if methods else available_methods()
     specs = parse_gt_specs(gt_specs)
+    commit = git_commit()   # at the start: the code that makes the rows, whatever changes meanwhile
     rows: list[dict] = []
     shape_names: list[str] = []
     log = (lambda msg: None)
@@ -346,5 +349,5 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
                              f"{_short_error(exc)}")
     write_csv(out / "results.csv", rows)
     atomic_write_bytes(out / "summary.md",
-                       summarize(rows, command=command, shapes=shape_names).encode())
+                       summarize(rows, command=command, shapes=shape_names, commit=commit).encode())
     return rows
