@@ -212,7 +212,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     degenerate = prepared["degenerate_faces"]
     if degenerate:
         log(f"prepare: {degenerate} degenerate (zero-area) faces in the input are kept as they "
-            "are (the collapse removes them)")
+            "are (no edit makes a face worse)")
     report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
                   faces=int(len(f)), collapsed=collapsed, collapse_harm=collapse_harm, closed=closed,
                   degenerate_faces=int(degenerate),
