@@ -57,10 +57,10 @@ def main(argv=None):
     if len(benches) > 1:
         write_csv(out / "results.csv", all_rows)
         shapes = list(dict.fromkeys(r["shape"] for r in all_rows))
+        runs = "; ".join(c.split("`")[1] for c in commands if c.startswith("- commit"))
         text = summarize(all_rows, command=" ; ".join(c.split("`")[1] for c in commands
-                                                      if c.startswith("- command")), shapes=shapes)
-        text = text.replace("- commit:", "- runs: " + "; ".join(c.split("`")[1] for c in commands
-                                                                if c.startswith("- commit")) + "\n- merged at:", 1)
+                                                      if c.startswith("- command")),
+                         shapes=shapes, commit=f"runs at {runs}")
         (out / "summary.md").write_text(text)
     rows = [r for r in all_rows if r["status"] == "ok"]
 

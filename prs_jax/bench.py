@@ -46,10 +46,10 @@ PRS_VARIANTS = {
     "PRS (paper)": ("paper", _PAPER_PIPELINE),
     "PRS-oracle": ("oracle", {}),
     "PRS no-guard": ("learned", dict(guard=None)),
-    "PRS collapse": ("learned", dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)),
+    "PRS collapse": ("learned", _PAPER_PIPELINE),
     "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33)),
     "PRS-oracle no-guard": ("oracle", dict(guard=None)),
-    "PRS-oracle collapse": ("oracle", dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)),
+    "PRS-oracle collapse": ("oracle", _PAPER_PIPELINE),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",

@@ -75,6 +75,12 @@ def test_frozen_edge_mask_covers_exactly_the_quads_touching_frozen_vertices():
     assert expect.sum() > 0
 
 
+def _canonical(faces) -> set:
+    """Faces as a set of vertex triples rotated to start at their smallest index (same
+    orientation, any starting corner)."""
+    return {tuple(np.roll(t, -int(np.argmin(t)))) for t in np.asarray(faces)}
+
+
 def test_guard_leaves_harmed_regions_as_the_input_had_them():
     c = _box()
     v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
@@ -91,8 +97,7 @@ def test_guard_leaves_harmed_regions_as_the_input_had_them():
     np.testing.assert_allclose(on["verts"][frozen], v[frozen], atol=1e-6)
     # every face around a frozen vertex is an input face
     touched = np.isin(on["faces"], np.flatnonzero(frozen)).any(1)
-    key = lambda F: {tuple(np.roll(t, -int(np.argmin(t)))) for t in np.asarray(F)}  # noqa: E731
-    assert {tuple(np.roll(t, -int(np.argmin(t)))) for t in on["faces"][touched]} <= key(f)
+    assert _canonical(on["faces"][touched]) <= _canonical(f)
 
 
 def test_bounded_collapse_is_skipped_when_it_would_leave_the_input():
@@ -108,3 +113,16 @@ def test_bounded_collapse_is_skipped_when_it_would_leave_the_input():
     assert loose["report"]["prepare"]["collapsed"] and len(loose["faces"]) < 0.5 * len(f)
     default = remesh(v, f, PushOutProvider(), RemeshConfig(**cfg), log=quiet)
     assert not default["report"]["prepare"]["collapsed"] and len(default["faces"]) == len(f)
+
+
+def test_bad_collapse_fraction_is_refused_in_one_line():
+    import pytest
+
+    from prs_jax.mesh import MeshError
+
+    c = _box(12)
+    for bad in (-1.0, 0.0, 1.5, float("nan")):
+        with pytest.raises(MeshError, match="collapse fraction must be in") as exc:
+            remesh(c.mc_verts, c.mc_faces, PushOutProvider(),
+                   RemeshConfig(voxel_size=c.voxel_size, collapse_fraction=bad), log=quiet)
+        assert "\n" not in str(exc.value)

@@ -192,7 +192,11 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     log(f"prepare: {len(v)} vertices, {len(f)} faces, λ = {lam:.6g} ({lam_source}), {shape_note}")
     collapsed, prepared = False, rep      # prepared: the invariants the output is checked against
     collapse_harm = None
-    if config.collapse_fraction is not None and config.collapse_fraction < 1:
+    cf = config.collapse_fraction
+    if cf is not None and not (np.isfinite(cf) and 0 < cf <= 1):
+        raise MeshError(f"collapse fraction must be in (0, 1] (the fraction of faces kept; the paper "
+                        f"uses 0.33), got {cf}")
+    if cf is not None and cf < 1:
         if closed:
             v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
             check = check_invariants(allocate(v2, f2)).summary()
@@ -221,6 +225,9 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     return v, f, lam, report
 
 
+_topology = jax.jit(compute_topology)
+
+
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
           frozen: np.ndarray | None, *, log, stage_callback):
     """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``; vertices marked
@@ -233,15 +240,19 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     snapped = np.zeros(len(v), bool)
     if fields is not None:
         t0 = time.perf_counter()
-        topo = jax.jit(compute_topology)(mesh)
+        topo = _topology(mesh)
         dist = np.asarray(fields.distance, np.float32)
-        if frozen_pad is not None:
-            dist = np.where(frozen, np.float32(TRUNCATION), dist)
         d = jnp.asarray(pad_rows(dist, vc, TRUNCATION))
         r = jnp.asarray(pad_rows(fields.direction, vc, 0.0))
+        # frozen vertices are skipped through the snap's own confidence mask
+        sure = None if frozen_pad is None else (~frozen_pad).astype(jnp.float32)
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
-                                       threshold=config.snap_threshold, limits=config.limits)
-        snapped = np.asarray(srep.extra["moved"][: len(v)]) | (dist <= PAPER.on_feature)
+                                       threshold=config.snap_threshold, limits=config.limits,
+                                       confidence=sure)
+        on_feature = dist <= PAPER.on_feature
+        if frozen is not None:
+            on_feature &= ~frozen
+        snapped = np.asarray(srep.extra["moved"][: len(v)]) | on_feature
         mesh = new_mesh
         report["snap"] = srep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
@@ -274,7 +285,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             on_feature = jnp.asarray(pad_rows(snapped, mesh.vert_capacity, False))
         protected = None
         if frozen_pad is not None:
-            protected = frozen_edge_mask(jax.jit(compute_topology)(mesh), frozen_pad)
+            protected = frozen_edge_mask(_topology(mesh), frozen_pad)
         mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected,
                                  protected_vertices=on_feature, max_iters=config.post_max_iters,
                                  limits=config.limits)
@@ -322,7 +333,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             i = calls[0]
             calls[0] += 1
             if i < len(cache):           # a guard re-run: the first run's estimate of this set
-                edges, scores = cache[i % len(cache)]
+                edges, scores = cache[i]
             else:
                 mv, mf = m.to_numpy()
                 edges, scores = provider.improvement(mv, mf, lam)
