@@ -17,8 +17,16 @@ def _cmd_data_make(args) -> int:
         raise cli.CLIError("--shapes must be positive")
     if not 0 <= args.seed <= 9:
         raise cli.CLIError(f"--seed must be in 0..9, not {args.seed}")
+    if args.max_patches <= 0:
+        raise cli.CLIError(f"--max-patches must be positive, not {args.max_patches}")
+    if args.collapse is not None and not 0.0 < args.collapse <= 1.0:
+        raise cli.CLIError(f"--collapse must be a fraction in (0, 1], not {args.collapse}")
+    lo, hi = args.resolution[0], args.resolution[-1]
+    if len(args.resolution) > 2 or not 8 <= lo <= hi:
+        raise cli.CLIError("--resolution takes one value or LO HI with 8 <= LO <= HI")
     cfg = DataConfig(patch_size=args.patch_size, stages=args.stages, seed=args.seed,
-                     resolution_range=(args.resolution[0], args.resolution[-1]))
+                     resolution_range=(lo, hi), collapse_fraction=args.collapse,
+                     max_seeds=args.max_patches)
     res = make_dataset(args.out, split=args.split, n_shapes=args.shapes, config=cfg,
                        start=args.start, workers=args.workers)
     print(f"data: made {res['made']} shapes ({res['patches']} patches), skipped {res['skipped']}"
@@ -400,6 +408,12 @@ def register(sub) -> None:
                    help="raw coarse meshes, GT-snapped meshes (flip training) or both")
     m.add_argument("--resolution", type=int, nargs="+", default=[80, 128],
                    help="voxels along the longest side: one value or a range LO HI (default 80 128)")
+    m.add_argument("--collapse", type=float, default=None,
+                   help="keep this fraction of the MC faces by the paper's short-edge collapse "
+                        "(the paper: 0.33; default: none, as `prs remesh`)")
+    m.add_argument("--max-patches", type=int, default=1000,
+                   help="patches per shape at most (a random, spatially spread subset of the "
+                        "Poisson-disk seeds; fewer patches from more shapes buy variety)")
     m.add_argument("--workers", type=int, default=1)
     m.set_defaults(func=_cmd_data_make)
     s = dsub.add_parser("show", help="summarise a dataset, optionally draw a patch")

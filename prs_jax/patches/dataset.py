@@ -61,7 +61,9 @@ class DataConfig:
 
     patch_size: int = 500            # n_v; 500 or 2000
     resolution_range: tuple[int, int] = (80, 128)   # voxels along the longest side, per shape
-    collapse_fraction: float = 0.33  # faces kept after the short-edge collapse
+    # Faces kept after the paper's short-edge collapse; None (the default) trains on the MC mesh
+    # itself, which is what `prs remesh` feeds the priors since the collapse became opt-in.
+    collapse_fraction: float | None = None
     seed_spacing: float = 16.0       # in λ
     patch_radius: float = 32.0       # in λ
     max_seeds: int = 1000
@@ -188,8 +190,12 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
                          collapse_fraction=config.collapse_fraction)
 
     check = check_invariants(allocate(coarse.verts, coarse.faces)).summary()
-    if not check["valid"]:
-        raise ValueError(f"shape {shape.name}: coarse mesh violates invariants {check}")
+    # Zero-area faces are what uncollapsed MC33 meshes have and what `prs remesh` keeps as they
+    # are, so the priors must see them; everything else the pipeline would refuse is refused.
+    broken = {k: check[k] for k in ("nonmanifold_edges", "inconsistent_edges", "boundary_edges",
+                                    "duplicate_faces") if check[k]}
+    if broken:
+        raise ValueError(f"shape {shape.name}: coarse mesh violates invariants {broken}")
     t1 = time.perf_counter()
     if config.stages not in ("raw", "snapped", "both"):
         raise ValueError(f"stages must be raw, snapped or both, not {config.stages!r}")
@@ -210,6 +216,9 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     if not parts:
         raise ValueError(f"shape {shape.name}: no valid patch")
     data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    for k, val in data.items():
+        if np.issubdtype(val.dtype, np.floating) and not np.isfinite(val).all():
+            raise ValueError(f"shape {shape.name}: non-finite values in {k!r}")
     meta = dict(shape=shape.name, seed=seed, resolution=res, voxel_size=coarse.voxel_size,
                 coarse_faces=int(len(coarse.faces)), mc_faces=int(len(coarse.mc_faces)),
                 patches=int(len(data["verts"])),
