@@ -119,7 +119,7 @@ def flipped_triangles(verts, edges, opposite) -> np.ndarray:
 
 
 def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=None,
-                        min_area_rel: float = 1e-8, face_nc=None):
+                        min_area_rel: float = 1e-8, face_nc=None, edge_subset=None):
     """Surface improvement ``s(e) = nc(e) - nc(e')`` of every edge's isolated flip (vectorised).
 
     Args:
@@ -128,6 +128,10 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
       quads: optional precomputed :func:`edge_flip_quads`.
       min_area_rel: flips creating a face with area below ``min_area_rel * mean face area``
         (or folding a face against the old ones) are invalid.
+      edge_subset: optional ``bool[E]`` over the sorted unique edges: only these edges are
+        evaluated (the others get improvement 0, mask False and ``nc`` 0), and ``face_nc`` only
+        on their faces (0 elsewhere). The values of the evaluated edges are exactly those of a
+        full call; the data pipeline uses it to label only the edges its patches hold.
     Returns:
       dict: ``edges i64[E,2]``, ``improvement f32[E]`` (0 where invalid), ``mask bool[E]``
       (valid flips), ``nc_edge f64[E]``, ``nc_flipped f64[E]``, ``face_nc f64[F]``.
@@ -136,17 +140,31 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
     f = np.asarray(faces, np.int64)
     q = edge_flip_quads(v, f) if quads is None else quads
     gt = GTQuery(gt_verts, gt_faces)
+    ef = q["faces"]
+    if edge_subset is not None:
+        edge_subset = np.asarray(edge_subset, bool)
+        if edge_subset.shape != (len(q["edges"]),):
+            raise ValueError(f"edge_subset must be bool[{len(q['edges'])}], got {edge_subset.shape}")
     if face_nc is None:
-        face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
+        face_area = _tri_normals_areas(v[f])[1]
+        if edge_subset is None:
+            face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
+        else:
+            need = np.zeros(len(f), bool)
+            sel = ef[edge_subset]
+            need[sel[sel >= 0]] = True
+            face_nc = np.zeros(len(f))
+            face_nc[need] = triangle_normal_consistency(v[f[need]], gt, k=k)[0]
     else:
         face_area = _tri_normals_areas(v[f])[1]
-    ef = q["faces"]
     has = ef >= 0
     a_old = np.where(has, face_area[np.maximum(ef, 0)], 0.0)
     nc_old = np.where(has, face_nc[np.maximum(ef, 0)], 0.0)
     nc_edge = (a_old * nc_old).sum(1) / np.maximum(a_old.sum(1), 1e-300)
 
     valid = q["valid"].copy()
+    if edge_subset is not None:
+        valid &= edge_subset
     idx = np.nonzero(valid)[0]
     tris = flipped_triangles(v, q["edges"][idx], q["opposite"][idx])     # [Ev, 2, 3, 3]
     nc_new, area_new = triangle_normal_consistency(tris.reshape(-1, 3, 3), gt, k=k)
@@ -165,6 +183,8 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
     nc_flip[idx] = (area_new * nc_new).sum(1) / np.maximum(area_new.sum(1), 1e-300)
     valid[idx] = ok
     s = np.where(valid, nc_edge - nc_flip, 0.0)
+    if edge_subset is not None:
+        nc_edge = np.where(edge_subset, nc_edge, 0.0)
     return dict(edges=q["edges"], improvement=s.astype(np.float32), mask=valid,
                 nc_edge=nc_edge, nc_flipped=np.where(valid, nc_flip, 0.0), face_nc=face_nc)
 

@@ -226,6 +226,24 @@ class PoolInfo(NamedTuple):
     edge_ends: jax.Array
 
 
+def stable_argsort_small(keys: jax.Array, max_key: int) -> jax.Array:
+    """``jnp.argsort(keys, stable=True)`` for 1-D non-negative int keys ``<= max_key``, as one
+    single-operand integer sort of ``key * n + index`` (XLA's CPU sort with an index operand
+    and a comparator is about 7x slower; this is where MeshCNN pooling spent most of its time).
+    Exactly the stable order; needs ``(max_key + 1) * n < 2**31``."""
+    n = keys.shape[0]
+    if (int(max_key) + 1) * n >= 2**31:
+        return jnp.argsort(keys, stable=True)
+    packed = jnp.sort(keys.astype(jnp.int32) * n + jnp.arange(n, dtype=jnp.int32))
+    return packed % n
+
+
+def inverse_permutation(order: jax.Array) -> jax.Array:
+    """``argsort(order)`` of a permutation, by one scatter instead of a sort."""
+    n = order.shape[0]
+    return jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
+
+
 def _vertex_rings(ends, alive, n_verts, max_degree):
     """Host-free ring build: ring i32[V, D] (sentinel V), degree i32[V] from alive edges."""
     e = ends.shape[0]
@@ -233,7 +251,7 @@ def _vertex_rings(ends, alive, n_verts, max_degree):
     dst = jnp.concatenate([ends[:, 1], ends[:, 0]])
     valid = jnp.concatenate([alive, alive])
     src = jnp.where(valid, src, n_verts)
-    order = jnp.argsort(src, stable=True)
+    order = stable_argsort_small(src, n_verts)
     s, d = src[order], dst[order]
     pos = jnp.arange(2 * e) - jnp.searchsorted(s, s, side="left")
     ring = jnp.full((n_verts + 1, max_degree), n_verts, jnp.int32)
@@ -247,7 +265,8 @@ def _pool_one(x, quads, nbrs, emask, *, target_edges, capacity, max_rounds, max_
     big = jnp.int32(2**30)
     ends = quads[:, :2]
     norm = jnp.sum(x * x, axis=-1)
-    rank_all = jnp.argsort(jnp.argsort(norm, stable=True), stable=True).astype(jnp.int32)
+    # rank of each edge by feature norm (ties by index): a permutation of 0..E-1
+    rank_all = inverse_permutation(jnp.argsort(norm, stable=True).astype(jnp.int32))
     nbrs = jnp.where(emask[:, None], nbrs, e_cap)
     eidx = jnp.arange(e_cap, dtype=jnp.int32)
 
@@ -279,7 +298,11 @@ def _pool_one(x, quads, nbrs, emask, *, target_edges, capacity, max_rounds, max_
         sel = cand & jnp.all((claim[star] == rank[:, None]) | (star >= n_verts), axis=1)
         n_alive = jnp.sum(alive)
         needed = jnp.maximum((n_alive - target_edges + 2) // 3, 0)
-        order_sel = jnp.argsort(jnp.argsort(jnp.where(sel, rank, big), stable=True), stable=True)
+        # keep the `needed` selected edges of smallest rank: a selected edge's position among
+        # the selected is the count of selected ranks below its own (ranks are a permutation,
+        # so a scatter by rank and a cumulative sum replace a double argsort)
+        by_rank = jnp.zeros(e_cap, jnp.int32).at[rank_all].set(sel.astype(jnp.int32))
+        order_sel = jnp.cumsum(by_rank)[rank_all] - 1
         sel = sel & (order_sel < needed)
 
         # which wing edge of each face holds u (kept) and which holds v (merged away)

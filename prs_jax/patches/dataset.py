@@ -44,7 +44,8 @@ import numpy as np
 
 from prs_jax.coarse import make_coarse
 from prs_jax.fields.feature_fields import distance_direction_to_feature
-from prs_jax.fields.improvement import GTQuery, barycentric_pattern, surface_improvement
+from prs_jax.fields.improvement import (GTQuery, barycentric_pattern, edge_flip_quads,
+                                        surface_improvement)
 from prs_jax.mesh import allocate, check_invariants, compute_topology, pad_rows
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.patches import extract_patches, poisson_disk_seeds
@@ -110,10 +111,6 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
     f = np.asarray(faces, np.int64)
     lam = float(voxel_size)
 
-    # Full-mesh surface improvement (each interior edge's isolated flip).
-    si = surface_improvement(v, f, gt_verts, gt_faces, k=config.samples_k)
-    full_keys = edge_keys(si["edges"])
-
     # π_c→g per coarse face: GT faces closest to k*k samples of the face.
     gtq = GTQuery(gt_verts, gt_faces)
     bary = barycentric_pattern(2)
@@ -128,6 +125,16 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
     inp = patch_inputs(v, patches, lam, patch_size=config.patch_size)
     if len(inp["kept"]) == 0:
         return {}
+    # Surface improvement (each interior edge's isolated flip), evaluated only on the edges the
+    # kept patches hold (identical values; most of a large mesh is in no patch).
+    quads = edge_flip_quads(v, f)
+    full_keys = edge_keys(quads["edges"])
+    held = np.unique(edge_keys(inp["edge_global"][inp["edge_interior"]]))
+    pos = np.clip(np.searchsorted(full_keys, held), 0, len(full_keys) - 1)
+    subset = np.zeros(len(full_keys), bool)
+    subset[pos[full_keys[pos] == held]] = True
+    si = surface_improvement(v, f, gt_verts, gt_faces, k=config.samples_k, quads=quads,
+                             edge_subset=subset)
     nv_cap = inp["verts"].shape[1]
     P, ne_cap = inp["edges"].shape[:2]
     dist = np.full((P, nv_cap), config.epsilon, np.float32)

@@ -27,7 +27,9 @@ threshold is ``λ/2``; ours defaults to ``2λ`` (see ``InferenceConfig.exclude_t
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import os
 import time
 
 import jax
@@ -130,25 +132,56 @@ def _batches(inp: dict, batch_size: int, knn_k):
         yield idx, add_masks(batch, knn_k=knn_k)
 
 
-def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False) -> dict:
+def inference_threads() -> int:
+    """Batches run concurrently by :func:`run_model`: ``$PRS_INFERENCE_THREADS``, else the
+    number of CPU cores this process may use (at most 8). On the CPU backend one compiled call
+    runs its loops (MeshCNN pooling) on one core, and JAX runs calls made from different
+    threads at the same time, so two threads on two cores are about 1.8x faster."""
+    env = os.environ.get("PRS_INFERENCE_THREADS")
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"PRS_INFERENCE_THREADS must be a positive integer, not {env!r}") from None
+        if n < 1:
+            raise ValueError(f"PRS_INFERENCE_THREADS must be a positive integer, not {env!r}")
+        return n
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:     # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, 8))
+
+
+def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
+              threads: int | None = None) -> dict:
     """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs
-    (``show_progress``: a :class:`~prs_jax.progress.Progress` over the patches on stderr)."""
+    (``show_progress``: a :class:`~prs_jax.progress.Progress` over the patches on stderr).
+
+    Batches run on ``threads`` threads (default :func:`inference_threads`); every patch is
+    computed independently, so the outputs do not depend on the thread count."""
     model, params, config = prior
     fn = _apply_fn(model, config)
-    outs: dict = {}
     n_batches = -(-len(inp["kept"]) // batch_size)
-    batches = track(_batches(inp, batch_size, knn_k(config)), n_batches,
-                    f"priors ({config.task}, {len(inp['kept'])} patches)", unit=" batches",
-                    enabled=show_progress)
-    for idx, batch in batches:
+
+    def one(item):
+        idx, batch = item
         dev = {k: jnp.asarray(v) for k, v in device_batch(config, {
             **batch, "distance": np.zeros(batch["verts"].shape[:2], np.float32),
             "direction": np.zeros(batch["verts"].shape, np.float32),
             "improvement": np.zeros(batch["edges"].shape[:2], np.float32),
             "improvement_mask": np.zeros(batch["edges"].shape[:2], bool)}).items()}
-        res = fn(params, dev)
-        for k, val in res.items():
-            outs.setdefault(k, []).append(np.asarray(val)[: len(idx)])
+        return {k: np.asarray(val)[: len(idx)] for k, val in fn(params, dev).items()}
+
+    threads = inference_threads() if threads is None else max(1, int(threads))
+    outs: dict = {}
+    with concurrent.futures.ThreadPoolExecutor(min(threads, max(n_batches, 1))) as pool:
+        results = track(pool.map(one, _batches(inp, batch_size, knn_k(config))), n_batches,
+                        f"priors ({config.task}, {len(inp['kept'])} patches)", unit=" batches",
+                        enabled=show_progress)
+        for res in results:
+            for k, val in res.items():
+                outs.setdefault(k, []).append(val)
     return {k: np.concatenate(v) for k, v in outs.items()}
 
 
