@@ -65,8 +65,12 @@ def poisson_disk_seeds(verts: np.ndarray, spacing: float, *, seed: int,
 def _edge_graph(verts, faces):
 
     f = np.asarray(faces, np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    # unique undirected edges by one int64 key per edge (np.unique(axis=0) sorts row views
+    # and was most of the patch covering's time)
+    n_keys = max(int(e.max(initial=0)) + 1, 1)
+    keys = np.unique(e[:, 0] * n_keys + e[:, 1])
+    e = np.stack([keys // n_keys, keys % n_keys], 1)
     w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
     w = np.maximum(w, 1e-12)
     n = len(verts)
