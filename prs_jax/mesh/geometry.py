@@ -16,7 +16,8 @@ from prs_jax.mesh.topology import MeshTopology
 
 # Squared-norm floor below which a vector counts as zero: near f32's smallest normal number, so
 # that the guard is scale independent in practice (tiny but valid faces keep their normals).
-_TINY_SQ = 1e-35
+TINY_SQ = 1e-35   # |x|² below this counts as zero (f32 normals of degenerate faces)
+_TINY_SQ = TINY_SQ
 
 
 def safe_norm(x: jax.Array, axis: int = -1, keepdims: bool = False, eps: float = _TINY_SQ) -> jax.Array:

@@ -170,18 +170,41 @@ def resolve_simultaneous_flips(mesh: PaddedMesh, topology: MeshTopology, selecte
     vc, ec = mesh.vert_capacity, topology.edge_capacity
     a, b, c, d = quad_vertices(topology)
     idx = jnp.arange(ec, dtype=jnp.int32)
-    prio = jnp.where(jnp.isfinite(priority), priority, -jnp.inf)
-    order = jnp.lexsort((idx, -prio))                # best first
-    rank = jnp.zeros((ec,), jnp.int32).at[order].set(idx)
-    # 1. duplicate new diagonals
-    key_lo = jnp.where(selected, jnp.minimum(c, d), vc)
-    key_hi = jnp.where(selected, jnp.maximum(c, d), vc)
-    order = jnp.lexsort((rank, key_hi, key_lo))
-    s_lo, s_hi = key_lo[order], key_hi[order]
-    dup_sorted = jnp.concatenate([jnp.zeros((1,), bool),
-                                  (s_lo[1:] == s_lo[:-1]) & (s_hi[1:] == s_hi[:-1])])
-    dup_sorted = dup_sorted & (s_lo < vc)
-    selected = selected & ~jnp.zeros((ec,), bool).at[order].set(dup_sorted)
+    # Priority order: higher ``priority`` first, ties by lower index (non-finite = -inf; + 0.0
+    # makes -0.0 equal to 0.0). Computed per vertex with scatter-max / scatter-min pairs instead
+    # of a global sort: XLA's CPU sort of a float key with an index operand was most of this
+    # function's time, and only flips that share a vertex are ever compared.
+    prio = jnp.where(jnp.isfinite(priority), priority, -jnp.inf) + 0.0
+    big = jnp.int32(ec)
+
+    def best_at(vertex, mask):
+        """bool[Ec]: masked edges that come first, in priority order, among the masked edges
+        with the same ``vertex`` (an i32[Ec] slot, ``vc`` for none)."""
+        slot = jnp.where(mask, vertex, vc + 1)
+        top = jnp.full((vc + 2,), -jnp.inf, prio.dtype).at[slot].max(prio, mode="drop")
+        tie = mask & (prio == top[slot])
+        first = jnp.full((vc + 2,), big, jnp.int32).at[jnp.where(tie, vertex, vc + 1)].min(idx, mode="drop")
+        return tie & (idx == first[slot])
+
+    # 1. duplicate new diagonals: of the flips creating the same edge (lo, hi), the first in
+    # priority order stays. Rounds per lo vertex: its first remaining flip stays, and every
+    # remaining flip with the same hi is dropped; no later round can meet an earlier key.
+    key_lo = jnp.minimum(c, d)
+    key_hi = jnp.maximum(c, d)
+
+    def dup_cond(state):
+        return jnp.any(state[0])
+
+    def dup_body(state):
+        remaining, dup = state
+        win = best_at(key_lo, remaining)
+        win_hi = jnp.full((vc + 2,), -1, jnp.int32).at[jnp.where(win, key_lo, vc + 1)].set(
+            key_hi, mode="drop")
+        same = remaining & ~win & (win_hi[jnp.where(remaining, key_lo, vc + 1)] == key_hi)
+        return remaining & ~win & ~same, dup | same
+
+    _, dup = jax.lax.while_loop(dup_cond, dup_body, (selected, jnp.zeros((ec,), bool)))
+    selected = selected & ~dup
     # 2. joint valence
     fixed = boundary_vertices(mesh, topology)
     need = jnp.concatenate([jnp.where(fixed, 2, limits.min_valence), jnp.zeros((1,), jnp.int32)])
@@ -201,11 +224,22 @@ def resolve_simultaneous_flips(mesh: PaddedMesh, topology: MeshTopology, selecte
     def cond(sel):
         return jnp.any(violating(sel)[0])
 
+    def worst_at(sel):
+        """bool[Ec]: per vertex, the selected flip with ``a`` or ``b`` there that comes last in
+        priority order (lowest priority, ties: higher index); True at a and at b separately."""
+        ends = jnp.stack([a, b], 1)                                  # [Ec, 2]
+        slot = jnp.where(sel[:, None], ends, vc + 1)
+        low = jnp.full((vc + 2,), jnp.inf, prio.dtype).at[slot].min(
+            jnp.broadcast_to(prio[:, None], slot.shape), mode="drop")
+        tie = sel[:, None] & (prio[:, None] == low[slot])
+        last = jnp.full((vc + 2,), -1, jnp.int32).at[jnp.where(tie, ends, vc + 1)].max(
+            jnp.broadcast_to(idx[:, None], slot.shape), mode="drop")
+        return tie & (idx[:, None] == last[slot])                    # [Ec, 2]
+
     def body(sel):
-        viol, bad = violating(sel)
-        r = jnp.where(sel, rank, -1)
-        worst = jnp.full((vc + 1,), -1, jnp.int32).at[a].max(r).at[b].max(r)
-        drop = sel & ((bad[a] & (rank == worst[a])) | (bad[b] & (rank == worst[b])))
+        _, bad = violating(sel)
+        worst = worst_at(sel)
+        drop = sel & ((bad[a] & worst[:, 0]) | (bad[b] & worst[:, 1]))
         return sel & ~drop
 
     return jax.lax.while_loop(cond, body, selected)

@@ -85,16 +85,33 @@ def triangle_measures(p0: jax.Array, p1: jax.Array, p2: jax.Array):
     ``p*: f32[..., 3]`` (CCW seen from outside). Returns ``(area f32[...], min_angle f32[...],
     normal f32[..., 3])``; a collapsed triangle gives area 0, angle 0 and a zero normal. NaN free.
     """
-    cross = jnp.cross(p1 - p0, p2 - p0)
-    area = 0.5 * geometry.safe_norm(cross)
-    normal = geometry.safe_normalize(cross)
-    pts = (p0, p1, p2)
+    # Component-wise (structure of arrays): XLA's CPU code for [..., 3] arrays with cross
+    # products and last-axis sums is about 3x slower than on separate x, y, z arrays, and this
+    # runs on every edge in every flip iteration. Same formulas as geometry.safe_norm /
+    # safe_normalize / safe_atan2 and jnp.cross.
+    pts = [tuple(p[..., k] for k in range(3)) for p in (p0, p1, p2)]
+
+    def sub(a, b):
+        return tuple(x - y for x, y in zip(a, b))
+
+    def cross(u, w):
+        return (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
+
+    def norm(c):
+        sq = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+        pos = sq > geometry.TINY_SQ
+        return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+    c = cross(sub(pts[1], pts[0]), sub(pts[2], pts[0]))
+    n = norm(c)
+    area = 0.5 * n
+    safe = jnp.where(n > 0, n, 1.0)
+    normal = jnp.stack([jnp.where(n > 0, ck / safe, 0.0) for ck in c], -1)
     angles = []
     for i in range(3):
-        a, b, c = pts[i], pts[(i + 1) % 3], pts[(i + 2) % 3]
-        u, w = b - a, c - a
-        angles.append(geometry.safe_atan2(geometry.safe_norm(jnp.cross(u, w)),
-                                          jnp.sum(u * w, -1)))
+        a, b, cc = pts[i], pts[(i + 1) % 3], pts[(i + 2) % 3]
+        u, w = sub(b, a), sub(cc, a)
+        angles.append(geometry.safe_atan2(norm(cross(u, w)), u[0] * w[0] + u[1] * w[1] + u[2] * w[2]))
     min_angle = jnp.minimum(jnp.minimum(angles[0], angles[1]), angles[2])
     return area, min_angle, normal
 
