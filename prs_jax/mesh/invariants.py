@@ -94,9 +94,11 @@ def degenerate_faces(mesh: PaddedMesh, *, min_area: float = 0.0,
     return bad & mesh.face_mask
 
 
+@jax.jit
 def check_invariants(mesh: PaddedMesh, topology: MeshTopology | None = None, *,
                      min_area: float = 0.0, min_angle_deg: float = 0.0) -> InvariantReport:
-    """Check every invariant at once (jittable). See the module docstring."""
+    """Check every invariant at once (jitted: called eagerly, its ~100 operations each compiled
+    on first use and cost seconds per new mesh size). See the module docstring."""
     topo = compute_topology(mesh) if topology is None else topology
     emask = topo.edge_mask
     used = jnp.zeros((mesh.vert_capacity,), bool).at[mesh.faces.reshape(-1)].set(
