@@ -83,6 +83,34 @@ def test_vectorised_improvement_equals_slow_reference():
     assert checked >= 10
 
 
+def test_improvement_on_an_edge_subset_equals_the_full_call():
+    # the data pipeline labels only the edges its patches hold; those labels must be the
+    # full call's, and every other edge must come back unlabelled
+    c = make_coarse(generate_shape(3), seed=3, resolution=40, collapse_fraction=None)
+    full = surface_improvement(c.verts, c.faces, c.gt_verts, c.gt_faces)
+    subset = np.random.default_rng(1).random(len(full["edges"])) < 0.25
+    part = surface_improvement(c.verts, c.faces, c.gt_verts, c.gt_faces, edge_subset=subset)
+    np.testing.assert_array_equal(part["edges"], full["edges"])
+    for key in ("improvement", "nc_edge", "nc_flipped"):
+        np.testing.assert_array_equal(part[key][subset], full[key][subset])
+    np.testing.assert_array_equal(part["mask"], full["mask"] & subset)
+    assert full["mask"][subset].sum() > 100 and not part["improvement"][~subset].any()
+    with pytest.raises(ValueError, match="edge_subset"):
+        surface_improvement(c.verts, c.faces, c.gt_verts, c.gt_faces, edge_subset=subset[:-1])
+
+
+def test_patch_edge_graph_holds_each_mesh_edge_once_with_its_length():
+    from prs_jax.patches import _edge_graph
+
+    c = make_coarse(generate_shape(2), seed=2, resolution=32, collapse_fraction=None)
+    g = _edge_graph(c.verts, c.faces).tocoo()
+    got = {(int(i), int(j)): w for i, j, w in zip(g.row, g.col, g.data) if i < j}
+    want = {tuple(sorted((int(f[k]), int(f[(k + 1) % 3])))) for f in c.faces for k in range(3)}
+    assert set(got) == want and g.nnz == 2 * len(want)
+    i, j = np.array(list(got)).T
+    np.testing.assert_allclose(list(got.values()), np.linalg.norm(c.verts[i] - c.verts[j], axis=1))
+
+
 def test_patches_are_capped_connected_and_map_back():
     shape = generate_shape(1)
     c = make_coarse(shape, seed=1, resolution=64)

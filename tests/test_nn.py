@@ -323,3 +323,18 @@ def test_mesh_pool_octahedron_to_known_bipyramid():
         np.testing.assert_allclose(float(pooled[0, slot, 0]), xs[e2p == slot].mean(), rtol=1e-6)
     # two wing pairs merge; the collapsed edge joins its first face's pair: groups 3, 2, 1 x 7
     assert sorted(np.bincount(e2p, minlength=9).tolist()) == [1] * 7 + [2, 3]
+
+
+def test_packed_sort_helpers_equal_argsort(np_rng):
+    # MeshCNN pooling orders vertices and ranks with these instead of comparator sorts
+    for n, hi in ((1, 0), (50, 3), (3200, 512), (1000, 10**6)):
+        keys = np_rng.integers(0, hi + 1, n).astype(np.int32)
+        got = np.asarray(jax.jit(ops.stable_argsort_small, static_argnums=1)(jnp.asarray(keys), hi))
+        np.testing.assert_array_equal(got, np.argsort(keys, kind="stable"))
+        perm = np_rng.permutation(n).astype(np.int32)
+        np.testing.assert_array_equal(np.asarray(ops.inverse_permutation(jnp.asarray(perm))),
+                                      np.argsort(perm))
+    # a key range too large to pack falls back to the plain stable argsort
+    keys = np_rng.integers(0, 2**30, 64).astype(np.int32)
+    np.testing.assert_array_equal(np.asarray(ops.stable_argsort_small(jnp.asarray(keys), 2**30)),
+                                  np.argsort(keys, kind="stable"))

@@ -185,3 +185,30 @@ def test_inference_settings_come_from_the_model_cards():
         InferenceConfig.from_cards([fields, other])
     model, params, config = fields            # still unpacks as (model, params, config)
     assert model is None and fields.card is card
+
+
+def test_prior_outputs_do_not_depend_on_the_thread_count(monkeypatch):
+    """Batches run concurrently (one thread per core); each patch is computed on its own, so
+    1 and 3 threads give the same numbers, bit for bit, with an odd batch count."""
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, dense_patches, inference_threads, run_model
+    from prs_jax.patches.inputs import patch_inputs
+
+    fields, flip = load_priors_dir("default")
+    c = make_coarse(generate_shape(split_seed("val", 1)), seed=0, resolution=40, collapse_fraction=None)
+    cfg = InferenceConfig.from_cards(fields + [flip])
+    inp = patch_inputs(c.mc_verts, dense_patches(c.mc_verts, c.mc_faces, c.voxel_size, cfg),
+                       c.voxel_size, patch_size=cfg.patch_size)
+    assert len(inp["kept"]) > 4
+    for prior in (fields[0], flip):
+        one = run_model(prior, inp, 2, threads=1)
+        three = run_model(prior, inp, 2, threads=3)
+        assert one.keys() == three.keys()
+        for k in one:
+            assert one[k].shape[0] == len(inp["kept"])
+            np.testing.assert_array_equal(one[k], three[k])
+    monkeypatch.setenv("PRS_INFERENCE_THREADS", "3")
+    assert inference_threads() == 3
+    monkeypatch.setenv("PRS_INFERENCE_THREADS", "zero")
+    with pytest.raises(ValueError, match="PRS_INFERENCE_THREADS"):
+        inference_threads()

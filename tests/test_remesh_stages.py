@@ -470,3 +470,90 @@ def test_postprocess_protected_vertices_keep_edges_between_them():
     assert_valid(out, mesh)
     with pytest.raises(ValueError, match="protected_vertices"):
         R.postprocess(mesh, protected_vertices=jnp.zeros(3, bool))
+
+
+def _resolve_reference(sel, prio, a, b, c, d, valence, need):
+    """The two rules of resolve_simultaneous_flips, written sequentially with a global order:
+    duplicates of a new diagonal keep the first flip in priority order (higher priority, ties:
+    lower index); then, while a vertex would drop below ``need``, drop at each such vertex the
+    last flip (in that order) that has it as ``a`` or ``b``."""
+    prio = np.where(np.isfinite(prio), prio, -np.inf)
+    order = sorted(range(len(sel)), key=lambda e: (-prio[e], e))
+    rank = np.empty(len(sel), int)
+    rank[order] = np.arange(len(sel))
+    sel = sel.copy()
+    seen = set()
+    for e in order:
+        if sel[e]:
+            key = (min(c[e], d[e]), max(c[e], d[e]))
+            if key in seen:
+                sel[e] = False
+            seen.add(key)
+    while True:
+        new = valence.copy()
+        for e in np.flatnonzero(sel):
+            new[a[e]] -= 1
+            new[b[e]] -= 1
+            new[c[e]] += 1
+            new[d[e]] += 1
+        bad = new < need
+        viol = [e for e in np.flatnonzero(sel) if bad[a[e]] or bad[b[e]]]
+        if not viol:
+            return sel
+        worst = {}
+        for e in np.flatnonzero(sel):
+            for v in (a[e], b[e]):
+                worst[v] = max(worst.get(v, -1), rank[e])
+        drop = [e for e in np.flatnonzero(sel)
+                if (bad[a[e]] and rank[e] == worst[a[e]]) or (bad[b[e]] and rank[e] == worst[b[e]])]
+        sel[drop] = False
+
+
+def test_resolve_simultaneous_flips_matches_a_sequential_reference():
+    # random selections (not face-disjoint, so both rules fire often) with tied, infinite and
+    # signed-zero priorities on an icosphere and a grid
+    rng = np.random.default_rng(7)
+    resolve = jax.jit(R.resolve_simultaneous_flips, static_argnames="limits")
+    withdrawn = 0
+    for mesh in (M.allocate(*meshes.icosphere(1), **CAPS), M.allocate(*meshes.grid(N, N), **CAPS)):
+        t = topo(mesh)
+        a, b, c, d = (np.asarray(x) for x in R.quad_vertices(t))
+        fixed = np.asarray(R.boundary_vertices(mesh, t))
+        need = np.concatenate([np.where(fixed, 2, LIMITS.min_valence), [0]])
+        valence = np.concatenate([np.asarray(t.valence), [0]])
+        ok = np.asarray(R.flip_validity(mesh, t, limits=LIMITS)[0])
+        for trial in range(18):
+            sel = ok & (rng.random(t.edge_capacity) < rng.choice([0.3, 0.7, 0.9]))
+            kind = trial % 3
+            if kind == 0:
+                prio = rng.random(t.edge_capacity).astype(np.float32)
+            elif kind == 1:
+                prio = rng.choice(np.float32([0.0, -0.0, 1.0]), t.edge_capacity)
+            else:
+                prio = np.where(rng.random(t.edge_capacity) < 0.3, -np.inf,
+                                rng.random(t.edge_capacity)).astype(np.float32)
+            got = np.asarray(resolve(mesh, t, jnp.asarray(sel), jnp.asarray(prio), limits=LIMITS))
+            want = _resolve_reference(sel, prio + np.float32(0.0), a, b, c, d, valence, need)
+            np.testing.assert_array_equal(got, want)
+            withdrawn += int(sel.sum() - want.sum())
+    assert withdrawn >= 10    # the rules were exercised, not just passed through
+
+
+def test_triangle_measures_match_a_numpy_reference():
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(3, 200, 3)).astype(np.float32)
+    p[1:, :10] = p[0, :10]                    # collapsed triangles: all corners equal
+    p[2, 10:20] = p[1, 10:20]                 # two corners equal
+    area, angle, normal = (np.asarray(x) for x in jax.jit(R.triangle_measures)(*p))
+    cross = np.cross(p[1] - p[0], p[2] - p[0]).astype(np.float64)
+    n = np.linalg.norm(cross, axis=1)
+    np.testing.assert_allclose(area, 0.5 * n, rtol=1e-5, atol=1e-7)
+    ok = n > 1e-6
+    np.testing.assert_allclose(normal[ok], cross[ok] / n[ok, None], atol=1e-5)
+    assert not normal[:10].any() and not area[:10].any() and not angle[:10].any()
+    corners = []
+    for i in range(3):
+        u, w = p[(i + 1) % 3] - p[i], p[(i + 2) % 3] - p[i]
+        corners.append(np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.sum(u * w, 1)))
+    np.testing.assert_allclose(angle[20:], np.min(corners, 0)[20:], atol=1e-5)
+    assert np.isfinite(angle).all() and np.isfinite(normal).all()
