@@ -190,9 +190,9 @@ def test_inference_settings_come_from_the_model_cards():
 def test_prior_outputs_do_not_depend_on_the_thread_count(monkeypatch):
     """Batches run concurrently (one thread per core); each patch is computed on its own, so
     1 and 3 threads give the same numbers, bit for bit, with an odd batch count."""
+    from prs_jax.patches.inputs import patch_inputs
     from prs_jax.priors import load_priors_dir
     from prs_jax.priors.inference import InferenceConfig, dense_patches, inference_threads, run_model
-    from prs_jax.patches.inputs import patch_inputs
 
     fields, flip = load_priors_dir("default")
     c = make_coarse(generate_shape(split_seed("val", 1)), seed=0, resolution=40, collapse_fraction=None)

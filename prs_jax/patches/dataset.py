@@ -44,8 +44,7 @@ import numpy as np
 
 from prs_jax.coarse import make_coarse
 from prs_jax.fields.feature_fields import distance_direction_to_feature
-from prs_jax.fields.improvement import (GTQuery, barycentric_pattern, edge_flip_quads,
-                                        surface_improvement)
+from prs_jax.fields.improvement import GTQuery, barycentric_pattern, edge_flip_quads, surface_improvement
 from prs_jax.mesh import allocate, check_invariants, compute_topology, pad_rows
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.patches import extract_patches, poisson_disk_seeds
