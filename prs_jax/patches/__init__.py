@@ -62,6 +62,11 @@ def poisson_disk_seeds(verts: np.ndarray, spacing: float, *, seed: int,
     return np.asarray(seeds, np.int64)
 
 
+def edge_graph(verts, faces):
+    """Sparse (CSR) graph of the mesh edges weighted by their lengths (for geodesic balls)."""
+    return _edge_graph(verts, faces)
+
+
 def _edge_graph(verts, faces):
 
     f = np.asarray(faces, np.int64)
@@ -79,6 +84,16 @@ def _edge_graph(verts, faces):
     return g.tocsr()
 
 
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Concatenation of ``arange(lo[i], hi[i])`` for all i (vectorised)."""
+    n = hi - lo
+    total = int(n.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    starts = np.repeat(lo - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+    return starts + np.arange(total)
+
+
 @dataclasses.dataclass(frozen=True)
 class Patch:
     """One patch: indices into the full mesh. ``faces`` are local (into ``vert_ids``)."""
@@ -90,14 +105,22 @@ class Patch:
 
 
 def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
-                    chunk: int = 64) -> list[Patch]:
+                    chunk: int = 64, graph=None) -> list[Patch]:
     """Connected sub-meshes within ``radius`` (edge-path distance) of each seed, capped at
     ``max_verts`` vertices (the nearest ones). Returns one :class:`Patch` per seed (patches with
-    fewer than 3 faces are skipped)."""
+    fewer than 3 faces are skipped). ``graph``: the mesh's :func:`edge_graph`, when the caller
+    extracts several batches from one mesh."""
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
-    g = _edge_graph(v, f)
+    g = _edge_graph(v, f) if graph is None else graph
+    # vertex -> incident faces (CSR), so a patch's faces are found from its own vertices: the
+    # cost per patch is its size, not the mesh's (a full face scan per patch made the covering
+    # quadratic in the mesh size)
+    by_vertex = np.argsort(f.reshape(-1), kind="stable")
+    corner_face = by_vertex // 3
+    vf_start = np.searchsorted(f.reshape(-1)[by_vertex], np.arange(len(v) + 1))
+    keep = np.zeros(len(v), bool)
     out = []
     seeds = np.asarray(seeds, np.int64)
     for start in range(0, len(seeds), chunk):
@@ -107,9 +130,11 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
             cand = np.nonzero(np.isfinite(row))[0]
             if len(cand) > max_verts:
                 cand = cand[np.argsort(row[cand], kind="stable")[:max_verts]]
-            keep = np.zeros(len(v), bool)
             keep[cand] = True
-            face_ids = np.nonzero(keep[f].all(1))[0]
+            lo, hi = vf_start[cand], vf_start[cand + 1]
+            touching = np.unique(corner_face[_ranges(lo, hi)])
+            face_ids = touching[keep[f[touching]].all(1)]
+            keep[cand] = False
             if len(face_ids) < 3:
                 continue
             used = np.unique(f[face_ids])

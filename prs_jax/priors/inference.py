@@ -39,7 +39,7 @@ import numpy as np
 from prs_jax.mesh.host import edge_keys, unique_edges
 from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
-from prs_jax.patches import extract_patches, poisson_disk_seeds
+from prs_jax.patches import edge_graph, extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import patch_inputs
 from prs_jax.progress import track
 
@@ -88,7 +88,9 @@ def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
     v = np.asarray(verts, np.float64)
     lam = float(voxel_size)
     seeds = poisson_disk_seeds(v, cfg.spacing * lam, seed=cfg.seed, max_seeds=1 << 30)
-    patches = extract_patches(v, faces, seeds, radius=cfg.radius * lam, max_verts=cfg.patch_size)
+    graph = edge_graph(v, faces)
+    patches = extract_patches(v, faces, seeds, radius=cfg.radius * lam, max_verts=cfg.patch_size,
+                              graph=graph)
     covered = np.zeros(len(v), bool)
     for p in patches:
         covered[p.vert_ids] = True
@@ -98,7 +100,7 @@ def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
         extra = missing[poisson_disk_seeds(v[missing], cfg.spacing * lam, seed=cfg.seed + rounds,
                                            max_seeds=1 << 30)]
         more = extract_patches(v, faces, extra, radius=cfg.radius * lam,
-                               max_verts=cfg.patch_size)
+                               max_verts=cfg.patch_size, graph=graph)
         for p in more:
             covered[p.vert_ids] = True
         newly = covered[extra]

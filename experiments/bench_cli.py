@@ -1,0 +1,151 @@
+"""`prs remesh` from the command line, as a user meets it: wall time, start-up and compilation
+included, against a baseline commit measured in the same run.
+
+    .venv/bin/python experiments/bench_cli.py --faces 50000 100000 200000 --repeats 3 \
+        --baseline f3f5580 --out experiments/results/bench_remesh_cli.md
+
+For every face count, an MC33 mesh of one generated test shape (resolution chosen to give about
+that many faces) is written to a temporary folder. Each code version (the baseline commit,
+checked out with ``git worktree``, and this tree) then runs, ``repeats`` times, in turn:
+
+* **cold**: ``prs remesh IN -o OUT`` with an empty JAX compilation cache (a first call);
+* **warm**: the same command again with the cache the cold call filled (every later call).
+
+Both versions run in this virtualenv (the baseline through ``PYTHONPATH``), so only the code
+differs. Peak RSS is the child's ``ru_maxrss``. The outputs of the two versions are compared
+byte for byte, so the table also says whether the speed-up changed the result. Medians of the
+repeats are reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make_input(folder: Path, faces: int, shape_index: int) -> tuple[Path, int, int]:
+    import trimesh
+
+    from prs_jax.coarse import make_coarse
+    from prs_jax.shapes import generate_shape, split_seed
+
+    shape = generate_shape(split_seed("test", shape_index))
+    c0 = make_coarse(shape, seed=0, resolution=64, collapse_fraction=None)
+    res = int(round(np.sqrt(faces / (len(c0.mc_faces) / 64 ** 2))))
+    c = make_coarse(shape, seed=0, resolution=res, collapse_fraction=None)
+    path = folder / f"mc_{len(c.mc_faces)}.obj"
+    trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(path)
+    return path, len(c.mc_faces), res
+
+
+def run_cli(root: Path, args: list[str], cache: Path, cwd: Path) -> tuple[float, float, int]:
+    """(wall seconds, peak RSS GiB, exit code) of ``prs ARGS`` with prs_jax imported from root."""
+    env = dict(os.environ, PYTHONPATH=str(root), PRS_JAX_CACHE_DIR=str(cache))
+    cmd = [sys.executable, "-c", "import sys; from prs_jax.cli import main; sys.argv[0] = 'prs'; "
+           "sys.exit(main())", *args]
+    t = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t
+    err = proc.stderr.read().decode(errors="replace")
+    proc.stderr.close()
+    code = os.waitstatus_to_exitcode(status)
+    if code != 0:
+        print(err[-2000:], file=sys.stderr)
+    return wall, usage.ru_maxrss / 2**20, code
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faces", type=int, nargs="+", default=[100_000])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--baseline", help="commit to compare against (default: none)")
+    ap.add_argument("--shape", type=int, default=0)
+    ap.add_argument("--out", default="experiments/results/bench_remesh_cli.md")
+    args = ap.parse_args(argv)
+    from prs_jax.results import git_commit, write_markdown
+
+    work = Path(tempfile.mkdtemp(prefix="prs_bench_cli_"))
+    versions = [("this tree", REPO, git_commit())]
+    if args.baseline:
+        base = work / "baseline"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-f", str(base),
+                        args.baseline], check=True, capture_output=True)
+        full = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", args.baseline],
+                              check=True, capture_output=True, text=True).stdout.strip()
+        versions.insert(0, ("baseline", base, full))
+    rows = []
+    try:
+        help_times = {}
+        for name, root, _ in versions:
+            help_times[name] = float(np.median([run_cli(root, ["--help"], work / "c_help", work)[0]
+                                                for _ in range(args.repeats)]))
+        for target in args.faces:
+            path, n_faces, res = make_input(work, target, args.shape)
+            res_by_version = {}
+            for rep in range(args.repeats):
+                for name, root, _ in versions:      # interleaved: drift hits both alike
+                    cache = work / f"cache_{name.replace(' ', '_')}_{n_faces}_{rep}"
+                    shutil.rmtree(cache, ignore_errors=True)
+                    out = work / f"out_{name.replace(' ', '_')}_{n_faces}.obj"
+                    cold = run_cli(root, ["remesh", str(path), "-o", str(out), "-q"], cache, work)
+                    warm = run_cli(root, ["remesh", str(path), "-o", str(out), "-q"], cache, work)
+                    if cold[2] or warm[2]:
+                        raise SystemExit(f"{name}: prs remesh failed on {path}")
+                    r = res_by_version.setdefault(name, dict(cold=[], warm=[], rss=[]))
+                    r["cold"].append(cold[0])
+                    r["warm"].append(warm[0])
+                    r["rss"].append(max(cold[1], warm[1]))
+                    r["digest"] = digest(out)
+                    print(f"{n_faces} faces, {name}, run {rep + 1}: cold {cold[0]:.1f} s, warm "
+                          f"{warm[0]:.1f} s, peak RSS {max(cold[1], warm[1]):.2f} GiB", flush=True)
+            for name, _, commit in versions:
+                r = res_by_version[name]
+                rows.append(dict(faces=n_faces, res=res, version=name, commit=commit,
+                                 cold=float(np.median(r["cold"])), warm=float(np.median(r["warm"])),
+                                 rss=float(np.max(r["rss"])), digest=r["digest"]))
+    finally:
+        if args.baseline:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
+                            str(work / "baseline")], capture_output=True)
+        shutil.rmtree(work, ignore_errors=True)
+    lines = ["| MC33 faces | res | version | commit | cold call (s) | warm call (s) | peak RSS (GiB) "
+             "| speed-up cold / warm | output sha256 |", "|" + " --- |" * 9]
+    base_rows = {r["faces"]: r for r in rows if r["version"] == "baseline"}
+    for r in rows:
+        b = base_rows.get(r["faces"])
+        ratio = "" if b is None or b is r else f"{b['cold'] / r['cold']:.2f}x / {b['warm'] / r['warm']:.2f}x"
+        same = "" if b is None or b is r else (" (same as baseline)" if b["digest"] == r["digest"] else " (differs)")
+        lines.append(f"| {r['faces']} | {r['res']} | {r['version']} | `{r['commit']}` | {r['cold']:.1f} | "
+                     f"{r['warm']:.1f} | {r['rss']:.2f} | {ratio} | `{r['digest']}`{same} |")
+    ours = [r for r in rows if r["version"] == "this tree"]
+    for a, b in zip(ours, ours[1:]):
+        lines.append(f"\nGrowth (this tree, warm): {b['warm'] / a['warm']:.2f}x time for "
+                     f"{b['faces'] / a['faces']:.2f}x faces ({a['faces']} -> {b['faces']}).")
+    lines.append("\n`prs --help`: " + ", ".join(f"{k} {v:.2f} s" for k, v in help_times.items()) + ".")
+    write_markdown(args.out, "`prs remesh` from the command line",
+                   f"Shape test:{args.shape}; shipped priors; this machine (2 CPU cores); medians of "
+                   f"{args.repeats} runs per version, interleaved; cold = empty JAX compilation "
+                   "cache, warm = the second call.", "\n".join(lines), argv=argv,
+                   prog="python experiments/bench_cli.py")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
