@@ -432,3 +432,17 @@ def test_output_violations_flags_each_broken_invariant():
                        ("boundary_edges", 3)):
         broken = output_violations(dict(ref, **{key: value}), ref)
         assert len(broken) == 1 and key in broken[0], (key, broken)
+
+
+def test_radix_lexsort_pairs_equals_lexsort():
+    # the topology's half-edge sort: stable (lo, hi) order by single-key radix passes above
+    # RADIX_MIN_SIZE elements, plain lexsort below
+    from prs_jax.mesh.topology import RADIX_MIN_SIZE, lexsort_pairs
+
+    rng = np.random.default_rng(5)
+    for n, vmax in ((RADIX_MIN_SIZE + 123, 40_000), (RADIX_MIN_SIZE * 2, 3), (1000, 50), (70_000, 2**20)):
+        lo = rng.integers(0, vmax + 1, n).astype(np.int32)
+        hi = rng.integers(0, vmax + 1, n).astype(np.int32)
+        lo[: n // 3] = vmax                       # a block of sentinel ties, as padding makes
+        got = np.asarray(jax.jit(lexsort_pairs, static_argnums=2)(jnp.asarray(lo), jnp.asarray(hi), vmax))
+        np.testing.assert_array_equal(got, np.lexsort((hi, lo)))

@@ -89,6 +89,51 @@ def _half_edges(mesh: PaddedMesh):
     return src, dst, face_id, corner, valid
 
 
+# Below this many elements the comparator sort is fast enough and the radix passes' fixed
+# costs dominate (measured on a 2-core CPU: break-even near 30k half-edges).
+RADIX_MIN_SIZE = 1 << 16
+
+
+def lexsort_pairs(lo: jax.Array, hi: jax.Array, max_value: int) -> jax.Array:
+    """``jnp.lexsort((hi, lo))`` (stable: ties keep index order) of non-negative int pairs
+    ``<= max_value``, by a least-significant-digit radix sort made of single-operand int32
+    sorts. XLA's CPU sort with several operands goes through a comparator and is 7-9x slower
+    than a plain int32 sort; each pass here packs one digit of the (lo, hi) key above the
+    element's current position, so one plain sort is one stable pass. Falls back to
+    ``jnp.lexsort`` when the positions leave too few bits for a digit."""
+    n = lo.shape[0]
+    bits_v = max(int(max_value).bit_length(), 1)
+    bits_n = max(int(n - 1).bit_length(), 1)
+    width = 31 - bits_n
+    passes = -(-2 * bits_v // max(width, 1))
+    if n < RADIX_MIN_SIZE or width < 4 or passes > 8:
+        return jnp.lexsort((hi, lo))
+    lo = lo.astype(jnp.int32)
+    hi = hi.astype(jnp.int32)
+    pos = jnp.arange(n, dtype=jnp.int32)
+    order = pos
+
+    def digit(a, b, start, w):
+        # bits [start, start + w) of the 2*bits_v-bit key (a << bits_v) | b
+        out = jnp.zeros_like(a)
+        if start < bits_v:                                # low part of the digit, from b
+            nb = min(w, bits_v - start)
+            out = (b >> start) & ((1 << nb) - 1)
+        if start + w > bits_v:                            # high part, from a
+            a_from = max(start - bits_v, 0)
+            na = start + w - max(start, bits_v)
+            out = out | (((a >> a_from) & ((1 << na) - 1)) << (max(start, bits_v) - start))
+        return out
+
+    for p in range(passes):
+        start = p * width
+        w = min(width, 2 * bits_v - start)
+        d = digit(lo[order], hi[order], start, w)
+        packed = jnp.sort((d << bits_n) | pos)
+        order = order[packed & ((1 << bits_n) - 1)]
+    return order
+
+
 def compute_topology(mesh: PaddedMesh) -> MeshTopology:
     """Unique edges, edge->faces, face->edges, MeshCNN neighbourhoods and valence (jittable).
 
@@ -101,7 +146,7 @@ def compute_topology(mesh: PaddedMesh) -> MeshTopology:
     lo = jnp.where(valid, jnp.minimum(src, dst), vc)
     hi = jnp.where(valid, jnp.maximum(src, dst), vc)
     # Sort by (lo, hi); ties keep face order (lexsort is stable), which makes ranks deterministic.
-    order = jnp.lexsort((hi, lo))
+    order = lexsort_pairs(lo, hi, vc)
     slo, shi, svalid = lo[order], hi[order], valid[order]
     new_group = jnp.concatenate([jnp.ones((1,), bool),
                                  (slo[1:] != slo[:-1]) | (shi[1:] != shi[:-1])])
