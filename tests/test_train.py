@@ -103,3 +103,16 @@ def test_evaluate_export_load(data_dir, tmp_path):
               "direction_fpr", "direction_rmse", "direction_angle_q95", "snap_target_error_median"):
         assert k in m and np.isfinite(m[k]), (k, m)
     assert 0 <= m["distance_recall"] <= 1
+
+
+def test_band_measures_count_the_near_feature_band():
+    from prs_jax.train.evaluate import field_measures
+
+    batch = dict(valid=np.array([True, False]), vertex_mask=np.array([[1, 1, 1, 1, 0]] * 2, bool),
+                 distance=np.array([[0.5, 1.5, 3.0, 4.0, 0.1]] * 2, np.float32))
+    pred = dict(distance=np.array([[0.5, 2.5, 1.0, 4.0, 3.0]] * 2, np.float32))
+    m = field_measures([(batch, pred)])
+    # band d <= 2λ: vertices 0, 1 (found: 0); outside: 2, 3 (wrongly in: 2); padding and the
+    # invalid second patch do not count
+    assert m["band_recall"] == 0.5 and m["band_fpr"] == 0.5
+    assert m["distance_recall"] == 1.0 and m["distance_fpr"] == 0.5    # Recall(λ), FPR(λ)

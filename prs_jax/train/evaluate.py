@@ -42,7 +42,8 @@ def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batche
         yield batch, preds
 
 
-def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, flip_threshold: float = 0.1) -> dict:
+def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, flip_threshold: float = 0.1,
+                   band: float = 2.0) -> dict:
     """Measures (module docstring) from an iterable of (host batch, predictions dict)."""
     acc = {k: [] for k in ("d", "dh", "near_dir", "ang", "sq", "snap", "far_active", "patch_rmse", "fl", "fp")}
     for batch, pred in pairs:
@@ -76,6 +77,9 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
         pos, hit = cat["d"] < threshold, cat["dh"] < threshold
         out.update(distance_recall=_frac(hit[pos]), distance_fpr=_frac(hit[~pos]),
                    distance_rmse=float(np.sqrt(np.mean((cat["d"] - cat["dh"]) ** 2))),
+                   # the near-feature band the snap acts on (d <= 2λ): what the remeshing needs
+                   band_recall=_frac((cat["dh"] <= band)[cat["d"] <= band]),
+                   band_fpr=_frac((cat["dh"] <= band)[cat["d"] > band]),
                    distance_rmse_q95=float(np.quantile(cat["patch_rmse"], 0.95)) if len(cat["patch_rmse"]) else np.nan)
     if len(cat["ang"]):
         out.update(direction_recall=_frac(cat["ang"] < angle_deg),
