@@ -115,4 +115,4 @@ def test_band_measures_count_the_near_feature_band():
     # band d <= 2λ: vertices 0, 1 (found: 0); outside: 2, 3 (wrongly in: 2); padding and the
     # invalid second patch do not count
     assert m["band_recall"] == 0.5 and m["band_fpr"] == 0.5
-    assert m["distance_recall"] == 1.0 and m["distance_fpr"] == 0.5    # Recall(λ), FPR(λ)
+    assert m["distance_recall"] == 1.0 and m["distance_fpr"] == 0.0    # Recall(λ), FPR(λ): d̂ < λ
