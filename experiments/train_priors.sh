@@ -17,7 +17,7 @@ TRAIN_SHAPES=${TRAIN_SHAPES:-300}
 WORKERS=${WORKERS:-2}
 DATA_ARGS=(--resolution 48 192 --max-patches 48 --workers "$WORKERS")
 FLIP_SHAPES=${FLIP_SHAPES:-140}
-FIELD_STEPS=${FIELD_STEPS:-10000}
+FIELD_STEPS=${FIELD_STEPS:-8000}
 FLIP_STEPS=${FLIP_STEPS:-5000}
 
 $PRS data make --split train --shapes "$TRAIN_SHAPES" --out "$DATA/fields_train" --stages raw "${DATA_ARGS[@]}"
