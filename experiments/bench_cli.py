@@ -6,7 +6,7 @@ included, against a baseline commit measured in the same run.
 
 For every face count, an MC33 mesh of one generated test shape (resolution chosen to give about
 that many faces) is written to a temporary folder. Each code version (the baseline commit,
-checked out with ``git worktree``, and this tree) then runs, ``repeats`` times, in turn:
+and the checked-out HEAD, both through ``git worktree``) then runs, ``repeats`` times, in turn:
 
 * **cold**: ``prs remesh IN -o OUT`` with an empty JAX compilation cache (a first call);
 * **warm**: the same command again with the cache the cold call filled (every later call).
@@ -81,14 +81,20 @@ def main(argv=None):
     from prs_jax.results import git_commit, write_markdown
 
     work = Path(tempfile.mkdtemp(prefix="prs_bench_cli_"))
-    versions = [("this tree", REPO, git_commit())]
-    if args.baseline:
-        base = work / "baseline"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-f", str(base),
-                        args.baseline], check=True, capture_output=True)
-        full = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", args.baseline],
-                              check=True, capture_output=True, text=True).stdout.strip()
-        versions.insert(0, ("baseline", base, full))
+    commit = git_commit()
+    if commit.endswith("+dirty"):
+        print("bench_cli: uncommitted changes are not measured (both versions are checked-out "
+              "commits, so edits made while this runs cannot leak in)", file=sys.stderr)
+    versions = []
+    for name, rev in (("baseline", args.baseline), ("this commit", "HEAD")):
+        if rev is None:
+            continue
+        folder = work / name.replace(" ", "_")
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-f", str(folder),
+                        rev], check=True, capture_output=True)
+        short = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev],
+                               check=True, capture_output=True, text=True).stdout.strip()
+        versions.append((name, folder, short))
     rows = []
     try:
         help_times = {}
@@ -120,9 +126,9 @@ def main(argv=None):
                                  cold=float(np.median(r["cold"])), warm=float(np.median(r["warm"])),
                                  rss=float(np.max(r["rss"])), digest=r["digest"]))
     finally:
-        if args.baseline:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
-                            str(work / "baseline")], capture_output=True)
+        for _, folder, _ in versions:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)],
+                           capture_output=True)
         shutil.rmtree(work, ignore_errors=True)
     lines = ["| MC33 faces | res | version | commit | cold call (s) | warm call (s) | peak RSS (GiB) "
              "| speed-up cold / warm | output sha256 |", "|" + " --- |" * 9]
@@ -133,7 +139,7 @@ def main(argv=None):
         same = "" if b is None or b is r else (" (same as baseline)" if b["digest"] == r["digest"] else " (differs)")
         lines.append(f"| {r['faces']} | {r['res']} | {r['version']} | `{r['commit']}` | {r['cold']:.1f} | "
                      f"{r['warm']:.1f} | {r['rss']:.2f} | {ratio} | `{r['digest']}`{same} |")
-    ours = [r for r in rows if r["version"] == "this tree"]
+    ours = [r for r in rows if r["version"] == "this commit"]
     for a, b in zip(ours, ours[1:]):
         lines.append(f"\nGrowth (this tree, warm): {b['warm'] / a['warm']:.2f}x time for "
                      f"{b['faces'] / a['faces']:.2f}x faces ({a['faces']} -> {b['faces']}).")

@@ -59,8 +59,10 @@ def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: 
         pv[:n] = (v[p.vert_ids] - centre) / lam
         pf = np.full((nf_cap, 3), nv_cap, np.int32)
         pf[:m] = p.faces
-        edges, n_edges, opp, nbr, count, cot, normals, err = topo_fn(pv, pf, np.int32(n),
-                                                                     np.int32(m))
+        # to numpy at once: slicing a device array by a per-patch length compiles a new
+        # gather for every distinct length (seconds per CLI call)
+        edges, n_edges, opp, nbr, count, cot, normals, err = (
+            np.asarray(x) for x in topo_fn(pv, pf, np.int32(n), np.int32(m)))
         if int(err) != 0:
             continue
         ne = int(n_edges)

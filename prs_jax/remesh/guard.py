@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 
 import igl
+import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
@@ -121,6 +122,7 @@ def harm_region(harm: Harm, input_verts, prepared_verts, out_verts, lam: float,
     return frozen
 
 
+@jax.jit
 def frozen_edge_mask(topology: MeshTopology, frozen_padded) -> jnp.ndarray:
     """``bool[Ec]``: edges whose flip quad ``(a, b, c, d)`` touches a frozen vertex. A flip
     rewrites exactly the quad's two faces, so forbidding these flips leaves every face around
