@@ -141,7 +141,7 @@ def main(argv=None):
                      f"{r['warm']:.1f} | {r['rss']:.2f} | {ratio} | `{r['digest']}`{same} |")
     ours = [r for r in rows if r["version"] == "this commit"]
     for a, b in zip(ours, ours[1:]):
-        lines.append(f"\nGrowth (this tree, warm): {b['warm'] / a['warm']:.2f}x time for "
+        lines.append(f"\nGrowth (this commit, warm): {b['warm'] / a['warm']:.2f}x time for "
                      f"{b['faces'] / a['faces']:.2f}x faces ({a['faces']} -> {b['faces']}).")
     lines.append("\n`prs --help`: " + ", ".join(f"{k} {v:.2f} s" for k, v in help_times.items()) + ".")
     write_markdown(args.out, "`prs remesh` from the command line",
