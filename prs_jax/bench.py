@@ -112,7 +112,7 @@ def _short_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg}"[:300]
 
 
-def _run_method(name, case, *, seed, log):
+def _run_method(name, case, *, seed, log, priors_dir="default"):
     """(verts, faces) of one method on one case; raises on failure."""
     from prs_jax.baselines import BASELINES, NOT_RUN
 
@@ -129,7 +129,7 @@ def _run_method(name, case, *, seed, log):
         else:
             from prs_jax.priors import load_priors_dir
 
-            fields, flip = load_priors_dir("default")  # PriorsError when not shipped yet
+            fields, flip = load_priors_dir(priors_dir)  # PriorsError when missing
             provider = LearnedProvider(fields, flip, refine=(priors == "learned"))
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)
@@ -233,7 +233,8 @@ def _num(v) -> float:
 
 def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed: int = 0,
               save_meshes: bool = False, n_samples: int = 200_000, perceptual: bool = False,
-              figures: bool = True, progress=print, command: str = "") -> list[dict]:
+              figures: bool = True, progress=print, command: str = "",
+              priors: str = "default") -> list[dict]:
     """Run ``methods`` (default: :func:`available_methods`) on every GT x resolution.
 
     Args:
@@ -243,6 +244,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
       seed: the rotation seed (the same rotation for every shape) and the sampling seed.
       save_meshes: also write GT, MC33 input and outputs as PLY with a ``meta.json``.
       n_samples: surface samples per mesh for the measures.
+      priors: the weights folder of the learned PRS variants ("default": the shipped priors).
       perceptual: also compute RMSE_v (32 views x 6 lights renders; a few seconds per mesh).
       figures: write one normal-error figure per shape x resolution.
       progress: called with one line per (shape, resolution, method).
@@ -291,7 +293,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
                             voxel_size=case["lam"], method=m)
                 t0 = time.perf_counter()
                 try:
-                    rv, rf = _run_method(m, case, seed=seed, log=log)
+                    rv, rf = _run_method(m, case, seed=seed, log=log, priors_dir=priors)
                     rv, rf = np.asarray(rv, np.float64), np.asarray(rf, np.int32)
                     if len(rf) == 0:
                         raise ValueError("empty output mesh")

@@ -443,6 +443,12 @@ def _cmd_bench(args) -> int:
         raise cli.CLIError("--resolution values must be positive")
     if args.samples <= 0:
         raise cli.CLIError("--samples must be positive")
+    if args.priors != "default":
+        from pathlib import Path
+
+        if not Path(args.priors).is_dir():
+            raise cli.CLIError(f"--priors {args.priors}: not a folder (it must hold fields.msgpack "
+                               "and flip.msgpack)")
     known = available_methods()
     from prs_jax.baselines import NOT_RUN
 
@@ -457,7 +463,8 @@ def _cmd_bench(args) -> int:
     rows = run_bench(specs, args.resolution, methods, args.out, seed=args.seed,
                      save_meshes=args.save_meshes, n_samples=args.samples,
                      perceptual=args.perceptual, figures=not args.no_figures,
-                     progress=lambda msg: print(msg, flush=True), command=command)
+                     progress=lambda msg: print(msg, flush=True), command=command,
+                     priors=args.priors)
     failed = sum(r["status"] != "ok" for r in rows)
     print(f"bench: {len(rows)} rows ({failed} failed) -> {args.out}/results.csv, "
           f"{args.out}/summary.md")
@@ -498,6 +505,8 @@ def register_bench(sub) -> None:
                    help="methods to run (default: all available; see prs_jax.baselines)")
     b.add_argument("--out", required=True, help="output folder")
     b.add_argument("--seed", type=int, default=0, help="rotation and sampling seed")
+    b.add_argument("--priors", default="default",
+                   help="weights folder for the learned PRS variants (default: the shipped priors)")
     b.add_argument("--save-meshes", action="store_true",
                    help="write GT, input and every output as PLY with a meta.json")
     b.add_argument("--samples", type=int, default=200_000, help="surface samples per mesh")

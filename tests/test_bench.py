@@ -84,3 +84,25 @@ def test_prs_bench_cli_rejects_unknown_method(tmp_path, capsys):
                  "--out", str(tmp_path / "o")])
     assert code == 2 and "unknown method" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_prs_bench_priors_folder(tmp_path, capsys, monkeypatch):
+    # a missing folder is a one-line error before any work; a given folder reaches the provider
+    code = main(["bench", "--gt", "test:0", "--resolution", "16", "--methods", "PRS",
+                 "--priors", str(tmp_path / "none"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--priors" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+    import prs_jax.priors as priors_mod
+
+    seen = []
+
+    def fake_load(folder=None, **kw):
+        seen.append(folder)
+        raise priors_mod.PriorsError("stop here")
+
+    monkeypatch.setattr(priors_mod, "load_priors_dir", fake_load)
+    (tmp_path / "w").mkdir()
+    rows = run_bench(["test:0"], [16], ["PRS"], str(tmp_path / "o2"), n_samples=2000,
+                           figures=False, progress=lambda m: None, priors=str(tmp_path / "w"))
+    assert seen == [str(tmp_path / "w")] and rows[0]["status"] != "ok"
