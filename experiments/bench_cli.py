@@ -148,7 +148,7 @@ def main(argv=None):
                    f"Shape test:{args.shape}; shipped priors; this machine (2 CPU cores); medians of "
                    f"{args.repeats} runs per version, interleaved; cold = empty JAX compilation "
                    "cache, warm = the second call.", "\n".join(lines), argv=argv,
-                   prog="python experiments/bench_cli.py")
+                   prog="experiments/bench_cli.py")
     print("\n".join(lines))
 
 

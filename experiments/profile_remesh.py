@@ -139,7 +139,7 @@ def main(argv=None):
             "summed in.\n\n" + "\n".join(lines))
     write_markdown(args.out, "Profile of `prs remesh` by function",
                    f"Shape test:{args.shape}; shipped priors; this machine (2 CPU cores).", body,
-                   prog="python experiments/profile_remesh.py")
+                   prog="experiments/profile_remesh.py")
     print(f"wrote {args.out}")
 
 
