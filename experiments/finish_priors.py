@@ -36,6 +36,8 @@ def main(argv=None):
     ap.add_argument("--fields-val", default="data/fields_val")
     ap.add_argument("--flip-data", default="data/flip_train")
     ap.add_argument("--out", default="prs_jax/weights")
+    ap.add_argument("--skip-flip", action="store_true",
+                    help="export the fields prior only (the flip prior was not retrained)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -52,6 +54,8 @@ def main(argv=None):
                               patches=len(val))
     (out / "fields.msgpack.json").write_text(json.dumps(card, indent=1, default=float))
     print(json.dumps(card["validation"], indent=1, default=float))
+    if args.skip_flip:
+        return
     # flip prior: held-out shapes of its own folder (GT-snapped meshes, stage 1)
     card = export_weights(args.flip_run, str(out / "flip.msgpack"), extra_card=dict(
         data=data_summary(args.flip_data), commit=commit))
