@@ -37,13 +37,10 @@ REPO = Path(__file__).resolve().parents[1]
 def make_input(folder: Path, faces: int, shape_index: int) -> tuple[Path, int, int]:
     import trimesh
 
-    from prs_jax.coarse import make_coarse
+    from prs_jax.coarse import coarse_with_faces
     from prs_jax.shapes import generate_shape, split_seed
 
-    shape = generate_shape(split_seed("test", shape_index))
-    c0 = make_coarse(shape, seed=0, resolution=64, collapse_fraction=None)
-    res = int(round(np.sqrt(faces / (len(c0.mc_faces) / 64 ** 2))))
-    c = make_coarse(shape, seed=0, resolution=res, collapse_fraction=None)
+    c, res = coarse_with_faces(generate_shape(split_seed("test", shape_index)), faces)
     path = folder / f"mc_{len(c.mc_faces)}.obj"
     trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(path)
     return path, len(c.mc_faces), res

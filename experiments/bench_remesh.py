@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from prs_jax.coarse import make_coarse
+from prs_jax.coarse import coarse_with_faces
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.providers import LearnedProvider
 from prs_jax.remesh.pipeline import RemeshConfig, remesh
@@ -34,14 +34,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     fields, flip = load_priors_dir("default")
     shape = generate_shape(split_seed("test", args.shape))
-    # MC33 face count grows with resolution²: calibrate on a small grid
-    c0 = make_coarse(shape, seed=0, resolution=64, collapse_fraction=None)
-    per_res2 = len(c0.mc_faces) / 64 ** 2
     rows = []
     quiet = lambda *a, **k: None  # noqa: E731
     for target in args.faces:
-        res = int(round(np.sqrt(target / per_res2)))
-        c = make_coarse(shape, seed=0, resolution=res, collapse_fraction=None)
+        c, res = coarse_with_faces(shape, target)
         times = {s: [] for s in STAGES + ("priors", "total")}
         # one warm-up run (compilation of the patch-bucket model and stages) at the first size
         # only; later sizes compile just the mesh-capacity buckets of the jitted stages, which

@@ -21,9 +21,8 @@ import importlib
 import time
 
 import jax
-import numpy as np
 
-from prs_jax.coarse import make_coarse
+from prs_jax.coarse import coarse_with_faces
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.providers import LearnedProvider
 from prs_jax.remesh.pipeline import RemeshConfig, remesh
@@ -96,8 +95,6 @@ def main(argv=None):
     args = ap.parse_args(argv)
     fields, flip = load_priors_dir("default")
     shape = generate_shape(split_seed("test", args.shape))
-    c0 = make_coarse(shape, seed=0, resolution=64, collapse_fraction=None)
-    per_res2 = len(c0.mc_faces) / 64 ** 2
     labels, device = [], {}
     for _, _, label, dev in TARGETS:
         for lab in ([label.format(task=p[2].task) for p in (*fields, flip)] if "{task}" in label else [label]):
@@ -105,8 +102,7 @@ def main(argv=None):
             device[lab] = dev
     columns = {}
     for target in args.faces:
-        res = int(round(np.sqrt(target / per_res2)))
-        c = make_coarse(shape, seed=0, resolution=res, collapse_fraction=None)
+        c, res = coarse_with_faces(shape, target)
         prov = LearnedProvider(fields, flip)
         cold_total, cold, _ = profile_once(c, prov, wrap=True)
         warm_total, warm, out = profile_once(c, prov, wrap=True)

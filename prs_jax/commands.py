@@ -443,12 +443,6 @@ def _cmd_bench(args) -> int:
         raise cli.CLIError("--resolution values must be positive")
     if args.samples <= 0:
         raise cli.CLIError("--samples must be positive")
-    if args.priors != "default":
-        from pathlib import Path
-
-        if not Path(args.priors).is_dir():
-            raise cli.CLIError(f"--priors {args.priors}: not a folder (it must hold fields.msgpack "
-                               "and flip.msgpack)")
     known = available_methods()
     from prs_jax.baselines import NOT_RUN
 
@@ -457,6 +451,17 @@ def _cmd_bench(args) -> int:
     if unknown:
         raise cli.CLIError(f"unknown method(s) {', '.join(unknown)}; available: "
                            f"{', '.join(known)}")
+    from prs_jax.bench import PRS_VARIANTS
+
+    if any(PRS_VARIANTS.get(m, ("oracle",))[0] != "oracle" for m in methods):
+        # load the weights once up front: a missing folder, a missing file or a corrupt
+        # checkpoint is one line before any work, not a failed row per case
+        from prs_jax.priors import PriorsError, load_priors_dir
+
+        try:
+            load_priors_dir(args.priors)
+        except (PriorsError, OSError, ValueError, KeyError) as exc:
+            raise cli.CLIError(f"--priors {args.priors}: {str(exc).splitlines()[0]}") from None
     command = "prs bench " + " ".join(
         (f"'{a}'" if " " in a else a) for a in sys.argv[1:][sys.argv[1:].index("bench") + 1:]) \
         if "bench" in sys.argv[1:] else "prs bench"

@@ -93,6 +93,11 @@ def test_prs_bench_priors_folder(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert code == 2 and "--priors" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+    (tmp_path / "empty").mkdir()                  # a folder without weights: also up front
+    code = main(["bench", "--gt", "test:0", "--resolution", "16", "--methods", "PRS",
+                 "--priors", str(tmp_path / "empty"), "--out", str(tmp_path / "o")])
+    assert code == 2 and "fields.msgpack" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
     import prs_jax.priors as priors_mod
 
     seen = []

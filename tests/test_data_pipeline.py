@@ -100,10 +100,10 @@ def test_improvement_on_an_edge_subset_equals_the_full_call():
 
 
 def test_patch_edge_graph_holds_each_mesh_edge_once_with_its_length():
-    from prs_jax.patches import _edge_graph
+    from prs_jax.patches import edge_graph
 
     c = make_coarse(generate_shape(2), seed=2, resolution=32, collapse_fraction=None)
-    g = _edge_graph(c.verts, c.faces).tocoo()
+    g = edge_graph(c.verts, c.faces).tocoo()
     got = {(int(i), int(j)): w for i, j, w in zip(g.row, g.col, g.data) if i < j}
     want = {tuple(sorted((int(f[k]), int(f[(k + 1) % 3])))) for f in c.faces for k in range(3)}
     assert set(got) == want and g.nnz == 2 * len(want)

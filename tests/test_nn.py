@@ -326,15 +326,17 @@ def test_mesh_pool_octahedron_to_known_bipyramid():
 
 
 def test_packed_sort_helpers_equal_argsort(np_rng):
+    from prs_jax.mesh.topology import stable_argsort_small
+
     # MeshCNN pooling orders vertices and ranks with these instead of comparator sorts
     for n, hi in ((1, 0), (50, 3), (3200, 512), (1000, 10**6)):
         keys = np_rng.integers(0, hi + 1, n).astype(np.int32)
-        got = np.asarray(jax.jit(ops.stable_argsort_small, static_argnums=1)(jnp.asarray(keys), hi))
+        got = np.asarray(jax.jit(stable_argsort_small, static_argnums=1)(jnp.asarray(keys), hi))
         np.testing.assert_array_equal(got, np.argsort(keys, kind="stable"))
         perm = np_rng.permutation(n).astype(np.int32)
         np.testing.assert_array_equal(np.asarray(ops.inverse_permutation(jnp.asarray(perm))),
                                       np.argsort(perm))
     # a key range too large to pack falls back to the plain stable argsort
     keys = np_rng.integers(0, 2**30, 64).astype(np.int32)
-    np.testing.assert_array_equal(np.asarray(ops.stable_argsort_small(jnp.asarray(keys), 2**30)),
+    np.testing.assert_array_equal(np.asarray(stable_argsort_small(jnp.asarray(keys), 2**30)),
                                   np.argsort(keys, kind="stable"))

@@ -27,6 +27,7 @@ __all__ = [
     "feature_curve_extents",
     "characteristic_size",
     "adaptive_voxel_size",
+    "coarse_with_faces",
     "make_coarse",
     "split_cases",
 ]
@@ -170,6 +171,18 @@ def make_coarse(
         gt_feature_edges=np.asarray(shape.feature_edges, np.int32),
         voxel_size=lam, rotation=rot, shape_name=shape.name, seed=int(seed),
     )
+
+
+def coarse_with_faces(shape: CADShape, faces: int, *, seed: int = 0,
+                      probe_resolution: int = 64) -> tuple[CoarseSample, int]:
+    """An uncollapsed MC33 mesh of ``shape`` with about ``faces`` faces, for scaling
+    benchmarks: the face count grows with resolution², so one probe grid at
+    ``probe_resolution`` calibrates it. Returns ``(sample, resolution)``."""
+    if faces <= 0:
+        raise ValueError(f"faces must be positive, got {faces}")
+    probe = make_coarse(shape, seed=seed, resolution=probe_resolution, collapse_fraction=None)
+    res = max(int(round(np.sqrt(faces / (len(probe.mc_faces) / probe_resolution ** 2)))), 8)
+    return make_coarse(shape, seed=seed, resolution=res, collapse_fraction=None), res
 
 
 def split_cases(split: str, n_shapes: int, *, resolution: int, collapse_fraction: float | None = None,

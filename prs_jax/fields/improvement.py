@@ -19,7 +19,8 @@ import igl
 import jax
 import numpy as np
 
-from prs_jax.mesh import allocate, compute_topology, find_edges
+from prs_jax.mesh import allocate, find_edges
+from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.metrics.sampling import closest_points, sample_surface
 
 
@@ -89,7 +90,7 @@ def edge_flip_quads(verts, faces):
 
 
     mesh = allocate(verts, faces)
-    topo = jax.jit(compute_topology)(mesh)
+    topo = compute_topology_jit(mesh)
     ne = int(topo.n_edges)
     fc, vc = mesh.face_capacity, mesh.vert_capacity
     edges = np.asarray(topo.edges[:ne], np.int64)
@@ -145,18 +146,16 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
         edge_subset = np.asarray(edge_subset, bool)
         if edge_subset.shape != (len(q["edges"]),):
             raise ValueError(f"edge_subset must be bool[{len(q['edges'])}], got {edge_subset.shape}")
-    if face_nc is None:
-        face_area = _tri_normals_areas(v[f])[1]
-        if edge_subset is None:
-            face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
-        else:
-            need = np.zeros(len(f), bool)
-            sel = ef[edge_subset]
-            need[sel[sel >= 0]] = True
-            face_nc = np.zeros(len(f))
-            face_nc[need] = triangle_normal_consistency(v[f[need]], gt, k=k)[0]
+    if face_nc is None and edge_subset is None:
+        face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
     else:
         face_area = _tri_normals_areas(v[f])[1]
+    if face_nc is None:          # only the faces of the evaluated edges
+        need = np.zeros(len(f), bool)
+        sel = ef[edge_subset]
+        need[sel[sel >= 0]] = True
+        face_nc = np.zeros(len(f))
+        face_nc[need] = triangle_normal_consistency(v[f[need]], gt, k=k)[0]
     has = ef >= 0
     a_old = np.where(has, face_area[np.maximum(ef, 0)], 0.0)
     nc_old = np.where(has, face_nc[np.maximum(ef, 0)], 0.0)

@@ -50,8 +50,10 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """
     faces = np.asarray(faces, dtype=np.int64)
     half = np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)  # [3F, 2]
-    und = np.sort(half, axis=1)
-    edges, inverse, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+    # one int64 key per undirected edge (edge_keys: the order of the keys is the lexicographic
+    # order of the sorted pairs); np.unique on rows (axis=0) is several times slower
+    keys, inverse, counts = np.unique(edge_keys(half), return_inverse=True, return_counts=True)
+    edges = np.stack([keys >> 31, keys & ((1 << 31) - 1)], 1)
     return edges, inverse.reshape(-1), counts
 
 

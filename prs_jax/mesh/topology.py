@@ -94,13 +94,25 @@ def _half_edges(mesh: PaddedMesh):
 RADIX_MIN_SIZE = 1 << 16
 
 
+def stable_argsort_small(keys: jax.Array, max_key: int) -> jax.Array:
+    """``jnp.argsort(keys, stable=True)`` for 1-D non-negative int keys ``<= max_key``, as one
+    single-operand int32 sort of ``key << bits(n) | index``. XLA's CPU sort with an index
+    operand goes through a comparator and is about 7x slower (MeshCNN pooling and the topology
+    sort spent most of their time there). Falls back to ``jnp.argsort`` when the packed key
+    does not fit 31 bits."""
+    n = keys.shape[0]
+    bits_n = max(int(n - 1).bit_length(), 1)
+    if (int(max_key) + 1) << bits_n > 2**31:
+        return jnp.argsort(keys, stable=True)
+    packed = jnp.sort((keys.astype(jnp.int32) << bits_n) | jnp.arange(n, dtype=jnp.int32))
+    return packed & ((1 << bits_n) - 1)
+
+
 def lexsort_pairs(lo: jax.Array, hi: jax.Array, max_value: int) -> jax.Array:
     """``jnp.lexsort((hi, lo))`` (stable: ties keep index order) of non-negative int pairs
     ``<= max_value``, by a least-significant-digit radix sort made of single-operand int32
-    sorts. XLA's CPU sort with several operands goes through a comparator and is 7-9x slower
-    than a plain int32 sort; each pass here packs one digit of the (lo, hi) key above the
-    element's current position, so one plain sort is one stable pass. Falls back to
-    ``jnp.lexsort`` when the positions leave too few bits for a digit."""
+    sorts (:func:`stable_argsort_small` of one digit of the (lo, hi) key per pass). Falls back
+    to ``jnp.lexsort`` when the positions leave too few bits for a digit."""
     n = lo.shape[0]
     bits_v = max(int(max_value).bit_length(), 1)
     bits_n = max(int(n - 1).bit_length(), 1)
@@ -110,8 +122,7 @@ def lexsort_pairs(lo: jax.Array, hi: jax.Array, max_value: int) -> jax.Array:
         return jnp.lexsort((hi, lo))
     lo = lo.astype(jnp.int32)
     hi = hi.astype(jnp.int32)
-    pos = jnp.arange(n, dtype=jnp.int32)
-    order = pos
+    order = jnp.arange(n, dtype=jnp.int32)
 
     def digit(a, b, start, w):
         # bits [start, start + w) of the 2*bits_v-bit key (a << bits_v) | b
@@ -128,9 +139,8 @@ def lexsort_pairs(lo: jax.Array, hi: jax.Array, max_value: int) -> jax.Array:
     for p in range(passes):
         start = p * width
         w = min(width, 2 * bits_v - start)
-        d = digit(lo[order], hi[order], start, w)
-        packed = jnp.sort((d << bits_n) | pos)
-        order = order[packed & ((1 << bits_n) - 1)]
+        # one stable pass: order by this digit, ties keep the order of the previous passes
+        order = order[stable_argsort_small(digit(lo[order], hi[order], start, w), (1 << w) - 1)]
     return order
 
 
@@ -207,6 +217,12 @@ def compute_topology(mesh: PaddedMesh) -> MeshTopology:
                         edge_neighbors=edge_neighbors, edge_face_count=count,
                         edge_same_direction=same_direction, valence=valence,
                         error=error.astype(jnp.int32))
+
+
+compute_topology_jit = jax.jit(compute_topology)
+"""The jitted :func:`compute_topology` that host code shares: one wrapper, so one trace and one
+compilation per mesh capacity for the whole process (a ``jax.jit(...)`` per call site, or per
+call, traces again)."""
 
 
 def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array) -> jax.Array:

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from prs_jax.mesh import geometry
+from prs_jax.mesh.topology import stable_argsort_small
 
 # Squared-norm floor of the networks' safe norms (inputs are in λ units).
 NN_EPS = 1e-12
@@ -224,18 +225,6 @@ class PoolInfo(NamedTuple):
     n_collapsed: jax.Array
     overflow: jax.Array
     edge_ends: jax.Array
-
-
-def stable_argsort_small(keys: jax.Array, max_key: int) -> jax.Array:
-    """``jnp.argsort(keys, stable=True)`` for 1-D non-negative int keys ``<= max_key``, as one
-    single-operand integer sort of ``key * n + index`` (XLA's CPU sort with an index operand
-    and a comparator is about 7x slower; this is where MeshCNN pooling spent most of its time).
-    Exactly the stable order; needs ``(max_key + 1) * n < 2**31``."""
-    n = keys.shape[0]
-    if (int(max_key) + 1) * n >= 2**31:
-        return jnp.argsort(keys, stable=True)
-    packed = jnp.sort(keys.astype(jnp.int32) * n + jnp.arange(n, dtype=jnp.int32))
-    return packed % n
 
 
 def inverse_permutation(order: jax.Array) -> jax.Array:

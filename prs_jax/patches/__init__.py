@@ -24,6 +24,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from prs_jax.mesh.host import unique_edges
+
 PATCH_CAPACITIES = {
     # n_v: (vertex, face, edge) capacities
     500: (512, 1024, 1600),
@@ -64,18 +66,7 @@ def poisson_disk_seeds(verts: np.ndarray, spacing: float, *, seed: int,
 
 def edge_graph(verts, faces):
     """Sparse (CSR) graph of the mesh edges weighted by their lengths (for geodesic balls)."""
-    return _edge_graph(verts, faces)
-
-
-def _edge_graph(verts, faces):
-
-    f = np.asarray(faces, np.int64)
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    # unique undirected edges by one int64 key per edge (np.unique(axis=0) sorts row views
-    # and was most of the patch covering's time)
-    n_keys = max(int(e.max(initial=0)) + 1, 1)
-    keys = np.unique(e[:, 0] * n_keys + e[:, 1])
-    e = np.stack([keys // n_keys, keys % n_keys], 1)
+    e = unique_edges(faces)[0]
     w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
     w = np.maximum(w, 1e-12)
     n = len(verts)
@@ -113,7 +104,7 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
-    g = _edge_graph(v, f) if graph is None else graph
+    g = edge_graph(v, f) if graph is None else graph
     # vertex -> incident faces (CSR), so a patch's faces are found from its own vertices: the
     # cost per patch is its size, not the mesh's (a full face scan per patch made the covering
     # quadratic in the mesh size)

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from prs_jax.mesh.geometry import padded_verts
 from prs_jax.mesh.padded import PaddedMesh
-from prs_jax.mesh.topology import MeshTopology, compute_topology, find_edges
+from prs_jax.mesh.topology import MeshTopology, compute_topology, compute_topology_jit, find_edges
 from prs_jax.remesh.invariants import (
     Reason,
     RemeshLimits,
@@ -302,7 +302,7 @@ def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
             _modified_faces(modified_faces, topology, final), stats)
 
 
-_topology = jax.jit(compute_topology)
+_topology = compute_topology_jit
 
 
 def _score(improvement_fn, mesh, topology):

@@ -14,14 +14,14 @@ import dataclasses
 import time
 from typing import Callable
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from prs_jax.coarse import collapse_short_edges
-from prs_jax.mesh import MeshError, allocate, check_invariants, compute_topology, pad_rows
+from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
 from prs_jax.mesh.host import edge_keys, input_profile, unique_edges
 from prs_jax.mesh.invariants import output_violations
+from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm, surface_distance
@@ -225,7 +225,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     return v, f, lam, report
 
 
-_topology = jax.jit(compute_topology)
+_topology = compute_topology_jit
 
 
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
-from prs_jax.mesh.topology import MeshTopology, compute_topology
+from prs_jax.mesh.topology import MeshTopology, compute_topology, compute_topology_jit
 from prs_jax.remesh.flip import (
     carry_edge_values,
     flip_edges,
@@ -138,7 +138,7 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
             stats)
 
 
-_topology = jax.jit(compute_topology)
+_topology = compute_topology_jit
 
 
 def _vertex_protection(topology: MeshTopology, protected_vertices: jax.Array) -> jax.Array:
