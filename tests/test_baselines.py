@@ -43,8 +43,9 @@ def _volume(v, f):
 def test_registry_names():
     for name in ("MC33", "MC33 + collapse", "MC", "DC", "BNF", "GNF"):
         assert name in BASELINES
-    for name in ("NMC", "GCN-Denoiser", "NDC", "EMC"):
+    for name in ("NMC", "GCN-Denoiser", "EMC"):
         assert name in NOT_RUN and NOT_RUN[name]
+    assert ("NDC" in BASELINES) != ("NDC" in NOT_RUN)  # run when its weights are found
     assert not set(BASELINES) & set(NOT_RUN)
 
 
@@ -56,7 +57,7 @@ def test_baseline_closed_outward_on_box(name, rotated_box):
     assert v.dtype == np.float64 and f.dtype == np.int32 and f.shape[1] == 3
     rep = check_invariants(allocate(v, f)).summary()
     assert rep["boundary_edges"] == 0, rep
-    if name != "DC":  # DC may be non-manifold on a rotated box (reported by the benchmark)
+    if name not in ("DC", "NDC"):  # dual methods may be non-manifold (the benchmark reports it)
         assert rep["valid"], rep
     true_volume = float(np.prod(SIZE))
     assert _volume(v, f) == pytest.approx(true_volume, rel=0.08)  # positive: outward

@@ -11,13 +11,15 @@ non-manifold edges) stay visible to the benchmark's invariant checks.
 * :data:`BASELINES` — name -> callable, with the paper's names where the method is the same:
   ``MC33``, ``MC33 + collapse`` (PRS's input), ``MC`` (classic Lorensen), ``DC`` (dual
   contouring, QEF from SDF gradients), ``BNF`` and ``GNF`` (MC33 + bilateral / guided normal
-  filtering), and ``pymeshlab-remesh`` when pymeshlab imports.
+  filtering), ``NDC`` (Neural Dual Contouring, SDF input, from the published weights, when
+  :func:`prs_jax.baselines.ndc.find_ndc_weights` finds them), and ``pymeshlab-remesh`` when
+  pymeshlab imports.
 * :data:`NOT_RUN` — name -> why a method of the paper is not run here.
 """
 
 from __future__ import annotations
 
-from prs_jax.baselines import meshlab
+from prs_jax.baselines import meshlab, ndc
 from prs_jax.baselines.dual_contouring import dual_contouring
 from prs_jax.baselines.extraction import mc33, mc33_collapse, mc_lorensen
 from prs_jax.baselines.normal_filtering import bilateral_normal_filter, guided_normal_filter
@@ -39,8 +41,13 @@ NOT_RUN: dict = {
            "feature edge flips were out of this round's time; DC covers the QEF idea)",
     "NMC": "weights unavailable offline (Neural Marching Cubes, Chen and Zhang 2021)",
     "GCN-Denoiser": "weights unavailable offline (GCN-Denoiser, Shen et al. 2022)",
-    "NDC": "not implemented yet (weights in shared/data/peers/ndc; network port pending)",
 }
+
+try:
+    ndc.find_ndc_weights()
+    BASELINES["NDC"] = ndc.neural_dual_contouring
+except ndc.NDCWeightsError as exc:
+    NOT_RUN["NDC"] = str(exc)
 
 if meshlab.available():
     BASELINES["pymeshlab-remesh"] = meshlab.isotropic_remesh

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dual_contouring", "trilinear"]
+__all__ = ["dual_contouring", "quads_to_triangles", "sign_change_quads", "trilinear"]
 
 # cells around an edge along axis a, as offsets along the two other axes (b, c) = (a+1, a+2)
 # mod 3, counter-clockwise about +e_a (e_b x e_c = e_a)
@@ -78,33 +78,17 @@ def dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=Non
     n_cells = n - 1
     grad = np.stack(np.gradient(g), axis=-1)  # [nx, ny, nz, 3], world units per index step
 
-    points, normals, quad_cells, quad_inside_low = [], [], [], []
-    for a in range(3):
-        b, c = (a + 1) % 3, (a + 2) % 3
-        lo = [slice(None)] * 3
-        hi = [slice(None)] * 3
-        lo[a], hi[a] = slice(0, -1), slice(1, None)
-        node = np.argwhere(inside[tuple(lo)] != inside[tuple(hi)])  # [E, 3] lower end
-        e = np.zeros(3, np.int64)
-        e[a] = 1
-        g0 = g[node[:, 0], node[:, 1], node[:, 2]]
-        g1 = g[node[:, 0] + e[0], node[:, 1] + e[1], node[:, 2] + e[2]]
-        p = node.astype(np.float64)
-        p[:, a] += g0 / (g0 - g1)
-        nrm = trilinear(grad, p)
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
-        cells = np.repeat(node[:, None, :], 4, axis=1)  # [E, 4, 3]
-        cells[:, :, b] += _RING[None, :, 0]
-        cells[:, :, c] += _RING[None, :, 1]
-        points.append(p)
-        normals.append(nrm)
-        quad_cells.append(cells)
-        quad_inside_low.append(g0 < 0)
-    points = np.concatenate(points)
-    normals = np.concatenate(normals)
-    quad_cells = np.concatenate(quad_cells)  # [E, 4, 3]
-    inside_low = np.concatenate(quad_inside_low)
-    valid_cell = np.all((quad_cells >= 0) & (quad_cells < n_cells), axis=-1)  # [E, 4]
+    quads = sign_change_quads(inside)
+    node, axis = quads["node"], quads["axis"]
+    e = np.eye(3, dtype=np.int64)[axis]
+    g0 = g[node[:, 0], node[:, 1], node[:, 2]]
+    g1 = g[node[:, 0] + e[:, 0], node[:, 1] + e[:, 1], node[:, 2] + e[:, 2]]
+    points = node.astype(np.float64)
+    points[np.arange(len(node)), axis] += g0 / (g0 - g1)
+    normals = trilinear(grad, points)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
+    quad_cells = quads["cells"]
+    valid_cell = quads["valid"]
 
     # Hermite data -> per-cell QEF sums (each crossing belongs to the (up to 4) cells around it)
     lin = np.ravel_multi_index(tuple(np.clip(quad_cells, 0, n_cells - 1).reshape(-1, 3).T),
@@ -131,16 +115,71 @@ def dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=Non
     cell_idx = np.stack(np.unravel_index(cell_lin, tuple(n_cells)), axis=1).astype(np.float64)
     x = np.clip(x, cell_idx, cell_idx + 1.0)
 
-    # quads: edges whose four cells all exist
-    full = valid_cell.all(axis=1)
-    vid = np.searchsorted(cell_lin, lin[full])  # [Q, 4] vertex ids (every such cell has one)
-    flip = ~inside_low[full]
+    faces = quads_to_triangles(quads, cell_lin, x, n_cells)
+    verts = np.asarray(origin, np.float64)[None, :] + voxel_size * x
+    return verts, faces
+
+
+def sign_change_quads(inside: np.ndarray) -> dict:
+    """The dual quads of a sign grid: one per grid edge whose ends differ in sign.
+
+    Args:
+      inside: bool[nx, ny, nz] node signs (True inside).
+
+    Returns a dict of numpy arrays, one row per sign-changing edge (E of them):
+      ``node`` i64[E, 3] the edge's lower end; ``axis`` i64[E] its direction;
+      ``cells`` i64[E, 4, 3] the four cells around it, counter-clockwise about +axis (may lie
+      outside the grid at its border); ``valid`` bool[E, 4] which of them exist;
+      ``complete`` bool[E] all four exist; ``inside_low`` bool[E] the lower end is inside.
+    """
+    n_cells = np.asarray(inside.shape) - 1
+    nodes, axes, cells = [], [], []
+    for a in range(3):
+        b, c = (a + 1) % 3, (a + 2) % 3
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[a], hi[a] = slice(0, -1), slice(1, None)
+        node = np.argwhere(inside[tuple(lo)] != inside[tuple(hi)])  # [E, 3] lower end
+        ring = np.repeat(node[:, None, :], 4, axis=1)  # [E, 4, 3]
+        ring[:, :, b] += _RING[None, :, 0]
+        ring[:, :, c] += _RING[None, :, 1]
+        nodes.append(node)
+        axes.append(np.full(len(node), a, np.int64))
+        cells.append(ring)
+    node = np.concatenate(nodes)
+    cells = np.concatenate(cells)
+    valid = np.all((cells >= 0) & (cells < n_cells), axis=-1)
+    return dict(node=node, axis=np.concatenate(axes), cells=cells, valid=valid,
+                complete=valid.all(axis=1), inside_low=inside[node[:, 0], node[:, 1], node[:, 2]])
+
+
+def quads_to_triangles(quads: dict, cell_lin: np.ndarray, cell_vertex: np.ndarray,
+                       n_cells) -> np.ndarray:
+    """Triangles of the complete quads of :func:`sign_change_quads`, outward.
+
+    Args:
+      quads: :func:`sign_change_quads`.
+      cell_lin: i64[C] sorted linear (C-order) indices of the cells that have a vertex; every
+        cell of a complete quad must be among them.
+      cell_vertex: f64[C, 3] those cells' vertices (any units; used for the diagonal choice).
+      n_cells: the grid's cell counts (nx-1, ny-1, nz-1).
+
+    Returns:
+      i32[2Q, 3]: each quad split along its shorter diagonal, normals pointing from the inside
+      end of the edge to the outside end.
+    """
+    full = quads["complete"]
+    lin = np.ravel_multi_index(tuple(quads["cells"][full].reshape(-1, 3).T),
+                               tuple(int(n) for n in n_cells)).reshape(-1, 4)
+    vid = np.searchsorted(cell_lin, lin)  # [Q, 4]
+    if len(lin) and not np.array_equal(cell_lin[np.minimum(vid, len(cell_lin) - 1)], lin):
+        raise ValueError("quads_to_triangles: a quad's cell has no vertex")
+    flip = ~quads["inside_low"][full]
     vid[flip] = vid[flip][:, ::-1]
+    x = cell_vertex
     d02 = np.linalg.norm(x[vid[:, 0]] - x[vid[:, 2]], axis=1)
     d13 = np.linalg.norm(x[vid[:, 1]] - x[vid[:, 3]], axis=1)
     short02 = d02 <= d13
     t1 = np.where(short02[:, None], vid[:, [0, 1, 2]], vid[:, [0, 1, 3]])
     t2 = np.where(short02[:, None], vid[:, [0, 2, 3]], vid[:, [1, 2, 3]])
-    faces = np.concatenate([t1, t2]).astype(np.int32)
-    verts = np.asarray(origin, np.float64)[None, :] + voxel_size * x
-    return verts, faces
+    return np.concatenate([t1, t2]).astype(np.int32)
