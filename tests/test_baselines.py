@@ -41,9 +41,9 @@ def _volume(v, f):
 
 
 def test_registry_names():
-    for name in ("MC33", "MC33 + collapse", "MC", "DC", "BNF", "GNF"):
+    for name in ("MC33", "MC33 + collapse", "MC", "DC", "EMC", "BNF", "GNF"):
         assert name in BASELINES
-    for name in ("NMC", "GCN-Denoiser", "EMC"):
+    for name in ("NMC", "GCN-Denoiser"):
         assert name in NOT_RUN and NOT_RUN[name]
     assert ("NDC" in BASELINES) != ("NDC" in NOT_RUN)  # run when its weights are found
     assert not set(BASELINES) & set(NOT_RUN)

@@ -11,7 +11,7 @@ non-manifold edges) stay visible to the benchmark's invariant checks.
 * :data:`BASELINES` — name -> callable, with the paper's names where the method is the same:
   ``MC33``, ``MC33 + collapse`` (PRS's input), ``MC`` (classic Lorensen), ``DC`` (dual
   contouring, QEF from SDF gradients), ``BNF`` and ``GNF`` (MC33 + bilateral / guided normal
-  filtering), ``NDC`` (Neural Dual Contouring, SDF input, from the published weights, when
+  filtering), ``EMC`` (extended marching cubes, Kobbelt et al. 2001), ``NDC`` (Neural Dual Contouring, SDF input, from the published weights, when
   :func:`prs_jax.baselines.ndc.find_ndc_weights` finds them), and ``pymeshlab-remesh`` when
   pymeshlab imports.
 * :data:`NOT_RUN` — name -> why a method of the paper is not run here.
@@ -21,10 +21,11 @@ from __future__ import annotations
 
 from prs_jax.baselines import meshlab, ndc
 from prs_jax.baselines.dual_contouring import dual_contouring
+from prs_jax.baselines.emc import extended_marching_cubes
 from prs_jax.baselines.extraction import mc33, mc33_collapse, mc_lorensen
 from prs_jax.baselines.normal_filtering import bilateral_normal_filter, guided_normal_filter
 
-__all__ = ["BASELINES", "NOT_RUN", "bilateral_normal_filter", "dual_contouring",
+__all__ = ["BASELINES", "NOT_RUN", "bilateral_normal_filter", "dual_contouring", "extended_marching_cubes",
            "guided_normal_filter", "mc33", "mc33_collapse", "mc_lorensen"]
 
 BASELINES: dict = {
@@ -32,13 +33,12 @@ BASELINES: dict = {
     "MC33 + collapse": mc33_collapse,
     "MC": mc_lorensen,
     "DC": dual_contouring,
+    "EMC": extended_marching_cubes,
     "BNF": bilateral_normal_filter,
     "GNF": guided_normal_filter,
 }
 
 NOT_RUN: dict = {
-    "EMC": "not implemented (Kobbelt et al. 2001 feature-sensitive MC: fan insertion and "
-           "feature edge flips were out of this round's time; DC covers the QEF idea)",
     "NMC": "weights unavailable offline (Neural Marching Cubes, Chen and Zhang 2021)",
     "GCN-Denoiser": "weights unavailable offline (GCN-Denoiser, Shen et al. 2022)",
 }
