@@ -55,6 +55,10 @@ def main(argv=None):
         head = (b / "summary.md").read_text().splitlines() if (b / "summary.md").exists() else []
         commands += [line for line in head[:6] if line.startswith(("- command", "- commit"))]
     if len(benches) > 1:
+        # a (shape, resolution, method) measured in several runs: the later run's row counts
+        last = {(r["shape"], r["resolution"], r["method"]): i for i, r in enumerate(all_rows)}
+        all_rows = [r for i, r in enumerate(all_rows)
+                    if last[(r["shape"], r["resolution"], r["method"])] == i]
         write_csv(out / "results.csv", all_rows)
         shapes = list(dict.fromkeys(r["shape"] for r in all_rows))
         runs = "; ".join(c.split("`")[1] for c in commands if c.startswith("- commit"))
@@ -73,19 +77,21 @@ def main(argv=None):
     by = {}
     for r in rows:
         by.setdefault((r["shape"], int(r["resolution"])), {})[r["method"]] = {k: float(r[k]) for k in keys}
-    table = ["| mesh | R | MC33 F^2λ | PRS F^2λ | oracle F^2λ | MC33 F^∞ | PRS F^∞ | MC33 chamfer | PRS chamfer | "
-             "PRS − MC33 F^2λ | regime |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    table = ["| mesh | R | MC33 F^2λ | PRS F^2λ | oracle F^2λ | NDC F^2λ | MC33 F^∞ | PRS F^∞ | MC33 chamfer | "
+             "PRS chamfer | PRS − MC33 F^2λ | PRS − NDC F^2λ | regime |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     cases = []
     for (shape, res), m in sorted(by.items()):
         if "MC33" not in m or "PRS" not in m:
             continue
-        mc, prs, orc = m["MC33"], m["PRS"], m.get("PRS-oracle")
+        mc, prs, orc, ndc = m["MC33"], m["PRS"], m.get("PRS-oracle"), m.get("NDC")
+        ndc_f = ndc["F_2l"] if ndc else float("nan")
         reg = regime(mc, prs, orc)
         cases.append((prs["F_2l"] - mc["F_2l"], shape, res, reg))
         table.append(f"| {shape} | {res} | {mc['F_2l']:.1f} | {prs['F_2l']:.1f} | "
-                     f"{orc['F_2l'] if orc else float('nan'):.1f} | {mc['F_inf']:.1f} | {prs['F_inf']:.1f} | "
-                     f"{100 * mc['chamfer']:.1f} | {100 * prs['chamfer']:.1f} | "
-                     f"{prs['F_2l'] - mc['F_2l']:+.1f} | {reg} |")
+                     f"{orc['F_2l'] if orc else float('nan'):.1f} | {ndc_f:.1f} | {mc['F_inf']:.1f} | "
+                     f"{prs['F_inf']:.1f} | {100 * mc['chamfer']:.1f} | {100 * prs['chamfer']:.1f} | "
+                     f"{prs['F_2l'] - mc['F_2l']:+.1f} | {prs['F_2l'] - ndc_f:+.1f} | {reg} |")
     counts = {k: sum(c[3] == k for c in cases) for k in ("ok", "priors", "pipeline")}
     targets = ["", "Targets of the real-mesh issue:", "",
                "| R | cases | worse F^2λ | worse F^∞ | worse chamfer | Hausdorff > MC33 + 0.5λ | "

@@ -45,7 +45,8 @@ def test_registry_names():
         assert name in BASELINES
     for name in ("NMC", "GCN-Denoiser"):
         assert name in NOT_RUN and NOT_RUN[name]
-    assert ("NDC" in BASELINES) != ("NDC" in NOT_RUN)  # run when its weights are found
+    for name in ("NDC", "NDC-mesh"):  # run when its weights are found
+        assert (name in BASELINES) != (name in NOT_RUN)
     assert not set(BASELINES) & set(NOT_RUN)
 
 
@@ -57,7 +58,7 @@ def test_baseline_closed_outward_on_box(name, rotated_box):
     assert v.dtype == np.float64 and f.dtype == np.int32 and f.shape[1] == 3
     rep = check_invariants(allocate(v, f)).summary()
     assert rep["boundary_edges"] == 0, rep
-    if name not in ("DC", "NDC"):  # dual methods may be non-manifold (the benchmark reports it)
+    if name not in ("DC", "NDC", "NDC-mesh"):  # dual methods may be non-manifold (the benchmark reports it)
         assert rep["valid"], rep
     true_volume = float(np.prod(SIZE))
     assert _volume(v, f) == pytest.approx(true_volume, rel=0.08)  # positive: outward

@@ -12,7 +12,8 @@ non-manifold edges) stay visible to the benchmark's invariant checks.
   ``MC33``, ``MC33 + collapse`` (PRS's input), ``MC`` (classic Lorensen), ``DC`` (dual
   contouring, QEF from SDF gradients), ``BNF`` and ``GNF`` (MC33 + bilateral / guided normal
   filtering), ``EMC`` (extended marching cubes, Kobbelt et al. 2001), ``NDC`` (Neural Dual Contouring, SDF input, from the published weights, when
-  :func:`prs_jax.baselines.ndc.find_ndc_weights` finds them), and ``pymeshlab-remesh`` when
+  :func:`prs_jax.baselines.ndc.find_ndc_weights` finds them; ``NDC-mesh`` is NDC on the SDF of
+  the MC33 mesh, i.e. given only what PRS is given), and ``pymeshlab-remesh`` when
   pymeshlab imports.
 * :data:`NOT_RUN` — name -> why a method of the paper is not run here.
 """
@@ -46,8 +47,9 @@ NOT_RUN: dict = {
 try:
     ndc.find_ndc_weights()
     BASELINES["NDC"] = ndc.neural_dual_contouring
+    BASELINES["NDC-mesh"] = ndc.ndc_from_mesh
 except ndc.NDCWeightsError as exc:
-    NOT_RUN["NDC"] = str(exc)
+    NOT_RUN["NDC"] = NOT_RUN["NDC-mesh"] = str(exc)
 
 if meshlab.available():
     BASELINES["pymeshlab-remesh"] = meshlab.isotropic_remesh

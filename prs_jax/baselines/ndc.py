@@ -26,6 +26,8 @@ The model (checked against our own results, see ``tests/test_ndc.py``):
 fixed-size blocks of the grid (``block`` cells plus a 3-node halo) and only on the blocks that
 hold a sign change, so the cost follows the surface, not the volume, and one compilation serves
 every grid. :func:`neural_dual_contouring` is host-side (numpy around the jitted network).
+:func:`ndc_from_mesh` (``NDC-mesh`` in the benchmark) is NDC given only PRS's input, the MC33
+mesh: the SDF is recomputed from that mesh.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["NDCWeightsError", "find_ndc_weights", "load_ndc_params", "ndc_network",
-           "ndc_cell_offsets", "neural_dual_contouring"]
+           "ndc_cell_offsets", "ndc_from_mesh", "neural_dual_contouring"]
 
 WEIGHTS_FILE = "ndc_sdf_float_weights.npz"
 HALO = 3  # nodes lost per side by the three unpadded 3x3x3 convolutions
@@ -254,3 +256,23 @@ def neural_dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_fa
     faces = quads_to_triangles(quads, lin, x, n_cells)
     verts = np.asarray(origin, np.float64)[None, :] + voxel_size * x
     return verts, faces
+
+
+def ndc_from_mesh(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=None, params=None,
+                  block: int = 16, **unused):
+    """NDC given only what PRS is given: the MC33 mesh (and λ). The SDF grid it needs is
+    recomputed from that mesh (:func:`prs_jax.coarse.signed_distance_grid`, narrow band 3λ, on
+    the mesh's own grid), so the chamfers and aliasing of MC33 are in NDC's input too.
+
+    Raises:
+      ValueError: no MC33 mesh given and none can be extracted.
+    """
+    from prs_jax.coarse import signed_distance_grid
+    from prs_jax.coarse.extract import marching_cubes_33
+
+    if mc_verts is None or mc_faces is None:
+        mc_verts, mc_faces = marching_cubes_33(sdf_grid, origin, voxel_size)
+    grid, grid_origin = signed_distance_grid(np.asarray(mc_verts, np.float64),
+                                             np.asarray(mc_faces, np.int64), voxel_size,
+                                             band=3.0 * voxel_size)
+    return neural_dual_contouring(grid, grid_origin, voxel_size, params=params, block=block)

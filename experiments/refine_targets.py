@@ -1,0 +1,101 @@
+"""Accuracy of the geometric snap-target refinement given the ground-truth near-feature mask.
+
+    .venv/bin/python experiments/refine_targets.py --shapes 8 --resolution 96 [--variant NAME ...]
+
+Isolates the refinement from the priors: the GT mask ``d <= 2λ`` says which vertices are near a
+feature, ``refine_snap_targets`` computes where the feature is, and the error is measured against
+the exact closest point on the GT feature segments (eq. 1), in λ, over the GT-near vertices.
+Reports per variant: coverage (fraction of near vertices given a target), the median and 90th
+percentile error of the targets given, and the fraction within 0.05λ (the precision the oracle
+study says the pipeline needs). Inputs: test-split shapes, uncollapsed MC33 (what `prs remesh`
+feeds the priors by default). Writes experiments/results/refine_targets.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from prs_jax.coarse import split_cases
+from prs_jax.fields import distance_direction_to_feature
+from prs_jax.params import PAPER
+from prs_jax.priors.refine import refine_snap_targets
+from prs_jax.results import write_markdown
+
+VARIANTS = {
+    "default (radius 8λ, 20°)": dict(),
+    "radius 6λ": dict(radius=6.0),
+    "radius 10λ": dict(radius=10.0),
+    "min angle 30°": dict(min_angle_deg=30.0),
+}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shapes", type=int, default=8)
+    ap.add_argument("--resolution", type=int, default=96)
+    ap.add_argument("--variant", nargs="*", default=list(VARIANTS))
+    ap.add_argument("--mask", choices=["gt", "learned"], default="gt",
+                    help="near-feature mask: ground truth, or the shipped fields prior (d̂ <= 2λ, "
+                         "with its targets as hints and fallbacks, as `prs remesh` does)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    args.out = args.out or f"experiments/results/refine_targets_{args.mask}.md"
+    fields = None
+    if args.mask == "learned":
+        from prs_jax.priors import load_priors_dir
+
+        fields, _ = load_priors_dir("default", need_flip=False)
+    per = {name: [] for name in args.variant}
+    for shape, c in split_cases("test", args.shapes, resolution=args.resolution):
+        lam = c.voxel_size
+        segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
+        d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
+        near_true = d <= PAPER.snap_band
+        truth = c.mc_verts + (d * lam)[:, None] * r
+        kw, fallback, near = {}, None, near_true
+        if fields is not None:
+            from prs_jax.priors.inference import predict_fields
+
+            pred = predict_fields(fields, c.mc_verts, c.mc_faces, lam)
+            near = pred["distance"] <= PAPER.snap_band
+            fallback = c.mc_verts + (pred["distance"] * lam)[:, None] * pred["direction"]
+            kw = dict(hint=fallback, hint_tolerance=1.0)
+        for name in args.variant:
+            t0 = time.perf_counter()
+            tg, ok = refine_snap_targets(c.mc_verts, c.mc_faces, near, lam, **kw, **VARIANTS[name])
+            sec = time.perf_counter() - t0
+            refined = float(ok[near_true].mean())
+            if fallback is not None:  # the provider's rule: refined where accepted, else learned
+                tg = np.where(ok[:, None], tg, np.where(near[:, None], fallback, c.mc_verts))
+                ok = near
+            err = np.linalg.norm(tg - truth, axis=1)[near_true & ok] / lam
+            row = dict(shape=shape.name, near=int(near_true.sum()),
+                       coverage=float(ok[near_true].mean()), refined=refined,
+                       median=float(np.median(err)) if len(err) else np.nan,
+                       q90=float(np.quantile(err, 0.9)) if len(err) else np.nan,
+                       within_005=float(np.mean(err <= 0.05)) if len(err) else np.nan,
+                       seconds=sec)
+            per[name].append(row)
+            print(f"{shape.name:>22} {name:<30} cov {row['coverage']:.3f} ref {refined:.3f} med {row['median']:.3f}"
+                  f" q90 {row['q90']:.3f} <=0.05λ {row['within_005']:.3f} ({sec:.1f} s)", flush=True)
+    lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | s/mesh |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, rows in per.items():
+        m = {k: np.mean([r[k] for r in rows]) for k in ("coverage", "refined", "median", "q90", "within_005", "seconds")}
+        lines.append(f"| {name} | {m['coverage']:.3f} | {m['refined']:.3f} | {m['median']:.3f} | {m['q90']:.3f} | "
+                     f"{m['within_005']:.3f} | {m['seconds']:.1f} |")
+    shapes = ", ".join(r["shape"] for r in next(iter(per.values())))
+    text = write_markdown(args.out, "Snap-target refinement with the GT near mask",
+                          f"{args.shapes} test-split shapes ({shapes}), MC33 at {args.resolution} "
+                          f"voxels, no collapse, {args.mask} near mask; errors over GT-near vertices given a "
+                          "target (refined where the refinement accepts one, else the learned "
+                          "one); "
+                          "means over shapes.", "\n".join(lines), argv=argv)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
