@@ -191,7 +191,8 @@ def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1
              f"- commit: `{commit or git_commit()}`", f"- date: {date}",
              f"- shapes ({len(shapes)}): {', '.join(shapes)}", "",
              "Means over the shapes where a method succeeded (ok/total); F in percent, "
-             "chamfer in hundredths of λ, Hausdorff in λ (sample-based); best **bold**, second <u>underlined</u>.", ""]
+             "chamfer in hundredths of λ, Hausdorff in λ (sample-based); best **bold**, second <u>underlined</u>; "
+             "manifold: outputs with no edge shared by more than two faces.", ""]
     columns = [c for c in SUMMARY_COLUMNS if any(np.isfinite(_num(r.get(c))) for r in rows)]
     ranked = [(c, None) if c in ("n_faces", "seconds") else c for c in columns]
     for res in sorted({r["resolution"] for r in rows}):
@@ -200,7 +201,8 @@ def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1
         for m in methods:
             sel = [r for r in rows if r["resolution"] == res and r["method"] == m]
             ok = [r for r in sel if r["status"] == "ok"]
-            entry = {"method": m, "n_ok": f"{len(ok)}/{len(sel)}"}
+            entry = {"method": m, "n_ok": f"{len(ok)}/{len(sel)}",
+                     "n_manifold": f"{sum(str(r.get('manifold')) == 'True' for r in ok)}/{len(ok)}"}
             for c in columns:
                 vals = [_num(r.get(c)) for r in ok]
                 vals = [v for v in vals if np.isfinite(v)]
@@ -211,10 +213,10 @@ def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1
         lines += [f"## R = {res}", ""]
         text = format_table(table, ranked, digits=digits, header=_HEADER)
         out_lines = text.splitlines()  # append the ok/total column (text, never ranked)
-        out_lines[0] += f" {_HEADER['n_ok']} |"
-        out_lines[1] += " ---: |"
+        out_lines[0] += f" {_HEADER['n_ok']} | manifold |"
+        out_lines[1] += " ---: | ---: |"
         for i, entry in enumerate(table):
-            out_lines[2 + i] += f" {entry['n_ok']} |"
+            out_lines[2 + i] += f" {entry['n_ok']} | {entry['n_manifold']} |"
         lines += out_lines + [""]
         failed = [r for r in rows if r["resolution"] == res and r["status"] != "ok"]
         if failed:

@@ -1,0 +1,65 @@
+"""The benchmark tables of record: every method against every real mesh and the generated test
+shapes, at each resolution, merged from several `prs bench` runs.
+
+    .venv/bin/python experiments/peer_tables.py --bench RUN1 RUN2 ... --out experiments/results/bench_peers
+
+Each run's ``results.csv`` is read in the order given; a (shape, resolution, method) measured by
+several runs keeps the later run's row. Rows are split into the real meshes (files) and the
+generated test shapes (``test:N``) and summarised separately (`prs bench`'s Table 2 layout:
+means per method per resolution, best bold, a manifold count), in
+``OUT/real/summary.md`` and ``OUT/test/summary.md``; ``OUT/results.csv`` holds the union and
+``OUT/runs.md`` the command and commit of every run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+from prs_jax.bench import summarize
+from prs_jax.results import git_commit, write_csv
+
+ORDER = ("MC33", "MC", "DC", "EMC", "BNF", "GNF", "NDC", "NDC-mesh", "PRS (paper)", "PRS",
+         "PRS-oracle")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bench", nargs="+", required=True)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    rows, runs = [], []
+    for b in map(Path, args.bench):
+        for r in csv.DictReader(open(b / "results.csv")):
+            rows.append({**r, "resolution": int(r["resolution"]), "run": str(b)})
+        head = (b / "summary.md").read_text().splitlines()[:6] if (b / "summary.md").exists() else []
+        cmd = next((x.split("`")[1] for x in head if x.startswith("- command")), "?")
+        commit = next((x.split("`")[1] if x.startswith("- commit") else x.split(": ", 1)[1].split(" (")[0]
+                       for x in head if x.startswith(("- commit", "- runs"))), "?")
+        runs.append((str(b), cmd, commit))
+    last = {(r["shape"], r["resolution"], r["method"]): i for i, r in enumerate(rows)}
+    rows = [r for i, r in enumerate(rows) if last[(r["shape"], r["resolution"], r["method"])] == i]
+    rank = {m: i for i, m in enumerate(ORDER)}
+    rows.sort(key=lambda r: (r["resolution"], rank.get(r["method"], len(ORDER)), r["method"]))
+    out = Path(args.out)
+    write_csv(out / "results.csv", rows)
+    commits = "; ".join(sorted({c for _, _, c in runs}))
+    for kind, sel in (("real", [r for r in rows if not str(r.get("spec", "")).startswith("test:")]),
+                      ("test", [r for r in rows if str(r.get("spec", "")).startswith("test:")])):
+        if not sel:
+            continue
+        shapes = list(dict.fromkeys(r["shape"] for r in sel))
+        text = summarize(sel, command=f"python experiments/peer_tables.py --bench "
+                                      f"{' '.join(args.bench)} --out {args.out}",
+                         shapes=shapes, commit=f"runs at {commits}; merged at {git_commit()}")
+        (out / kind).mkdir(parents=True, exist_ok=True)
+        (out / kind / "summary.md").write_text(text)
+        print(text)
+    lines = ["# Runs merged into these tables", "", "| folder | command | commit |", "| --- | --- | --- |"]
+    lines += [f"| {b} | `{c}` | `{k}` |" for b, c, k in runs]
+    (out / "runs.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
