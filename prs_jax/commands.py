@@ -26,7 +26,7 @@ def _cmd_data_make(args) -> int:
         raise cli.CLIError("--resolution takes one value or LO HI with 8 <= LO <= HI")
     cfg = DataConfig(patch_size=args.patch_size, stages=args.stages, seed=args.seed,
                      resolution_range=(lo, hi), collapse_fraction=args.collapse,
-                     max_seeds=args.max_patches)
+                     max_seeds=args.max_patches, families=args.families)
     res = make_dataset(args.out, split=args.split, n_shapes=args.shapes, config=cfg,
                        start=args.start, workers=args.workers)
     print(f"data: made {res['made']} shapes ({res['patches']} patches), skipped {res['skipped']}"
@@ -414,6 +414,9 @@ def register(sub) -> None:
     m.add_argument("--max-patches", type=int, default=1000,
                    help="patches per shape at most (a random, spatially spread subset of the "
                         "Poisson-disk seeds; fewer patches from more shapes buy variety)")
+    m.add_argument("--families", choices=["v1", "all"], default="v1",
+                   help="shape families: v1 (the original 13) or all (adds thin shells, filleted "
+                        "blocks, knurls, near-threshold facets, blades)")
     m.add_argument("--workers", type=int, default=1)
     m.set_defaults(func=_cmd_data_make)
     s = dsub.add_parser("show", help="summarise a dataset, optionally draw a patch")

@@ -7,6 +7,8 @@ import pytest
 import trimesh
 
 from prs_jax.shapes import (
+    ALL_FAMILIES,
+    EXTRA_FAMILIES,
     FAMILIES,
     box_shape,
     chain_feature_edges,
@@ -35,7 +37,7 @@ def test_generate_is_bitwise_deterministic(seed):
     assert a.feature_edges.tobytes() == b.feature_edges.tobytes()
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", ALL_FAMILIES)
 def test_every_family_is_a_valid_featured_solid(family):
     for seed in (0, 1, 2):
         s = generate_shape(seed, family)
@@ -64,6 +66,25 @@ def test_generation_is_fast_and_varied():
     assert len(signatures) == 40  # all distinct
     assert len(names) >= 9  # the seed spreads over the families
     assert np.median(times) < 0.5
+
+
+def test_extra_families_leave_existing_seeds_alone():
+    """The added families are drawn only on request: the test split keeps its shapes (every
+    table names them), and families=ALL_FAMILIES reaches the new ones."""
+    names = [generate_shape(split_seed("test", i)).name for i in range(4)]
+    assert names == ["flange_20000000", "block_20000001", "gear_20000002", "plate_20000003"]
+    drawn = {generate_shape(seed, families=ALL_FAMILIES).name.split("_")[0] for seed in range(60)}
+    assert drawn & set(EXTRA_FAMILIES) and drawn & set(FAMILIES)
+    with pytest.raises(ValueError, match="unknown families"):
+        generate_shape(0, families=("teapot",))
+
+
+def test_rounds_are_not_features_but_their_cut_rims_are():
+    s = generate_shape(0, "rounded")
+    # most of the part is round (sphere-swept facets), yet only the cut rims are sharp: the
+    # round's facets meet at under 10 degrees
+    assert 10 < len(s.feature_edges) < 0.1 * (3 * len(s.faces) // 2)
+    assert len(dihedral_feature_edges(s.verts, s.faces, 10.0)) < 1.2 * len(s.feature_edges)
 
 
 def test_unknown_family_and_negative_seed():

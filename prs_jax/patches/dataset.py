@@ -76,11 +76,24 @@ class DataConfig:
     # Dataset seed: shape i of a split is generated from split_seed(split, seed·10⁶ + i), so
     # datasets made with different seeds hold disjoint shapes (0 <= seed <= 9).
     seed: int = 0
+    # Shape families a seed draws from: "v1" the original 13 (what the shipped priors saw),
+    # "all" adds thin shells, filleted blocks, knurls, near-threshold facets and blades
+    # (prs_jax.shapes.EXTRA_FAMILIES).
+    families: str = "v1"
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
         d["resolution_range"] = list(self.resolution_range)
+        if d["families"] == "v1":  # folders made before the option existed stay resumable
+            del d["families"]
         return d
+
+    def family_names(self) -> tuple[str, ...]:
+        from prs_jax.shapes import ALL_FAMILIES, FAMILIES
+
+        if self.families not in ("v1", "all"):
+            raise ValueError(f"families must be 'v1' or 'all', not {self.families!r}")
+        return FAMILIES if self.families == "v1" else ALL_FAMILIES
 
 
 def gt_feature_faces(gt_verts, gt_faces, gt_feature_edges) -> np.ndarray:
@@ -188,7 +201,7 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     if not 0 <= config.seed <= 9:
         raise ValueError(f"dataset seed must be in 0..9, not {config.seed}")
     seed = split_seed(split, config.seed * 1_000_000 + index)
-    shape = generate_shape(seed)
+    shape = generate_shape(seed, families=config.family_names())
     rng = np.random.default_rng([seed, 7])
     lo, hi = config.resolution_range
     res = int(rng.integers(lo, hi + 1))

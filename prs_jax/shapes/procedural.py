@@ -38,6 +38,8 @@ from prs_jax.shapes.cad_shape import (
 )
 
 __all__ = [
+    "ALL_FAMILIES",
+    "EXTRA_FAMILIES",
     "FAMILIES",
     "generate_shape",
     "split_seed",
@@ -616,6 +618,116 @@ def _family_wedge(rng: np.random.Generator) -> Manifold:
     return s
 
 
+# --- families added for what fails on real parts (issue: priors that travel). They are drawn
+# only when asked for (``families=ALL_FAMILIES`` or by name), so the seeds of the original
+# families, and with them every test-split shape, stay what they were.
+
+
+def _family_shell(rng: np.random.Generator) -> Manifold:
+    """A thin-walled open box or cup (walls 0.012-0.05 of the part: 1-5 voxels at 96), with
+    holes through the walls: features on both sides of a wall within 2λ."""
+    wall = rng.uniform(0.012, 0.05)
+    if rng.uniform() < 0.5:
+        sx, sy, sz = rng.uniform(0.5, 1.0), rng.uniform(0.4, 1.0), rng.uniform(0.25, 0.7)
+        outer = _box(sx, sy, sz)
+        inner = _box(sx - 2 * wall, sy - 2 * wall, sz, at=(0, 0, wall))
+        s = outer - inner
+        span = (sx, sy)
+    else:
+        r, h = rng.uniform(0.25, 0.5), rng.uniform(0.3, 0.9)
+        n = _segments(r)
+        s = _cyl(h, r, segments=n) - _cyl(h, r - wall, segments=n, at=(0, 0, wall))
+        span = (2 * r * 0.7, 2 * r * 0.7)
+        sz = h
+    for _ in range(rng.integers(0, 4)):  # holes through a side wall
+        rh = rng.uniform(0.02, 0.08)
+        axis = str(rng.choice(["x", "y"]))
+        along = rng.uniform(-0.3, 0.3) * span[1 if axis == "x" else 0]
+        z = rng.uniform(-0.2, 0.2) * sz
+        at = (0.0, along, z) if axis == "x" else (along, 0.0, z)
+        s = s - _cyl_axis(2.0, rh, axis, at)
+    if rng.uniform() < 0.5:  # a rib across the inside
+        s = s + _box(span[0] * 0.9, wall, sz * rng.uniform(0.3, 0.8), at=(0, 0, -sz * 0.1))
+    return s
+
+
+def _family_rounded(rng: np.random.Generator) -> Manifold:
+    """Filleted block (a box swept by a sphere: every edge a round of radius 0.03-0.1) cut by
+    planes and a pocket: smooth blends right next to sharp rims. The rounds are not features
+    (facets meet at under 6°); the cut rims are."""
+    r = rng.uniform(0.03, 0.1)
+    sx, sy, sz = rng.uniform(0.5, 1.0), rng.uniform(0.4, 0.9), rng.uniform(0.25, 0.7)
+    core = _box(max(sx - 2 * r, 0.05), max(sy - 2 * r, 0.05), max(sz - 2 * r, 0.05))
+    s = core.minkowski_sum(Manifold.sphere(r, _segments(r)))
+    for _ in range(rng.integers(1, 4)):
+        nrm = rng.normal(size=3)
+        nrm /= np.linalg.norm(nrm)
+        support = 0.5 * float(np.abs(nrm) @ np.array([sx, sy, sz]))
+        s = s.trim_by_plane(tuple(-nrm), -support * rng.uniform(0.6, 0.92))
+    if rng.uniform() < 0.7:  # a sharp pocket in the top
+        px, py = rng.uniform(0.2, 0.5) * sx, rng.uniform(0.2, 0.5) * sy
+        s = s - _box(px, py, sz, at=(rng.uniform(-0.15, 0.15) * sx, 0.0, sz * rng.uniform(0.3, 0.6)))
+    return s
+
+
+def _family_knurl(rng: np.random.Generator) -> Manifold:
+    """A shaft with many narrow grooves (axial knurls or circumferential rings, 0.008-0.03 wide:
+    slots narrower than 4λ) and small holes: dense features."""
+    r, h = rng.uniform(0.15, 0.35), rng.uniform(0.5, 1.0)
+    n_seg = 4 * int(rng.integers(40, 60))
+    s = _cyl(h, r, segments=n_seg).rotate((0, 90, 0))
+    width = rng.uniform(0.008, 0.03)
+    depth = rng.uniform(0.01, 0.04)
+    if rng.uniform() < 0.5:  # axial grooves around the circumference
+        k = int(rng.integers(16, 48))
+        for i in range(k):
+            ang = 360.0 * i / k
+            groove = _box(h * 0.7, width, 2 * depth, at=(0, 0, r)).rotate((ang, 0, 0))
+            s = s - groove
+    else:  # rings
+        k = int(rng.integers(4, 14))
+        for x in np.linspace(-0.3 * h, 0.3 * h, k):
+            ring = _cyl(width, r + 0.05, segments=n_seg) - _cyl(width * 1.01, r - depth, segments=n_seg)
+            s = s - ring.rotate((0, 90, 0)).translate((float(x), 0.0, 0.0))
+    for _ in range(rng.integers(0, 4)):  # small cross holes
+        rh = rng.uniform(0.01, 0.025)
+        s = s - _cyl_axis(2.0, rh, "y", (rng.uniform(-0.4, 0.4) * h, 0.0, 0.0))
+    return s
+
+
+def _family_faceted(rng: np.random.Generator) -> Manifold:
+    """Prisms of 7-11 sides under a shallow pyramid cap: obtuse features whose dihedral angles
+    (33-51° between sides, 30-45° at the cap) sit just above the 30° threshold."""
+    n = int(rng.integers(7, 12))
+    rad, h = rng.uniform(0.3, 0.5), rng.uniform(0.3, 0.8)
+    s = _polygon_prism(_regular_polygon(n, rad, rng.uniform(0, np.pi)), h, -h / 2)
+    cap = math.radians(rng.uniform(31.0, 45.0))
+    # a pyramid cap: cut the top by n planes tilted by `cap` from horizontal
+    for i in range(n):
+        t = 2 * np.pi * (i + 0.5) / n
+        nrm = np.array([math.sin(cap) * math.cos(t), math.sin(cap) * math.sin(t), math.cos(cap)])
+        off = h / 2 - rng.uniform(0.02, 0.1) * h + rad * 0.6 * math.sin(cap)
+        s = s.trim_by_plane(tuple(-nrm), -off)
+    if rng.uniform() < 0.5:
+        s = s - _cyl(2 * h, rng.uniform(0.05, 0.15))
+    return s
+
+
+def _family_blade(rng: np.random.Generator) -> Manifold:
+    """Acute wedges: a block cut by two planes meeting at 15-45° (a blade edge), sometimes
+    with a notch."""
+    sx, sy, sz = rng.uniform(0.6, 1.0), rng.uniform(0.3, 0.8), rng.uniform(0.2, 0.5)
+    s = _box(sx, sy, sz)
+    half_angle = math.radians(rng.uniform(7.5, 22.5))
+    for sgn in (1.0, -1.0):
+        nrm = np.array([math.sin(half_angle), 0.0, sgn * math.cos(half_angle)])
+        off = rng.uniform(0.35, 0.45) * sx * math.sin(half_angle)
+        s = s.trim_by_plane(tuple(-nrm), -off)
+    if rng.uniform() < 0.5:
+        s = s - _box(0.1 * sx, 0.2 * sy, sz, at=(-0.3 * sx, rng.uniform(-0.3, 0.3) * sy, 0))
+    return s
+
+
 _FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "block": _family_block,
     "plate": _family_plate,
@@ -631,8 +743,19 @@ _FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "frustum": _family_frustum,
     "wedge": _family_wedge,
 }
+# drawn only when asked for (generate_shape(family=...) or families=ALL_FAMILIES): seeds keep
+# their original family, so existing datasets and test shapes are unchanged
+_EXTRA_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
+    "shell": _family_shell,
+    "rounded": _family_rounded,
+    "knurl": _family_knurl,
+    "faceted": _family_faceted,
+    "blade": _family_blade,
+}
 
 FAMILIES: tuple[str, ...] = tuple(_FAMILY_FUNCTIONS)
+EXTRA_FAMILIES: tuple[str, ...] = tuple(_EXTRA_FAMILY_FUNCTIONS)
+ALL_FAMILIES: tuple[str, ...] = FAMILIES + EXTRA_FAMILIES
 
 
 # --------------------------------------------------------------------------------------------
@@ -685,12 +808,18 @@ def shape_from_manifold(
                     seed=int(seed)), ""
 
 
-def generate_shape(seed: int, family: str | None = None, *, angle_deg: float = 30.0) -> CADShape:
+def generate_shape(seed: int, family: str | None = None, *, angle_deg: float = 30.0,
+                   families: tuple[str, ...] = FAMILIES) -> CADShape:
     """A deterministic procedural CAD-like solid (host-side numpy + manifold3d, not jittable).
 
     Args:
       seed: non-negative integer; the result is bitwise identical for equal (seed, family).
-      family: one of :data:`FAMILIES`; ``None`` picks one uniformly from the seed.
+      family: one of :data:`ALL_FAMILIES`; ``None`` picks one of ``families`` uniformly from
+        the seed.
+      families: the families a seed draws from: :data:`FAMILIES` (the default, the original
+        13, so every existing seed keeps its shape) or :data:`ALL_FAMILIES` (with the
+        :data:`EXTRA_FAMILIES`: thin shells, filleted blocks, knurls, near-threshold facets,
+        blades).
       angle_deg: dihedral threshold for sharp edges.
 
     Returns:
@@ -704,16 +833,21 @@ def generate_shape(seed: int, family: str | None = None, *, angle_deg: float = 3
     seed = int(seed)
     if seed < 0:
         raise ValueError(f"seed must be non-negative, got {seed}")
+    functions = {**_FAMILY_FUNCTIONS, **_EXTRA_FAMILY_FUNCTIONS}
     if family is None:
-        family = FAMILIES[int(np.random.default_rng([seed, 7919]).integers(len(FAMILIES)))]
-    if family not in _FAMILY_FUNCTIONS:
-        raise ValueError(f"unknown family {family!r}; choose one of {FAMILIES}")
-    fam_index = FAMILIES.index(family)
+        families = tuple(families)
+        unknown = [f for f in families if f not in functions]
+        if unknown or not families:
+            raise ValueError(f"unknown families {unknown}; choose from {ALL_FAMILIES}")
+        family = families[int(np.random.default_rng([seed, 7919]).integers(len(families)))]
+    if family not in functions:
+        raise ValueError(f"unknown family {family!r}; choose one of {ALL_FAMILIES}")
+    fam_index = ALL_FAMILIES.index(family)
     reasons = []
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([seed, fam_index, attempt])
         try:
-            solid = _FAMILY_FUNCTIONS[family](rng)
+            solid = functions[family](rng)
         except (ValueError, RuntimeError) as err:  # manifold3d rejects a bad construction
             reasons.append(f"construction failed: {err}")
             continue
