@@ -124,6 +124,20 @@ def test_mesh_edge_features_known_values():
     np.testing.assert_allclose(feat2[0, 0, 0], np.pi / 2, atol=1e-3)
 
 
+def test_mesh_edge_features_zero_length_edge_is_bounded():
+    """Uncollapsed MC33 meshes have coincident vertices: a zero-length edge must give finite,
+    capped ratios (they used to be height / 1e-12 and made flip training diverge)."""
+    verts = jnp.asarray([[[0, 0, 0], [0, 0, 0], [1, 1, 0], [0, 1, 0]]], jnp.float32)
+    quads = jnp.asarray([[[0, 1, 2, 3]]])
+    feat = np.asarray(ops.mesh_edge_features(verts, edge_quads=quads, edge_mask=jnp.ones((1, 1), bool)))
+    assert np.all(np.isfinite(feat))
+    assert feat[0, 0, 3:].max() <= ops.MAX_HEIGHT_RATIO
+    # a needle (height 50x its base) is capped, not scaled
+    needle = jnp.asarray([[[0, 0, 0], [0.02, 0, 0], [0.01, 1, 0], [0.01, -1, 0]]], jnp.float32)
+    feat = np.asarray(ops.mesh_edge_features(needle, edge_quads=quads, edge_mask=jnp.ones((1, 1), bool)))
+    np.testing.assert_allclose(feat[0, 0, 3:], ops.MAX_HEIGHT_RATIO)
+
+
 # -------------------------------------------------------------------------------------- mesh conv
 @JIT
 def test_mesh_conv_matches_loop_reference(jit, np_rng):

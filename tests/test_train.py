@@ -116,3 +116,33 @@ def test_band_measures_count_the_near_feature_band():
     # invalid second patch do not count
     assert m["band_recall"] == 0.5 and m["band_fpr"] == 0.5
     assert m["distance_recall"] == 1.0 and m["distance_fpr"] == 0.0    # Recall(λ), FPR(λ): d̂ < λ
+
+
+def test_grad_clip_is_wired_into_the_optimizer():
+    """grad_clip=c gives clip-by-global-norm(c) then Adam: the same updates as that chain,
+    different from plain Adam once gradients exceed c (Adam alone is scale-invariant per step,
+    but its moments mix a huge batch's direction into the following steps)."""
+    import jax.numpy as jnp
+    import optax
+
+    from prs_jax.nn.config import TrainConfig
+    from prs_jax.train.trainer import make_optimizer
+
+    rng = np.random.default_rng(0)
+    params = {"w": jnp.zeros(6)}
+    grads = [{"w": jnp.asarray(rng.normal(size=6) * scale)} for scale in (1e6, 0.5, 0.5, 0.5)]
+
+    def run(tx):
+        state, out = tx.init(params), []
+        for g in grads:
+            upd, state = tx.update(g, state, params)
+            out.append(np.asarray(upd["w"]))
+        return np.stack(out)
+
+    cfg = TrainConfig(grad_clip=1.0)
+    reference = optax.chain(optax.clip_by_global_norm(1.0),
+                            optax.adam(optax.exponential_decay(cfg.learning_rate, cfg.decay_steps,
+                                                               cfg.decay_rate)))
+    np.testing.assert_allclose(run(make_optimizer(cfg)[0]), run(reference), rtol=1e-6)
+    plain = run(make_optimizer(TrainConfig())[0])
+    assert not np.allclose(plain[1:], run(reference)[1:], rtol=1e-3)

@@ -13,7 +13,9 @@ from prs_jax.train.config import TrainConfig
 def get_config(data_dir: str = "") -> TrainConfig:
     return TrainConfig(
         task="flip", data_dir=data_dir, model=dict(widths=(32, 64, 64), pool_to=(900,), max_degree=16),
+        # grad_clip: the v2 (uncollapsed) flip data diverged at step ~1000 without it
         batch_size=8, val_fraction=0.1, learning_rate=1e-3, decay_steps=1000, decay_rate=0.9,
+        grad_clip=1.0,
         num_steps=8000, log_every=50, eval_every=1000, eval_batches=16, checkpoint_every=500,
         patience=4, flip_loss="bce", seed=0)
 

@@ -20,6 +20,9 @@ class TrainConfig:
     learning_rate: float = 1e-3
     decay_steps: int = 1000
     decay_rate: float = 0.9
+    # clip gradients to this global norm (None: no clipping, the setting the v1/v2 fields priors
+    # were trained with)
+    grad_clip: float | None = None
     num_steps: int = 1000
     log_every: int = 50
     eval_every: int = 500

@@ -127,13 +127,19 @@ def _angle(a, b):
     return jnp.arctan2(safe_norm(jnp.cross(a, b)), jnp.sum(a * b, -1))
 
 
+# Height/base ratios above this are needles; the cap keeps the zero-length edges of
+# uncollapsed MC33 meshes (coincident vertices) from turning into features of 1e9 (which made
+# flip training diverge). Well-shaped triangles have ratios of about 0.3-2.
+MAX_HEIGHT_RATIO = 10.0
+
+
 def mesh_edge_features(verts: jax.Array, *, edge_quads: jax.Array, edge_mask: jax.Array) -> jax.Array:
     """The 5 MeshCNN input features of every edge.
 
     verts: f[B, V, 3]; edge_quads: i32[B, E, 4] = (u, v, w_left, w_right), sentinel V for a missing
     opposite vertex (boundary edge); edge_mask: bool[B, E].
     Returns f[B, E, 5] = [dihedral angle, the two opposite angles (sorted), the two height/base
-    ratios (sorted)]. The dihedral is unsigned, π for a flat pair of faces (as in MeshCNN); a missing
+    ratios (sorted), capped at MAX_HEIGHT_RATIO]. The dihedral is unsigned, π for a flat pair of faces (as in MeshCNN); a missing
     face contributes angle 0 and ratio 0, and a boundary edge has dihedral π. Invariant to swapping
     u <-> v, w_left <-> w_right and to rigid motions. Padded edges are all zeros.
     """
@@ -151,7 +157,7 @@ def mesh_edge_features(verts: jax.Array, *, edge_quads: jax.Array, edge_mask: ja
     def opposite(w, has):
         ang = _angle(u - w, v - w)
         height = safe_norm(jnp.cross(e, w - u)) / jnp.maximum(elen, 1e-12)
-        ratio = height / jnp.maximum(elen, 1e-12)
+        ratio = jnp.minimum(height / jnp.maximum(elen, 1e-12), MAX_HEIGHT_RATIO)
         return jnp.where(has, ang, 0.0), jnp.where(has, ratio, 0.0)
 
     al, rl = opposite(wl, has_l)

@@ -84,7 +84,10 @@ def compute_loss(params, model, config: TrainConfig, batch: dict):
 
 def make_optimizer(config: TrainConfig):
     schedule = optax.exponential_decay(config.learning_rate, config.decay_steps, config.decay_rate)
-    return optax.adam(schedule), schedule
+    tx = optax.adam(schedule)
+    if config.grad_clip is not None:
+        tx = optax.chain(optax.clip_by_global_norm(float(config.grad_clip)), tx)
+    return tx, schedule
 
 
 def _train_step(model, tx, config, state, batch):
