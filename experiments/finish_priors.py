@@ -38,10 +38,19 @@ def main(argv=None):
     ap.add_argument("--out", default="prs_jax/weights")
     ap.add_argument("--skip-flip", action="store_true",
                     help="export the fields prior only (the flip prior was not retrained)")
+    ap.add_argument("--skip-fields", action="store_true",
+                    help="export the flip prior only (the fields prior was not retrained)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     commit = git_commit()
+    if not args.skip_fields:
+        export_fields(args, out, commit)
+    if not args.skip_flip:
+        export_flip(args, out, commit)
+
+
+def export_fields(args, out: Path, commit: str) -> None:
     # fields prior: measured on the separate validation split (val seeds, never trained on)
     card = export_weights(args.fields_run, str(out / "fields.msgpack"), extra_card=dict(
         data=data_summary(args.fields_data), validation_data=data_summary(args.fields_val),
@@ -54,8 +63,9 @@ def main(argv=None):
                               patches=len(val))
     (out / "fields.msgpack.json").write_text(json.dumps(card, indent=1, default=float))
     print(json.dumps(card["validation"], indent=1, default=float))
-    if args.skip_flip:
-        return
+
+
+def export_flip(args, out: Path, commit: str) -> None:
     # flip prior: held-out shapes of its own folder (GT-snapped meshes, stage 1)
     card = export_weights(args.flip_run, str(out / "flip.msgpack"), extra_card=dict(
         data=data_summary(args.flip_data), commit=commit))
