@@ -84,7 +84,8 @@ def main(argv=None):
     lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | s/mesh |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, rows in per.items():
-        m = {k: np.mean([r[k] for r in rows]) for k in ("coverage", "refined", "median", "q90", "within_005", "seconds")}
+        keys = ("coverage", "refined", "median", "q90", "within_005", "seconds")
+        m = {k: np.mean([r[k] for r in rows]) for k in keys}
         lines.append(f"| {name} | {m['coverage']:.3f} | {m['refined']:.3f} | {m['median']:.3f} | {m['q90']:.3f} | "
                      f"{m['within_005']:.3f} | {m['seconds']:.1f} |")
     shapes = ", ".join(r["shape"] for r in next(iter(per.values())))

@@ -5,8 +5,7 @@ than its MC33 input."""
 import numpy as np
 import pytest
 
-from prs_jax.baselines.emc import (_boundary_loop, _feature_point, _flip_feature_edges, _sheets,
-                                   extended_marching_cubes)
+from prs_jax.baselines.emc import _boundary_loop, _feature_point, _flip_feature_edges, _sheets, extended_marching_cubes
 from prs_jax.coarse import marching_cubes_33, random_rotation, signed_distance_grid
 from prs_jax.mesh import allocate, check_invariants
 from prs_jax.metrics import surface_measures

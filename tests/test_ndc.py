@@ -37,9 +37,9 @@ def _reference_forward(raw, x):
         out = np.zeros((w.shape[0], d, hh, ww))
         for i in range(k):
             for j in range(k):
-                for l in range(k):
-                    window = h[:, i:i + d, j:j + hh, l:l + ww]
-                    out += np.einsum("oc,cdhw->odhw", w[:, :, i, j, l], window)
+                for m in range(k):
+                    window = h[:, i:i + d, j:j + hh, m:m + ww]
+                    out += np.einsum("oc,cdhw->odhw", w[:, :, i, j, m], window)
         return out + b[:, None, None, None]
 
     def layer(name):

@@ -11,9 +11,10 @@ non-manifold edges) stay visible to the benchmark's invariant checks.
 * :data:`BASELINES` — name -> callable, with the paper's names where the method is the same:
   ``MC33``, ``MC33 + collapse`` (PRS's input), ``MC`` (classic Lorensen), ``DC`` (dual
   contouring, QEF from SDF gradients), ``BNF`` and ``GNF`` (MC33 + bilateral / guided normal
-  filtering), ``EMC`` (extended marching cubes, Kobbelt et al. 2001), ``NDC`` (Neural Dual Contouring, SDF input, from the published weights, when
-  :func:`prs_jax.baselines.ndc.find_ndc_weights` finds them; ``NDC-mesh`` is NDC on the SDF of
-  the MC33 mesh, i.e. given only what PRS is given), and ``pymeshlab-remesh`` when
+  filtering), ``EMC`` (extended marching cubes, Kobbelt et al. 2001), ``NDC`` (Neural Dual
+  Contouring, SDF input, from the published weights, when
+  :func:`prs_jax.baselines.ndc.find_ndc_weights` finds them; ``NDC-mesh`` is NDC on the SDF
+  of the MC33 mesh, i.e. given only what PRS is given), and ``pymeshlab-remesh`` when
   pymeshlab imports.
 * :data:`NOT_RUN` — name -> why a method of the paper is not run here.
 """

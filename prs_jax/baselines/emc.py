@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from prs_jax.baselines.dual_contouring import trilinear
+from prs_jax.coarse.extract import marching_cubes_33
+
 __all__ = ["extended_marching_cubes"]
 
 
 def _vertex_normals(grid: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    from prs_jax.baselines.dual_contouring import trilinear
-
     grad = np.stack(np.gradient(grid), axis=-1)
     n = trilinear(grad, idx)
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
@@ -131,8 +132,6 @@ def extended_marching_cubes(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_f
     Returns:
       verts f64[V, 3] (world), faces i32[F, 3] outward.
     """
-    from prs_jax.coarse.extract import marching_cubes_33
-
     g = np.asarray(sdf_grid, np.float64)
     if mc_verts is None or mc_faces is None:
         mc_verts, mc_faces = marching_cubes_33(g, origin, voxel_size)

@@ -38,6 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
+from prs_jax.baselines.dual_contouring import quads_to_triangles, sign_change_quads
+from prs_jax.coarse import signed_distance_grid
+from prs_jax.coarse.extract import marching_cubes_33
+
 __all__ = ["NDCWeightsError", "find_ndc_weights", "load_ndc_params", "ndc_network",
            "ndc_cell_offsets", "ndc_from_mesh", "neural_dual_contouring"]
 
@@ -124,13 +128,13 @@ def load_ndc_params(path=None) -> dict:
 
 
 def _lrelu(x):
-    import jax.numpy as jnp
+    import jax.numpy as jnp  # lazy: the baseline registry imports this module; jax loads when NDC runs
 
     return jnp.where(x >= 0, x, 0.01 * x)
 
 
 def _conv3(x, p):
-    import jax
+    import jax  # lazy: the baseline registry imports this module; jax loads when NDC runs
 
     y = jax.lax.conv_general_dilated(x, p["w"], window_strides=(1, 1, 1), padding="VALID",
                                      dimension_numbers=("NDHWC", "DHWIO", "NDHWC"))
@@ -167,7 +171,7 @@ def ndc_network(params, x):
 
 @lru_cache(maxsize=1)
 def _jitted_network():
-    import jax
+    import jax  # lazy: the baseline registry imports this module; jax loads when NDC runs
 
     return jax.jit(ndc_network)
 
@@ -195,7 +199,7 @@ def ndc_cell_offsets(sdf_grid, voxel_size, *, params=None, block: int = 16, batc
     Returns:
       f32[nx-1, ny-1, nz-1, 3] offsets in [0, 1]³ (zeros in blocks that were not run).
     """
-    import jax.numpy as jnp
+    import jax.numpy as jnp  # lazy: the baseline registry imports this module; jax loads when NDC runs
 
     params = load_ndc_params() if params is None else params
     x = network_input(sdf_grid, voxel_size)
@@ -239,8 +243,6 @@ def neural_dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_fa
       NDCWeightsError: the weights are missing or malformed.
       ValueError: no sign change in the grid.
     """
-    from prs_jax.baselines.dual_contouring import quads_to_triangles, sign_change_quads
-
     g = np.asarray(sdf_grid, np.float64)
     g = np.where(g == 0.0, 1e-9 * voxel_size, g)
     inside = g < 0
@@ -267,9 +269,6 @@ def ndc_from_mesh(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=None,
     Raises:
       ValueError: no MC33 mesh given and none can be extracted.
     """
-    from prs_jax.coarse import signed_distance_grid
-    from prs_jax.coarse.extract import marching_cubes_33
-
     if mc_verts is None or mc_faces is None:
         mc_verts, mc_faces = marching_cubes_33(sdf_grid, origin, voxel_size)
     grid, grid_origin = signed_distance_grid(np.asarray(mc_verts, np.float64),

@@ -139,9 +139,10 @@ def mesh_edge_features(verts: jax.Array, *, edge_quads: jax.Array, edge_mask: ja
     verts: f[B, V, 3]; edge_quads: i32[B, E, 4] = (u, v, w_left, w_right), sentinel V for a missing
     opposite vertex (boundary edge); edge_mask: bool[B, E].
     Returns f[B, E, 5] = [dihedral angle, the two opposite angles (sorted), the two height/base
-    ratios (sorted), capped at MAX_HEIGHT_RATIO]. The dihedral is unsigned, π for a flat pair of faces (as in MeshCNN); a missing
-    face contributes angle 0 and ratio 0, and a boundary edge has dihedral π. Invariant to swapping
-    u <-> v, w_left <-> w_right and to rigid motions. Padded edges are all zeros.
+    ratios (sorted), capped at MAX_HEIGHT_RATIO]. The dihedral is unsigned, π for a flat pair of
+    faces (as in MeshCNN); a missing face contributes angle 0 and ratio 0, and a boundary edge
+    has dihedral π. Invariant to swapping u <-> v, w_left <-> w_right and to rigid motions.
+    Padded edges are all zeros.
     """
     p = gather_rows(verts, edge_quads)  # [B, E, 4, 3]
     u, v, wl, wr = p[..., 0, :], p[..., 1, :], p[..., 2, :], p[..., 3, :]

@@ -50,7 +50,7 @@ from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import edge_keys, patch_inputs
 from prs_jax.remesh.snap import snap_vertices
-from prs_jax.shapes import generate_shape, split_seed
+from prs_jax.shapes import ALL_FAMILIES, FAMILIES, generate_shape, split_seed
 
 SPLITS = ("train", "val", "test")
 
@@ -89,8 +89,6 @@ class DataConfig:
         return d
 
     def family_names(self) -> tuple[str, ...]:
-        from prs_jax.shapes import ALL_FAMILIES, FAMILIES
-
         if self.families not in ("v1", "all"):
             raise ValueError(f"families must be 'v1' or 'all', not {self.families!r}")
         return FAMILIES if self.families == "v1" else ALL_FAMILIES
