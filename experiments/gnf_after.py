@@ -33,12 +33,15 @@ def main(argv=None):
     ap.add_argument("--out", default="experiments/results/gnf_after.md")
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--seed", type=int, default=0, help="the bench's --seed")
+    ap.add_argument("--resolution", type=int, nargs="*", default=None,
+                    help="only these resolutions (default: every case with saved meshes)")
     args = ap.parse_args(argv)
     cases = {}
     for b in map(Path, args.bench):
         for r in csv.DictReader(open(b / "results.csv")):
             folder = b / "meshes" / f"{_safe_name(r['shape'])}_r{r['resolution']}"
-            if r["status"] == "ok" and folder.exists():
+            keep = args.resolution is None or int(r["resolution"]) in args.resolution
+            if r["status"] == "ok" and folder.exists() and keep:
                 cases[(r["spec"], int(r["resolution"]))] = (r["shape"], folder)
     rows = []
     for (spec, res), (shape, folder) in sorted(cases.items()):
