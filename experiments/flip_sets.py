@@ -75,8 +75,9 @@ def main(argv=None):
                                      for key in ("FN_2l", "F_2l", "FN_inf", "F_inf")}))
     text = write_markdown(
         out.with_suffix(".md"), "Measures versus flip sets (Figure 3)",
-        f"{args.shapes} test-split shapes, MC33 at {args.resolution} voxels, collapse + snap "
-        "before the flips, no postprocess; means over shapes (%).",
+        f"{args.shapes} test-split shapes, MC33 at {args.resolution} voxels; the snap with the "
+        "pipeline defaults (no collapse, guard on) before the flips, no postprocess; means over "
+        "shapes (%).",
         format_table(mean_rows, ["FN_2l", "F_2l", "FN_inf", "F_inf"]), argv=argv)
     print(text)
 
