@@ -20,9 +20,9 @@ experiments/results/calibration.md with the command and commit.
 from __future__ import annotations
 
 import argparse
-import math
 
 import numpy as np
+from scipy.special import ndtr
 
 from prs_jax.coarse import split_cases
 from prs_jax.fields import distance_direction_to_feature, feature_segments
@@ -35,7 +35,7 @@ BINS = np.linspace(0.0, 1.0, 11)
 
 
 def normal_cdf(x):
-    return 0.5 * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
+    return ndtr(x)
 
 
 def gauss_prob(d, s, sigma0):

@@ -17,7 +17,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from prs_jax.bench import summarize
+from prs_jax.bench import latest_rows, summarize
 from prs_jax.results import git_commit, write_csv
 
 ORDER = ("MC33", "MC", "DC", "EMC", "BNF", "GNF", "NDC", "NDC-mesh", "PRS (paper)", "PRS",
@@ -38,8 +38,7 @@ def main(argv=None):
         commit = next((x.split("`")[1] if x.startswith("- commit") else x.split(": ", 1)[1].split(" (")[0]
                        for x in head if x.startswith(("- commit", "- runs"))), "?")
         runs.append((str(b), cmd, commit))
-    last = {(r["shape"], r["resolution"], r["method"]): i for i, r in enumerate(rows)}
-    rows = [r for i, r in enumerate(rows) if last[(r["shape"], r["resolution"], r["method"])] == i]
+    rows = latest_rows(rows)
     rank = {m: i for i, m in enumerate(ORDER)}
     rows.sort(key=lambda r: (r["resolution"], rank.get(r["method"], len(ORDER)), r["method"]))
     out = Path(args.out)

@@ -23,7 +23,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from prs_jax.bench import summarize
+from prs_jax.bench import latest_rows, summarize
 from prs_jax.mesh import load_mesh
 from prs_jax.metrics import save_error_figure
 from prs_jax.results import write_csv, write_markdown
@@ -56,9 +56,7 @@ def main(argv=None):
         commands += [line for line in head[:6] if line.startswith(("- command", "- commit"))]
     if len(benches) > 1:
         # a (shape, resolution, method) measured in several runs: the later run's row counts
-        last = {(r["shape"], r["resolution"], r["method"]): i for i, r in enumerate(all_rows)}
-        all_rows = [r for i, r in enumerate(all_rows)
-                    if last[(r["shape"], r["resolution"], r["method"])] == i]
+        all_rows = latest_rows(all_rows)
         write_csv(out / "results.csv", all_rows)
         shapes = list(dict.fromkeys(r["shape"] for r in all_rows))
         runs = "; ".join(c.split("`")[1] for c in commands if c.startswith("- commit"))

@@ -33,7 +33,7 @@ import numpy as np
 from prs_jax.results import git_commit, write_csv
 
 __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
-           "SUMMARY_COLUMNS", "evaluate_pair"]
+           "SUMMARY_COLUMNS", "evaluate_pair", "latest_rows"]
 
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are, the paper's configuration.
@@ -224,6 +224,13 @@ def summarize(rows: list[dict], *, command: str = "", shapes=(), digits: int = 1
             lines += [f"- {r['method']} on {r['shape']}: {r['error']}" for r in failed]
             lines.append("")
     return "\n".join(lines)
+
+
+def latest_rows(rows: list[dict]) -> list[dict]:
+    """Rows of several bench runs read in order: for each (shape, resolution, method) only the
+    last one (a later run replaces an earlier one), in their original order."""
+    last = {(r["shape"], int(r["resolution"]), r["method"]): i for i, r in enumerate(rows)}
+    return [r for i, r in enumerate(rows) if last[(r["shape"], int(r["resolution"]), r["method"])] == i]
 
 
 def _num(v) -> float:

@@ -111,3 +111,13 @@ def test_prs_bench_priors_folder(tmp_path, capsys, monkeypatch):
     rows = run_bench(["test:0"], [16], ["PRS"], str(tmp_path / "o2"), n_samples=2000,
                            figures=False, progress=lambda m: None, priors=str(tmp_path / "w"))
     assert seen == [str(tmp_path / "w")] and rows[0]["status"] != "ok"
+
+
+def test_latest_rows_keeps_the_later_run():
+    from prs_jax.bench import latest_rows
+
+    rows = [dict(shape="a", resolution=64, method="PRS", v=1),
+            dict(shape="a", resolution="64", method="MC33", v=2),
+            dict(shape="a", resolution="64", method="PRS", v=3),   # a later run, CSV-typed
+            dict(shape="a", resolution=96, method="PRS", v=4)]
+    assert [r["v"] for r in latest_rows(rows)] == [2, 3, 4]

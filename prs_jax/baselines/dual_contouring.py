@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dual_contouring", "quads_to_triangles", "sign_change_quads", "trilinear"]
+__all__ = ["dual_contouring", "quads_to_triangles", "sign_change_quads", "sign_grid", "trilinear"]
 
 # cells around an edge along axis a, as offsets along the two other axes (b, c) = (a+1, a+2)
 # mod 3, counter-clockwise about +e_a (e_b x e_c = e_a)
@@ -69,11 +69,7 @@ def dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=Non
     Raises:
       ValueError: no sign change in the grid.
     """
-    g = np.asarray(sdf_grid, np.float64)
-    g = np.where(g == 0.0, 1e-9 * voxel_size, g)
-    inside = g < 0
-    if inside.all() or not inside.any():
-        raise ValueError("SDF grid has no sign change; the surface is outside the grid or empty")
+    g, inside = sign_grid(sdf_grid, voxel_size)
     n = np.asarray(g.shape)
     n_cells = n - 1
     grad = np.stack(np.gradient(g), axis=-1)  # [nx, ny, nz, 3], world units per index step
@@ -118,6 +114,18 @@ def dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_faces=Non
     faces = quads_to_triangles(quads, cell_lin, x, n_cells)
     verts = np.asarray(origin, np.float64)[None, :] + voxel_size * x
     return verts, faces
+
+
+def sign_grid(sdf_grid, voxel_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(g f64[nx, ny, nz], inside bool[...])``: the grid with exact zeros nudged outward by
+    1e-9·λ (no crossing on a grid node) and its node signs. Raises ValueError when no node
+    pair changes sign."""
+    g = np.asarray(sdf_grid, np.float64)
+    g = np.where(g == 0.0, 1e-9 * voxel_size, g)
+    inside = g < 0
+    if inside.all() or not inside.any():
+        raise ValueError("SDF grid has no sign change; the surface is outside the grid or empty")
+    return g, inside
 
 
 def sign_change_quads(inside: np.ndarray) -> dict:

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prs_jax.baselines.dual_contouring import quads_to_triangles, sign_change_quads
+from prs_jax.baselines.dual_contouring import quads_to_triangles, sign_change_quads, sign_grid
 from prs_jax.coarse import signed_distance_grid
 from prs_jax.coarse.extract import marching_cubes_33
 
@@ -243,11 +243,7 @@ def neural_dual_contouring(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_fa
       NDCWeightsError: the weights are missing or malformed.
       ValueError: no sign change in the grid.
     """
-    g = np.asarray(sdf_grid, np.float64)
-    g = np.where(g == 0.0, 1e-9 * voxel_size, g)
-    inside = g < 0
-    if inside.all() or not inside.any():
-        raise ValueError("SDF grid has no sign change; the surface is outside the grid or empty")
+    g, inside = sign_grid(sdf_grid, voxel_size)
     params = load_ndc_params() if params is None else params
     quads = sign_change_quads(inside)
     n_cells = np.asarray(g.shape) - 1
