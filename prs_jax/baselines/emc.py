@@ -195,7 +195,6 @@ def extended_marching_cubes(sdf_grid, origin, voxel_size, *, mc_verts=None, mc_f
 def _flip_feature_edges(faces: np.ndarray, is_feature: np.ndarray) -> np.ndarray:
     """Flip every interior edge whose two opposite vertices are feature points (step 6)."""
     f = faces.copy()
-    nf = len(f)
     he_from = f.reshape(-1)
     he_to = np.roll(f, -1, axis=1).reshape(-1)
     opp = np.roll(f, -2, axis=1).reshape(-1)  # vertex opposite each half-edge
@@ -209,20 +208,24 @@ def _flip_feature_edges(faces: np.ndarray, is_feature: np.ndarray) -> np.ndarray
     h1, h2 = order[pair], order[pair + 1]
     ok = valid[h1] & is_feature[opp[h1]] & is_feature[opp[h2]]
     h1, h2 = h1[ok], h2[ok]
-    existing = set(key.tolist())
+    c, d = opp[h1], opp[h2]
     m = int(f.max()) + 1
-    used = np.zeros(nf, bool)
-    for a_he, b_he in zip(h1, h2):
-        fa, fb = a_he // 3, b_he // 3
-        if used[fa] or used[fb]:
-            continue
-        c, d = int(opp[a_he]), int(opp[b_he])
-        k = min(c, d) * m + max(c, d)
-        if c == d or k in existing:
-            continue
-        u, v = int(he_from[a_he]), int(he_to[a_he])  # fa = (u, v, c), fb = (v, u, d)
-        f[fa] = (u, d, c)
-        f[fb] = (v, c, d)
-        used[fa] = used[fb] = True
-        existing.add(k)
+    new_key = np.minimum(c, d) * m + np.maximum(c, d)
+    ok = (c != d) & ~np.isin(new_key, key)         # the new edge must not exist already
+    h1, h2, c, d, new_key = h1[ok], h2[ok], c[ok], d[ok], new_key[ok]
+    # each new edge is made once (its first candidate); a face touched by two candidates flips
+    # neither (cannot happen after step 5: a face holds at most one feature point)
+    fa, fb = h1 // 3, h2 // 3
+    first = np.zeros(len(h1), bool)
+    first[np.unique(new_key, return_index=True)[1]] = True
+    face_seen = np.concatenate([fa, fb])
+    _, idx, cnt = np.unique(face_seen, return_index=True, return_counts=True)
+    single = np.zeros(len(face_seen), bool)
+    single[idx[cnt == 1]] = True
+    once = single[: len(h1)] & single[len(h1):]  # faces touched by one candidate only
+    keep = first & once
+    fa, fb, c, d = fa[keep], fb[keep], c[keep], d[keep]
+    u, v = he_from[h1[keep]], he_to[h1[keep]]      # fa = (u, v, c), fb = (v, u, d)
+    f[fa] = np.stack([u, d, c], 1)
+    f[fb] = np.stack([v, c, d], 1)
     return f
