@@ -55,7 +55,8 @@ PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
                    "lpips_v", "n_faces", "seconds"]
 _HEADER = {"F_inf": "F^∞", "F_2l": "F^2λ", "FN_inf": "F_N^∞", "FN_2l": "F_N^2λ",
-           "rmse_v": "RMSE_v", "lpips_v": "LPIPS_v", "chamfer": "chamfer (λ/100)", "hausdorff": "Hausdorff (λ)", "n_faces": "#F",
+           "rmse_v": "RMSE_v", "lpips_v": "LPIPS_v", "chamfer": "chamfer (λ/100)", "hausdorff": "Hausdorff (λ)",
+           "n_faces": "#F",
            "seconds": "time (s)", "n_ok": "ok/total"}
 _MEASURE_KEYS = ("P_inf", "R_inf", "F_inf", "PN_inf", "RN_inf", "FN_inf", "P_2l", "R_2l",
                  "F_2l", "PN_2l", "RN_2l", "FN_2l", "chamfer", "hausdorff")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 from prs_jax import cli
@@ -80,9 +81,17 @@ def _load_config(spec: str, data_dir: str | None):
 def _cmd_train(args) -> int:
     from prs_jax.train.trainer import Trainer
 
-    cfg = _load_config(args.config, args.data)
+    cfg = _load_config(args.config, os.pathsep.join(args.data) if args.data else None)
     if args.steps:
         cfg = cfg.replace(num_steps=args.steps)
+    if args.init:
+        from prs_jax.priors import PriorsError, load_prior_file
+
+        try:
+            load_prior_file(args.init)  # one-line error for a missing or corrupt file, before any work
+        except PriorsError as exc:
+            raise cli.CLIError(str(exc)) from None
+        cfg = cfg.replace(init_from=str(args.init))
     if not cfg.data_dir:
         raise cli.CLIError("no data folder: pass --data DIR")
     trainer = Trainer(cfg, args.workdir)
@@ -381,7 +390,10 @@ def register(sub) -> None:
     t = sub.add_parser("train", help="train a prior from a config (resumes from checkpoints)")
     t.add_argument("--config", required=True,
                    help="config file or module, optionally :function (default get_config)")
-    t.add_argument("--data", help="shard folder (overrides the config's data_dir)")
+    t.add_argument("--data", nargs="+",
+                   help="shard folder(s) (overrides the config's data_dir; several are trained on together)")
+    t.add_argument("--init", help="fine-tune: start from this exported prior (.msgpack with its .json card; "
+                                  "task and model must match the config)")
     t.add_argument("--workdir", required=True, help="run folder: checkpoints, metrics, config")
     t.add_argument("--steps", type=int, default=0, help="override the number of steps")
     t.add_argument("--export", help="write the trained weights (msgpack + model card) here")

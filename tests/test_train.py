@@ -146,3 +146,30 @@ def test_grad_clip_is_wired_into_the_optimizer():
     np.testing.assert_allclose(run(make_optimizer(cfg)[0]), run(reference), rtol=1e-6)
     plain = run(make_optimizer(TrainConfig())[0])
     assert not np.allclose(plain[1:], run(reference)[1:], rtol=1e-3)
+
+
+def test_fine_tune_from_exported_prior_and_several_data_folders(data_dir, tmp_path):
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=4, eval_every=4, log_every=2)
+    tr = Trainer(cfg, str(tmp_path / "base"), **QUIET)
+    tr.train()
+    export_weights(str(tmp_path / "base"), str(tmp_path / "base.msgpack"))
+    _, exported, _ = load_priors(str(tmp_path / "base.msgpack"))
+    # a second folder of shapes (other ids): both are read, and the split covers both
+    more = str(tmp_path / "more")
+    write_synthetic_shards(more, n_shards=1, patches_per_shard=8, n_shapes=2, seed=1)
+    both = os.pathsep.join([data_dir, more])
+    assert len(ShardDataset(both, split="all")) == 32 + 8
+    tuned = Trainer(cfg.replace(data_dir=both, init_from=str(tmp_path / "base.msgpack")), str(tmp_path / "tuned"),
+                    **QUIET)
+    assert tuned.step == 0 and _params_equal(tuned.state["params"], exported)
+    fresh = Trainer(cfg, str(tmp_path / "fresh"), **QUIET)
+    assert not _params_equal(fresh.state["params"], exported)  # not what a random init gives
+    tuned.train()
+    assert tuned.step == 4 and not _params_equal(tuned.state["params"], exported)
+    with pytest.raises(CheckpointError, match="this run is"):  # another architecture
+        Trainer(cfg.replace(model={**cfg.model, "width": 24}, init_from=str(tmp_path / "base.msgpack")),
+                str(tmp_path / "other"), **QUIET)
+    with pytest.raises(CheckpointError, match="cannot fine-tune"):
+        Trainer(cfg.replace(init_from=str(tmp_path / "missing.msgpack")), str(tmp_path / "m"), **QUIET)
+    with pytest.raises(FileNotFoundError, match="prs data make"):
+        ShardDataset(os.pathsep.join([data_dir, str(tmp_path / "empty")]))

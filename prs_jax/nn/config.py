@@ -31,6 +31,10 @@ class TrainConfig:
     keep_checkpoints: int = 2
     patience: int = 0  # evaluations without improvement before stopping; 0 disables early stopping
     seed: int = 0
+    # Fine-tuning: start from the params of an exported prior (a .msgpack with its .json card, e.g.
+    # prs_jax/weights/fields.msgpack) instead of a random init. Task and model must match; the
+    # optimiser, schedule and step start fresh. A run that has checkpoints resumes from them.
+    init_from: str = ""
     # Data-parallel training over all devices (a 1-D mesh, axis "data"): each batch is split along
     # its leading axis, params and optimiser state are replicated, XLA all-reduces the gradients.
     # batch_size is the global batch and must be divisible by the device count. With one device

@@ -26,11 +26,22 @@ KEYS = ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces", "edges", "
 
 
 class ShardDataset:
-    """One split of a shard directory. ``split`` in {'train', 'val', 'all'}."""
+    """One split of one or several shard directories. ``split`` in {'train', 'val', 'all'}.
+
+    ``data_dir`` is a folder, or several joined by ``os.pathsep`` (``A:B``; what ``prs train
+    --data A B`` passes), e.g. a shipped dataset plus new families. The validation split is drawn
+    over the shapes of all of them (shape ids of different dataset seeds are disjoint).
+    """
 
     def __init__(self, data_dir: str, *, split: str = "train", val_fraction: float = 0.1, seed: int = 0,
                  cache_shards: int = 2):
-        self.paths = sorted(glob.glob(os.path.join(data_dir, "shard_*.npz")))
+        folders = [d for d in str(data_dir).split(os.pathsep) if d]
+        self.paths = []
+        for d in folders:
+            found = sorted(glob.glob(os.path.join(d, "shard_*.npz")))
+            if not found:
+                raise FileNotFoundError(f"no shard_*.npz in {d!r}: make the data first (prs data make --out {d})")
+            self.paths += found
         if not self.paths:
             raise FileNotFoundError(f"no shard_*.npz in {data_dir!r}")
         shape_ids = []

@@ -196,7 +196,37 @@ class Trainer:
             variables = self.model.init(init_rng, b["verts"], mask=b["vertex_mask"], normals=b["normals"],
                                         neighbors=b.get("neighbors"))
         params = variables["params"]
+        if self.config.init_from:
+            params = self._init_params(params)
         return {"params": params, "opt_state": self.tx.init(params), "step": jnp.int32(0), "rng": rng}
+
+    def _init_params(self, fresh):
+        """The params of the exported prior ``config.init_from``, checked against this model."""
+        from flax import serialization
+
+        path = self.config.init_from
+        try:
+            with open(path + ".json") as f:
+                card = json.load(f)
+            with open(path, "rb") as f:
+                loaded = serialization.msgpack_restore(f.read())
+        except (OSError, ValueError) as e:
+            raise CheckpointError(f"cannot fine-tune from {path}: {type(e).__name__}: {_first_line(e)} "
+                                  "(init_from needs an exported .msgpack with its .json model card)") from None
+        theirs = json.dumps({"task": card.get("config", {}).get("task"),
+                             "model": card.get("config", {}).get("model")}, sort_keys=True)
+        if theirs != self.config.model_fingerprint():
+            raise CheckpointError(f"cannot fine-tune from {path}: it is {theirs}, "
+                                  f"this run is {self.config.model_fingerprint()}")
+        loaded = loaded.get("params", loaded)
+        try:
+            jax.tree_util.tree_map(_check_leaf, fresh, loaded)
+        except Exception as e:  # noqa: BLE001 - structure or shape mismatch
+            raise CheckpointError(f"cannot fine-tune from {path}: parameters do not fit this model "
+                                  f"({type(e).__name__}: {_first_line(e)})") from None
+        self.print(f"fine-tuning from {path} ({card.get('steps', '?')} steps, "
+                   f"data {card.get('data', {}).get('folder', '?')})", flush=True)
+        return jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, a.dtype), fresh, loaded)
 
     @property
     def step(self) -> int:
