@@ -426,9 +426,9 @@ def register(sub) -> None:
     m.add_argument("--max-patches", type=int, default=1000,
                    help="patches per shape at most (a random, spatially spread subset of the "
                         "Poisson-disk seeds; fewer patches from more shapes buy variety)")
-    m.add_argument("--families", choices=["v1", "all"], default="v1",
-                   help="shape families: v1 (the original 13) or all (adds thin shells, filleted "
-                        "blocks, knurls, near-threshold facets, blades)")
+    m.add_argument("--families", choices=["v1", "all", "extra"], default="v1",
+                   help="shape families: v1 (the original 13), all (adds thin shells, filleted "
+                        "blocks, knurls, near-threshold facets, blades) or extra (only those five)")
     m.add_argument("--workers", type=int, default=1)
     m.set_defaults(func=_cmd_data_make)
     s = dsub.add_parser("show", help="summarise a dataset, optionally draw a patch")

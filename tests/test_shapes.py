@@ -77,6 +77,12 @@ def test_extra_families_leave_existing_seeds_alone():
     assert drawn & set(EXTRA_FAMILIES) and drawn & set(FAMILIES)
     with pytest.raises(ValueError, match="unknown families"):
         generate_shape(0, families=("teapot",))
+    from prs_jax.patches.dataset import DataConfig
+
+    assert DataConfig(families="extra").family_names() == EXTRA_FAMILIES
+    assert DataConfig(families="all").to_json()["families"] == "all"  # a folder records its families
+    with pytest.raises(ValueError, match="families must be one of"):
+        DataConfig(families="v2").family_names()
 
 
 def test_rounds_are_not_features_but_their_cut_rims_are():

@@ -50,7 +50,7 @@ from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import edge_keys, patch_inputs
 from prs_jax.remesh.snap import snap_vertices
-from prs_jax.shapes import ALL_FAMILIES, FAMILIES, generate_shape, split_seed
+from prs_jax.shapes import ALL_FAMILIES, EXTRA_FAMILIES, FAMILIES, generate_shape, split_seed
 
 SPLITS = ("train", "val", "test")
 
@@ -78,7 +78,8 @@ class DataConfig:
     seed: int = 0
     # Shape families a seed draws from: "v1" the original 13 (what the shipped priors saw),
     # "all" adds thin shells, filleted blocks, knurls, near-threshold facets and blades
-    # (prs_jax.shapes.EXTRA_FAMILIES).
+    # (prs_jax.shapes.EXTRA_FAMILIES); "extra" draws only those five (a folder to add to a v1
+    # dataset, e.g. for fine-tuning the shipped priors on what they have not seen).
     families: str = "v1"
 
     def to_json(self) -> dict:
@@ -89,9 +90,10 @@ class DataConfig:
         return d
 
     def family_names(self) -> tuple[str, ...]:
-        if self.families not in ("v1", "all"):
-            raise ValueError(f"families must be 'v1' or 'all', not {self.families!r}")
-        return FAMILIES if self.families == "v1" else ALL_FAMILIES
+        choices = {"v1": FAMILIES, "all": ALL_FAMILIES, "extra": EXTRA_FAMILIES}
+        if self.families not in choices:
+            raise ValueError(f"families must be one of {sorted(choices)}, not {self.families!r}")
+        return choices[self.families]
 
 
 def gt_feature_faces(gt_verts, gt_faces, gt_feature_edges) -> np.ndarray:
