@@ -49,6 +49,10 @@ PRS_VARIANTS = {
     "PRS collapse": ("learned", _PAPER_PIPELINE),
     "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33)),
     "PRS-oracle no-guard": ("oracle", dict(guard=None)),
+    # beyond the paper: a second snap/flip pass (priors rerun on pass 1's output), and corners
+    "PRS 2-pass": ("learned", dict(passes=2)),
+    "PRS-oracle 2-pass": ("oracle", dict(passes=2)),
+    "PRS-oracle 2-pass corners": ("oracle", dict(passes=2, snap_corners=True)),
     "PRS-oracle collapse": ("oracle", _PAPER_PIPELINE),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)

@@ -72,6 +72,19 @@ def load_config_module(spec: str):
     return module, fn
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (one-line usage error otherwise)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def _load_config(spec: str, data_dir: str | None):
     """The TrainConfig of a config spec (see :func:`load_config_module`)."""
     module, fn = load_config_module(spec)
@@ -188,7 +201,8 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
                        post=not args.no_post, flip_sets=args.flip_sets,
                        collapse_fraction=None if args.no_collapse else args.collapse,
                        seed=args.seed, require_mc_like=not args.force,
-                       guard=None if args.no_guard else GuardConfig())
+                       guard=None if args.no_guard else GuardConfig(),
+                       passes=args.passes, snap_corners=args.snap_corners)
     out = remesh(verts, faces, provider, cfg, log=log)
     save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
@@ -364,6 +378,12 @@ def register(sub) -> None:
     r.add_argument("--no-guard", action="store_true",
                    help="switch off the do-no-harm guard (regions where the output leaves the input "
                         "are otherwise redone with their vertices frozen)")
+    r.add_argument("--passes", type=_positive_int, default=1,
+                   help="snap/flip/postprocess passes (beyond the paper; each later pass reruns the priors "
+                        "on the previous output, so it costs about as much as the first)")
+    r.add_argument("--snap-corners", action="store_true",
+                   help="move the nearest vertex onto each feature corner the priors report (the oracle "
+                        "reports GT corners; the shipped learned priors report none)")
     r.add_argument("--no-snap", action="store_true")
     r.add_argument("--no-flip", action="store_true")
     r.add_argument("--no-post", action="store_true")

@@ -85,6 +85,38 @@ def test_stages_switch_off():
     assert snap_only["report"]["snap"]["applied"] > 0
 
 
+def test_second_pass_and_corner_snap():
+    """passes=2 reruns the stages on pass 1's output (reported as snap2...); snap_corners puts a
+    vertex exactly on each corner of a rotated box; a provider without corners is left alone."""
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=4, resolution=32, collapse_fraction=None)
+    gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
+    oracle = OracleProvider(*gt)
+    corners = oracle.corners(None, None, None)
+    assert len(corners) == 8  # a box: 8 vertices of degree 3 in the feature graph
+    base = dict(voxel_size=c.voxel_size, guard=None)
+    one = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base), log=quiet)
+    two = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base, passes=2, snap_corners=True),
+                 log=quiet)
+    assert_valid_output(two, c.mc_verts, c.mc_faces)
+    rep = two["report"]
+    assert {"snap2", "flip2", "post2", "corners", "corners2"} <= set(rep)
+    assert rep["corners"]["applied"] >= 6   # invariants may refuse a move (here 7 of 8, then 8)
+
+    def corner_gap(out):
+        from scipy.spatial import cKDTree
+        return cKDTree(out["verts"]).query(corners)[0] / c.voxel_size
+
+    assert np.sum(corner_gap(two) < 1e-4) >= 7 and np.sum(corner_gap(one) < 1e-4) == 0
+    m1 = surface_measures(one["verts"], one["faces"], *gt, c.voxel_size, n_samples=40_000)
+    m2 = surface_measures(two["verts"], two["faces"], *gt, c.voxel_size, n_samples=40_000)
+    assert m2["F_2l"] >= m1["F_2l"] - 0.5
+    no_corners = RandomProvider(0)
+    out = remesh(c.mc_verts, c.mc_faces, no_corners, RemeshConfig(**base, snap_corners=True), log=quiet)
+    assert "corners" not in out["report"]
+    with pytest.raises(ValueError, match="passes"):
+        remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base, passes=0), log=quiet)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_random_fields_never_break_invariants(seed):
     c = make_coarse(generate_shape(seed), seed=seed, resolution=32, collapse_fraction=None)

@@ -40,6 +40,16 @@ class OracleProvider(FieldProvider):
         d, r, _ = distance_direction_to_feature(verts, self.segments, lam)
         return FeatureFields(distance=d, direction=r)
 
+    def corners(self, verts, faces, lam):
+        """GT feature-graph vertices of degree other than 2: where 3+ feature curves meet, or
+        where a curve ends (its dihedral angle falls below the feature threshold)."""
+        if not len(self.segments):
+            return np.zeros((0, 3))
+        ends = self.segments.reshape(-1, 3)
+        pts, inverse = np.unique(ends, axis=0, return_inverse=True)
+        degree = np.bincount(inverse.reshape(-1), minlength=len(pts))
+        return pts[degree != 2]
+
     def improvement(self, verts, faces, lam):
         s = surface_improvement(verts, faces, self.gt_verts, self.gt_faces, k=self.samples_k)
         return s["edges"], np.where(s["mask"], s["improvement"], -np.inf)

@@ -27,6 +27,7 @@ from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm, surface_distance
 from prs_jax.remesh.invariants import RemeshLimits
 from prs_jax.remesh.postprocess import postprocess
+from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import snap_vertices
 
 # Median edge length / λ measured on our MC33 meshes (1.00-1.05) and after the 33% collapse
@@ -65,6 +66,16 @@ class RemeshConfig:
     # The do-no-harm guard (remesh.guard): regions where the output leaves the input mesh are
     # redone with their vertices frozen. None: off (the paper's pipeline).
     guard: GuardConfig | None = GuardConfig()
+    # Beyond the paper: passes > 1 repeats snap, flip sets and postprocess on the previous pass's
+    # output, with the provider's fields and flip scores recomputed on it (a vertex that an
+    # invariant kept from its target can often move once flips have fixed the faces around it).
+    # Each pass costs the priors again. The guard measures every pass against the input mesh.
+    passes: int = 1
+    # Beyond the paper: after each snap, the nearest vertex within corner_radius λ of each
+    # feature corner the provider reports (FieldProvider.corners) moves onto it, under the
+    # snap's invariants. Providers that report none (the learned one, today) leave it a no-op.
+    snap_corners: bool = False
+    corner_radius: float = 1.5
 
 
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
@@ -130,6 +141,11 @@ class FieldProvider:
 
     def improvement(self, verts, faces, lam) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover
+
+    def corners(self, verts, faces, lam) -> np.ndarray | None:
+        """Feature corners ``f[K, 3]`` (where three or more feature curves meet, or a curve
+        ends), in world units, or None when the provider does not know them."""
+        return None
 
     def for_config(self, config: "RemeshConfig") -> "FieldProvider":
         """This provider adapted to one run's settings (its seed, the snap band); providers
@@ -228,11 +244,55 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
 _topology = compute_topology_jit
 
 
+def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries: int = 4):
+    """Move a vertex within ``config.corner_radius`` λ of each corner onto it, through
+    :func:`snap_vertices` (so its invariants decide): the nearest first; where the invariants
+    refuse, the next nearest, up to ``tries`` candidates. Returns ``(mesh, report, moved bool[Vc])``
+    (the report is the first round's, with ``applied`` counting corners that got a vertex)."""
+    from scipy.spatial import cKDTree
+
+    corners = np.asarray(corners, np.float64)
+    vc = mesh.vert_capacity
+    sure = None if frozen_pad is None else (~frozen_pad).astype(jnp.float32)
+    moved = np.zeros(vc, bool)
+    done = np.zeros(len(corners), bool)
+    pv, _ = mesh.to_numpy()
+    k = min(tries, len(pv))
+    dist, idx = cKDTree(pv).query(corners, k=k)
+    dist, idx = dist.reshape(len(corners), k), idx.reshape(len(corners), k)
+    first = None
+    for t in range(k):
+        pv, _ = mesh.to_numpy()
+        want = ~done & (dist[:, t] <= config.corner_radius * lam) & ~moved[idx[:, t]]
+        if not want.any():
+            if first is None:
+                continue
+            break
+        ids, cs = idx[want, t], corners[want]
+        gap = np.linalg.norm(cs - pv[ids], axis=1)
+        order = np.argsort(-gap)                  # a vertex claimed twice keeps its nearest corner
+        d = np.full(vc, TRUNCATION, np.float32)
+        r = np.zeros((vc, 3), np.float32)
+        d[ids[order]] = gap[order] / lam
+        r[ids[order]] = (cs[order] - pv[ids[order]]) / np.maximum(gap[order], 1e-30)[:, None]
+        mesh, rep = snap_vertices(mesh, _topology(mesh), jnp.asarray(d), jnp.asarray(r),
+                                  voxel_size=float(lam), threshold=config.corner_radius,
+                                  limits=config.limits, confidence=sure)
+        now = np.asarray(rep.extra["moved"])
+        moved |= now
+        done[np.nonzero(want)[0]] |= now[ids]
+        first = rep if first is None else first
+    if first is None:
+        first = StageReport.zeros()
+    return mesh, dataclasses.replace(first, applied=jnp.int32(done.sum())), moved
+
+
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
-          frozen: np.ndarray | None, *, log, stage_callback):
+          frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix=""):
     """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``; vertices marked
     ``frozen`` keep their position and every face around them (the guard's re-runs).
-    Returns ``(mesh, snapped bool[V], report)``."""
+    ``corners f[K, 3]`` (optional) are snapped to after the snap. ``suffix`` names the stages
+    of a later pass (``snap2``...). Returns ``(mesh, snapped bool[V], report)``."""
     report: dict = {}
     mesh = allocate(v, f)
     vc = mesh.vert_capacity
@@ -255,10 +315,17 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
         snapped = np.asarray(srep.extra["moved"][: len(v)]) | on_feature
         mesh = new_mesh
         report["snap"] = srep.with_seconds(time.perf_counter() - t0).to_dict()
-        log(f"snap: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
+        log(f"snap{suffix}: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
             f"vertices moved ({report['snap']['seconds']:.1f} s)")
+        if corners is not None and len(corners):
+            t0 = time.perf_counter()
+            mesh, crep, moved = _snap_corners(mesh, corners, lam, config, frozen_pad)
+            snapped |= moved[: len(v)]
+            report["corners"] = crep.with_seconds(time.perf_counter() - t0).to_dict()
+            log(f"corners{suffix}: {report['corners'].get('applied', 0)} of {len(corners)} corners got "
+                f"a vertex ({report['corners'].get('proposed', 0)} within {config.corner_radius:g}λ)")
         if stage_callback:
-            stage_callback("snap", *mesh.to_numpy())
+            stage_callback("snap" + suffix, *mesh.to_numpy())
     if improvement_fn is not None:
         t0 = time.perf_counter()
         threshold = config.flip_threshold
@@ -272,10 +339,10 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
         mesh, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
                                max_iters=config.flip_max_iters, limits=config.limits)
         report["flip"] = frep.with_seconds(time.perf_counter() - t0).to_dict()
-        log(f"flip: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
+        log(f"flip{suffix}: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
             f"({report['flip']['seconds']:.1f} s)")
         if stage_callback:
-            stage_callback("flip", *mesh.to_numpy())
+            stage_callback("flip" + suffix, *mesh.to_numpy())
     if config.post:
         t0 = time.perf_counter()
         # edges between two snapped vertices (on the feature) are never flipped; re-evaluated
@@ -290,10 +357,69 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
                                  protected_vertices=on_feature, max_iters=config.post_max_iters,
                                  limits=config.limits)
         report["post"] = prep.with_seconds(time.perf_counter() - t0).to_dict()
-        log(f"postprocess: {report['post']['applied']} edges flipped ({report['post']['seconds']:.1f} s)")
+        log(f"postprocess{suffix}: {report['post']['applied']} edges flipped "
+            f"({report['post']['seconds']:.1f} s)")
         if stage_callback:
-            stage_callback("post", *mesh.to_numpy())
+            stage_callback("post" + suffix, *mesh.to_numpy())
     return mesh, snapped, report
+
+
+def _cached_improvement(provider, lam, first: list):
+    """The flip scores of one pass: ``provider.improvement`` per flip set, cached, so the guard's
+    re-runs of the pass reuse the first run's estimates (keyed by vertex pair: outside the frozen
+    regions the mesh is the same) instead of running the priors again. ``first`` receives the
+    very first estimate (for --save-fields)."""
+    cache: list = []      # ŝ per flip set of the first run: (edges, scores)
+    calls = [0]
+
+    def improvement_fn(m, topology):
+        i = calls[0]
+        calls[0] += 1
+        if i < len(cache):           # a guard re-run: the first run's estimate of this set
+            edges, scores = cache[i]
+        else:
+            mv, mf = m.to_numpy()
+            edges, scores = provider.improvement(mv, mf, lam)
+            cache.append((edges, scores))
+            if not first:
+                first.append((mv, mf, edges, scores))
+        return jnp.asarray(aligned_scores(edges, scores, topology))
+
+    improvement_fn.restart = lambda: calls.__setitem__(0, 0)
+    return improvement_fn
+
+
+def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
+                  suffix, log, stage_callback):
+    """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
+    input ``(verts, faces)``). Returns ``(mesh, snapped, report, frozen, guard_log)``."""
+    frozen = None
+    guard_log = []
+    rounds = config.guard.rounds if config.guard is not None else 0
+    for round_ in range(rounds + 1):
+        if improvement_fn is not None:
+            improvement_fn.restart()
+        mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
+                                      stage_callback=stage_callback if round_ == 0 else None,
+                                      corners=corners, suffix=suffix)
+        if config.guard is None:
+            break
+        out_v, out_f = mesh.to_numpy()
+        harm = measure_harm(verts, faces, out_v, out_f, lam, config.guard)
+        entry = dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary())
+        guard_log.append(entry)
+        if harm.count == 0 or round_ == rounds:
+            break
+        region = harm_region(harm, verts, v, out_v, lam, config.guard)
+        grown = region if frozen is None else (region | frozen)
+        if frozen is not None and np.array_equal(grown, frozen):
+            break
+        frozen = grown
+        log(f"guard{suffix}: {harm.summary()['bad_samples']} input vertices farther than "
+            f"{config.guard.tolerance:g}λ from the output, {harm.summary()['bad_vertices']} output "
+            f"vertices farther than {config.guard.vertex_tolerance:g}λ from the input; redoing the "
+            f"edits with {int(frozen.sum())} vertices frozen")
+    return mesh, snapped, report, frozen, guard_log
 
 
 def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshConfig(), *,
@@ -309,77 +435,69 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     (keyed by vertex pair: outside the frozen regions the mesh is the same), so a re-run costs
     the jitted stages only, not the priors.
 
+    With ``config.passes = k > 1`` the snap, flip sets and postprocess run k times, each on the
+    previous pass's output with fields and flip scores recomputed there; stages of pass k are
+    reported as ``snap{k}``, ``flip{k}``, ``post{k}`` (``fields`` stays pass 1's).
+    ``config.snap_corners`` adds the corner snap of :meth:`FieldProvider.corners` after each snap.
+
     ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
     """
     t_all = time.perf_counter()
     provider = provider.for_config(config)
+    if int(config.passes) < 1:
+        raise ValueError(f"passes must be at least 1, not {config.passes}")
     t0 = time.perf_counter()
     v, f, lam, prep_report = prepare(verts, faces, config, log=log)
     prep_report["seconds"] = time.perf_counter() - t0
     if stage_callback:
         stage_callback("prepare", v, f)
-    fields = None
-    if config.snap:
-        t0 = time.perf_counter()
-        fields = FeatureFields.coerce(provider.fields(v, f, lam), len(v))
-        fields.stats.setdefault("seconds", time.perf_counter() - t0)
-        log(f"fields: {provider.name} priors on {len(v)} vertices ({fields.stats['seconds']:.1f} s)")
-    first: list = []      # the first ŝ estimate, kept for --save-fields
-    cache: list = []      # ŝ per flip set of the first run: (edges, scores)
-    calls = [0]
-    improvement_fn = None
-    if config.flip and config.flip_sets > 0:
-        def improvement_fn(m, topology):
-            i = calls[0]
-            calls[0] += 1
-            if i < len(cache):           # a guard re-run: the first run's estimate of this set
-                edges, scores = cache[i]
-            else:
-                mv, mf = m.to_numpy()
-                edges, scores = provider.improvement(mv, mf, lam)
-                cache.append((edges, scores))
-                if not first:
-                    first.append((mv, mf, edges, scores))
-            return jnp.asarray(aligned_scores(edges, scores, topology))
-
     if config.flip_threshold is None:
         config = dataclasses.replace(config, flip_threshold=provider.flip_threshold)
-    frozen = None
-    guard_log = []
-    rounds = config.guard.rounds if config.guard is not None else 0
-    for round_ in range(rounds + 1):
-        calls[0] = 0
-        mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
-                                      stage_callback=stage_callback if round_ == 0 else None)
-        if config.guard is None:
-            break
-        out_v, out_f = mesh.to_numpy()
-        harm = measure_harm(verts, faces, out_v, out_f, lam, config.guard)
-        entry = dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary())
-        guard_log.append(entry)
-        if harm.count == 0 or round_ == rounds:
-            break
-        region = harm_region(harm, verts, v, out_v, lam, config.guard)
-        grown = region if frozen is None else (region | frozen)
-        if frozen is not None and np.array_equal(grown, frozen):
-            break
-        frozen = grown
-        log(f"guard: {harm.summary()['bad_samples']} input vertices farther than "
-            f"{config.guard.tolerance:g}λ from the output, {harm.summary()['bad_vertices']} output "
-            f"vertices farther than {config.guard.vertex_tolerance:g}λ from the input; redoing the "
-            f"edits with {int(frozen.sum())} vertices frozen")
-    report = {"prepare": prep_report, **report}
+    first: list = []      # the first ŝ estimate, kept for --save-fields
+    pv, pf = v, f         # the mesh a pass starts from (pass 1: the prepared mesh)
+    snapped_all = np.zeros(len(v), bool)
+    pass_reports = []
+    for pass_ in range(int(config.passes)):
+        suffix = "" if pass_ == 0 else str(pass_ + 1)
+        fields_p = None
+        if config.snap:
+            t0 = time.perf_counter()
+            fields_p = FeatureFields.coerce(provider.fields(pv, pf, lam), len(pv))
+            fields_p.stats.setdefault("seconds", time.perf_counter() - t0)
+            log(f"fields{suffix}: {provider.name} priors on {len(pv)} vertices "
+                f"({fields_p.stats['seconds']:.1f} s)")
+        if pass_ == 0:
+            fields = fields_p
+        corners = provider.corners(pv, pf, lam) if (config.snap and config.snap_corners) else None
+        improvement_fn = None
+        if config.flip and config.flip_sets > 0:
+            improvement_fn = _cached_improvement(provider, lam, first)
+        mesh, snapped, report, frozen, guard_log = _guarded_edit(
+            verts, faces, pv, pf, lam, fields_p, improvement_fn, config, corners=corners, suffix=suffix,
+            log=log, stage_callback=stage_callback)
+        pass_reports.append((report, guard_log))
+        snapped_all |= snapped
+        if fields_p is not None and "seconds" in fields_p.stats and "snap" in report:
+            report["snap"]["fields_seconds"] = float(fields_p.stats["seconds"])
+        pv, pf = mesh.to_numpy()
+    # stages of pass k > 1 are reported as snap2, flip2, ... beside pass 1's snap, flip, ...
+    report = {"prepare": prep_report, **pass_reports[0][0]}
+    for k, (rep_k, _) in enumerate(pass_reports[1:], start=2):
+        report.update({f"{name}{k}": value for name, value in rep_k.items()})
+    snapped = snapped_all
     if config.guard is not None:
+        # rounds and frozen: the last pass's (its frozen vertices kept the previous pass's output)
+        guard_log = pass_reports[-1][1]
+        history = [dict(e, **{"pass": k}) for k, (_, g) in enumerate(pass_reports, start=1) for e in g]
         last = guard_log[-1]
         report["guard"] = dict(rounds=len(guard_log) - 1, frozen=last["frozen"],
                                frozen_fraction=last["frozen"] / max(len(v), 1),
                                remaining_bad_samples=last["bad_samples"],
-                               remaining_bad_vertices=last["bad_vertices"], history=guard_log)
+                               remaining_bad_vertices=last["bad_vertices"],
+                               history=history if len(pass_reports) > 1 else guard_log)
         if len(guard_log) > 1:
             log(f"guard: {last['frozen']} of {len(v)} vertices left as prepared; "
                 f"{last['bad_samples'] + last['bad_vertices']} deviations remain")
-    if fields is not None and "seconds" in fields.stats and "snap" in report:
-        report["snap"]["fields_seconds"] = float(fields.stats["seconds"])
     out_v, out_f = mesh.to_numpy()
     final = check_invariants(allocate(out_v, out_f)).summary()
     report["invariants"] = final
