@@ -255,6 +255,78 @@ def _batch_worker(job) -> dict:
                     voxel_size="", seconds="")
 
 
+def _ray_task(args, name: str, data: bytes | None, suffix: str):
+    """One file of a batch on a Ray worker: the input travels as bytes and the output comes back
+    as bytes (no shared file system needed). Returns ``(row, output bytes or None)``."""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory(prefix="prs_ray_") as tmp:
+        src = Path(tmp) / name
+        dst = Path(tmp) / f"out{suffix}"
+        if data is not None:
+            src.write_bytes(data)
+        row = _batch_worker((args, src, dst))
+        return row, (dst.read_bytes() if row["status"] == "ok" and dst.exists() else None)
+
+
+def _ray_results(args, jobs):
+    """The rows of a batch run as Ray tasks on the cluster at ``args.ray`` (outputs written here,
+    atomically, in input order)."""
+    try:
+        import ray  # optional extra [ray]
+    except ImportError:
+        raise cli.CLIError("--ray needs the optional package ray (pip install 'prs_jax[ray]')") from None
+    from prs_jax.mesh.io import atomic_write_bytes
+
+    _check_reachable(args.ray)
+    try:
+        ray.init(address=args.ray, log_to_driver=False, ignore_reinit_error=True)
+    except Exception as exc:  # noqa: BLE001 - ray raises many types (connection, auth, version)
+        text = str(exc).strip().splitlines()
+        raise cli.CLIError(f"cannot connect to the Ray cluster at {args.ray}: {type(exc).__name__}: "
+                           f"{text[0] if text else ''}") from None
+    task = ray.remote(num_cpus=1)(_ray_task)
+    worker_args = _namespace_copy(args, ray=None, jobs=1)
+    refs = [task.remote(worker_args, p.name, p.read_bytes() if p.is_file() else None, o.suffix)
+            for _, p, o in jobs]
+    try:
+        for (_, p, o), ref in zip(jobs, refs):
+            row, blob = ray.get(ref)
+            row.update(input=str(p), output=str(o))
+            if row["status"] == "failed" and not p.is_file():
+                row["error"] = f"MeshError: {p}: file does not exist"
+            if blob is not None:
+                atomic_write_bytes(o, blob)
+            yield row
+    finally:
+        ray.shutdown()
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """A one-line error, within ``timeout`` s, when a ``host:port`` (or ``ray://host:port``) Ray
+    address accepts no connection (``ray.init`` would retry for minutes). Other forms
+    (``auto``) are left to Ray."""
+    import re
+    import socket
+
+    m = re.fullmatch(r"(?:ray://)?\[?([^\]/]+?)\]?:(\d+)", address.strip())
+    if not m:
+        return
+    try:
+        socket.create_connection((m.group(1), int(m.group(2))), timeout=timeout).close()
+    except OSError as exc:
+        raise cli.CLIError(f"cannot connect to the Ray cluster at {address}: {exc.strerror or exc}; start it "
+                           "(ray start --head) or check the address") from None
+
+
+def _namespace_copy(args, **changes):
+    """A copy of an argparse namespace with some attributes replaced."""
+    import argparse
+
+    return argparse.Namespace(**{**vars(args), **changes})
+
+
 def _expand_inputs(items) -> list:
     """Files as given, folders as the mesh files below them (sorted)."""
     from pathlib import Path
@@ -284,6 +356,8 @@ def _cmd_remesh(args) -> int:
     inputs = _expand_inputs(args.input)
     out = Path(args.output)
     single = len(args.input) == 1 and not Path(args.input[0]).is_dir() and out.suffix != ""
+    if single and getattr(args, "ray", None):
+        raise cli.CLIError("--ray runs batches: give an output folder (-o OUTDIR) for the inputs")
     if single:
         _check_output_path(out, inputs=inputs)
         for extra in (args.report, args.save_fields):
@@ -323,9 +397,11 @@ def _remesh_batch(args, inputs, out) -> int:
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(args, p, o) for p, o in zip(inputs, outputs)]
     rows = []
-    if args.jobs == 1:
+    pool = None
+    if getattr(args, "ray", None):
+        results = _ray_results(args, jobs)
+    elif args.jobs == 1:
         results = map(_batch_worker, jobs)
-        pool = None
     else:
         pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn"))
         results = pool.map(_batch_worker, jobs)
@@ -362,6 +438,9 @@ def register(sub) -> None:
     r.add_argument("-o", "--output", required=True,
                    help="output mesh (any supported format), or the output folder of a batch")
     r.add_argument("--jobs", type=int, default=1, help="batch: meshes remeshed in parallel (processes)")
+    r.add_argument("--ray", metavar="ADDRESS",
+                   help="batch: run each mesh as a task on this Ray cluster (host:port; optional extra "
+                        "[ray]; inputs and outputs travel as bytes, so no shared file system is needed)")
     r.add_argument("--format", default="ply", help="batch: output format (default ply)")
     r.add_argument("--voxel-size", type=float, default=None,
                    help="λ, the grid spacing of the input (default: estimated from edge lengths)")

@@ -255,3 +255,50 @@ def test_batch_with_two_jobs_gives_the_same_bytes(tmp_path, capsys):
     assert code1 == 0 and code2 == 0
     for name in ("box20.ply", "box24.ply"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+@pytest.mark.slow   # starts a local Ray head (a few seconds) and Ray workers that import jax
+def test_batch_on_a_local_ray_cluster_gives_the_same_bytes(tmp_path, capsys, monkeypatch):
+    """`--ray ADDRESS` runs the batch as Ray tasks (inputs and outputs travel as bytes); on a
+    local head at 127.0.0.1 the outputs are byte-identical to the local run, and the bad file is
+    still one failed row."""
+    pytest.importorskip("ray", reason="the optional extra [ray] is not installed")
+    import csv
+    import secrets
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    folder, gt = _batch_inputs(tmp_path)
+    token = tmp_path / "ray_token"
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))   # Ray >= 2.5x requires token auth
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray_bin = str(Path(sys.executable).parent / "ray")
+    ray_tmp = tempfile.mkdtemp(prefix="prsray")   # short: Ray's socket paths must fit 107 bytes
+    head = [ray_bin, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+            "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={ray_tmp}"]
+    started = subprocess.run(head, capture_output=True, text=True, timeout=120)
+    assert started.returncode == 0, started.stderr[-2000:]
+    try:
+        common = ["--priors", "oracle", "--gt", gt, "-q"]
+        code1, _, _ = run_cli(["remesh", folder, "-o", tmp_path / "local", *common], capsys)
+        code2, _, err = run_cli(["remesh", folder, "-o", tmp_path / "ray", "--ray", f"127.0.0.1:{port}", *common],
+                                capsys)
+    finally:
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    assert code1 == 2 and code2 == 2 and "1 of 3 inputs failed" in err   # broken.stl, in both
+    for name in ("box20.ply", "box24.ply"):
+        assert (tmp_path / "local" / name).read_bytes() == (tmp_path / "ray" / name).read_bytes()
+    rows = list(csv.DictReader(open(tmp_path / "ray" / "summary.csv")))
+    assert [r["status"] for r in rows] == ["ok", "ok", "failed"]
+    assert rows[0]["input"] == str(folder / "box20.ply") and rows[0]["output"] == str(tmp_path / "ray" / "box20.ply")
+    # a cluster that is not there: one line, nothing written
+    code, _, err = run_cli(["remesh", folder, "-o", tmp_path / "none", "--ray", "127.0.0.1:1", *common], capsys)
+    assert_one_line_error(code, err, "Ray cluster")
