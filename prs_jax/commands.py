@@ -131,8 +131,17 @@ def _cmd_eval_priors(args) -> int:
             priors.append(load_priors(p))
         except (OSError, ValueError, KeyError) as exc:
             raise cli.CLIError(f"cannot load priors {p}: {str(exc).splitlines()[0]}") from None
-    ds = ShardDataset(args.data, split="all")
-    res = evaluate(priors, ds, max_batches=args.max_batches)
+    data = os.pathsep.join(args.data)
+    try:
+        ds = ShardDataset(data, split="all")
+        if args.by_family:
+            from prs_jax.train.evaluate import evaluate_by_family, shape_families
+
+            res = evaluate_by_family(priors, ds, shape_families(data), max_batches=args.max_batches)
+        else:
+            res = evaluate(priors, ds, max_batches=args.max_batches)
+    except FileNotFoundError as exc:
+        raise cli.CLIError(str(exc)) from None
     print(json.dumps(res, indent=2, default=float))
     return 0
 
@@ -498,8 +507,10 @@ def register(sub) -> None:
     t.add_argument("--export", help="write the trained weights (msgpack + model card) here")
     t.set_defaults(func=_cmd_train)
     e = sub.add_parser("eval-priors", help="field-estimation measures of priors on a dataset")
-    e.add_argument("--data", required=True, help="shard folder")
+    e.add_argument("--data", required=True, nargs="+", help="shard folder(s)")
     e.add_argument("--priors", nargs="+", required=True, help="exported weights (.msgpack)")
+    e.add_argument("--by-family", action="store_true",
+                   help="also report every measure per shape family (from the folders' shapes.jsonl)")
     e.add_argument("--max-batches", type=int, default=0)
     e.set_defaults(func=_cmd_eval_priors)
 

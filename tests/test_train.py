@@ -173,3 +173,30 @@ def test_fine_tune_from_exported_prior_and_several_data_folders(data_dir, tmp_pa
         Trainer(cfg.replace(init_from=str(tmp_path / "missing.msgpack")), str(tmp_path / "m"), **QUIET)
     with pytest.raises(FileNotFoundError, match="prs data make"):
         ShardDataset(os.pathsep.join([data_dir, str(tmp_path / "empty")]))
+
+
+def test_measures_per_shape_family(data_dir, tmp_path):
+    import json
+
+    from prs_jax.train.evaluate import evaluate_by_family, shape_families
+
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=2, eval_every=0, log_every=1)
+    tr = Trainer(cfg, str(tmp_path / "run"), **QUIET)
+    tr.train()
+    export_weights(str(tmp_path / "run"), str(tmp_path / "w.msgpack"))
+    prior = load_priors(str(tmp_path / "w.msgpack"))
+    ds = ShardDataset(data_dir, split="all")
+    ids = sorted({int(s) for s in ds.gather(ds.items)["shape_id"]})
+    with pytest.raises(FileNotFoundError, match="shapes.jsonl"):
+        shape_families(data_dir)
+    meta = tmp_path / "meta"
+    meta.mkdir()
+    (meta / "shapes.jsonl").write_text("".join(
+        json.dumps(dict(shape=f"{'gear' if i % 2 else 'plate'}_{i}", seed=i)) + "\n" for i in ids))
+    fam = shape_families(str(meta))
+    res = evaluate_by_family([prior], ds, fam, batch_size=4)
+    assert set(res) == {"all", "gear", "plate"}
+    assert res["gear"]["patches"] + res["plate"]["patches"] == len(ds)
+    # the whole equals the families' vertex-weighted mix: recall lies between the two families'
+    lo, hi = sorted([res["gear"]["band_recall"], res["plate"]["band_recall"]])
+    assert lo - 1e-9 <= res["all"]["band_recall"] <= hi + 1e-9

@@ -99,6 +99,37 @@ def _frac(x) -> float:
     return float(np.mean(x)) if len(x) else float("nan")
 
 
+def shape_families(data_dirs) -> dict:
+    """``shape_id -> family`` from the ``shapes.jsonl`` of shard folders (a folder, a list, or
+    several joined by ``os.pathsep``); the family is the shape name before its ``_seed``."""
+    folders = data_dirs.split(os.pathsep) if isinstance(data_dirs, str) else list(data_dirs)
+    out = {}
+    for d in folders:
+        path = os.path.join(d, "shapes.jsonl")
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"{path} is missing: per-family measures need the shapes.jsonl "
+                                    "that `prs data make` writes")
+        with open(path) as f:
+            for line in f:
+                if line.strip():
+                    row = json.loads(line)
+                    out[int(row["seed"])] = str(row["shape"]).rsplit("_", 1)[0]
+    return out
+
+
+def evaluate_by_family(priors, dataset: ShardDataset, families: dict, *, batch_size: int = 8,
+                       max_batches: int = 0, **kw) -> dict:
+    """:func:`evaluate` over the whole split (``"all"``) and per shape family (``families``:
+    shape_id -> name, from :func:`shape_families`; unknown ids count as ``"?"``)."""
+    pairs = list(predict_split(priors, dataset, batch_size, max_batches))
+    fam = [np.array([families.get(int(s), "?") for s in b["shape_id"]]) for b, _ in pairs]
+    out = {"all": field_measures(pairs, **kw)}
+    for name in sorted(set(np.concatenate(fam)) if fam else ()):
+        sub = [(dict(b, valid=b["valid"] & (f == name)), p) for (b, p), f in zip(pairs, fam) if (f == name).any()]
+        out[name] = dict(field_measures(sub, **kw), patches=int(sum(int(b["valid"].sum()) for b, _ in sub)))
+    return out
+
+
 def evaluate(priors, dataset: ShardDataset, *, batch_size: int = 8, max_batches: int = 0, **kw) -> dict:
     """Field measures of one or more priors [(model, params, config)] on a split (predictions of
     separately trained distance and direction models are merged for the snap-target error)."""
