@@ -29,12 +29,17 @@ VARIANTS = {
     "radius 6λ": dict(radius=6.0),
     "radius 10λ": dict(radius=10.0),
     "min angle 30°": dict(min_angle_deg=30.0),
+    "band sides, normals within 3°": dict(side_normal_deg=3.0),
+    "band sides, normals within 8°": dict(side_normal_deg=8.0),
+    "band sides, normals within 15°": dict(side_normal_deg=15.0),
 }
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", type=int, default=8)
+    ap.add_argument("--split", default="test", choices=["val", "test"],
+                    help="shapes (develop refinement variants on val; report on test)")
     ap.add_argument("--resolution", type=int, default=96)
     ap.add_argument("--variant", nargs="*", default=list(VARIANTS))
     ap.add_argument("--mask", choices=["gt", "learned"], default="gt",
@@ -49,7 +54,7 @@ def main(argv=None):
 
         fields, _ = load_priors_dir("default", need_flip=False)
     per = {name: [] for name in args.variant}
-    for shape, c in split_cases("test", args.shapes, resolution=args.resolution):
+    for shape, c in split_cases(args.split, args.shapes, resolution=args.resolution):
         lam = c.voxel_size
         segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
         d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
@@ -90,7 +95,7 @@ def main(argv=None):
                      f"{m['within_005']:.3f} | {m['seconds']:.1f} |")
     shapes = ", ".join(r["shape"] for r in next(iter(per.values())))
     text = write_markdown(args.out, "Snap-target refinement with the GT near mask",
-                          f"{args.shapes} test-split shapes ({shapes}), MC33 at {args.resolution} "
+                          f"{args.shapes} {args.split}-split shapes ({shapes}), MC33 at {args.resolution} "
                           f"voxels, no collapse, {args.mask} near mask; errors over GT-near vertices given a "
                           "target (refined where the refinement accepts one, else the learned "
                           "one); "

@@ -62,7 +62,8 @@ class LearnedProvider(FieldProvider):
     flip_threshold = 0.0
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
-                 refine_tolerance: float = 1.0, progress=None, show_progress: bool = False):
+                 refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
+                 progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
         # the patch settings the weights were trained with (their model cards), unless given
@@ -70,6 +71,11 @@ class LearnedProvider(FieldProvider):
             self.field_priors + ([flip_prior] if flip_prior is not None else []))
         self.refine = refine
         self.refine_tolerance = refine_tolerance
+        # band faces whose normals agree within this angle join a side (refine_snap_targets'
+        # side_normal_deg; None: the original rule). On 6 val shapes at 96 voxels with the
+        # learned band, 3° raised the refined fraction of near vertices from 0.68 to 0.83 and
+        # the share within 0.05λ from 0.66 to 0.83 (experiments/results/refine_targets_*.md).
+        self.refine_side_normal_deg = refine_side_normal_deg
         self.progress = progress
         self.show_progress = show_progress   # progress bars over the patches (stderr)
         # The refinement fits targets for the vertices that will snap; for_config() sets it to
@@ -94,7 +100,8 @@ class LearnedProvider(FieldProvider):
         near = d <= self.snap_band
         hint = verts + (d * lam)[:, None] * r
         tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
-                                     hint_tolerance=self.refine_tolerance)
+                                     hint_tolerance=self.refine_tolerance,
+                                     side_normal_deg=self.refine_side_normal_deg)
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
         return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
                              direction=np.where(ok[:, None], r2, r).astype(np.float32),

@@ -5,7 +5,10 @@ the feature is from the coarse mesh itself (``../shared/DESIGN.md``, "Snap targe
 geometry once the priors say where"):
 
 1. Drop every face touching a near-feature vertex. The remaining faces fall apart into connected
-   components: the smooth sides of the features.
+   components: the smooth sides of the features. With ``side_normal_deg`` (the learned
+   provider's default, 3°) a dropped face still joins a side through an adjacent face whose
+   normal agrees within that angle, so a side that the band covers entirely (a gear tooth or
+   fin narrower than 4λ) is still found.
 2. For each near vertex, gather the side points (vertices of remaining faces) within ``radius``
    and group them by side. Fit a plane to each side by PCA (a least-squares plane through the
    local points).
@@ -50,10 +53,37 @@ def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
     return labels
 
 
+def _coplanar_components(verts, faces, keep, max_deg: float, min_faces: int = 3) -> np.ndarray:
+    """Side labels of faces when band faces may join a side: adjacent faces are linked when both
+    are kept (as in :func:`_face_components`) or when their normals agree within ``max_deg``
+    (flat or gently curved runs inside the band, e.g. the top of a gear tooth narrower than the
+    band). Band faces in components of fewer than ``min_faces`` faces get -1."""
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area2 = np.linalg.norm(n, axis=1)
+    n = n / np.maximum(area2, 1e-300)[:, None]
+    he = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    owner = np.tile(np.arange(len(f)), 3)
+    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    a, b = owner[:-1][same], owner[1:][same]
+    ok_area = area2 > 1e-12 * np.median(area2)
+    link = (keep[a] & keep[b]) | ((np.einsum("ij,ij->i", n[a], n[b]) >= np.cos(np.deg2rad(max_deg)))
+                                  & ok_area[a] & ok_area[b])
+    a, b = a[link], b[link]
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(f), len(f)))
+    _, lab = connected_components(g, directed=False)
+    size = np.bincount(lab)
+    return np.where(keep | (size[lab] >= min_faces), lab, -1)
+
+
 def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         radius: float = 8.0, min_points: int = 6, min_angle_deg: float = 20.0,
                         max_move: float = 2.5, n_sides: int = 3, hint=None,
-                        hint_tolerance: float = 1.0, query=None):
+                        hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -64,6 +94,10 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
       n_sides: how many nearest sides are paired (3 handles vertices near corners).
       query: optional ``bool[V]``: the vertices that get targets (default ``near``); ``near``
         then only decides which faces are dropped before the sides are found.
+      side_normal_deg: when set, band faces whose normals agree within this angle with an
+        adjacent face join its side (:func:`_coplanar_components`): sides survive where the
+        band covers them, as on features closer than 4λ. None: sides are only the faces off
+        the band (the original rule).
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -80,9 +114,12 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     if not near.any():
         return targets, ok
     keep = ~near[f].any(1)
-    flab = _face_components(f, keep)
+    if side_normal_deg is None:
+        flab = _face_components(f, keep)
+    else:
+        flab = _coplanar_components(v, f, keep, side_normal_deg)
     vlab = np.full(len(v), np.iinfo(np.int64).max)
-    kept = np.nonzero(keep)[0]
+    kept = np.nonzero(flab >= 0)[0]
     for c in range(3):
         np.minimum.at(vlab, f[kept, c], flab[kept])
     side = vlab < np.iinfo(np.int64).max

@@ -1,0 +1,48 @@
+"""The geometric refinement of snap targets (priors/refine.py), with ground-truth near masks."""
+
+import numpy as np
+from manifold3d import Manifold
+
+from prs_jax.coarse import make_coarse
+from prs_jax.fields import distance_direction_to_feature
+from prs_jax.priors.refine import refine_snap_targets
+from prs_jax.shapes import box_shape
+from prs_jax.shapes.procedural import shape_from_manifold
+
+
+def _targets(c, **kw):
+    lam = c.voxel_size
+    segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
+    d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
+    near = d <= 2.0
+    truth = c.mc_verts + (d * lam)[:, None] * r
+    tg, ok = refine_snap_targets(c.mc_verts, c.mc_faces, near, lam, **kw)
+    err = np.linalg.norm(tg - truth, axis=1) / lam
+    return near, ok, err
+
+
+def test_box_edges_are_recovered_from_the_sides():
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=5, resolution=32, collapse_fraction=None)
+    for kw in (dict(), dict(side_normal_deg=3.0)):
+        near, ok, err = _targets(c, **kw)
+        assert ok[near].mean() > 0.9, kw
+        assert np.median(err[near & ok]) < 0.02 and np.quantile(err[near & ok], 0.9) < 0.1, kw
+        assert not ok[~near].any()    # only the near vertices get targets
+
+
+def test_band_faces_join_their_side_where_the_band_covers_it():
+    """A fin 3λ wide: its top lies inside the band of its two rims, so the original rule finds no
+    side there; with coplanar band faces joining a side, most fin-top vertices get a target, and
+    the targets stay precise."""
+    lam_res = 40
+    fin_w = 3.0 / lam_res
+    solid = Manifold.cube([1.0, 0.6, 0.3], center=True) + \
+        Manifold.cube([0.8, fin_w, 0.2], center=True).translate([0.0, 0.0, 0.25])
+    shape, why = shape_from_manifold(solid, "fin", 0, normalise=False)
+    assert shape is not None, why
+    c = make_coarse(shape, seed=1, resolution=lam_res, collapse_fraction=None)
+    near, ok_old, err_old = _targets(c)
+    _, ok_new, err_new = _targets(c, side_normal_deg=3.0)
+    assert ok_new[near].mean() > ok_old[near].mean() + 0.1    # measured 0.84 -> 0.99
+    assert np.quantile(err_new[near & ok_new], 0.9) <= np.quantile(err_old[near & ok_old], 0.9) + 0.05
+    assert np.mean(err_new[near & ok_new] <= 0.05) > 0.85    # measured 0.93
