@@ -45,6 +45,7 @@ PRS_VARIANTS = {
     "PRS": ("learned", {}),
     "PRS (paper)": ("paper", _PAPER_PIPELINE),
     "PRS-oracle": ("oracle", {}),
+    "PRS-oracle-band": ("oracle-band", {}),
     "PRS no-guard": ("learned", dict(guard=None)),
     "PRS collapse": ("learned", _PAPER_PIPELINE),
     "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33)),
@@ -125,12 +126,13 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
         return BASELINES[name](case["grid"], case["origin"], case["lam"],
                                mc_verts=case["mc_verts"], mc_faces=case["mc_faces"])
     if name in PRS_METHODS:
-        from prs_jax.priors.providers import LearnedProvider, OracleProvider
+        from prs_jax.priors.providers import BandOracleProvider, LearnedProvider, OracleProvider
         from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
         priors, overrides = PRS_VARIANTS[name]
-        if priors == "oracle":
-            provider = OracleProvider(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
+        if priors in ("oracle", "oracle-band"):
+            cls = OracleProvider if priors == "oracle" else BandOracleProvider
+            provider = cls(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
         else:
             from prs_jax.priors import load_priors_dir
 

@@ -46,3 +46,24 @@ def test_band_faces_join_their_side_where_the_band_covers_it():
     assert ok_new[near].mean() > ok_old[near].mean() + 0.1    # measured 0.84 -> 0.99
     assert np.quantile(err_new[near & ok_new], 0.9) <= np.quantile(err_old[near & ok_old], 0.9) + 0.05
     assert np.mean(err_new[near & ok_new] <= 0.05) > 0.85    # measured 0.93
+
+
+def test_band_oracle_snaps_only_to_refined_targets():
+    """BandOracleProvider: GT band, refinement targets; near vertices without a target get ε (no
+    GT target leaks in), and the remesh gets close to the full oracle on a rotated box."""
+    from prs_jax.metrics import surface_measures
+    from prs_jax.priors.providers import BandOracleProvider, OracleProvider
+    from prs_jax.remesh.pipeline import RemeshConfig, remesh
+
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=6, resolution=28, collapse_fraction=None)
+    gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
+    band = BandOracleProvider(*gt)
+    f = band.fields(c.mc_verts, c.mc_faces, c.voxel_size)
+    assert f.refined.any() and np.all(f.distance[~f.refined] == 4.0)
+    quiet = lambda *a, **k: None  # noqa: E731
+    scores = {}
+    for name, prov in (("band", band), ("oracle", OracleProvider(*gt))):
+        out = remesh(c.mc_verts, c.mc_faces, prov, RemeshConfig(voxel_size=c.voxel_size), log=quiet)
+        scores[name] = surface_measures(out["verts"], out["faces"], *gt, c.voxel_size, n_samples=40_000)["F_2l"]
+    mc = surface_measures(c.mc_verts, c.mc_faces, *gt, c.voxel_size, n_samples=40_000)["F_2l"]
+    assert scores["band"] > mc + 10 and scores["band"] > scores["oracle"] - 5, (mc, scores)

@@ -2,6 +2,8 @@
 
 * :class:`OracleProvider` - ground-truth fields from a GT mesh with sharp-feature edges (the
   upper bound of every benchmark);
+* :class:`BandOracleProvider` - the GT near-feature band and flips, targets from the geometric
+  refinement (what the refinement reaches when the band is right);
 * :class:`LearnedProvider` - the shipped (or user-trained) DGCNN / MeshCNN priors, fused over
   dense overlapping patches, optionally with the geometric refinement of snap targets.
 
@@ -21,7 +23,7 @@ from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_im
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
 from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
-__all__ = ["OracleProvider", "LearnedProvider"]
+__all__ = ["OracleProvider", "BandOracleProvider", "LearnedProvider"]
 
 
 class OracleProvider(FieldProvider):
@@ -53,6 +55,32 @@ class OracleProvider(FieldProvider):
     def improvement(self, verts, faces, lam):
         s = surface_improvement(verts, faces, self.gt_verts, self.gt_faces, k=self.samples_k)
         return s["edges"], np.where(s["mask"], s["improvement"], -np.inf)
+
+
+class BandOracleProvider(OracleProvider):
+    """The ground-truth near-feature band (d <= snap band) and GT flip scores, but snap targets
+    from the geometric refinement alone, as the learned provider computes them: it separates
+    what the refinement can do from what the learned band costs (bench method
+    ``PRS-oracle-band``)."""
+
+    name = "oracle-band"
+
+    def __init__(self, *args, side_normal_deg: float | None = 3.0, **kw):
+        super().__init__(*args, **kw)
+        self.side_normal_deg = side_normal_deg
+        self.snap_band = PAPER.snap_band
+
+    def for_config(self, config: RemeshConfig) -> "BandOracleProvider":
+        other = copy.copy(self)
+        other.snap_band = float(config.snap_threshold)
+        return other
+
+    def fields(self, verts, faces, lam) -> FeatureFields:
+        exact = super().fields(verts, faces, lam)
+        near = exact.distance <= self.snap_band
+        tg, ok = refine_snap_targets(verts, faces, near, lam, side_normal_deg=self.side_normal_deg)
+        d, r = targets_to_fields(verts, tg, ok, lam)   # no target: ε, so it never snaps (no GT leaks in)
+        return FeatureFields(distance=d, direction=r, refined=ok)
 
 
 class LearnedProvider(FieldProvider):
