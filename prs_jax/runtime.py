@@ -13,9 +13,6 @@ from pathlib import Path
 
 # Cache every compilation that takes longer than this (JAX's default, 1 s, misses most stages).
 MIN_COMPILE_SECONDS_TO_CACHE = 0.1
-# Least-recently-used entries are evicted past this size (JAX's default is unbounded; JAX needs
-# the `filelock` package for this, so without it the cap is not set).
-MAX_CACHE_BYTES = 1 << 30
 
 
 def compilation_cache_dir() -> Path | None:
@@ -47,10 +44,8 @@ def enable_compilation_cache() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS_TO_CACHE)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    try:   # JAX enforces the size cap only with filelock (absent: the cache is unbounded)
-        import filelock  # noqa: F401  # lazy: optional
-    except ImportError:
-        pass
-    else:
-        jax.config.update("jax_compilation_cache_max_size", MAX_CACHE_BYTES)
+    # No size cap: JAX's LRU eviction (active when the filelock package is importable, which Ray
+    # brings in) races between processes sharing the folder (batch --jobs N, test workers) and
+    # warns "Error writing persistent compilation cache entry ... FileNotFoundError ...-atime".
+    # The cache stays unbounded (a few hundred MB here); delete the folder to reclaim it.
     return folder

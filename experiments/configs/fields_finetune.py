@@ -9,8 +9,16 @@ The model is fields_cpu's (it must be, to start from the shipped weights); the l
 lower (3e-4 instead of 1e-3, the usual fine-tuning choice) and the budget shorter (3000 steps of
 batch 8, ~15-25 min on 2 CPU cores).
 """
-from experiments.configs import fields_cpu
+import importlib.util
+from pathlib import Path
+
 from prs_jax.train.config import TrainConfig
+
+# `prs train --config FILE` loads this file by path, so the sibling config is loaded the same way
+# (``experiments`` is not an installed package)
+_spec = importlib.util.spec_from_file_location("fields_cpu", Path(__file__).with_name("fields_cpu.py"))
+fields_cpu = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(fields_cpu)
 
 
 def get_config(data_dir: str = "") -> TrainConfig:
