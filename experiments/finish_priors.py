@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from prs_jax.results import git_commit
@@ -21,18 +22,31 @@ from prs_jax.train.evaluate import evaluate, export_weights, field_measures, loa
 
 
 def data_summary(folder) -> dict:
-    folder = Path(folder)
-    rows = [json.loads(x) for x in open(folder / "shapes.jsonl")]
-    cfg = json.loads((folder / "config.json").read_text())
-    return dict(folder=str(folder), shapes=len(rows), patches=sum(r["patches"] for r in rows),
-                settings=cfg, generator="prs_jax.shapes.generate_shape (procedural CAD, train split)")
+    """Shapes, patches and settings of a shard folder, or of several joined by ``os.pathsep``
+    (then ``parts`` lists each; ``settings`` are the first folder's, which inference reads:
+    patch size, radius and ε must agree between them)."""
+    folders = [Path(f) for f in str(folder).split(os.pathsep) if f]
+    parts = []
+    for f in folders:
+        rows = [json.loads(x) for x in open(f / "shapes.jsonl")]
+        cfg = json.loads((f / "config.json").read_text())
+        parts.append(dict(folder=str(f), shapes=len(rows), patches=sum(r["patches"] for r in rows),
+                          settings=cfg, generator="prs_jax.shapes.generate_shape (procedural CAD)"))
+    if len(parts) == 1:
+        return parts[0]
+    for key in ("patch_size", "patch_radius", "epsilon"):
+        if len({p["settings"].get(key) for p in parts}) > 1:
+            raise ValueError(f"the data folders disagree on {key}; inference could not match them all")
+    return dict(folder=os.pathsep.join(p["folder"] for p in parts), shapes=sum(p["shapes"] for p in parts),
+                patches=sum(p["patches"] for p in parts), settings=parts[0]["settings"], parts=parts)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fields-run", default="runs/fields")
     ap.add_argument("--flip-run", default="runs/flip")
-    ap.add_argument("--fields-data", default="data/fields_train")
+    ap.add_argument("--fields-data", default="data/fields_train",
+                    help="the fields run's shard folder(s); several joined by ':' (os.pathsep)")
     ap.add_argument("--fields-val", default="data/fields_val")
     ap.add_argument("--flip-data", default="data/flip_train")
     ap.add_argument("--out", default="prs_jax/weights")
