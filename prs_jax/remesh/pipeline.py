@@ -16,6 +16,7 @@ from typing import Callable
 
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial import cKDTree
 
 from prs_jax.coarse import collapse_short_edges
 from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
@@ -249,8 +250,6 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
     :func:`snap_vertices` (so its invariants decide): the nearest first; where the invariants
     refuse, the next nearest, up to ``tries`` candidates. Returns ``(mesh, report, moved bool[Vc])``
     (the report is the first round's, with ``applied`` counting corners that got a vertex)."""
-    from scipy.spatial import cKDTree
-
     corners = np.asarray(corners, np.float64)
     vc = mesh.vert_capacity
     sure = None if frozen_pad is None else (~frozen_pad).astype(jnp.float32)

@@ -202,8 +202,6 @@ class Trainer:
 
     def _init_params(self, fresh):
         """The params of the exported prior ``config.init_from``, checked against this model."""
-        from flax import serialization
-
         path = self.config.init_from
         try:
             with open(path + ".json") as f:
