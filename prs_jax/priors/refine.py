@@ -27,29 +27,35 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from prs_jax.mesh.host import face_areas, face_normals
 from prs_jax.params import TRUNCATION
+
+
+def _face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
+    f = np.asarray(faces, np.int64)
+    he = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    owner = np.tile(np.arange(len(f)), 3)
+    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    return owner[:-1][same], owner[1:][same]
+
+
+def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Connected-component labels of ``n`` nodes joined by the pairs ``(a, b)``."""
+    return connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False)[1]
 
 
 def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """Labels of edge-connected components of the kept faces (-1 for dropped faces)."""
-
     f = np.asarray(faces, np.int64)
     idx = np.nonzero(keep)[0]
     labels = np.full(len(f), -1, np.int64)
     if len(idx) == 0:
         return labels
-    ff = f[idx]
-    he = np.concatenate([ff[:, [0, 1]], ff[:, [1, 2]], ff[:, [2, 0]]])
-    he = np.sort(he, axis=1)
-    owner = np.tile(np.arange(len(idx)), 3)
-    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
-    order = np.argsort(key, kind="stable")
-    key, owner = key[order], owner[order]
-    same = key[1:] == key[:-1]
-    a, b = owner[:-1][same], owner[1:][same]
-    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(idx), len(idx)))
-    _, lab = connected_components(g, directed=False)
-    labels[idx] = lab
+    labels[idx] = _components(len(idx), *_face_adjacency(f[idx]))
     return labels
 
 
@@ -58,24 +64,14 @@ def _coplanar_components(verts, faces, keep, max_deg: float, min_faces: int = 3)
     are kept (as in :func:`_face_components`) or when their normals agree within ``max_deg``
     (flat or gently curved runs inside the band, e.g. the top of a gear tooth narrower than the
     band). Band faces in components of fewer than ``min_faces`` faces get -1."""
-    v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    area2 = np.linalg.norm(n, axis=1)
-    n = n / np.maximum(area2, 1e-300)[:, None]
-    he = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    owner = np.tile(np.arange(len(f)), 3)
-    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
-    order = np.argsort(key, kind="stable")
-    key, owner = key[order], owner[order]
-    same = key[1:] == key[:-1]
-    a, b = owner[:-1][same], owner[1:][same]
-    ok_area = area2 > 1e-12 * np.median(area2)
+    n, _ = face_normals(verts, f)
+    area = face_areas(verts, f)
+    ok_area = area > 1e-12 * np.median(area)    # slivers' normals are noise: they never link by normal
+    a, b = _face_adjacency(f)
     link = (keep[a] & keep[b]) | ((np.einsum("ij,ij->i", n[a], n[b]) >= np.cos(np.deg2rad(max_deg)))
                                   & ok_area[a] & ok_area[b])
-    a, b = a[link], b[link]
-    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(len(f), len(f)))
-    _, lab = connected_components(g, directed=False)
+    lab = _components(len(f), a[link], b[link])
     size = np.bincount(lab)
     return np.where(keep | (size[lab] >= min_faces), lab, -1)
 
