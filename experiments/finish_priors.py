@@ -6,7 +6,8 @@
 Each card gets: the data it was trained on (shapes, patches, settings from the shard folder),
 the config, steps, wall time on this machine, and the validation measures of the appendix
 (distance Recall/FPR at λ and 2λ, RMSE, q95; direction Recall(10°), RMSE, q95; snap-target
-error; flip IoU).
+error; flip IoU; with a band head, its recall/FPR at the operating threshold, AUROC and
+calibration).
 """
 
 from __future__ import annotations
@@ -70,10 +71,20 @@ def export_fields(args, out: Path, commit: str) -> None:
         data=data_summary(args.fields_data), validation_data=data_summary(args.fields_val),
         commit=commit))
     prior = load_priors(str(out / "fields.msgpack"))
+    band = {}
+    if prior.config.band_weight > 0:
+        # the band head's operating threshold: the largest one whose recall reaches 0.95 on the
+        # training folders' own held-out shapes (never the validation folder it is scored on)
+        cfg = prior.config
+        held = ShardDataset(args.fields_data, split="val", val_fraction=cfg.val_fraction, seed=cfg.seed)
+        tuned = field_measures(predict_split([prior], held))
+        card["band_threshold"] = band["band_threshold"] = float(tuned["band_head_threshold_at_target"])
+        card["band_threshold_source"] = (f"recall 0.95 on {len(held)} held-out patches of the training folders "
+                                         f"(FPR there {tuned['band_head_fpr_at_target']:.3f})")
     val = ShardDataset(args.fields_val, split="all")
     pairs = list(predict_split([prior], val))
-    card["validation"] = dict(at_lambda=field_measures(pairs, threshold=1.0),
-                              at_2lambda=field_measures(pairs, threshold=2.0),
+    card["validation"] = dict(at_lambda=field_measures(pairs, threshold=1.0, **band),
+                              at_2lambda=field_measures(pairs, threshold=2.0, **band),
                               patches=len(val))
     (out / "fields.msgpack.json").write_text(json.dumps(card, indent=1, default=float))
     print(json.dumps(card["validation"], indent=1, default=float))

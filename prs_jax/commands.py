@@ -132,14 +132,18 @@ def _cmd_eval_priors(args) -> int:
         except (OSError, ValueError, KeyError) as exc:
             raise cli.CLIError(f"cannot load priors {p}: {str(exc).splitlines()[0]}") from None
     data = os.pathsep.join(args.data)
+    # a band head is scored at its card's operating threshold (0.5 without one)
+    band_threshold = next((float(p.card["band_threshold"]) for p in priors
+                           if "band_threshold" in (getattr(p, "card", None) or {})), 0.5)
     try:
         ds = ShardDataset(data, split="all")
         if args.by_family:
             from prs_jax.train.evaluate import evaluate_by_family, shape_families
 
-            res = evaluate_by_family(priors, ds, shape_families(data), max_batches=args.max_batches)
+            res = evaluate_by_family(priors, ds, shape_families(data), max_batches=args.max_batches,
+                                     band_threshold=band_threshold)
         else:
-            res = evaluate(priors, ds, max_batches=args.max_batches)
+            res = evaluate(priors, ds, max_batches=args.max_batches, band_threshold=band_threshold)
     except FileNotFoundError as exc:
         raise cli.CLIError(str(exc)) from None
     print(json.dumps(res, indent=2, default=float))

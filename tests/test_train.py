@@ -200,3 +200,65 @@ def test_measures_per_shape_family(data_dir, tmp_path):
     # the whole equals the families' vertex-weighted mix: recall lies between the two families'
     lo, hi = sorted([res["gear"]["band_recall"], res["plate"]["band_recall"]])
     assert lo - 1e-9 <= res["all"]["band_recall"] <= hi + 1e-9
+
+
+def test_band_head_trains_exports_and_is_measured(data_dir, tmp_path):
+    """band_weight > 0 adds a band logit to the joint model: its BCE falls in training, the
+    exported prior keeps it, and the measures report recall/FPR, AUROC and a reliability table."""
+    cfg = tiny.get_config("joint", data_dir).replace(band_weight=1.0, num_steps=36, eval_every=0,
+                                                     checkpoint_every=1000, log_every=4)
+    tr = Trainer(cfg, str(tmp_path / "band"), **QUIET)
+    fixed = tr.example_batch()
+    before = tr._loss_fn(tr.state["params"], fixed)
+    tr.train()
+    after = tr._loss_fn(tr.state["params"], fixed)
+    assert float(after["band_loss"]) < 0.8 * float(before["band_loss"]), (before, after)
+    export_weights(str(tmp_path / "band"), str(tmp_path / "band.msgpack"))
+    prior = load_priors(str(tmp_path / "band.msgpack"))
+    assert "band_out" in prior[1] and prior[2].band_weight == 1.0
+    m = evaluate([prior], tr.val_set, batch_size=4)
+    for k in ("band_head_recall", "band_head_fpr", "band_head_auroc", "band_head_ece",
+              "band_head_threshold_at_target", "band_head_fpr_at_target"):
+        assert k in m and np.isfinite(m[k]), (k, m)
+    assert m["band_head_recall_at_target"] >= 0.95
+    assert sum(row[4] for row in m["band_head_reliability"]) > 0
+    # a prior without the head has none of these
+    plain = Trainer(tiny.get_config("joint", data_dir).replace(num_steps=1, eval_every=0), str(tmp_path / "p"),
+                    **QUIET)
+    assert "band_out" not in plain.state["params"]
+
+
+def test_band_measures_of_known_probabilities():
+    from prs_jax.train.evaluate import band_measures
+
+    label = np.array([1, 1, 1, 1, 0, 0, 0, 0], bool)
+    prob = np.array([0.9, 0.8, 0.7, 0.3, 0.6, 0.2, 0.1, 0.05])
+    m = band_measures(prob, label, threshold=0.5, recall_target=0.75)
+    assert m["band_head_recall"] == 0.75 and m["band_head_fpr"] == 0.25
+    # 15 of 16 (near, far) pairs are ordered right (0.3 < 0.6 is the one wrong)
+    assert m["band_head_auroc"] == pytest.approx(15 / 16)
+    assert m["band_head_threshold_at_target"] == pytest.approx(0.7) and m["band_head_fpr_at_target"] == 0.0
+    # perfectly calibrated bins give ECE 0; this one is off in every bin
+    assert 0 < m["band_head_ece"] < 1
+    assert band_measures(np.array([0.0, 1.0]), np.array([False, True]))["band_head_ece"] == 0.0
+
+
+def test_band_head_gates_the_learned_provider(data_dir, tmp_path):
+    """With a band head, the provider calls a vertex near by P >= band_threshold: a threshold
+    above 1 leaves no vertex that would snap, 0 makes every vertex near (refinement candidates)."""
+    from prs_jax.coarse import make_coarse
+    from prs_jax.priors.providers import LearnedProvider
+    from prs_jax.shapes import generate_shape, split_seed
+
+    cfg = tiny.get_config("joint", data_dir).replace(band_weight=1.0, num_steps=2, eval_every=0)
+    Trainer(cfg, str(tmp_path / "run"), **QUIET).train()
+    export_weights(str(tmp_path / "run"), str(tmp_path / "w.msgpack"))
+    prior = load_priors(str(tmp_path / "w.msgpack"))
+    c = make_coarse(generate_shape(split_seed("val", 0)), seed=0, resolution=32, collapse_fraction=None)
+    lam = c.voxel_size
+    none = LearnedProvider([prior], None, band_threshold=1.01).fields(c.mc_verts, c.mc_faces, lam)
+    assert not (none.distance <= 2.0).any() and not none.refined.any()
+    assert none.stats["band_fraction"] == 0.0
+    every = LearnedProvider([prior], None, band_threshold=0.0).fields(c.mc_verts, c.mc_faces, lam)
+    assert every.stats["band_fraction"] == 1.0
+    assert LearnedProvider([prior], None).band_threshold == 0.5     # no card value: 0.5

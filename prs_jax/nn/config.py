@@ -45,6 +45,13 @@ class TrainConfig:
     laplacian_weight: float = 0.1
     distance_log: bool = True
     direction_weight: float = 1.0  # joint loss = distance loss + direction_weight * direction loss
+    # Near-feature band head (issue 13): > 0 adds a per-vertex logit of P(d <= band_radius) to
+    # the distance/joint DGCNN, trained by BCE with this weight next to the distance loss.
+    # Plain (unweighted, band_pos_weight = 1) BCE keeps the probability calibrated; the operating
+    # threshold is chosen on validation data and stored in the model card (band_threshold).
+    band_weight: float = 0.0
+    band_radius: float = 2.0   # λ: the snap band (PAPER.snap_band)
+    band_pos_weight: float = 1.0
     flip_loss: str = "bce"  # 'bce' | 'wce'
     flip_threshold: float = 0.1
 

@@ -44,6 +44,17 @@ def direction_loss(pred, target, *, vertex_mask, distance):
     return ops.masked_mean(jnp.sum((pred - target) ** 2, -1), mask=near)
 
 
+def band_bce(logits, distance, *, vertex_mask, radius: float = 2.0, pos_weight: float = 1.0):
+    """BCE of the near-feature band head against labels d <= radius, mean over real vertices.
+
+    logits, distance: f[B, V] (distance: ground truth in λ); vertex_mask: bool[B, V].
+    ``pos_weight`` > 1 weights the near vertices up (1: plain BCE, a calibrated probability).
+    """
+    labels = (distance <= radius).astype(logits.dtype)
+    per = -(pos_weight * labels * jax.nn.log_sigmoid(logits) + (1.0 - labels) * jax.nn.log_sigmoid(-logits))
+    return ops.masked_mean(per, mask=vertex_mask)
+
+
 def flip_bce(logits, improvement, *, mask, threshold: float = FLIP_THRESHOLD):
     """BCE of ŝ = sigmoid(logits) against labels improvement > α_s; mean over masked edges."""
     labels = (improvement > threshold).astype(logits.dtype)

@@ -55,8 +55,8 @@ class DGCNN(nn.Module):
     def __call__(self, verts, *, mask, normals=None, neighbors=None):
         """verts f[B, N, 3], mask bool[B, N], normals f[B, N, 3] | None, neighbors i32[B, N, k] | None.
 
-        Returns {'distance': f[B, N] in [0, 4], 'direction': f[B, N, 3] unit} (requested heads);
-        padded rows are 0.
+        Returns {'distance': f[B, N] in [0, 4], 'direction': f[B, N, 3] unit, 'band_logit': f[B, N]}
+        (the requested heads); padded rows are 0.
         """
         x = verts
         if self.use_normals:
@@ -87,8 +87,12 @@ class DGCNN(nn.Module):
             elif head == "direction":
                 z = nn.Dense(3, name="direction_out")(z)
                 out["direction"] = jnp.where(m, ops.safe_normalize(z), 0.0)
+            elif head == "band":
+                # logit of P(d <= band radius); sigmoid at inference (fused as a probability)
+                z = nn.Dense(1, name="band_out")(z)[..., 0]
+                out["band_logit"] = jnp.where(mask, z, 0.0)
             else:
-                raise ValueError(f"unknown DGCNN head {head!r} (expected 'distance' or 'direction')")
+                raise ValueError(f"unknown DGCNN head {head!r} (expected 'distance', 'direction' or 'band')")
         return out
 
 

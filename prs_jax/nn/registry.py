@@ -29,7 +29,8 @@ def build_model(config: TrainConfig):
             kw["widths"] = tuple(kw["widths"])
         return MeshCNN(**kw)
     heads = {"distance": ("distance",), "direction": ("direction",), "joint": ("distance", "direction")}
-    return DGCNN(heads=heads[config.task], **config.model)
+    band = ("band",) if config.band_weight > 0 and config.task in ("distance", "joint") else ()
+    return DGCNN(heads=heads[config.task] + band, **config.model)
 
 
 def model_keys(task: str) -> tuple[str, ...]:

@@ -228,7 +228,8 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     (one joint model, or a distance and a direction model). Returns a dict with ``distance
     f32[V]``, ``direction f32[V, 3]`` (unit or 0), ``distance_spread f32[V]``,
     ``direction_spread``, ``count i[V]`` (non-excluded estimates), ``patches``, ``excluded``,
-    ``seconds``.
+    ``seconds``, and, when a prior has a band head, ``band f32[V]`` (fused P(d <= 2λ)) and
+    ``band_spread``.
     """
     t0 = time.perf_counter()
     v = np.asarray(verts, np.float64)
@@ -259,13 +260,22 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     d = np.where(count > 0, d[:, 0], cfg.epsilon)
     rn = np.linalg.norm(r, axis=1, keepdims=True)
     r = np.where((rn > 1e-6) & (count[:, None] > 0), r / np.where(rn > 0, rn, 1), 0.0)
+    extra = {}
+    if "band_logit" in out:
+        # the band head's P(d <= band radius), fused like the distances; vertices that only
+        # excluded (featureless) patches cover get 0
+        prob = 1.0 / (1.0 + np.exp(-out["band_logit"][rows].astype(np.float64)))
+        b, b_spread, _ = fuse_vertex_values(prob[:, None], vid, sigma, n, fusion=cfg.fusion,
+                                            correlation=cfg.correlation)
+        extra = dict(band=np.where(count > 0, np.clip(b[:, 0], 0.0, 1.0), 0.0).astype(np.float32),
+                     band_spread=b_spread.astype(np.float32))
     if progress:
         progress(f"priors: {len(inp['kept'])} patches, {int((~use).sum())} excluded (no feature)")
     return dict(distance=d.astype(np.float32), direction=r.astype(np.float32),
                 distance_spread=d_spread.astype(np.float32),
                 direction_spread=r_spread.astype(np.float32), count=count,
                 patches=int(len(inp["kept"])), excluded=int((~use).sum()),
-                seconds=time.perf_counter() - t0)
+                seconds=time.perf_counter() - t0, **extra)
 
 
 def predict_improvement(prior, verts, faces, voxel_size: float,

@@ -91,7 +91,7 @@ class LearnedProvider(FieldProvider):
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
-                 progress=None, show_progress: bool = False):
+                 band_threshold: float | None = None, progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
         # the patch settings the weights were trained with (their model cards), unless given
@@ -109,6 +109,12 @@ class LearnedProvider(FieldProvider):
         # The refinement fits targets for the vertices that will snap; for_config() sets it to
         # RemeshConfig.snap_threshold (it was a hard-coded 2.0 that ignored the setting).
         self.snap_band = PAPER.snap_band
+        # A prior with a band head decides which vertices are near a feature by its fused
+        # probability P(d <= 2λ) >= band_threshold (the card's value, chosen on validation data;
+        # 0.5 without one); a prior without one by d̂ <= snap_band, as before.
+        self.band_threshold = band_threshold if band_threshold is not None else next(
+            (float(p.card["band_threshold"]) for p in self.field_priors
+             if "band_threshold" in (getattr(p, "card", None) or {})), 0.5)
 
     def for_config(self, config: RemeshConfig) -> "LearnedProvider":
         """A copy for one run: the patch covering (Poisson-disk seeds) is drawn with
@@ -123,9 +129,16 @@ class LearnedProvider(FieldProvider):
                              progress=self.progress, show_progress=self.show_progress)
         d, r = out.pop("distance"), out.pop("direction")
         spread = out.pop("distance_spread")
+        band = out.pop("band", None)
+        if band is not None:
+            near = band >= self.band_threshold
+            # the band head gates the snap: a vertex it calls far never snaps on d̂ alone
+            d = np.where(near, d, np.maximum(d, np.float32(self.snap_band) + 1e-3)).astype(np.float32)
+            out["band_fraction"] = float(near.mean()) if len(near) else 0.0
+        else:
+            near = d <= self.snap_band
         if not self.refine:
             return FeatureFields(distance=d, direction=r, distance_spread=spread, stats=out)
-        near = d <= self.snap_band
         hint = verts + (d * lam)[:, None] * r
         tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
                                      hint_tolerance=self.refine_tolerance,

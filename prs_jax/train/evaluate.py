@@ -8,6 +8,10 @@ Measures (λ units; masks exclude padding):
   of the angle error in degrees.
 * flip: IoU of {sigmoid(logit) > 0.5} with {s > α_s} over valid flips.
 * snap-target error: median |d̂ r̂ - d r| (= |(v + d̂ r̂) - (v + d r)|) over vertices with d < 2.
+* band head (priors trained with ``band_weight > 0``): recall and FPR of {p >= t} against
+  {d <= 2} at the operating threshold t, the largest t whose recall reaches 0.95 (with its FPR),
+  AUROC, and calibration: the expected calibration error over 10 equal-width probability bins
+  and the reliability table (per bin: mean p, observed near fraction, vertex count).
 """
 from __future__ import annotations
 
@@ -43,9 +47,10 @@ def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batche
 
 
 def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, flip_threshold: float = 0.1,
-                   band: float = 2.0) -> dict:
+                   band: float = 2.0, band_threshold: float = 0.5, band_recall_target: float = 0.95) -> dict:
     """Measures (module docstring) from an iterable of (host batch, predictions dict)."""
-    acc = {k: [] for k in ("d", "dh", "near_dir", "ang", "sq", "snap", "far_active", "patch_rmse", "fl", "fp")}
+    acc = {k: [] for k in ("d", "dh", "near_dir", "ang", "sq", "snap", "far_active", "patch_rmse", "fl", "fp",
+                           "bp", "bl")}
     for batch, pred in pairs:
         valid = batch["valid"][:, None] & batch["vertex_mask"]
         d = batch["distance"]
@@ -67,6 +72,9 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
             err = np.linalg.norm(pred["distance"][..., None] * pred["direction"]
                                  - d[..., None] * batch["direction"], axis=-1)
             acc["snap"].append(err[close])
+        if "band_logit" in pred:
+            acc["bp"].append(1.0 / (1.0 + np.exp(-pred["band_logit"][valid].astype(np.float64))))
+            acc["bl"].append(d[valid] <= band)
         if "flip_logits" in pred:
             m = batch["valid"][:, None] & batch["edge_mask"] & batch["improvement_mask"]
             acc["fl"].append((batch["improvement"] > flip_threshold)[m])
@@ -89,9 +97,45 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
                    direction_angle_q95=float(np.quantile(cat["ang"], 0.95)) if len(cat["ang"]) else float("nan"))
     if len(cat["snap"]):
         out["snap_target_error_median"] = float(np.median(cat["snap"]))
+    if len(cat["bp"]):
+        out.update(band_measures(cat["bp"], cat["bl"].astype(bool), threshold=band_threshold,
+                                 recall_target=band_recall_target))
     if len(cat["fl"]):
         inter, union = np.sum(cat["fl"] & cat["fp"]), np.sum(cat["fl"] | cat["fp"])
         out["flip_iou"] = float(inter / union) if union else 1.0
+    return out
+
+
+def band_measures(prob, label, *, threshold: float = 0.5, recall_target: float = 0.95, bins: int = 10) -> dict:
+    """Band-head measures (module docstring) of probabilities ``prob f[N]`` against ``label bool[N]``."""
+    prob, label = np.asarray(prob, np.float64), np.asarray(label, bool)
+    out = dict(band_head_recall=_frac((prob >= threshold)[label]), band_head_fpr=_frac((prob >= threshold)[~label]),
+               band_head_threshold=float(threshold))
+    if label.any() and (~label).any():
+        # AUROC by ranks (ties averaged): P(p_near > p_far)
+        order = np.argsort(prob, kind="stable")
+        ranks = np.empty(len(prob))
+        ranks[order] = np.arange(1, len(prob) + 1)
+        _, inv, counts = np.unique(prob, return_inverse=True, return_counts=True)
+        sums = np.bincount(inv, ranks)
+        ranks = (sums / counts)[inv]
+        n1, n0 = label.sum(), (~label).sum()
+        out["band_head_auroc"] = float((ranks[label].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+        # the largest threshold whose recall reaches the target
+        desc = np.sort(prob[label])[::-1]
+        t = float(desc[max(int(np.ceil(recall_target * len(desc))) - 1, 0)])
+        out.update(band_head_threshold_at_target=t, band_head_fpr_at_target=_frac((prob >= t)[~label]),
+                   band_head_recall_at_target=_frac((prob >= t)[label]))
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    which = np.clip(np.digitize(prob, edges[1:-1]), 0, bins - 1)
+    table, ece = [], 0.0
+    for b in range(bins):
+        sel = which == b
+        if sel.any():
+            mp, obs = float(prob[sel].mean()), float(label[sel].mean())
+            ece += sel.mean() * abs(mp - obs)
+            table.append([float(edges[b]), float(edges[b + 1]), mp, obs, int(sel.sum())])
+    out.update(band_head_ece=float(ece), band_head_reliability=table)
     return out
 
 

@@ -67,6 +67,11 @@ def compute_loss(params, model, config: TrainConfig, batch: dict):
             laplacian_weight=config.laplacian_weight, use_log=config.distance_log)
         total = total + ld
         metrics.update(distance_loss=ld, distance_l2=parts["l2"], distance_lap=parts["lap"])
+        if "band_logit" in out:
+            lb = losses.band_bce(out["band_logit"], batch["distance"], vertex_mask=batch["vertex_mask"],
+                                 radius=config.band_radius, pos_weight=config.band_pos_weight)
+            total = total + config.band_weight * lb
+            metrics.update(band_loss=lb)
     if config.task in ("direction", "joint"):
         lr = losses.direction_loss(out["direction"], batch["direction"], vertex_mask=batch["vertex_mask"],
                                    distance=batch["distance"])
