@@ -21,8 +21,11 @@ import numpy as np
 
 from prs_jax.results import write_markdown
 
-EVAL_KEYS = ["band_recall", "band_fpr", "distance_recall", "distance_fpr", "distance_rmse",
+EVAL_KEYS = ["band_recall", "band_fpr", "band_head_recall", "band_head_fpr", "band_head_threshold",
+             "band_head_auroc", "band_head_ece", "distance_recall", "distance_fpr", "distance_rmse",
              "direction_recall", "direction_angle_q95", "snap_target_error_median"]
+# per family (from `prs eval-priors --by-family`): the near band as the remeshing uses it
+FAMILY_KEYS = ["band_recall", "band_fpr", "band_head_recall", "band_head_fpr"]
 
 
 def read_rows(folder):
@@ -40,11 +43,21 @@ def main(argv=None):
     args = ap.parse_args(argv)
     parts = []
     if args.eval:
-        evals = [json.load(open(p)) for p in args.eval]
+        raw = [json.load(open(p)) for p in args.eval]
+        evals = [e["all"] if "all" in e else e for e in raw]
         lines = ["| measure | " + " | ".join(args.names) + " |", "|" + " --- |" * (len(args.names) + 1)]
         for k in EVAL_KEYS:
             lines.append(f"| {k} | " + " | ".join(f"{e.get(k, float('nan')):.3f}" for e in evals) + " |")
         parts.append("## Validation measures (`prs eval-priors`)\n\n" + "\n".join(lines))
+        families = sorted(set.intersection(*[set(e) for e in raw]) - {"all"}) if all("all" in e for e in raw) else []
+        if families:
+            head = ["family", "patches"] + [f"{n} {k}" for k in FAMILY_KEYS for n in args.names]
+            rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+            for fam in families:
+                cells = [fam, str(raw[0][fam].get("patches", ""))]
+                cells += [f"{e[fam].get(k, float('nan')):.3f}" for k in FAMILY_KEYS for e in raw]
+                rows.append("| " + " | ".join(cells) + " |")
+            parts.append("## Per family (band: d̂ ≤ 2λ; band head: P ≥ its threshold)\n\n" + "\n".join(rows))
     if args.bench:
         tables = [read_rows(b) for b in args.bench]
         mc = {(r["shape"], r["resolution"]): r for t in tables for r in t if r["method"] == "MC33"}
