@@ -8,7 +8,9 @@ models for "the vertex is within 2λ of a feature":
 
 - ``gauss``: P = Φ((2 − d̂) / σ), σ = sqrt(s² + σ0²), σ0 fitted on the calibration half;
 - ``isotonic``: P = a monotone (pooled-adjacent-violators) map of d̂, fitted on the calibration
-  half.
+  half;
+- ``band head`` (priors trained with a band head): the head's fused probability itself, with
+  nothing fitted.
 
 Shapes are split in two halves by index (fit on one, report on the other, so no vertex is scored
 by a map fitted on it). Reports, on the evaluation half: AUROC of d̂, the expected calibration
@@ -97,6 +99,8 @@ def main(argv=None):
     ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 96, 128])
     ap.add_argument("--priors", default="default")
     ap.add_argument("--out", default="experiments/results/calibration.md")
+    ap.add_argument("--band-threshold", type=float, default=None,
+                    help="also report recall/FPR of the band head at this threshold (default: the card's)")
     args = ap.parse_args(argv)
     fields, _ = load_priors_dir(args.priors, need_flip=False)
     halves = {0: [], 1: []}
@@ -107,12 +111,14 @@ def main(argv=None):
             d, _, _ = distance_direction_to_feature(
                 c.mc_verts, feature_segments(c.gt_verts, c.gt_feature_edges), lam)
             pred = predict_fields(fields, c.mc_verts, c.mc_faces, lam)
+            head = pred.get("band")
             halves[i % 2].append((np.asarray(pred["distance"], np.float64),
-                                  np.asarray(pred["distance_spread"], np.float64), d <= BAND))
+                                  np.asarray(pred["distance_spread"], np.float64), d <= BAND,
+                                  np.full(len(d), np.nan) if head is None else np.asarray(head, np.float64)))
             names.append(f"{shape.name}@{res}")
             print(f"{shape.name} R={res}: {len(d)} vertices, {np.mean(d <= BAND):.3f} near", flush=True)
-    cat = {h: tuple(np.concatenate([x[k] for x in rows]) for k in range(3)) for h, rows in halves.items()}
-    (dc, sc, yc), (de, se, ye) = cat[0], cat[1]
+    cat = {h: tuple(np.concatenate([x[k] for x in rows]) for k in range(4)) for h, rows in halves.items()}
+    (dc, sc, yc, _), (de, se, ye, he) = cat[0], cat[1]
     # σ0 by grid search on the calibration half's log loss
     grid = np.exp(np.linspace(np.log(0.05), np.log(3.0), 40))
 
@@ -124,6 +130,11 @@ def main(argv=None):
     knots, values = isotonic_fit(dc, yc)
     models = {"gauss": gauss_prob(de, se, sigma0), "isotonic": isotonic_prob(de, knots, values),
               "hard d̂ <= 2": (de <= BAND).astype(np.float64)}
+    shown = ["gauss", "isotonic"]
+    if np.isfinite(he).all():
+        # the band head's own fused probability: nothing fitted here
+        models["band head"] = he
+        shown.append("band head")
     lines = [f"AUROC of -d̂ for d <= 2λ: {auroc(-de, ye):.3f}; fitted σ0 = {sigma0:.3f}λ; "
              f"evaluation half: {len(de)} vertices, {ye.mean():.3f} near.", "",
              "| model | ECE | log loss | band recall at P >= 0.5 | FPR at P >= 0.5 |",
@@ -135,7 +146,13 @@ def main(argv=None):
         hit = p >= 0.5
         lines.append(f"| {name} | {ece:.3f} | {logloss(p, ye):.3f} | {hit[ye].mean():.3f} | "
                      f"{hit[~ye].mean():.4f} |")
-    for name in ("gauss", "isotonic"):
+    if "band head" in models:
+        t = args.band_threshold if args.band_threshold is not None else next(
+            (float(f.card["band_threshold"]) for f in fields if "band_threshold" in f.card), 0.5)
+        hit = he >= t
+        lines += ["", f"Band head at its operating threshold {t:.3f}: recall {hit[ye].mean():.3f}, "
+                      f"FPR {hit[~ye].mean():.4f} (full meshes, evaluation half)."]
+    for name in shown:
         lines += ["", f"Reliability, {name}:", "", "| P bin | vertices | mean P | observed near |",
                   "| --- | ---: | ---: | ---: |"]
         lines += [f"| {lo:.1f}–{hi:.1f} | {n} | {c:.3f} | {f:.3f} |" for lo, hi, n, c, f in tables[name]]
@@ -147,7 +164,7 @@ def main(argv=None):
 
         fig, ax = plt.subplots(figsize=(4.5, 4.5))
         ax.plot([0, 1], [0, 1], "k:", lw=1, label="calibrated")
-        for name in ("gauss", "isotonic"):
+        for name in shown:
             r = tables[name]
             ax.plot([x[3] for x in r], [x[4] for x in r], "o-", label=name)
         ax.set_xlabel("predicted P(d ≤ 2λ)")
