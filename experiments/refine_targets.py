@@ -32,6 +32,9 @@ VARIANTS = {
     "band sides, normals within 3°": dict(side_normal_deg=3.0),
     "band sides, normals within 8°": dict(side_normal_deg=8.0),
     "band sides, normals within 15°": dict(side_normal_deg=15.0),
+    "3° sides, side RMS <= 0.05λ": dict(side_normal_deg=3.0, max_side_rms=0.05),
+    "3° sides, side RMS <= 0.1λ": dict(side_normal_deg=3.0, max_side_rms=0.1),
+    "3° sides, side RMS <= 0.2λ": dict(side_normal_deg=3.0, max_side_rms=0.2),
 }
 
 
@@ -45,6 +48,8 @@ def main(argv=None):
     ap.add_argument("--mask", choices=["gt", "learned"], default="gt",
                     help="near-feature mask: ground truth, or the shipped fields prior (d̂ <= 2λ, "
                          "with its targets as hints and fallbacks, as `prs remesh` does)")
+    ap.add_argument("--families", choices=["v1", "all"], default="v1",
+                    help="shape families of the split: the original ones, or with the five newer ones")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     args.out = args.out or f"experiments/results/refine_targets_{args.mask}.md"
@@ -54,7 +59,10 @@ def main(argv=None):
 
         fields, _ = load_priors_dir("default", need_flip=False)
     per = {name: [] for name in args.variant}
-    for shape, c in split_cases(args.split, args.shapes, resolution=args.resolution):
+    from prs_jax.shapes import ALL_FAMILIES
+
+    fams = ALL_FAMILIES if args.families == "all" else None
+    for shape, c in split_cases(args.split, args.shapes, resolution=args.resolution, families=fams):
         lam = c.voxel_size
         segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
         d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
@@ -82,20 +90,21 @@ def main(argv=None):
                        median=float(np.median(err)) if len(err) else np.nan,
                        q90=float(np.quantile(err, 0.9)) if len(err) else np.nan,
                        within_005=float(np.mean(err <= 0.05)) if len(err) else np.nan,
-                       seconds=sec)
+                       # moves that would go wrong: targets more than 0.5λ off, over all near vertices
+                       bad=float(np.sum(err > 0.5) / max(near_true.sum(), 1)), seconds=sec)
             per[name].append(row)
             print(f"{shape.name:>22} {name:<30} cov {row['coverage']:.3f} ref {refined:.3f} med {row['median']:.3f}"
                   f" q90 {row['q90']:.3f} <=0.05λ {row['within_005']:.3f} ({sec:.1f} s)", flush=True)
-    lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | s/mesh |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | off > 0.5λ (of near) | s/mesh |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, rows in per.items():
-        keys = ("coverage", "refined", "median", "q90", "within_005", "seconds")
+        keys = ("coverage", "refined", "median", "q90", "within_005", "bad", "seconds")
         m = {k: np.mean([r[k] for r in rows]) for k in keys}
         lines.append(f"| {name} | {m['coverage']:.3f} | {m['refined']:.3f} | {m['median']:.3f} | {m['q90']:.3f} | "
-                     f"{m['within_005']:.3f} | {m['seconds']:.1f} |")
+                     f"{m['within_005']:.3f} | {m['bad']:.3f} | {m['seconds']:.1f} |")
     shapes = ", ".join(r["shape"] for r in next(iter(per.values())))
     text = write_markdown(args.out, "Snap-target refinement with the GT near mask",
-                          f"{args.shapes} {args.split}-split shapes ({shapes}), MC33 at {args.resolution} "
+                          f"{args.shapes} {args.split}-split shapes, families {args.families} ({shapes}), MC33 at {args.resolution} "
                           f"voxels, no collapse, {args.mask} near mask; errors over GT-near vertices given a "
                           "target (refined where the refinement accepts one, else the learned "
                           "one); "

@@ -37,7 +37,7 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are, the paper's configuration.
-# Ablation variants: name -> (priors, RemeshConfig overrides). The defaults are no collapse and
+# Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are no collapse and
 # the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
 # 33% short-edge collapse (unbounded), no guard.
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)
@@ -55,6 +55,10 @@ PRS_VARIANTS = {
     "PRS-oracle 2-pass": ("oracle", dict(passes=2)),
     "PRS-oracle 2-pass corners": ("oracle", dict(passes=2, snap_corners=True)),
     "PRS-oracle collapse": ("oracle", _PAPER_PIPELINE),
+    # refinement ablation: sides whose fit leaves more than 0.1λ RMS give no target
+    # (a third element: provider keyword arguments)
+    "PRS side-rms": ("learned", {}, dict(refine_max_side_rms=0.1)),
+    "PRS-oracle-band side-rms": ("oracle-band", {}, dict(max_side_rms=0.1)),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
@@ -129,15 +133,16 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
         from prs_jax.priors.providers import BandOracleProvider, LearnedProvider, OracleProvider
         from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
-        priors, overrides = PRS_VARIANTS[name]
+        priors, overrides, *rest = PRS_VARIANTS[name]
+        kw = rest[0] if rest else {}
         if priors in ("oracle", "oracle-band"):
             cls = OracleProvider if priors == "oracle" else BandOracleProvider
-            provider = cls(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
+            provider = cls(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"], **kw)
         else:
             from prs_jax.priors import load_priors_dir
 
             fields, flip = load_priors_dir(priors_dir)  # PriorsError when missing
-            provider = LearnedProvider(fields, flip, refine=(priors == "learned"))
+            provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)
         return out["verts"], out["faces"]

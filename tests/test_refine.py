@@ -67,3 +67,21 @@ def test_band_oracle_snaps_only_to_refined_targets():
         scores[name] = surface_measures(out["verts"], out["faces"], *gt, c.voxel_size, n_samples=40_000)["F_2l"]
     mc = surface_measures(c.mc_verts, c.mc_faces, *gt, c.voxel_size, n_samples=40_000)["F_2l"]
     assert scores["band"] > mc + 10 and scores["band"] > scores["oracle"] - 5, (mc, scores)
+
+
+def test_sides_that_no_surface_fits_give_no_target():
+    """max_side_rms: a side whose fit leaves a large residual (here, noise of ±0.4λ on the
+    vertices away from the edges) is not used; exact planar sides still are."""
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=5, resolution=32, collapse_fraction=None)
+    near, ok, err = _targets(c, side_normal_deg=3.0, max_side_rms=0.1)
+    assert ok[near].mean() > 0.9 and np.median(err[near & ok]) < 0.02   # flat sides: unchanged
+    lam = c.voxel_size
+    segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
+    d, _, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
+    rng = np.random.default_rng(0)
+    noisy = c.mc_verts + np.where((d > 2.0)[:, None], rng.uniform(-0.4, 0.4, c.mc_verts.shape) * lam, 0.0)
+    # the original side rule (sides = faces off the band, all of them noisy here; with the 3°
+    # rule the clean band faces would form sides of their own)
+    _, ok_any = refine_snap_targets(noisy, c.mc_faces, d <= 2.0, lam)
+    _, ok_rms = refine_snap_targets(noisy, c.mc_faces, d <= 2.0, lam, max_side_rms=0.1)
+    assert ok_any[d <= 2.0].mean() > 0.8 and ok_rms[d <= 2.0].mean() < 0.2

@@ -186,15 +186,16 @@ def coarse_with_faces(shape: CADShape, faces: int, *, seed: int = 0,
 
 
 def split_cases(split: str, n_shapes: int, *, resolution: int, collapse_fraction: float | None = None,
-                first: int = 0):
+                first: int = 0, families=None):
     """Yield ``(shape, coarse)`` for shapes ``first .. first + n_shapes - 1`` of a split.
 
     The loop every experiment runs: shape ``i`` is ``generate_shape(split_seed(split, i))`` and its
     coarse mesh is rotated with the same seed (``make_coarse(shape, seed=seed, ...)``), so a table
-    made by any script names the same inputs. Host-side; not jittable.
+    made by any script names the same inputs. ``families``: the families a seed draws from
+    (default: the original ones, ``prs_jax.shapes.FAMILIES``). Host-side; not jittable.
     """
     for i in range(first, first + n_shapes):
         seed = split_seed(split, i)
-        shape = generate_shape(seed)
+        shape = generate_shape(seed) if families is None else generate_shape(seed, families=families)
         yield shape, make_coarse(shape, seed=seed, resolution=resolution,
                                  collapse_fraction=collapse_fraction)

@@ -65,9 +65,10 @@ class BandOracleProvider(OracleProvider):
 
     name = "oracle-band"
 
-    def __init__(self, *args, side_normal_deg: float | None = 3.0, **kw):
+    def __init__(self, *args, side_normal_deg: float | None = 3.0, max_side_rms: float | None = None, **kw):
         super().__init__(*args, **kw)
         self.side_normal_deg = side_normal_deg
+        self.max_side_rms = max_side_rms
         self.snap_band = PAPER.snap_band
 
     def for_config(self, config: RemeshConfig) -> "BandOracleProvider":
@@ -78,7 +79,8 @@ class BandOracleProvider(OracleProvider):
     def fields(self, verts, faces, lam) -> FeatureFields:
         exact = super().fields(verts, faces, lam)
         near = exact.distance <= self.snap_band
-        tg, ok = refine_snap_targets(verts, faces, near, lam, side_normal_deg=self.side_normal_deg)
+        tg, ok = refine_snap_targets(verts, faces, near, lam, side_normal_deg=self.side_normal_deg,
+                                     max_side_rms=self.max_side_rms)
         d, r = targets_to_fields(verts, tg, ok, lam)   # no target: ε, so it never snaps (no GT leaks in)
         return FeatureFields(distance=d, direction=r, refined=ok)
 
@@ -91,7 +93,8 @@ class LearnedProvider(FieldProvider):
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
-                 band_threshold: float | None = None, progress=None, show_progress: bool = False):
+                 refine_max_side_rms: float | None = None, band_threshold: float | None = None,
+                 progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
         # the patch settings the weights were trained with (their model cards), unless given
@@ -104,6 +107,7 @@ class LearnedProvider(FieldProvider):
         # learned band, 3° raised the refined fraction of near vertices from 0.68 to 0.83 and
         # the share within 0.05λ from 0.66 to 0.83 (experiments/results/refine_targets_*.md).
         self.refine_side_normal_deg = refine_side_normal_deg
+        self.refine_max_side_rms = refine_max_side_rms   # refine_snap_targets' max_side_rms (λ)
         self.progress = progress
         self.show_progress = show_progress   # progress bars over the patches (stderr)
         # The refinement fits targets for the vertices that will snap; for_config() sets it to
@@ -137,12 +141,14 @@ class LearnedProvider(FieldProvider):
             out["band_fraction"] = float(near.mean()) if len(near) else 0.0
         else:
             near = d <= self.snap_band
+        out["near"] = near        # the near-feature decision the refinement fits (bool[V])
         if not self.refine:
             return FeatureFields(distance=d, direction=r, distance_spread=spread, stats=out)
         hint = verts + (d * lam)[:, None] * r
         tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
                                      hint_tolerance=self.refine_tolerance,
-                                     side_normal_deg=self.refine_side_normal_deg)
+                                     side_normal_deg=self.refine_side_normal_deg,
+                                     max_side_rms=self.refine_max_side_rms)
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
         return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
                              direction=np.where(ok[:, None], r2, r).astype(np.float32),

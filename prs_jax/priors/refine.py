@@ -79,7 +79,8 @@ def _coplanar_components(verts, faces, keep, max_deg: float, min_faces: int = 3)
 def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         radius: float = 8.0, min_points: int = 6, min_angle_deg: float = 20.0,
                         max_move: float = 2.5, n_sides: int = 3, hint=None,
-                        hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None):
+                        hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None,
+                        max_side_rms: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -94,6 +95,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         adjacent face join its side (:func:`_coplanar_components`): sides survive where the
         band covers them, as on features closer than 4λ. None: sides are only the faces off
         the band (the original rule).
+      max_side_rms: when set, a side whose fit (plane, or quadric where it is used) leaves an RMS
+        residual above this many λ within the ball is not used (no target from it).
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -153,7 +156,11 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     offset = np.einsum("gk,gk->g", normal, mean)
     good = cnt >= min_points
     frames = evec                                             # columns: n, t2, t1
-    coef, use_quad = _fit_quadrics(pts - mean[ginv], ginv, frames, G, lam, good)
+    coef, use_quad, rms = _fit_quadrics(pts - mean[ginv], ginv, frames, G, lam, good)
+    if max_side_rms is not None:
+        # a side that neither a plane nor a quadric fits (a fillet, a blend, two sides merged
+        # through a hole in the band) gives a target that cannot be trusted
+        good &= rms <= max_side_rms * lam
     # nearest n_sides good groups per query vertex
     order = np.lexsort((gmin, ~good, gq))
     gq_s = gq[order]
@@ -208,8 +215,9 @@ def _fit_quadrics(rel, ginv, frames, G, lam, good, *, gain: float = 0.5,
     """Per group, least-squares height field ``w = a u² + b uv + c v² + d u + e v + f`` in the
     group's PCA frame (u, v tangent, w normal). A group uses it only where the plane's RMS
     residual exceeds ``plane_tol`` λ and the quadric cuts it by at least ``gain`` (otherwise a
-    quadric fitted to a flat side would only add noise). Returns ``(coef f64[G, 6], use bool[G])``;
-    planes are the quadric with ``coef = 0``."""
+    quadric fitted to a flat side would only add noise). Returns ``(coef f64[G, 6], use bool[G],
+    rms f64[G])``: planes are the quadric with ``coef = 0``; ``rms`` is the RMS residual (world
+    units) of the model each group uses."""
     n = frames[ginv][:, :, 0]
     t1 = frames[ginv][:, :, 2]
     t2 = frames[ginv][:, :, 1]
@@ -235,7 +243,7 @@ def _fit_quadrics(rel, ginv, frames, G, lam, good, *, gain: float = 0.5,
     rms_p = np.sqrt(np.bincount(ginv, w ** 2, G) / cnt)
     use = enough & (rms_p > plane_tol * lam) & (rms_q < gain * rms_p)
     coef = np.where(use[:, None], sol, 0.0)
-    return coef, use
+    return coef, use, np.where(use, rms_q, rms_p)
 
 
 def _surface_eval(x, mean, frames, coef):
