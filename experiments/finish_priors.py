@@ -72,10 +72,10 @@ def export_fields(args, out: Path, commit: str) -> None:
         commit=commit))
     prior = load_priors(str(out / "fields.msgpack"))
     band = {}
-    if prior.config.band_weight > 0:
+    if prior[2].band_weight > 0:
         # the band head's operating threshold: the largest one whose recall reaches 0.95 on the
         # training folders' own held-out shapes (never the validation folder it is scored on)
-        cfg = prior.config
+        cfg = prior[2]
         held = ShardDataset(args.fields_data, split="val", val_fraction=cfg.val_fraction, seed=cfg.seed)
         tuned = field_measures(predict_split([prior], held))
         card["band_threshold"] = band["band_threshold"] = float(tuned["band_head_threshold_at_target"])

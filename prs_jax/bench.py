@@ -59,6 +59,8 @@ PRS_VARIANTS = {
     # (a third element: provider keyword arguments)
     "PRS side-rms": ("learned", {}, dict(refine_max_side_rms=0.1)),
     "PRS-oracle-band side-rms": ("oracle-band", {}, dict(max_side_rms=0.1)),
+    # only refined targets snap (no learned v + d̂ r̂ fallback)
+    "PRS refined-only": ("learned", {}, dict(learned_fallback=False)),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
@@ -79,18 +81,19 @@ def available_methods() -> list[str]:
 
 
 def parse_gt_specs(specs) -> list[str]:
-    """Expand ``test:A-B`` ranges; paths and ``test:N`` pass through. Raises ValueError."""
+    """Expand ``test:A-B`` / ``val:A-B`` ranges; paths and single ``test:N`` / ``val:N`` pass
+    through (val is the split to tune on; test the one to report). Raises ValueError."""
     out = []
     for spec in specs:
-        m = re.fullmatch(r"test:(\d+)(?:-(\d+))?", spec)
+        m = re.fullmatch(r"(test|val):(\d+)(?:-(\d+))?", spec)
         if m:
-            a = int(m.group(1))
-            b = int(m.group(2)) if m.group(2) else a
+            split, a = m.group(1), int(m.group(2))
+            b = int(m.group(3)) if m.group(3) else a
             if b < a:
                 raise ValueError(f"GT spec {spec!r}: empty range")
-            out += [f"test:{i}" for i in range(a, b + 1)]
-        elif spec.startswith("test:"):
-            raise ValueError(f"GT spec {spec!r}: use test:N or test:A-B")
+            out += [f"{split}:{i}" for i in range(a, b + 1)]
+        elif spec.startswith(("test:", "val:")):
+            raise ValueError(f"GT spec {spec!r}: use test:N, test:A-B, val:N or val:A-B")
         else:
             out.append(spec)
     return out
@@ -99,9 +102,11 @@ def parse_gt_specs(specs) -> list[str]:
 def _load_gt(spec: str):
     from prs_jax.shapes import generate_shape, load_mesh_with_dihedral_features, split_seed
 
-    if spec.startswith("test:"):
-        shape = generate_shape(split_seed("test", int(spec[5:])))
-        return shape, f"test{int(spec[5:])}_{shape.name}"
+    for split in ("test", "val"):
+        if spec.startswith(split + ":"):
+            i = int(spec[len(split) + 1:])
+            shape = generate_shape(split_seed(split, i))
+            return shape, f"{split}{i}_{shape.name}"
     shape = load_mesh_with_dihedral_features(spec, angle_deg=30.0)
     return shape, shape.name
 

@@ -563,11 +563,11 @@ def _cmd_bench(args) -> int:
     except ValueError as exc:
         raise cli.CLIError(str(exc)) from None
     for spec in specs:
-        if not spec.startswith("test:"):
+        if not spec.startswith(("test:", "val:")):
             from pathlib import Path
 
             if not Path(spec).is_file():
-                raise cli.CLIError(f"GT mesh {spec} does not exist (or use test:N / test:A-B)")
+                raise cli.CLIError(f"GT mesh {spec} does not exist (or use test:N / test:A-B / val:N / val:A-B)")
     if any(r <= 0 for r in args.resolution):
         raise cli.CLIError("--resolution values must be positive")
     if args.samples <= 0:
@@ -632,7 +632,8 @@ def _cmd_eval(args) -> int:
 def register_bench(sub) -> None:
     b = sub.add_parser("bench", help="benchmark PRS and the baselines (the paper's Table 2)")
     b.add_argument("--gt", nargs="+", required=True,
-                   help="GT meshes (features by dihedral angle 30°) and/or test:N, test:A-B")
+                   help="GT meshes (features by dihedral angle 30°) and/or generated shapes: test:N, "
+                        "test:A-B (to report), val:N, val:A-B (to tune on)")
     b.add_argument("--resolution", type=int, nargs="+", required=True,
                    help="voxels along the longest side of the GT bounding box")
     b.add_argument("--methods", nargs="+", default=None,

@@ -19,6 +19,9 @@ def test_parse_gt_specs():
         parse_gt_specs(["test:x"])
     with pytest.raises(ValueError):
         parse_gt_specs(["test:5-3"])
+    assert parse_gt_specs(["val:0-1", "test:0"]) == ["val:0", "val:1", "test:0"]
+    with pytest.raises(ValueError, match="val:A-B"):
+        parse_gt_specs(["val:"])
 
 
 def test_run_bench_rows_failures_summary(tmp_path, monkeypatch):

@@ -93,7 +93,8 @@ class LearnedProvider(FieldProvider):
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
-                 refine_max_side_rms: float | None = None, band_threshold: float | None = None,
+                 refine_max_side_rms: float | None = None, learned_fallback: bool = True,
+                 band_threshold: float | None = None,
                  progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
@@ -108,6 +109,9 @@ class LearnedProvider(FieldProvider):
         # the share within 0.05λ from 0.66 to 0.83 (experiments/results/refine_targets_*.md).
         self.refine_side_normal_deg = refine_side_normal_deg
         self.refine_max_side_rms = refine_max_side_rms   # refine_snap_targets' max_side_rms (λ)
+        # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
+        # stay where they are (False)
+        self.learned_fallback = learned_fallback
         self.progress = progress
         self.show_progress = show_progress   # progress bars over the patches (stderr)
         # The refinement fits targets for the vertices that will snap; for_config() sets it to
@@ -150,6 +154,8 @@ class LearnedProvider(FieldProvider):
                                      side_normal_deg=self.refine_side_normal_deg,
                                      max_side_rms=self.refine_max_side_rms)
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
+        if not self.learned_fallback:
+            d = np.maximum(d, np.float32(self.snap_band) + 1e-3)   # unrefined: never snaps
         return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
                              direction=np.where(ok[:, None], r2, r).astype(np.float32),
                              distance_spread=spread, refined=ok, learned_distance=d,
