@@ -145,6 +145,22 @@ near = d_gt <= 2
 err = np.linalg.norm(v + (fields.distance * lam)[:, None] * fields.direction - q_gt, axis=1) / lam
 print(f"snap-target error near features: median {np.median(err[near]):.3f} λ, "
       f"q90 {np.quantile(err[near], 0.9):.3f} λ")'''),
+        new_markdown_cell("## The near-feature band: which vertices the refinement fits\n\n"
+                          "What the remeshing needs most from the fields prior is which vertices lie within 2λ "
+                          "of a feature. Left: the truth; middle: the prior's decision (its band head's "
+                          "P ≥ threshold, or d̂ ≤ 2λ for a prior without one); right: the vertices the "
+                          "refinement gave a target."),
+        new_code_cell('''near_hat = fields.stats.get("near", d_hat <= 2) if learned else d_gt <= 2
+refined = fields.refined if fields.refined is not None else np.zeros(len(v), bool)
+fig = plt.figure(figsize=(15, 5))
+for k, (m, title) in enumerate([(d_gt <= 2, "GT band (d ≤ 2λ)"), (near_hat, "predicted band"),
+                                (refined, "refined targets")]):
+    ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+    draw(ax, v, f, np.where(m[f].any(1)[:, None], [0.85, 0.2, 0.15, 1.0], [0.75, 0.75, 0.8, 1.0]), title)
+fig.savefig(OUT / "stages_band.png", dpi=80); plt.close(fig); display(Image(str(OUT / "stages_band.png")))
+gt_near = d_gt <= 2
+print(f"band recall {near_hat[gt_near].mean():.3f}, FPR {near_hat[~gt_near].mean():.4f}, "
+      f"refined share of GT-near vertices {refined[gt_near].mean():.3f}")'''),
         new_markdown_cell("## Snap"),
         new_code_cell('''import jax, jax.numpy as jnp
 from prs_jax.mesh import allocate, compute_topology
