@@ -244,3 +244,29 @@ def test_prior_outputs_do_not_depend_on_the_thread_count(monkeypatch):
     monkeypatch.setenv("PRS_INFERENCE_THREADS", "zero")
     with pytest.raises(ValueError, match="PRS_INFERENCE_THREADS"):
         inference_threads()
+
+
+def test_flip_prior_skips_planar_patches_only():
+    """The flip prior does not run on patches with no bend above 1° (no flip can change a normal
+    there): on a rotated flat box at 80 voxels some patches are skipped, every edge at a bend keeps
+    the coverage it had, and the flip decisions at the bends barely move (the mean over patches
+    loses only planar patches' votes)."""
+    import dataclasses
+
+    from prs_jax.mesh.host import edge_keys, nonflat_vertices
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, predict_improvement
+    from prs_jax.shapes import box_shape
+
+    _, flip = load_priors_dir("default")
+    c = make_coarse(box_shape((1.0, 0.9, 0.2)), seed=3, resolution=80, collapse_fraction=None)
+    cfg = InferenceConfig.from_cards([flip])
+    skip = predict_improvement(flip, c.mc_verts, c.mc_faces, c.voxel_size, cfg)
+    full = predict_improvement(flip, c.mc_verts, c.mc_faces, c.voxel_size,
+                               dataclasses.replace(cfg, flip_skip_flat_deg=None))
+    assert skip["skipped"] > 0 and full["skipped"] == 0
+    np.testing.assert_array_equal(edge_keys(skip["edges"]), edge_keys(full["edges"]))
+    bent = nonflat_vertices(c.mc_verts, c.mc_faces, 1.0)[skip["edges"]].all(1)
+    assert bent.any() and ((skip["count"] > 0) | (full["count"] == 0))[bent].all()
+    agree = ((skip["probability"] > 0.5) == (full["probability"] > 0.5))[bent]
+    assert agree.mean() > 0.97

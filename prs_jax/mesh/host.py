@@ -79,6 +79,33 @@ def face_normals(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     return n, ok
 
 
+def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
+    f = np.asarray(faces, np.int64)
+    he = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    owner = np.tile(np.arange(len(f)), 3)
+    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    return owner[:-1][same], owner[1:][same]
+
+
+def nonflat_vertices(verts: np.ndarray, faces: np.ndarray, max_deg: float) -> np.ndarray:
+    """``bool[V]``: vertices of a face whose normal differs by more than ``max_deg`` from an
+    edge-adjacent face's (everything else lies in locally planar regions)."""
+    f = np.asarray(faces, np.int64)
+    out = np.zeros(len(verts), bool)
+    if len(f) == 0:
+        return out
+    n, _ = face_normals(verts, f)
+    a, b = face_adjacency(f)
+    bent = np.einsum("ij,ij->i", n[a], n[b]) < np.cos(np.deg2rad(max_deg))
+    out[f[a[bent]].ravel()] = True
+    out[f[b[bent]].ravel()] = True
+    return out
+
+
 def face_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """f64[F] triangle areas."""
     v = np.asarray(verts, dtype=np.float64)

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prs_jax.mesh.host import edge_keys, unique_edges
+from prs_jax.mesh.host import edge_keys, nonflat_vertices, unique_edges
 from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
 from prs_jax.patches import edge_graph, extract_patches, poisson_disk_seeds
@@ -60,6 +60,11 @@ class InferenceConfig:
     exclude_threshold: float = 2.0   # λ
     epsilon: float = TRUNCATION
     seed: int = 0
+    # The flip prior skips patches in which no two adjacent faces differ by more than this
+    # angle (degrees): on a planar patch no flip can change a normal, so there is nothing to
+    # predict. Such patches are a growing share at high resolution (18-57% of the patches of
+    # test:0/1 at 320 voxels). None runs the flip prior on every patch.
+    flip_skip_flat_deg: float | None = 1.0
 
     @classmethod
     def from_cards(cls, priors, **overrides) -> "InferenceConfig":
@@ -284,16 +289,25 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     """Fused flip probabilities ``P(s > α_s)`` on the edges of a full mesh (plain mean over the
     patches in which an edge is interior, as in the paper). Returns ``edges i64[E, 2]`` (sorted
     unique edges of the mesh), ``probability f32[E]`` (0 where no patch saw the edge),
-    ``count i[E]``."""
+    ``count i[E]`` and ``skipped`` (planar patches not run, ``cfg.flip_skip_flat_deg``)."""
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     lam = float(voxel_size)
     patches = dense_patches(v, f, lam, cfg) if patches is None else patches
+    skipped = 0
+    if cfg.flip_skip_flat_deg is not None and len(patches):
+        bent = nonflat_vertices(v, f, cfg.flip_skip_flat_deg)
+        kept = [p for p in patches if bent[p.vert_ids].any()]
+        skipped = len(patches) - len(kept)
+        patches = kept
+    edges = unique_edges(f)[0]
+    if not patches:             # a planar mesh: nothing can improve
+        return dict(edges=edges, probability=np.zeros(len(edges), np.float32),
+                    count=np.zeros(len(edges), np.int64), skipped=skipped)
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     out = run_model(prior, inp, cfg.batch_size, show_progress=show_progress)
     # sigmoid without overflow: exp of a large negative logit under/overflows harmlessly here
     prob = 0.5 * (1.0 + np.tanh(0.5 * out["flip_logits"].astype(np.float64)))
-    edges = unique_edges(f)[0]
     keys = edge_keys(edges)
     sel = inp["edge_interior"]
     pk = edge_keys(inp["edge_global"][sel])
@@ -302,4 +316,4 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     count = np.bincount(pos[good], minlength=len(edges))
     total = np.bincount(pos[good], prob[sel][good], len(edges))
     p = np.where(count > 0, total / np.maximum(count, 1), 0.0)
-    return dict(edges=edges, probability=p.astype(np.float32), count=count)
+    return dict(edges=edges, probability=p.astype(np.float32), count=count, skipped=skipped)

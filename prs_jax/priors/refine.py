@@ -27,20 +27,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import face_areas, face_normals
+from prs_jax.mesh.host import face_adjacency, face_areas, face_normals
 from prs_jax.params import TRUNCATION
-
-
-def _face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
-    f = np.asarray(faces, np.int64)
-    he = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    owner = np.tile(np.arange(len(f)), 3)
-    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
-    order = np.argsort(key, kind="stable")
-    key, owner = key[order], owner[order]
-    same = key[1:] == key[:-1]
-    return owner[:-1][same], owner[1:][same]
 
 
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -55,7 +43,7 @@ def _face_components(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
     labels = np.full(len(f), -1, np.int64)
     if len(idx) == 0:
         return labels
-    labels[idx] = _components(len(idx), *_face_adjacency(f[idx]))
+    labels[idx] = _components(len(idx), *face_adjacency(f[idx]))
     return labels
 
 
@@ -68,7 +56,7 @@ def _coplanar_components(verts, faces, keep, max_deg: float, min_faces: int = 3)
     n, _ = face_normals(verts, f)
     area = face_areas(verts, f)
     ok_area = area > 1e-12 * np.median(area)    # slivers' normals are noise: they never link by normal
-    a, b = _face_adjacency(f)
+    a, b = face_adjacency(f)
     link = (keep[a] & keep[b]) | ((np.einsum("ij,ij->i", n[a], n[b]) >= np.cos(np.deg2rad(max_deg)))
                                   & ok_area[a] & ok_area[b])
     lab = _components(len(f), a[link], b[link])
