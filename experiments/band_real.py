@@ -28,7 +28,8 @@ BAND = 2.0
 
 def default_meshes():
     root = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
-    return sorted(glob.glob(os.path.join(root, "abc", "*.stl"))) + sorted(glob.glob(os.path.join(root, "classic", "*.obj")))
+    return (sorted(glob.glob(os.path.join(root, "abc", "*.stl")))
+            + sorted(glob.glob(os.path.join(root, "classic", "*.obj"))))
 
 
 def main(argv=None):
@@ -55,7 +56,8 @@ def main(argv=None):
         for spec in meshes:
             case = _prepare_case(spec, res, args.seed)
             v, f, lam = case["mc_verts"], case["mc_faces"], case["lam"]
-            d, _, _ = distance_direction_to_feature(v, feature_segments(case["gt_verts"], case["gt_feature_edges"]), lam)
+            segs = feature_segments(case["gt_verts"], case["gt_feature_edges"])
+            d, _, _ = distance_direction_to_feature(v, segs, lam)
             near = d <= BAND
             cells = [case["name"], str(res), f"{near.mean():.3f}"]
             for n, prov in zip(names, providers):

@@ -104,11 +104,10 @@ def main(argv=None):
                      f"{m['within_005']:.3f} | {m['bad']:.3f} | {m['seconds']:.1f} |")
     shapes = ", ".join(r["shape"] for r in next(iter(per.values())))
     text = write_markdown(args.out, "Snap-target refinement with the GT near mask",
-                          f"{args.shapes} {args.split}-split shapes, families {args.families} ({shapes}), MC33 at {args.resolution} "
-                          f"voxels, no collapse, {args.mask} near mask; errors over GT-near vertices given a "
-                          "target (refined where the refinement accepts one, else the learned "
-                          "one); "
-                          "means over shapes.", "\n".join(lines), argv=argv)
+                          f"{args.shapes} {args.split}-split shapes, families {args.families} ({shapes}), "
+                          f"MC33 at {args.resolution} voxels, no collapse, {args.mask} near mask; errors over "
+                          "GT-near vertices given a target (refined where the refinement accepts one, else the "
+                          "learned one); means over shapes.", "\n".join(lines), argv=argv)
     print(text)
 
 
