@@ -2,29 +2,40 @@
 # Retrain the shipped priors from scratch with one command (resumable: re-run after an
 # interruption and every step continues where it stopped).
 #
-#   bash experiments/train_priors.sh            # data + both models + export to prs_jax/weights
+#   bash experiments/train_priors.sh            # data + both models + cards in prs_jax/weights
 #
-# Data (v2): uncollapsed MC33 meshes (what `prs remesh` feeds the priors since the collapse is
-# opt-in), 48-192 voxels per shape, uniform random rotations, at most 48 patches per shape so
-# the budget buys shapes rather than patches.
-# Wall time on 2 CPU cores: data ~40 min (WORKERS=2), fields model ~1 h, flip model ~40 min.
+# Fields data (v4, 1,026 shapes in three folders, so that each folder's seeds stay what they
+# were when it was made): the 13 original families (seed 0, 300 shapes, at most 48 patches per
+# shape), the five families added for real parts (seed 1, 131 shapes, 48 patches) and all 18
+# families (seed 2, 613 shapes, 16 patches: fewer patches from more shapes buy variety). All
+# are uncollapsed MC33 meshes (what `prs remesh` feeds the priors) at 48-192 voxels per shape,
+# uniform random rotations. The fields model is the joint DGCNN with the near-band head
+# (experiments/configs/fields_band.py); finish_priors.py picks the band threshold on held-out
+# shapes of the training folders and writes the cards.
+# Wall time on 2 CPU cores: data ~2 h (WORKERS=2), fields model ~35 min, flip data + model ~1 h.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PRS=.venv/bin/prs
 DATA=${DATA:-data}
 RUNS=${RUNS:-runs}
-TRAIN_SHAPES=${TRAIN_SHAPES:-300}
 WORKERS=${WORKERS:-2}
-DATA_ARGS=(--resolution 48 192 --max-patches 48 --workers "$WORKERS")
 FLIP_SHAPES=${FLIP_SHAPES:-140}
-FIELD_STEPS=${FIELD_STEPS:-8000}
+FIELD_STEPS=${FIELD_STEPS:-7500}
 FLIP_STEPS=${FLIP_STEPS:-5000}
+RAW=(--stages raw --resolution 48 192 --workers "$WORKERS")
 
-$PRS data make --split train --shapes "$TRAIN_SHAPES" --out "$DATA/fields_train" --stages raw "${DATA_ARGS[@]}"
-$PRS data make --split val --shapes 16 --out "$DATA/fields_val" --stages raw --resolution 48 192 --workers "$WORKERS"
-$PRS data make --split train --shapes "$FLIP_SHAPES" --out "$DATA/flip_train" --stages snapped "${DATA_ARGS[@]}"
-$PRS train --config experiments/configs/fields_cpu.py --data "$DATA/fields_train" \
-  --workdir "$RUNS/fields" --steps "$FIELD_STEPS" --export prs_jax/weights/fields.msgpack
+$PRS data make --split train --shapes 300 --seed 0 --families v1 --max-patches 48 --out "$DATA/fields_v1" "${RAW[@]}"
+$PRS data make --split train --shapes 131 --seed 1 --families extra --max-patches 48 --out "$DATA/fields_extra" "${RAW[@]}"
+$PRS data make --split train --shapes 613 --seed 2 --families all --max-patches 16 --out "$DATA/fields_all" "${RAW[@]}"
+$PRS data make --split val --shapes 16 --out "$DATA/fields_val" "${RAW[@]}"
+$PRS data make --split train --shapes "$FLIP_SHAPES" --out "$DATA/flip_train" --stages snapped \
+  --resolution 48 192 --max-patches 48 --workers "$WORKERS"
+$PRS train --config experiments/configs/fields_band.py \
+  --data "$DATA/fields_v1" "$DATA/fields_extra" "$DATA/fields_all" \
+  --workdir "$RUNS/fields" --steps "$FIELD_STEPS"
 $PRS train --config experiments/configs/flip_cpu.py --data "$DATA/flip_train" \
-  --workdir "$RUNS/flip" --steps "$FLIP_STEPS" --export prs_jax/weights/flip.msgpack
+  --workdir "$RUNS/flip" --steps "$FLIP_STEPS"
+.venv/bin/python experiments/finish_priors.py --fields-run "$RUNS/fields" --flip-run "$RUNS/flip" \
+  --fields-data "$DATA/fields_v1:$DATA/fields_extra:$DATA/fields_all" --fields-val "$DATA/fields_val" \
+  --flip-data "$DATA/flip_train" --out prs_jax/weights
 $PRS eval-priors --data "$DATA/fields_val" --priors prs_jax/weights/fields.msgpack
