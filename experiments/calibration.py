@@ -31,6 +31,7 @@ from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
 from prs_jax.results import write_markdown
+from prs_jax.train.evaluate import auroc, reliability
 
 BAND = 2.0
 BINS = np.linspace(0.0, 1.0, 11)
@@ -68,29 +69,6 @@ def isotonic_fit(x, y):
 def isotonic_prob(x, knots, values):
     idx = np.clip(np.searchsorted(knots, x, side="left"), 0, len(knots) - 1)
     return values[idx]
-
-
-def reliability(p, y):
-    rows = []
-    which = np.clip(np.digitize(p, BINS) - 1, 0, len(BINS) - 2)
-    ece = 0.0
-    for b in range(len(BINS) - 1):
-        sel = which == b
-        if not sel.any():
-            continue
-        conf, freq = float(p[sel].mean()), float(y[sel].mean())
-        ece += sel.mean() * abs(conf - freq)
-        rows.append((BINS[b], BINS[b + 1], int(sel.sum()), conf, freq))
-    return rows, ece
-
-
-def auroc(score, y):
-    order = np.argsort(score)
-    ranks = np.empty(len(score))
-    ranks[order] = np.arange(1, len(score) + 1)
-    pos = y.astype(bool)
-    n1, n0 = pos.sum(), (~pos).sum()
-    return float((ranks[pos].sum() - n1 * (n1 + 1) / 2) / max(n1 * n0, 1))
 
 
 def main(argv=None):
@@ -141,7 +119,7 @@ def main(argv=None):
              "| --- | ---: | ---: | ---: | ---: |"]
     tables = {}
     for name, p in models.items():
-        rows, ece = reliability(p, ye)
+        rows, ece = reliability(p, ye, bins=len(BINS) - 1)
         tables[name] = rows
         hit = p >= 0.5
         lines.append(f"| {name} | {ece:.3f} | {logloss(p, ye):.3f} | {hit[ye].mean():.3f} | "
@@ -155,7 +133,7 @@ def main(argv=None):
     for name in shown:
         lines += ["", f"Reliability, {name}:", "", "| P bin | vertices | mean P | observed near |",
                   "| --- | ---: | ---: | ---: |"]
-        lines += [f"| {lo:.1f}–{hi:.1f} | {n} | {c:.3f} | {f:.3f} |" for lo, hi, n, c, f in tables[name]]
+        lines += [f"| {lo:.1f}–{hi:.1f} | {n} | {c:.3f} | {f:.3f} |" for lo, hi, c, f, n in tables[name]]
     try:
         import matplotlib
 
@@ -166,7 +144,7 @@ def main(argv=None):
         ax.plot([0, 1], [0, 1], "k:", lw=1, label="calibrated")
         for name in shown:
             r = tables[name]
-            ax.plot([x[3] for x in r], [x[4] for x in r], "o-", label=name)
+            ax.plot([x[2] for x in r], [x[3] for x in r], "o-", label=name)
         ax.set_xlabel("predicted P(d ≤ 2λ)")
         ax.set_ylabel("observed fraction near")
         ax.set_title("near-feature band: reliability (val shapes)")

@@ -133,8 +133,9 @@ def _cmd_eval_priors(args) -> int:
             raise cli.CLIError(f"cannot load priors {p}: {str(exc).splitlines()[0]}") from None
     data = os.pathsep.join(args.data)
     # a band head is scored at its card's operating threshold (0.5 without one)
-    band_threshold = next((float(p.card["band_threshold"]) for p in priors
-                           if "band_threshold" in (getattr(p, "card", None) or {})), 0.5)
+    from prs_jax.priors.weights import card_band_threshold
+
+    band_threshold = card_band_threshold(priors)
     try:
         ds = ShardDataset(data, split="all")
         if args.by_family:

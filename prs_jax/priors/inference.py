@@ -35,6 +35,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.special import expit
 
 from prs_jax.mesh.host import edge_keys, nonflat_vertices, unique_edges
 from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
@@ -269,7 +270,7 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     if "band_logit" in out:
         # the band head's P(d <= band radius), fused like the distances; vertices that only
         # excluded (featureless) patches cover get 0
-        prob = 1.0 / (1.0 + np.exp(-out["band_logit"][rows].astype(np.float64)))
+        prob = expit(out["band_logit"][rows].astype(np.float64))
         b, b_spread, _ = fuse_vertex_values(prob[:, None], vid, sigma, n, fusion=cfg.fusion,
                                             correlation=cfg.correlation)
         extra = dict(band=np.where(count > 0, np.clip(b[:, 0], 0.0, 1.0), 0.0).astype(np.float32),

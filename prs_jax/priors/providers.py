@@ -21,6 +21,7 @@ from prs_jax.fields import distance_direction_to_feature, surface_improvement
 from prs_jax.params import PAPER
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
+from prs_jax.priors.weights import card_band_threshold
 from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
 __all__ = ["OracleProvider", "BandOracleProvider", "LearnedProvider"]
@@ -120,9 +121,12 @@ class LearnedProvider(FieldProvider):
         # A prior with a band head decides which vertices are near a feature by its fused
         # probability P(d <= 2λ) >= band_threshold (the card's value, chosen on validation data;
         # 0.5 without one); a prior without one by d̂ <= snap_band, as before.
-        self.band_threshold = band_threshold if band_threshold is not None else next(
-            (float(p.card["band_threshold"]) for p in self.field_priors
-             if "band_threshold" in (getattr(p, "card", None) or {})), 0.5)
+        self.band_threshold = (band_threshold if band_threshold is not None
+                               else card_band_threshold(self.field_priors))
+
+    def _never_snaps(self, d):
+        """``d`` pushed just past the snap band: the snap rule then leaves those vertices alone."""
+        return np.maximum(d, np.float32(self.snap_band) + 1e-3).astype(np.float32)
 
     def for_config(self, config: RemeshConfig) -> "LearnedProvider":
         """A copy for one run: the patch covering (Poisson-disk seeds) is drawn with
@@ -141,7 +145,7 @@ class LearnedProvider(FieldProvider):
         if band is not None:
             near = band >= self.band_threshold
             # the band head gates the snap: a vertex it calls far never snaps on d̂ alone
-            d = np.where(near, d, np.maximum(d, np.float32(self.snap_band) + 1e-3)).astype(np.float32)
+            d = np.where(near, d, self._never_snaps(d))
             out["band_fraction"] = float(near.mean()) if len(near) else 0.0
         else:
             near = d <= self.snap_band
@@ -155,7 +159,7 @@ class LearnedProvider(FieldProvider):
                                      max_side_rms=self.refine_max_side_rms)
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
         if not self.learned_fallback:
-            d = np.maximum(d, np.float32(self.snap_band) + 1e-3)   # unrefined: never snaps
+            d = self._never_snaps(d)    # unrefined vertices stay put
         return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
                              direction=np.where(ok[:, None], r2, r).astype(np.float32),
                              distance_spread=spread, refined=ok, learned_distance=d,

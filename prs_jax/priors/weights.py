@@ -54,3 +54,13 @@ def _abstract_params(model, config: TrainConfig):
         fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
                                 normals=jnp.zeros((b, n, 3)))
     return jax.eval_shape(fn)["params"]
+
+
+def card_band_threshold(priors, default: float = 0.5) -> float:
+    """The operating threshold of the first prior whose card has a band head's
+    ``band_threshold`` (``experiments/finish_priors.py`` writes it), else ``default``."""
+    for prior in priors:
+        card = getattr(prior, "card", None) or {}
+        if "band_threshold" in card:
+            return float(card["band_threshold"])
+    return default

@@ -21,6 +21,7 @@ import os
 import jax
 import numpy as np
 from flax import serialization
+from scipy.special import expit
 
 from prs_jax.nn.registry import apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
@@ -73,7 +74,7 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
                                  - d[..., None] * batch["direction"], axis=-1)
             acc["snap"].append(err[close])
         if "band_logit" in pred:
-            acc["bp"].append(1.0 / (1.0 + np.exp(-pred["band_logit"][valid].astype(np.float64))))
+            acc["bp"].append(expit(pred["band_logit"][valid].astype(np.float64)))
             acc["bl"].append(d[valid] <= band)
         if "flip_logits" in pred:
             m = batch["valid"][:, None] & batch["edge_mask"] & batch["improvement_mask"]
@@ -106,26 +107,22 @@ def field_measures(pairs, *, threshold: float = 1.0, angle_deg: float = 10.0, fl
     return out
 
 
-def band_measures(prob, label, *, threshold: float = 0.5, recall_target: float = 0.95, bins: int = 10) -> dict:
-    """Band-head measures (module docstring) of probabilities ``prob f[N]`` against ``label bool[N]``."""
+def auroc(score, label) -> float:
+    """P(score of a positive > score of a negative), ties counted half (rank statistic)."""
+    score, label = np.asarray(score, np.float64), np.asarray(label, bool)
+    order = np.argsort(score, kind="stable")
+    ranks = np.empty(len(score))
+    ranks[order] = np.arange(1, len(score) + 1)
+    _, inv, counts = np.unique(score, return_inverse=True, return_counts=True)
+    ranks = (np.bincount(inv, ranks) / counts)[inv]          # average rank over ties
+    n1, n0 = label.sum(), (~label).sum()
+    return float((ranks[label].sum() - n1 * (n1 + 1) / 2) / max(n1 * n0, 1))
+
+
+def reliability(prob, label, *, bins: int = 10):
+    """Reliability table ``[[lo, hi, mean p, observed fraction, count], ...]`` over equal-width
+    probability bins (empty bins left out) and the expected calibration error."""
     prob, label = np.asarray(prob, np.float64), np.asarray(label, bool)
-    out = dict(band_head_recall=_frac((prob >= threshold)[label]), band_head_fpr=_frac((prob >= threshold)[~label]),
-               band_head_threshold=float(threshold))
-    if label.any() and (~label).any():
-        # AUROC by ranks (ties averaged): P(p_near > p_far)
-        order = np.argsort(prob, kind="stable")
-        ranks = np.empty(len(prob))
-        ranks[order] = np.arange(1, len(prob) + 1)
-        _, inv, counts = np.unique(prob, return_inverse=True, return_counts=True)
-        sums = np.bincount(inv, ranks)
-        ranks = (sums / counts)[inv]
-        n1, n0 = label.sum(), (~label).sum()
-        out["band_head_auroc"] = float((ranks[label].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
-        # the largest threshold whose recall reaches the target
-        desc = np.sort(prob[label])[::-1]
-        t = float(desc[max(int(np.ceil(recall_target * len(desc))) - 1, 0)])
-        out.update(band_head_threshold_at_target=t, band_head_fpr_at_target=_frac((prob >= t)[~label]),
-                   band_head_recall_at_target=_frac((prob >= t)[label]))
     edges = np.linspace(0.0, 1.0, bins + 1)
     which = np.clip(np.digitize(prob, edges[1:-1]), 0, bins - 1)
     table, ece = [], 0.0
@@ -135,6 +132,22 @@ def band_measures(prob, label, *, threshold: float = 0.5, recall_target: float =
             mp, obs = float(prob[sel].mean()), float(label[sel].mean())
             ece += sel.mean() * abs(mp - obs)
             table.append([float(edges[b]), float(edges[b + 1]), mp, obs, int(sel.sum())])
+    return table, float(ece)
+
+
+def band_measures(prob, label, *, threshold: float = 0.5, recall_target: float = 0.95, bins: int = 10) -> dict:
+    """Band-head measures (module docstring) of probabilities ``prob f[N]`` against ``label bool[N]``."""
+    prob, label = np.asarray(prob, np.float64), np.asarray(label, bool)
+    out = dict(band_head_recall=_frac((prob >= threshold)[label]), band_head_fpr=_frac((prob >= threshold)[~label]),
+               band_head_threshold=float(threshold))
+    if label.any() and (~label).any():
+        out["band_head_auroc"] = auroc(prob, label)
+        # the largest threshold whose recall reaches the target
+        desc = np.sort(prob[label])[::-1]
+        t = float(desc[max(int(np.ceil(recall_target * len(desc))) - 1, 0)])
+        out.update(band_head_threshold_at_target=t, band_head_fpr_at_target=_frac((prob >= t)[~label]),
+                   band_head_recall_at_target=_frac((prob >= t)[label]))
+    table, ece = reliability(prob, label, bins=bins)
     out.update(band_head_ece=float(ece), band_head_reliability=table)
     return out
 
