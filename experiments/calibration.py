@@ -30,6 +30,7 @@ from prs_jax.coarse import split_cases
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
+from prs_jax.priors.weights import card_band_threshold
 from prs_jax.results import write_markdown
 from prs_jax.train.evaluate import auroc, reliability
 
@@ -125,8 +126,7 @@ def main(argv=None):
         lines.append(f"| {name} | {ece:.3f} | {logloss(p, ye):.3f} | {hit[ye].mean():.3f} | "
                      f"{hit[~ye].mean():.4f} |")
     if "band head" in models:
-        t = args.band_threshold if args.band_threshold is not None else next(
-            (float(f.card["band_threshold"]) for f in fields if "band_threshold" in f.card), 0.5)
+        t = args.band_threshold if args.band_threshold is not None else card_band_threshold(fields)
         hit = he >= t
         lines += ["", f"Band head at its operating threshold {t:.3f}: recall {hit[ye].mean():.3f}, "
                       f"FPR {hit[~ye].mean():.4f} (full meshes, evaluation half)."]
