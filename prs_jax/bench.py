@@ -59,7 +59,9 @@ PRS_VARIANTS = {
     # (a third element: provider keyword arguments)
     "PRS side-rms": ("learned", {}, dict(refine_max_side_rms=0.1)),
     "PRS-oracle-band side-rms": ("oracle-band", {}, dict(max_side_rms=0.1)),
-    # only refined targets snap (no learned v + d̂ r̂ fallback)
+    # near vertices without a refined target snap to the learned v + d̂ r̂ (the default
+    # before v4's refined-only rule; "PRS refined-only" is kept as a name for old run folders)
+    "PRS learned-fallback": ("learned", {}, dict(learned_fallback=True)),
     "PRS refined-only": ("learned", {}, dict(learned_fallback=False)),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)

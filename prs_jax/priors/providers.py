@@ -94,7 +94,7 @@ class LearnedProvider(FieldProvider):
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
-                 refine_max_side_rms: float | None = None, learned_fallback: bool = True,
+                 refine_max_side_rms: float | None = None, learned_fallback: bool = False,
                  band_threshold: float | None = None,
                  progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
@@ -111,7 +111,9 @@ class LearnedProvider(FieldProvider):
         self.refine_side_normal_deg = refine_side_normal_deg
         self.refine_max_side_rms = refine_max_side_rms   # refine_snap_targets' max_side_rms (λ)
         # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
-        # stay where they are (False)
+        # stay where they are (False, the default since v4: on val:0-3 it gave +2.1/+2.5
+        # F^2λ/F_N^2λ at 64 voxels and +0.4/+0.4 at 96, no case worse, and on the real meshes
+        # at 64 voxels +0.9/+0.7 with no mesh worse; experiments/results/refined_only_val.md)
         self.learned_fallback = learned_fallback
         self.progress = progress
         self.show_progress = show_progress   # progress bars over the patches (stderr)
