@@ -35,6 +35,11 @@ VARIANTS = {
     "3° sides, side RMS <= 0.05λ": dict(side_normal_deg=3.0, max_side_rms=0.05),
     "3° sides, side RMS <= 0.1λ": dict(side_normal_deg=3.0, max_side_rms=0.1),
     "3° sides, side RMS <= 0.2λ": dict(side_normal_deg=3.0, max_side_rms=0.2),
+    # multi-scale: a second fit in a smaller ball where the large ball's sides fit badly
+    "3° sides, small ball 4λ": dict(side_normal_deg=3.0, small_radius=4.0),
+    "3° sides, small ball 4λ, switch 0.02λ": dict(side_normal_deg=3.0, small_radius=4.0, rms_switch=0.02),
+    "3° sides, small ball 3λ": dict(side_normal_deg=3.0, small_radius=3.0),
+    "3° sides, small ball 5λ": dict(side_normal_deg=3.0, small_radius=5.0),
 }
 
 

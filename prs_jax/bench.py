@@ -63,6 +63,11 @@ PRS_VARIANTS = {
     # before v4's refined-only rule; "PRS refined-only" is kept as a name for old run folders)
     "PRS learned-fallback": ("learned", {}, dict(learned_fallback=True)),
     "PRS refined-only": ("learned", {}, dict(learned_fallback=False)),
+    # the refinement also fits in 4λ balls where the 8λ ball's sides fit badly
+    "PRS small-ball": ("learned", {}, dict(refine_small_radius=4.0)),
+    "PRS-oracle-band small-ball": ("oracle-band", {}, dict(small_radius=4.0)),
+    # the flip prior on every patch (the paper), not only around the snapped feature
+    "PRS flip-everywhere": ("learned", dict(flip_focus="all")),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",

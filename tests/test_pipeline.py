@@ -270,3 +270,58 @@ def test_flip_prior_skips_planar_patches_only():
     assert bent.any() and ((skip["count"] > 0) | (full["count"] == 0))[bent].all()
     agree = ((skip["probability"] > 0.5) == (full["probability"] > 0.5))[bent]
     assert agree.mean() > 0.97
+
+
+def test_flip_prior_focus_keeps_only_patches_with_a_focus_vertex():
+    """``focus``: patches without a focus vertex are not run (their edges get no vote), an
+    all-True focus changes nothing, an all-False one leaves nothing to score, and a bad shape
+    is a one-line error."""
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, dense_patches, predict_improvement
+
+    _, flip = load_priors_dir("default")
+    c = make_coarse(generate_shape(4), seed=4, resolution=48, collapse_fraction=None)
+    v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
+    cfg = InferenceConfig.from_cards([flip])
+    patches = dense_patches(v, f, lam, cfg)
+    full = predict_improvement(flip, v, f, lam, cfg, patches=patches)
+    every = predict_improvement(flip, v, f, lam, cfg, patches=patches, focus=np.ones(len(v), bool))
+    np.testing.assert_array_equal(full["probability"], every["probability"])
+    assert every["unfocused"] == 0
+    nothing = predict_improvement(flip, v, f, lam, cfg, patches=patches, focus=np.zeros(len(v), bool))
+    assert nothing["unfocused"] == len(patches) and nothing["count"].sum() == 0
+    # focus on the vertices of one patch: that patch runs, so its interior edges keep votes
+    one = np.zeros(len(v), bool)
+    one[patches[0].vert_ids] = True
+    some = predict_improvement(flip, v, f, lam, cfg, patches=patches, focus=one)
+    assert 0 < some["unfocused"] < len(patches)
+    assert 0 < some["count"].sum() < full["count"].sum()
+    with pytest.raises(ValueError, match="focus must be"):
+        predict_improvement(flip, v, f, lam, cfg, patches=patches, focus=np.ones(3, bool))
+
+
+class _FocusRecorder(RandomProvider):
+    accepts_focus = True
+
+    def __init__(self, seed):
+        super().__init__(seed)
+        self.focus = []
+
+    def improvement(self, verts, faces, lam, focus=None):
+        self.focus.append(None if focus is None else np.asarray(focus).copy())
+        return super().improvement(verts, faces, lam)
+
+
+def test_pipeline_hands_the_snapped_vertices_to_the_flip_prior_as_focus():
+    c = make_coarse(generate_shape(2), seed=2, resolution=32, collapse_fraction=None)
+    p = _FocusRecorder(0)
+    out = remesh(c.mc_verts, c.mc_faces, p, RemeshConfig(voxel_size=c.voxel_size, guard=None), log=quiet)
+    assert len(p.focus) == 2 and all(m is not None for m in p.focus)
+    np.testing.assert_array_equal(p.focus[0], out["snapped"][: len(p.focus[0])])
+    assert p.focus[0].any() and not p.focus[0].all()
+    q = _FocusRecorder(0)
+    remesh(c.mc_verts, c.mc_faces, q, RemeshConfig(voxel_size=c.voxel_size, guard=None, flip_focus="all"),
+           log=quiet)
+    assert q.focus == [None, None]
+    with pytest.raises(ValueError, match="flip_focus"):
+        RemeshConfig(flip_focus="near")

@@ -85,3 +85,26 @@ def test_sides_that_no_surface_fits_give_no_target():
     _, ok_any = refine_snap_targets(noisy, c.mc_faces, d <= 2.0, lam)
     _, ok_rms = refine_snap_targets(noisy, c.mc_faces, d <= 2.0, lam, max_side_rms=0.1)
     assert ok_any[d <= 2.0].mean() > 0.8 and ok_rms[d <= 2.0].mean() < 0.2
+
+
+def test_small_ball_fits_the_rim_of_a_small_hole():
+    """A through hole of radius 4λ: within the 8λ ball its wall wraps round and is no height
+    field, so the large-ball fit misses or misplaces the rim; the second fit in a 4λ ball
+    (``small_radius``) covers more of the rim, more precisely, and changes nothing where the
+    large ball's sides already fit (``rms_switch`` = inf keeps every large-ball target)."""
+    res = 40
+    solid = Manifold.cube([1.0, 0.8, 0.3], center=True) - \
+        Manifold.cylinder(0.5, 4.0 / res, 4.0 / res, 64, center=True)
+    shape, why = shape_from_manifold(solid, "holed", 0, normalise=False)
+    assert shape is not None, why
+    c = make_coarse(shape, seed=2, resolution=res, collapse_fraction=None)
+    rim = np.linalg.norm(c.mc_verts[:, :2], axis=1) < 8.0 / res
+    near, ok_big, err_big = _targets(c, side_normal_deg=3.0)
+    _, ok_small, err_small = _targets(c, side_normal_deg=3.0, small_radius=4.0)
+    sel = near & rim
+    good_big = (ok_big & (err_big <= 0.25))[sel].mean()
+    good_small = (ok_small & (err_small <= 0.25))[sel].mean()
+    assert good_small > good_big + 0.05, (good_big, good_small)
+    assert (ok_small | ~ok_big).all()          # the second fit only adds or replaces targets
+    _, ok_keep, err_keep = _targets(c, side_normal_deg=3.0, small_radius=4.0, rms_switch=np.inf)
+    np.testing.assert_array_equal(err_keep[ok_big], err_big[ok_big])

@@ -66,10 +66,12 @@ class BandOracleProvider(OracleProvider):
 
     name = "oracle-band"
 
-    def __init__(self, *args, side_normal_deg: float | None = 3.0, max_side_rms: float | None = None, **kw):
+    def __init__(self, *args, side_normal_deg: float | None = 3.0, max_side_rms: float | None = None,
+                 small_radius: float | None = None, **kw):
         super().__init__(*args, **kw)
         self.side_normal_deg = side_normal_deg
         self.max_side_rms = max_side_rms
+        self.small_radius = small_radius
         self.snap_band = PAPER.snap_band
 
     def for_config(self, config: RemeshConfig) -> "BandOracleProvider":
@@ -81,7 +83,7 @@ class BandOracleProvider(OracleProvider):
         exact = super().fields(verts, faces, lam)
         near = exact.distance <= self.snap_band
         tg, ok = refine_snap_targets(verts, faces, near, lam, side_normal_deg=self.side_normal_deg,
-                                     max_side_rms=self.max_side_rms)
+                                     max_side_rms=self.max_side_rms, small_radius=self.small_radius)
         d, r = targets_to_fields(verts, tg, ok, lam)   # no target: ε, so it never snaps (no GT leaks in)
         return FeatureFields(distance=d, direction=r, refined=ok)
 
@@ -91,10 +93,12 @@ class LearnedProvider(FieldProvider):
 
     name = "learned"
     flip_threshold = 0.0
+    accepts_focus = True
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
                  refine_max_side_rms: float | None = None, learned_fallback: bool = False,
+                 refine_small_radius: float | None = None,
                  band_threshold: float | None = None,
                  progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
@@ -110,6 +114,7 @@ class LearnedProvider(FieldProvider):
         # the share within 0.05λ from 0.66 to 0.83 (experiments/results/refine_targets_*.md).
         self.refine_side_normal_deg = refine_side_normal_deg
         self.refine_max_side_rms = refine_max_side_rms   # refine_snap_targets' max_side_rms (λ)
+        self.refine_small_radius = refine_small_radius   # refine_snap_targets' small_radius (λ)
         # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
         # stay where they are (False, the default since v4: on val:0-3 it gave +2.1/+2.5
         # F^2λ/F_N^2λ at 64 voxels and +0.4/+0.4 at 96, no case worse, and on the real meshes
@@ -158,7 +163,8 @@ class LearnedProvider(FieldProvider):
         tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
                                      hint_tolerance=self.refine_tolerance,
                                      side_normal_deg=self.refine_side_normal_deg,
-                                     max_side_rms=self.refine_max_side_rms)
+                                     max_side_rms=self.refine_max_side_rms,
+                                     small_radius=self.refine_small_radius)
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
         if not self.learned_fallback:
             d = self._never_snaps(d)    # unrefined vertices stay put
@@ -167,11 +173,13 @@ class LearnedProvider(FieldProvider):
                              distance_spread=spread, refined=ok, learned_distance=d,
                              learned_direction=r, stats=out)
 
-    def improvement(self, verts, faces, lam):
+    def improvement(self, verts, faces, lam, focus=None):
+        """Flip scores; with ``focus bool[V]`` the prior runs only on patches holding a focus
+        vertex (the edges of the others are -inf)."""
         if self.flip_prior is None:
             raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
         out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference,
-                                  show_progress=self.show_progress)
+                                  focus=focus, show_progress=self.show_progress)
         # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
         return out["edges"], score

@@ -68,7 +68,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         radius: float = 8.0, min_points: int = 6, min_angle_deg: float = 20.0,
                         max_move: float = 2.5, n_sides: int = 3, hint=None,
                         hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None,
-                        max_side_rms: float | None = None):
+                        max_side_rms: float | None = None, small_radius: float | None = None,
+                        rms_switch: float = 0.05):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -115,10 +116,37 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         return targets, ok
     tree = cKDTree(v[side_idx])
     qi = np.nonzero(near if query is None else np.asarray(query, bool))[0]
+    ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
+    common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
+                  n_sides=n_sides, max_side_rms=max_side_rms)
+    best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
+    if small_radius is not None and len(qi):
+        # a second fit in a smaller ball, taken where the large ball's sides fit badly (a hole
+        # or a curved feature whose side is not a height field over the large ball) and the
+        # small ball's fit is better; where both fit, the large ball averages more points
+        sb, sx, srms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, small_radius, **common)
+        take = np.isfinite(sb) & (~np.isfinite(best) | ((best_rms > rms_switch * lam) & (srms < best_rms)))
+        best[take], best_x[take], best_rms[take] = sb[take], sx[take], srms[take]
+    accept = np.isfinite(best)
+    if hint is not None:
+        accept &= best <= hint_tolerance * lam
+    targets[qi[accept]] = best_x[accept]
+    ok[qi[accept]] = True
+    return targets, ok
+
+
+def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
+                max_move, n_sides, max_side_rms):
+    """The fit of :func:`refine_snap_targets` in balls of ``radius`` λ around the query vertices
+    ``qi``. Returns ``(best f64[Q], x f64[Q, 3], rms f64[Q])``: the distance of the chosen
+    target to ``ref`` (inf: none), the target, and the larger RMS residual of its two sides."""
+    best = np.full(len(qi), np.inf)
+    best_x = v[qi].copy()
+    best_rms = np.full(len(qi), np.inf)
     lists = tree.query_ball_point(v[qi], radius * lam, return_sorted=False)
     counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
     if counts.sum() == 0:
-        return targets, ok
+        return best, best_x, best_rms
     pair_q = np.repeat(np.arange(len(qi)), counts)
     pair_p = side_idx[np.concatenate([np.asarray(x, np.int64) for x in lists if len(x)])]
     lab = vlab[pair_p]
@@ -157,8 +185,6 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     pos = np.nonzero((rank < n_sides) & good[order])[0]   # good groups sort first per vertex
     slot = np.full((len(qi), n_sides), -1, np.int64)
     slot[gq_s[pos], rank[pos]] = order[pos]
-    best = np.full(len(qi), np.inf)
-    best_x = v[qi].copy()
     sin_min = np.sin(np.deg2rad(min_angle_deg))
     for i in range(n_sides):
         for j in range(i + 1, n_sides):
@@ -184,18 +210,13 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                     p[quad], x[quad], [(mean[aa][quad], frames[aa][quad], coef[aa][quad]),
                                        (mean[bb][quad], frames[bb][quad], coef[bb][quad])])
                 valid &= np.all(np.isfinite(x), axis=1)
-            ref = p if hint is None else np.asarray(hint, np.float64)[qi]
             d = np.linalg.norm(x - ref, axis=1)
             valid &= np.linalg.norm(x - p, axis=1) <= max_move * lam
             better = valid & (d < best)
             best[better] = d[better]
             best_x[better] = x[better]
-    accept = np.isfinite(best)
-    if hint is not None:
-        accept &= best <= hint_tolerance * lam
-    targets[qi[accept]] = best_x[accept]
-    ok[qi[accept]] = True
-    return targets, ok
+            best_rms[better] = np.maximum(rms[aa], rms[bb])[better]
+    return best, best_x, best_rms
 
 
 def _fit_quadrics(rel, ginv, frames, G, lam, good, *, gain: float = 0.5,
