@@ -63,9 +63,10 @@ PRS_VARIANTS = {
     # before v4's refined-only rule; "PRS refined-only" is kept as a name for old run folders)
     "PRS learned-fallback": ("learned", {}, dict(learned_fallback=True)),
     "PRS refined-only": ("learned", {}, dict(learned_fallback=False)),
-    # the refinement also fits in 4λ balls where the 8λ ball's sides fit badly
-    "PRS small-ball": ("learned", {}, dict(refine_small_radius=4.0)),
-    "PRS-oracle-band small-ball": ("oracle-band", {}, dict(small_radius=4.0)),
+    # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
+    "PRS large-ball": ("learned", {}, dict(refine_small_radius=None)),
+    "PRS-oracle-band large-ball": ("oracle-band", {}, dict(small_radius=None)),
+    "PRS small-ball": ("learned", {}, dict(refine_small_radius=4.0)),   # = PRS (old run folders)
     # the flip prior on every patch (the paper), not only around the snapped feature
     "PRS flip-everywhere": ("learned", dict(flip_focus="all")),
 }

@@ -67,7 +67,7 @@ class BandOracleProvider(OracleProvider):
     name = "oracle-band"
 
     def __init__(self, *args, side_normal_deg: float | None = 3.0, max_side_rms: float | None = None,
-                 small_radius: float | None = None, **kw):
+                 small_radius: float | None = 4.0, **kw):
         super().__init__(*args, **kw)
         self.side_normal_deg = side_normal_deg
         self.max_side_rms = max_side_rms
@@ -98,7 +98,7 @@ class LearnedProvider(FieldProvider):
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
                  refine_max_side_rms: float | None = None, learned_fallback: bool = False,
-                 refine_small_radius: float | None = None,
+                 refine_small_radius: float | None = 4.0,
                  band_threshold: float | None = None,
                  progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
@@ -114,7 +114,11 @@ class LearnedProvider(FieldProvider):
         # the share within 0.05λ from 0.66 to 0.83 (experiments/results/refine_targets_*.md).
         self.refine_side_normal_deg = refine_side_normal_deg
         self.refine_max_side_rms = refine_max_side_rms   # refine_snap_targets' max_side_rms (λ)
-        self.refine_small_radius = refine_small_radius   # refine_snap_targets' small_radius (λ)
+        # refine_snap_targets' small_radius (λ): a second fit in 4λ balls where the 8λ ball's
+        # sides fit badly. Chosen on val shapes with the GT band (coverage 0.978 -> 0.997, q90
+        # error 0.146 -> 0.069λ; experiments/results/refine_targets_small_ball_val.md); end to
+        # end on val:0-3 at 64/96 level or better (+0.5 on a gear). None: the 8λ ball alone.
+        self.refine_small_radius = refine_small_radius
         # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
         # stay where they are (False, the default since v4: on val:0-3 it gave +2.1/+2.5
         # F^2λ/F_N^2λ at 64 voxels and +0.4/+0.4 at 96, no case worse, and on the real meshes
