@@ -21,7 +21,7 @@ RUNS=${RUNS:-runs}
 WORKERS=${WORKERS:-2}
 FLIP_SHAPES=${FLIP_SHAPES:-140}
 FIELD_STEPS=${FIELD_STEPS:-7500}
-FLIP_STEPS=${FLIP_STEPS:-5000}
+FLIP_STEPS=${FLIP_STEPS:-4000}
 RAW=(--stages raw --resolution 48 192 --workers "$WORKERS")
 
 $PRS data make --split train --shapes 300 --seed 0 --families v1 --max-patches 48 --out "$DATA/fields_v1" "${RAW[@]}"
@@ -33,7 +33,7 @@ $PRS data make --split train --shapes "$FLIP_SHAPES" --out "$DATA/flip_train" --
 $PRS train --config experiments/configs/fields_band.py \
   --data "$DATA/fields_v1" "$DATA/fields_extra" "$DATA/fields_all" \
   --workdir "$RUNS/fields" --steps "$FIELD_STEPS"
-$PRS train --config experiments/configs/flip_cpu.py --data "$DATA/flip_train" \
+$PRS train --config experiments/configs/flip_nopool.py --data "$DATA/flip_train" \
   --workdir "$RUNS/flip" --steps "$FLIP_STEPS"
 .venv/bin/python experiments/finish_priors.py --fields-run "$RUNS/fields" --flip-run "$RUNS/flip" \
   --fields-data "$DATA/fields_v1:$DATA/fields_extra:$DATA/fields_all" --fields-val "$DATA/fields_val" \
