@@ -124,9 +124,12 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         # a second fit in a smaller ball, taken where the large ball's sides fit badly (a hole
         # or a curved feature whose side is not a height field over the large ball) and the
         # small ball's fit is better; where both fit, the large ball averages more points
-        sb, sx, srms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, small_radius, **common)
-        take = np.isfinite(sb) & (~np.isfinite(best) | ((best_rms > rms_switch * lam) & (srms < best_rms)))
-        best[take], best_x[take], best_rms[take] = sb[take], sx[take], srms[take]
+        # (only the vertices where it can be taken are fitted again)
+        cand = np.nonzero(~np.isfinite(best) | (best_rms > rms_switch * lam))[0]
+        sb, sx, srms = _targets_at(v, vlab, side_idx, tree, qi[cand], ref[cand], lam, small_radius, **common)
+        take = np.isfinite(sb) & (~np.isfinite(best[cand]) | (srms < best_rms[cand]))
+        idx = cand[take]
+        best[idx], best_x[idx], best_rms[idx] = sb[take], sx[take], srms[take]
     accept = np.isfinite(best)
     if hint is not None:
         accept &= best <= hint_tolerance * lam
