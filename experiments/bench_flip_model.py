@@ -19,9 +19,9 @@ import numpy as np
 
 from prs_jax.coarse import split_cases
 from prs_jax.nn.models import MeshCNN
+from prs_jax.patches.inputs import patch_inputs
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import InferenceConfig, dense_patches, run_model
-from prs_jax.patches.inputs import patch_inputs
 from prs_jax.results import write_markdown
 
 VARIANTS = {
