@@ -32,7 +32,6 @@ class MixedProvider:
         self.fp, self.ip = field_provider, flip_provider
         self.name = f"{field_provider.name} fields + {flip_provider.name} flips"
         self.flip_threshold = flip_provider.flip_threshold
-        self.accepts_focus = getattr(flip_provider, "accepts_focus", False)
 
     def for_config(self, config):
         return MixedProvider(self.fp.for_config(config), self.ip.for_config(config))
@@ -40,8 +39,8 @@ class MixedProvider:
     def fields(self, verts, faces, lam):
         return self.fp.fields(verts, faces, lam)
 
-    def improvement(self, verts, faces, lam, **kw):
-        return self.ip.improvement(verts, faces, lam, **kw)
+    def improvement(self, verts, faces, lam):
+        return self.ip.improvement(verts, faces, lam)
 
 
 def main(argv=None):

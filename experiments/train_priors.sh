@@ -33,7 +33,7 @@ $PRS data make --split train --shapes "$FLIP_SHAPES" --out "$DATA/flip_train" --
 $PRS train --config experiments/configs/fields_band.py \
   --data "$DATA/fields_v1" "$DATA/fields_extra" "$DATA/fields_all" \
   --workdir "$RUNS/fields" --steps "$FIELD_STEPS"
-$PRS train --config experiments/configs/flip_nopool.py --data "$DATA/flip_train" \
+$PRS train --config experiments/configs/flip_cpu.py --data "$DATA/flip_train" \
   --workdir "$RUNS/flip" --steps "$FLIP_STEPS"
 .venv/bin/python experiments/finish_priors.py --fields-run "$RUNS/fields" --flip-run "$RUNS/flip" \
   --fields-data "$DATA/fields_v1:$DATA/fields_extra:$DATA/fields_all" --fields-val "$DATA/fields_val" \

@@ -60,15 +60,11 @@ PRS_VARIANTS = {
     "PRS side-rms": ("learned", {}, dict(refine_max_side_rms=0.1)),
     "PRS-oracle-band side-rms": ("oracle-band", {}, dict(max_side_rms=0.1)),
     # near vertices without a refined target snap to the learned v + d̂ r̂ (the default
-    # before v4's refined-only rule; "PRS refined-only" is kept as a name for old run folders)
+    # before the refined-only rule)
     "PRS learned-fallback": ("learned", {}, dict(learned_fallback=True)),
-    "PRS refined-only": ("learned", {}, dict(learned_fallback=False)),
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
     "PRS large-ball": ("learned", {}, dict(refine_small_radius=None)),
     "PRS-oracle-band large-ball": ("oracle-band", {}, dict(small_radius=None)),
-    "PRS small-ball": ("learned", {}, dict(refine_small_radius=4.0)),   # = PRS (old run folders)
-    # the flip prior on every patch (the paper), not only around the snapped feature
-    "PRS flip-everywhere": ("learned", dict(flip_focus="all")),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",

@@ -216,8 +216,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
                        collapse_fraction=None if args.no_collapse else args.collapse,
                        seed=args.seed, require_mc_like=not args.force,
                        guard=None if args.no_guard else GuardConfig(),
-                       passes=args.passes, snap_corners=args.snap_corners,
-                       flip_focus=getattr(args, "flip_focus", "snapped"))
+                       passes=args.passes, snap_corners=args.snap_corners)
     out = remesh(verts, faces, provider, cfg, log=log)
     save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
@@ -478,9 +477,6 @@ def register(sub) -> None:
     r.add_argument("--snap-corners", action="store_true",
                    help="move the nearest vertex onto each feature corner the priors report (the oracle "
                         "reports GT corners; the shipped learned priors report none)")
-    r.add_argument("--flip-focus", choices=("snapped", "all"), default="snapped",
-                   help="run the flip prior only on patches around the snapped feature (default) or on "
-                        "every patch (the paper; slower)")
     r.add_argument("--no-snap", action="store_true")
     r.add_argument("--no-flip", action="store_true")
     r.add_argument("--no-post", action="store_true")

@@ -286,24 +286,16 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
 
 def predict_improvement(prior, verts, faces, voxel_size: float,
                         cfg: InferenceConfig = InferenceConfig(), *, patches=None,
-                        focus=None, show_progress: bool = False) -> dict:
+                        show_progress: bool = False) -> dict:
     """Fused flip probabilities ``P(s > α_s)`` on the edges of a full mesh (plain mean over the
     patches in which an edge is interior, as in the paper). Returns ``edges i64[E, 2]`` (sorted
     unique edges of the mesh), ``probability f32[E]`` (0 where no patch saw the edge),
-    ``count i[E]``, ``skipped`` (planar patches not run, ``cfg.flip_skip_flat_deg``) and
-    ``unfocused`` (patches not run because they hold no vertex of ``focus bool[V]``, if given)."""
+    ``count i[E]`` and ``skipped`` (planar patches not run, ``cfg.flip_skip_flat_deg``)."""
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     lam = float(voxel_size)
     patches = dense_patches(v, f, lam, cfg) if patches is None else patches
-    skipped = unfocused = 0
-    if focus is not None and len(patches):
-        focus = np.asarray(focus, bool)
-        if focus.shape != (len(v),):
-            raise ValueError(f"focus must be bool[{len(v)}], got shape {focus.shape}")
-        kept = [p for p in patches if focus[p.vert_ids].any()]
-        unfocused = len(patches) - len(kept)
-        patches = kept
+    skipped = 0
     if cfg.flip_skip_flat_deg is not None and len(patches):
         bent = nonflat_vertices(v, f, cfg.flip_skip_flat_deg)
         kept = [p for p in patches if bent[p.vert_ids].any()]
@@ -312,7 +304,7 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     edges = unique_edges(f)[0]
     if not patches:             # a planar mesh: nothing can improve
         return dict(edges=edges, probability=np.zeros(len(edges), np.float32),
-                    count=np.zeros(len(edges), np.int64), skipped=skipped, unfocused=unfocused)
+                    count=np.zeros(len(edges), np.int64), skipped=skipped)
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     out = run_model(prior, inp, cfg.batch_size, show_progress=show_progress)
     # sigmoid without overflow: exp of a large negative logit under/overflows harmlessly here
@@ -325,5 +317,4 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     count = np.bincount(pos[good], minlength=len(edges))
     total = np.bincount(pos[good], prob[sel][good], len(edges))
     p = np.where(count > 0, total / np.maximum(count, 1), 0.0)
-    return dict(edges=edges, probability=p.astype(np.float32), count=count, skipped=skipped,
-                unfocused=unfocused)
+    return dict(edges=edges, probability=p.astype(np.float32), count=count, skipped=skipped)

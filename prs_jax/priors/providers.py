@@ -93,7 +93,6 @@ class LearnedProvider(FieldProvider):
 
     name = "learned"
     flip_threshold = 0.0
-    accepts_focus = True
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
                  refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
@@ -177,13 +176,11 @@ class LearnedProvider(FieldProvider):
                              distance_spread=spread, refined=ok, learned_distance=d,
                              learned_direction=r, stats=out)
 
-    def improvement(self, verts, faces, lam, focus=None):
-        """Flip scores; with ``focus bool[V]`` the prior runs only on patches holding a focus
-        vertex (the edges of the others are -inf)."""
+    def improvement(self, verts, faces, lam):
         if self.flip_prior is None:
             raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
         out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference,
-                                  focus=focus, show_progress=self.show_progress)
+                                  show_progress=self.show_progress)
         # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
         return out["edges"], score

@@ -77,16 +77,6 @@ class RemeshConfig:
     # snap's invariants. Providers that report none (the learned one, today) leave it a no-op.
     snap_corners: bool = False
     corner_radius: float = 1.5
-    # Where the flip prior runs: "snapped" (default) only on the patches that hold a vertex the
-    # snap moved or found on a feature, since the flips that matter fix the faces around the
-    # snapped feature; "all" on every patch (the paper). Providers that cannot restrict their
-    # estimate (FieldProvider.accepts_focus False) score every edge either way. Without a snap
-    # (--no-snap) the prior runs everywhere.
-    flip_focus: str = "snapped"
-
-    def __post_init__(self):
-        if self.flip_focus not in ("snapped", "all"):
-            raise ValueError(f"flip_focus must be 'snapped' or 'all', got {self.flip_focus!r}")
 
 
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
@@ -142,15 +132,10 @@ class FeatureFields:
 
 class FieldProvider:
     """Interface: ``fields(verts, faces, lam) -> FeatureFields`` and
-    ``improvement(verts, faces, lam) -> (edges i64[E, 2], scores f32[E])``.
-
-    A provider with ``accepts_focus = True`` takes ``improvement(..., focus=bool[V])`` and may
-    leave edges far from the focus vertices unscored (-inf: never flipped), which is how the
-    learned one skips the flip prior away from the snapped feature (RemeshConfig.flip_focus)."""
+    ``improvement(verts, faces, lam) -> (edges i64[E, 2], scores f32[E])``."""
 
     flip_threshold: float = PAPER.flip_stop
     name = "provider"
-    accepts_focus = False
 
     def fields(self, verts, faces, lam) -> FeatureFields:  # pragma: no cover - interface
         raise NotImplementedError
@@ -343,9 +328,6 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     if improvement_fn is not None:
         t0 = time.perf_counter()
         threshold = config.flip_threshold
-        if hasattr(improvement_fn, "set_focus"):
-            use = fields is not None and config.snap and config.flip_focus == "snapped"
-            improvement_fn.set_focus(snapped.copy() if use else None)
 
         def scores(m, topology):
             s = improvement_fn(m, topology)
@@ -388,7 +370,6 @@ def _cached_improvement(provider, lam, first: list):
     very first estimate (for --save-fields)."""
     cache: list = []      # ŝ per flip set of the first run: (edges, scores)
     calls = [0]
-    focus: list = [None]  # bool[V] set by _edit after the snap (RemeshConfig.flip_focus)
 
     def improvement_fn(m, topology):
         i = calls[0]
@@ -397,17 +378,13 @@ def _cached_improvement(provider, lam, first: list):
             edges, scores = cache[i]
         else:
             mv, mf = m.to_numpy()
-            if focus[0] is not None and getattr(provider, "accepts_focus", False):
-                edges, scores = provider.improvement(mv, mf, lam, focus=focus[0])
-            else:
-                edges, scores = provider.improvement(mv, mf, lam)
+            edges, scores = provider.improvement(mv, mf, lam)
             cache.append((edges, scores))
             if not first:
                 first.append((mv, mf, edges, scores))
         return jnp.asarray(aligned_scores(edges, scores, topology))
 
     improvement_fn.restart = lambda: calls.__setitem__(0, 0)
-    improvement_fn.set_focus = lambda mask: focus.__setitem__(0, mask)
     return improvement_fn
 
 
