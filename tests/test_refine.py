@@ -108,3 +108,41 @@ def test_small_ball_fits_the_rim_of_a_small_hole():
     assert (ok_small | ~ok_big).all()          # the second fit only adds or replaces targets
     _, ok_keep, err_keep = _targets(c, side_normal_deg=3.0, small_radius=4.0, rms_switch=np.inf)
     np.testing.assert_array_equal(err_keep[ok_big], err_big[ok_big])
+
+
+def test_segment_quadric_fit_matches_a_direct_least_squares_fit():
+    """_fit_quadrics sums the normal equations per contiguous group and gets the quadric's
+    residual from those sums; a per-group np.linalg.lstsq over the points must agree."""
+    from prs_jax.priors.refine import _fit_quadrics
+
+    rng = np.random.default_rng(3)
+    lam = 0.05
+    sizes = np.array([40, 12, 80, 9, 25])          # 9 < 10 points: too few for a quadric
+    rels, frames = [], []
+    for g, n in enumerate(sizes):
+        uv = rng.uniform(-4 * lam, 4 * lam, (n, 2))
+        # a curved side for even groups, a noisy plane for odd ones
+        h = (2.0 * uv[:, 0] ** 2 - 0.5 * uv[:, 0] * uv[:, 1]) / lam if g % 2 == 0 else 0.0
+        w = h + rng.normal(0, 0.001 * lam, n)
+        frame, _ = np.linalg.qr(rng.normal(size=(3, 3)))     # columns: n, t2, t1
+        pts = w[:, None] * frame[:, 0] + uv[:, 1:2] * frame[:, 1] + uv[:, 0:1] * frame[:, 2]
+        rels.append(pts - pts.mean(0))
+        frames.append(frame)
+    rel = np.concatenate(rels).T
+    starts = np.r_[0, np.cumsum(sizes)[:-1]]
+    coef, use, rms = _fit_quadrics(np.ascontiguousarray(rel), starts, sizes, np.stack(frames), lam,
+                                   np.ones(len(sizes), bool))
+    for g, (r, fr) in enumerate(zip(rels, frames)):
+        u, v, w = r @ fr[:, 2], r @ fr[:, 1], r @ fr[:, 0]
+        basis = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], 1)
+        sol = np.linalg.lstsq(basis, w, rcond=None)[0]
+        rms_q = np.sqrt(np.mean((w - basis @ sol) ** 2))
+        rms_p = np.sqrt(np.mean(w ** 2))
+        expect_use = sizes[g] >= 10 and rms_p > 0.02 * lam and rms_q < 0.5 * rms_p
+        assert use[g] == expect_use, g
+        assert use[g] == (g % 2 == 0 and sizes[g] >= 10), g
+        if use[g]:
+            np.testing.assert_allclose(coef[g], sol, rtol=1e-6, atol=1e-6 * np.abs(sol).max())
+            np.testing.assert_allclose(rms[g], rms_q, rtol=1e-3, atol=1e-9 * lam)
+        else:
+            np.testing.assert_allclose(rms[g], rms_p, rtol=1e-9)

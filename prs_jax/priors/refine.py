@@ -146,36 +146,41 @@ def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, mi
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
     best_rms = np.full(len(qi), np.inf)
-    lists = tree.query_ball_point(v[qi], radius * lam, return_sorted=False)
-    counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
-    if counts.sum() == 0:
+    # every (query vertex, side point) pair within the ball, with its distance, as arrays
+    pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
+    if len(pairs) == 0:
         return best, best_x, best_rms
-    pair_q = np.repeat(np.arange(len(qi)), counts)
-    pair_p = side_idx[np.concatenate([np.asarray(x, np.int64) for x in lists if len(x)])]
+    pair_q = pairs["i"].astype(np.int64)
+    pair_p = side_idx[pairs["j"]]
+    dist = pairs["v"]
     lab = vlab[pair_p]
     n_lab = int(lab.max()) + 1
+    # one (query vertex, side) group per distinct key; the pairs are sorted by key once, so
+    # every per-group sum below is a contiguous segment (np.add.reduceat) instead of a
+    # scattered bincount, and per-group values reach their points by np.repeat, not a gather
     gkey = pair_q * n_lab + lab
-    groups, ginv = np.unique(gkey, return_inverse=True)
-    G = len(groups)
-    gq = groups // n_lab
-    cnt = np.bincount(ginv, minlength=G).astype(np.float64)
-    pts = v[pair_p]
-    mean = np.stack([np.bincount(ginv, pts[:, k], G) for k in range(3)], 1) / cnt[:, None]
-    cen = pts - mean[ginv]
+    order = np.argsort(gkey, kind="stable")
+    gkey, pair_q, pair_p, dist = gkey[order], pair_q[order], pair_p[order], dist[order]
+    starts = np.flatnonzero(np.r_[True, gkey[1:] != gkey[:-1]])
+    G = len(starts)
+    gq = pair_q[starts]
+    size = np.diff(np.r_[starts, len(gkey)])
+    cnt = size.astype(np.float64)
+    # point data as rows ([3, P], contiguous): segment sums along rows are one fast pass
+    pts = np.ascontiguousarray(v[pair_p].T)
+    mean = (np.add.reduceat(pts, starts, axis=1) / cnt).T              # [G, 3]
+    cen = pts - np.repeat(mean.T, size, axis=1)
+    iu = np.triu_indices(3)
     cov = np.zeros((G, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            s = np.bincount(ginv, cen[:, a] * cen[:, b], G) / cnt
-            cov[:, a, b] = cov[:, b, a] = s
-    dist = np.linalg.norm(pts - v[qi][pair_q], axis=1)
-    gmin = np.full(G, np.inf)
-    np.minimum.at(gmin, ginv, dist)
+    cov[:, iu[0], iu[1]] = (np.add.reduceat(cen[iu[0]] * cen[iu[1]], starts, axis=1) / cnt).T
+    cov[:, iu[1], iu[0]] = cov[:, iu[0], iu[1]]
+    gmin = np.minimum.reduceat(dist, starts)
     _, evec = np.linalg.eigh(cov)
     normal = evec[:, :, 0]                                    # smallest-variance direction
     offset = np.einsum("gk,gk->g", normal, mean)
     good = cnt >= min_points
     frames = evec                                             # columns: n, t2, t1
-    coef, use_quad, rms = _fit_quadrics(pts - mean[ginv], ginv, frames, G, lam, good)
+    coef, use_quad, rms = _fit_quadrics(cen, starts, size, frames, lam, good)
     if max_side_rms is not None:
         # a side that neither a plane nor a quadric fits (a fillet, a blend, two sides merged
         # through a hole in the band) gives a target that cannot be trusted
@@ -222,37 +227,46 @@ def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, mi
     return best, best_x, best_rms
 
 
-def _fit_quadrics(rel, ginv, frames, G, lam, good, *, gain: float = 0.5,
+def _fit_quadrics(rel, starts, size, frames, lam, good, *, gain: float = 0.5,
                   plane_tol: float = 0.02):
     """Per group, least-squares height field ``w = a u² + b uv + c v² + d u + e v + f`` in the
     group's PCA frame (u, v tangent, w normal). A group uses it only where the plane's RMS
     residual exceeds ``plane_tol`` λ and the quadric cuts it by at least ``gain`` (otherwise a
-    quadric fitted to a flat side would only add noise). Returns ``(coef f64[G, 6], use bool[G],
-    rms f64[G])``: planes are the quadric with ``coef = 0``; ``rms`` is the RMS residual (world
-    units) of the model each group uses."""
-    n = frames[ginv][:, :, 0]
-    t1 = frames[ginv][:, :, 2]
-    t2 = frames[ginv][:, :, 1]
-    u = np.einsum("pd,pd->p", rel, t1)
-    v = np.einsum("pd,pd->p", rel, t2)
-    w = np.einsum("pd,pd->p", rel, n)
-    basis = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], 1)   # [P, 6]
+    quadric fitted to a flat side would only add noise). The points ``rel f64[3, P]`` (as rows,
+    relative to their group's mean) come sorted by group: group g is the columns
+    ``starts[g]:starts[g] + size[g]``.
+    Returns ``(coef f64[G, 6], use bool[G], rms f64[G])``: planes are the quadric with
+    ``coef = 0``; ``rms`` is the RMS residual (world units) of the model each group uses."""
+    G = len(starts)
+    # (u, v, w) = rel in the frame (t1, t2, n), as rows [P]
+    fr = frames[:, :, ::-1]                                            # columns t1, t2, n
+    u, v, w = (sum(rel[d] * np.repeat(fr[:, d, k], size) for d in range(3)) for k in range(3))
     scale = np.array([1 / lam ** 2, 1 / lam ** 2, 1 / lam ** 2, 1 / lam, 1 / lam, 1.0])
-    bs = basis * scale                                                 # well conditioned
+    bs = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)]) * scale[:, None]   # [6, P], well conditioned
+    iu = np.triu_indices(6)
+    # the normal equations' upper triangle, the right-hand side and w·w: one segment sum
+    rows = np.empty((28, len(u)))
+    for r, (i, j) in enumerate(zip(*iu)):
+        np.multiply(bs[i], bs[j], out=rows[r])
+    np.multiply(bs, w, out=rows[21:27])
+    np.multiply(w, w, out=rows[27])
+    sums = np.add.reduceat(rows, starts, axis=1).T                     # [G, 28]
     A = np.zeros((G, 6, 6))
-    rhs = np.zeros((G, 6))
-    for i in range(6):
-        rhs[:, i] = np.bincount(ginv, bs[:, i] * w, G)
-        for j in range(i, 6):
-            A[:, i, j] = A[:, j, i] = np.bincount(ginv, bs[:, i] * bs[:, j], G)
+    A[:, iu[0], iu[1]] = sums[:, :21]
+    A[:, iu[1], iu[0]] = sums[:, :21]
+    rhs = sums[:, 21:27]
     A += 1e-9 * np.eye(6)
-    cnt = np.maximum(np.bincount(ginv, minlength=G), 1)
+    cnt = np.maximum(size, 1)
     enough = good & (cnt >= 10)
     A[~enough] = np.eye(6)
-    sol = np.linalg.solve(A, rhs[..., None])[..., 0] * scale
-    pred = np.einsum("pk,pk->p", basis, sol[ginv])
-    rms_q = np.sqrt(np.bincount(ginv, (w - pred) ** 2, G) / cnt)
-    rms_p = np.sqrt(np.bincount(ginv, w ** 2, G) / cnt)
+    sol_s = np.linalg.solve(A, rhs[..., None])[..., 0]
+    sol = sol_s * scale
+    # the quadric's residual sum of squares from the same sums: |w - B x|² = w·w - 2 x·Bᵀw + xᵀ BᵀB x
+    # (in the scaled basis), without another pass over the points
+    A0 = A - 1e-9 * np.eye(6)
+    sse = sums[:, 27] - 2 * np.einsum("gk,gk->g", sol_s, rhs) + np.einsum("gk,gkl,gl->g", sol_s, A0, sol_s)
+    rms_q = np.sqrt(np.maximum(sse, 0.0) / cnt)
+    rms_p = np.sqrt(sums[:, 27] / cnt)
     use = enough & (rms_p > plane_tol * lam) & (rms_q < gain * rms_p)
     coef = np.where(use[:, None], sol, 0.0)
     return coef, use, np.where(use, rms_q, rms_p)
