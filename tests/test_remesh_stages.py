@@ -557,3 +557,36 @@ def test_triangle_measures_match_a_numpy_reference():
         corners.append(np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.sum(u * w, 1)))
     np.testing.assert_allclose(angle[20:], np.min(corners, 0)[20:], atol=1e-5)
     assert np.isfinite(angle).all() and np.isfinite(normal).all()
+
+
+def test_checks_on_the_proposed_edges_only_match_the_checks_on_every_edge():
+    """flip_validity(where=...) and alignment_gain(where=...) gather the marked edges
+    (compact_size at a time, in as many passes as they need): on a mesh large enough for
+    several passes, the marked edges get exactly the all-edge answer, the others the fill."""
+    from prs_jax.remesh.flip import compact_size
+    from prs_jax.remesh.postprocess import alignment_gain
+
+    v, f = meshes.icosphere(5)                               # 20480 faces, 30720 edges
+    rng = np.random.default_rng(0)
+    v = v * (1 + 0.02 * rng.standard_normal((len(v), 1)))   # bumpy: a mix of reasons and gains
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    ec = t.edge_capacity
+    k = compact_size(ec)
+    assert k < ec
+    validity = jax.jit(lambda m, tt, w: R.flip_validity(m, tt, limits=LIMITS, where=w))
+    gain = jax.jit(alignment_gain)
+    ok_all, reason_all = (np.asarray(x) for x in R.flip_validity(mesh, t, limits=LIMITS))
+    gain_all = np.asarray(gain(mesh, t))
+    for frac in (0.02, 0.5):                                 # one pass; about eight passes
+        where = rng.random(ec) < frac
+        ok, reason = (np.asarray(x) for x in validity(mesh, t, jnp.asarray(where)))
+        g = np.asarray(gain(mesh, t, jnp.asarray(where)))
+        real = where & np.asarray(t.edge_mask)
+        assert (real.sum() > k) == (frac == 0.5)
+        np.testing.assert_array_equal(reason[real], reason_all[real])
+        np.testing.assert_array_equal(ok[real], ok_all[real])
+        assert np.all(reason[~real] == Reason.INACTIVE) and not ok[~real].any()
+        np.testing.assert_array_equal(g[where], gain_all[where])
+        assert np.all(g[~where] == 0)
+    assert len(set(reason_all[np.asarray(t.edge_mask)])) >= 2 and ok_all.any()

@@ -49,6 +49,34 @@ def quad_vertices(topology: MeshTopology):
             topology.edge_opposite[:, 0], topology.edge_opposite[:, 1])
 
 
+def compact_size(capacity: int) -> int:
+    """How many edges one pass of :func:`evaluate_where` holds (static, from the capacity): a
+    sixteenth of it, at least 1024. The stages' proposals are usually far fewer (a few percent
+    of the edges), so one pass takes them all."""
+    return int(min(capacity, max(1024, capacity // 16)))
+
+
+def evaluate_where(fn: Callable[[jax.Array], jax.Array], where: jax.Array, fill, dtype) -> jax.Array:
+    """``fn`` on the edges ``where`` marks only: ``fn(ids i32[K]) -> [K]`` (``ids`` padded with
+    ``len(where)``, whose values are dropped) runs on them gathered :func:`compact_size` at a
+    time, in a ``lax`` loop of as many passes as they need; the other edges get ``fill``.
+    Jittable. The cost follows the number of marked edges, not the capacity, and there is one
+    compiled path whatever their number."""
+    ec = where.shape[0]
+    k = compact_size(ec)
+    if k >= ec:
+        ids = jnp.arange(ec, dtype=jnp.int32)
+        return jnp.where(where, fn(ids), jnp.asarray(fill, dtype)).astype(dtype)
+    rank = jnp.cumsum(where.astype(jnp.int32)) - 1
+    n = jnp.sum(where.astype(jnp.int32))
+
+    def body(j, out):
+        ids = jnp.nonzero(where & (rank // k == j), size=k, fill_value=ec)[0].astype(jnp.int32)
+        return out.at[ids].set(fn(ids).astype(dtype), mode="drop")
+
+    return jax.lax.fori_loop(0, (n + k - 1) // k, body, jnp.full((ec,), fill, dtype))
+
+
 def flip_edges(mesh: PaddedMesh, topology: MeshTopology, selected: jax.Array) -> PaddedMesh:
     """Flip every selected interior edge at once (jittable; see the module docstring).
 
@@ -67,23 +95,15 @@ def flip_edges(mesh: PaddedMesh, topology: MeshTopology, selected: jax.Array) ->
     return mesh.replace(faces=faces)
 
 
-@functools.partial(jax.jit, static_argnames=("limits",))
-def flip_validity(mesh: PaddedMesh, topology: MeshTopology, *,
-                  limits: RemeshLimits = RemeshLimits()):
-    """Whether each edge may be flipped on its own: ``(ok bool[Ec], reason i32[Ec])`` (jitted).
-
-    Checked in this order (the first failure is the reason): padded edge (``INACTIVE``);
-    more than two faces or inconsistent orientation (``NONMANIFOLD``); one face (``BOUNDARY``);
-    ``c == d`` or an opposite vertex on the edge (``DEGENERATE``); the new diagonal ``(c, d)``
-    already an edge (``EDGE_EXISTS``, via :func:`~prs_jax.mesh.find_edges`); ``a`` or ``b``
-    dropping below the minimum valence, 3 inside and 2 on the boundary (``VALENCE``); then the
-    geometry of the new faces (:func:`~prs_jax.remesh.invariants.flip_geometry_reasons`:
-    ``DEGENERATE``, ``NEEDLE``, ``NORMAL_FLIP``). Simultaneous flips are checked jointly by
-    :func:`resolve_simultaneous_flips`.
-    """
-    a, b, c, d = quad_vertices(topology)
-    count = topology.edge_face_count
-    nonmanifold = (count > 2) | topology.edge_same_direction
+def _validity_at(mesh: PaddedMesh, topology: MeshTopology, e: jax.Array, limits: RemeshLimits):
+    """``reason i32[K]`` of :func:`flip_validity` for the edges ``e i32[K]`` (``Ec``: a pad,
+    reported ``INACTIVE``)."""
+    ec = topology.edge_capacity
+    ep = jnp.clip(e, 0, ec - 1)
+    a, b = topology.edges[ep, 0], topology.edges[ep, 1]
+    c, d = topology.edge_opposite[ep, 0], topology.edge_opposite[ep, 1]
+    count = topology.edge_face_count[ep]
+    nonmanifold = (count > 2) | topology.edge_same_direction[ep]
     boundary = count < 2
     collapsed = (c == d) | (c == a) | (c == b) | (d == a) | (d == b)
     exists = find_edges(topology.edges, topology.n_edges, c, d) >= 0
@@ -95,10 +115,37 @@ def flip_validity(mesh: PaddedMesh, topology: MeshTopology, *,
     geom = flip_geometry_reasons(pv[a], pv[b], pv[c], pv[d],
                                  min_area=limits.min_area_rel * mean_face_area(mesh),
                                  limits=limits)
-    reason = jnp.select(
-        [~topology.edge_mask, nonmanifold, boundary, collapsed, exists, low_valence],
+    active = topology.edge_mask[ep] & (e < ec)
+    return jnp.select(
+        [~active, nonmanifold, boundary, collapsed, exists, low_valence],
         [Reason.INACTIVE, Reason.NONMANIFOLD, Reason.BOUNDARY, Reason.DEGENERATE,
          Reason.EDGE_EXISTS, Reason.VALENCE], geom).astype(jnp.int32)
+
+
+@functools.partial(jax.jit, static_argnames=("limits",))
+def flip_validity(mesh: PaddedMesh, topology: MeshTopology, *,
+                  limits: RemeshLimits = RemeshLimits(), where: jax.Array | None = None):
+    """Whether each edge may be flipped on its own: ``(ok bool[Ec], reason i32[Ec])`` (jitted).
+
+    Checked in this order (the first failure is the reason): padded edge (``INACTIVE``);
+    more than two faces or inconsistent orientation (``NONMANIFOLD``); one face (``BOUNDARY``);
+    ``c == d`` or an opposite vertex on the edge (``DEGENERATE``); the new diagonal ``(c, d)``
+    already an edge (``EDGE_EXISTS``, via :func:`~prs_jax.mesh.find_edges`); ``a`` or ``b``
+    dropping below the minimum valence, 3 inside and 2 on the boundary (``VALENCE``); then the
+    geometry of the new faces (:func:`~prs_jax.remesh.invariants.flip_geometry_reasons`:
+    ``DEGENERATE``, ``NEEDLE``, ``NORMAL_FLIP``). Simultaneous flips are checked jointly by
+    :func:`resolve_simultaneous_flips`.
+
+    ``where bool[Ec]`` (optional) limits the checks to those edges (the stages' proposals,
+    usually a few percent of the edges): the rest are reported ``(False, INACTIVE)``. The
+    checked edges are gathered by :func:`evaluate_where`, so the cost follows their number.
+    """
+    ec = topology.edge_capacity
+    if where is None:
+        reason = _validity_at(mesh, topology, jnp.arange(ec, dtype=jnp.int32), limits)
+        return reason == Reason.OK, reason
+    reason = evaluate_where(lambda ids: _validity_at(mesh, topology, ids, limits),
+                            where & topology.edge_mask, Reason.INACTIVE, jnp.int32)
     return reason == Reason.OK, reason
 
 
@@ -277,13 +324,14 @@ def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
     the threshold, but the quad was modified earlier in the set), ``deferred`` (valid, not
     picked this round: a conflicting edge scored higher).
     """
-    ok, reason = flip_validity(mesh, topology, limits=limits)
     f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
     mod = jnp.concatenate([modified_faces, jnp.zeros((1,), bool)])
     stale = mod[f0] | mod[f1]
     s = jnp.where(jnp.isfinite(score), score, -jnp.inf)
     above = topology.edge_mask & (s > threshold)
     proposed = above & ~stale
+    # only proposals are candidates, and only their reasons are counted
+    ok, reason = flip_validity(mesh, topology, limits=limits, where=proposed)
     candidates = proposed & ok
     picked = independent_edge_set(s, candidates, topology)
     final = resolve_simultaneous_flips(mesh, topology, picked, s, limits=limits)

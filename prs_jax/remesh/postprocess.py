@@ -35,10 +35,10 @@ from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology, compute_topology, compute_topology_jit
 from prs_jax.remesh.flip import (
     carry_edge_values,
+    evaluate_where,
     flip_edges,
     flip_validity,
     independent_edge_set,
-    quad_vertices,
     resolve_simultaneous_flips,
     second_ring_conflicts,
 )
@@ -75,15 +75,17 @@ def misaligned_faces(mesh: PaddedMesh, topology: MeshTopology, dot_threshold=0.9
     return mesh.face_mask & jnp.any(has, axis=1) & (best < dot_threshold), best
 
 
-def alignment_gain(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
-    """``f32[Ec]``: change of the summed face-neighbour normal dots if each edge alone were
-    flipped (see the module docstring); 0 on boundary and padded edges. Jittable."""
-    a, b, c, d = quad_vertices(topology)
+def _gain_at(mesh: PaddedMesh, topology: MeshTopology, e: jax.Array) -> jax.Array:
+    """:func:`alignment_gain` of the edges ``e i32[K]`` (``Ec`` pads get 0)."""
+    ec = topology.edge_capacity
+    ep = jnp.clip(e, 0, ec - 1)
+    a, b = topology.edges[ep, 0], topology.edges[ep, 1]
+    c, d = topology.edge_opposite[ep, 0], topology.edge_opposite[ep, 1]
     pv = geometry.padded_verts(mesh)
     normals = _padded_normals(mesh)
-    f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
+    f0, f1 = topology.edge_faces[ep, 0], topology.edge_faces[ep, 1]
     n0, n1 = normals[f0], normals[f1]
-    nb = topology.edge_neighbors                      # sides (b c), (c a) of f0; (a d), (d b) of f1
+    nb = topology.edge_neighbors[ep]                  # sides (b c), (c a) of f0; (a d), (d b) of f1
     o_bc = normals[_other_face(topology, nb[:, 0], f0)]
     o_ca = normals[_other_face(topology, nb[:, 1], f0)]
     o_ad = normals[_other_face(topology, nb[:, 2], f1)]
@@ -96,7 +98,19 @@ def alignment_gain(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
 
     old = dot(n0, n1) + dot(n0, o_bc) + dot(n0, o_ca) + dot(n1, o_ad) + dot(n1, o_db)
     new = dot(g0, g1) + dot(g0, o_bc) + dot(g1, o_ca) + dot(g1, o_ad) + dot(g0, o_db)
-    return jnp.where(topology.interior_edge_mask, new - old, 0.0)
+    return jnp.where(topology.interior_edge_mask[ep] & (e < ec), new - old, 0.0)
+
+
+def alignment_gain(mesh: PaddedMesh, topology: MeshTopology, where: jax.Array | None = None) -> jax.Array:
+    """``f32[Ec]``: change of the summed face-neighbour normal dots if each edge alone were
+    flipped (see the module docstring); 0 on boundary and padded edges. Jittable.
+
+    ``where bool[Ec]`` (optional): only those edges are evaluated (the others get 0), by
+    :func:`~prs_jax.remesh.flip.evaluate_where`."""
+    if where is None:
+        return _gain_at(mesh, topology, jnp.arange(topology.edge_capacity, dtype=jnp.int32))
+    return evaluate_where(lambda ids: _gain_at(mesh, topology, ids), where, 0.0,
+                          mesh.verts.dtype)
 
 
 @functools.partial(jax.jit, static_argnames=("limits",))
@@ -110,13 +124,14 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
     gain of the applied flips).
     """
     misaligned, _ = misaligned_faces(mesh, topology, dot_threshold)
-    ok, reason = flip_validity(mesh, topology, limits=limits)
     mis = jnp.concatenate([misaligned, jnp.zeros((1,), bool)])
     f0, f1 = topology.edge_faces[:, 0], topology.edge_faces[:, 1]
     proposed = topology.edge_mask & (mis[f0] | mis[f1])
+    # only proposals are candidates, and only their reasons are counted
+    ok, reason = flip_validity(mesh, topology, limits=limits, where=proposed)
     reason = jnp.where(protected & topology.edge_mask, Reason.PROTECTED, reason)
     ok = ok & ~protected
-    gain = alignment_gain(mesh, topology)
+    gain = alignment_gain(mesh, topology, where=proposed & ok)   # only candidates need it
     positive = gain > MIN_GAIN
     candidates = proposed & ok & positive
     picked = independent_edge_set(gain, candidates, topology,
