@@ -138,11 +138,27 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     return targets, ok
 
 
-def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
-                max_move, n_sides, max_side_rms):
+# query vertices fitted at once: every query's fit is its own, so chunks give the same answer,
+# and a chunk's temporaries (about 300 ball points per query, 28 sums each) stay near 150 MB
+# instead of growing with the mesh (page faults on fresh GBs cost more than the arithmetic)
+QUERY_CHUNK = 2048
+
+
+def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **kw):
     """The fit of :func:`refine_snap_targets` in balls of ``radius`` λ around the query vertices
-    ``qi``. Returns ``(best f64[Q], x f64[Q, 3], rms f64[Q])``: the distance of the chosen
-    target to ``ref`` (inf: none), the target, and the larger RMS residual of its two sides."""
+    ``qi``, :data:`QUERY_CHUNK` at a time. Returns ``(best f64[Q], x f64[Q, 3], rms f64[Q])``:
+    the distance of the chosen target to ``ref`` (inf: none), the target, and the larger RMS
+    residual of its two sides."""
+    parts = [_targets_chunk(v, vlab, side_idx, tree, qi[s:s + QUERY_CHUNK], ref[s:s + QUERY_CHUNK],
+                            lam, radius, **kw) for s in range(0, len(qi), QUERY_CHUNK)]
+    if not parts:
+        return np.zeros(0), np.zeros((0, 3)), np.zeros(0)
+    return tuple(np.concatenate(x) for x in zip(*parts))
+
+
+def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
+                   max_move, n_sides, max_side_rms):
+    """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
     best_rms = np.full(len(qi), np.inf)
