@@ -129,8 +129,8 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
             if len(face_ids) < 3:
                 continue
             used = np.unique(f[face_ids])
-            local = np.full(len(v), -1, np.int64)
-            local[used] = np.arange(len(used))
+            # local ids by binary search in the sorted ``used`` (a V-sized lookup table per
+            # patch made the covering quadratic in the mesh size)
             out.append(Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
-                             faces=local[f[face_ids]]))
+                             faces=np.searchsorted(used, f[face_ids])))
     return out
