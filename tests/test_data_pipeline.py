@@ -129,6 +129,30 @@ def test_patches_are_capped_connected_and_map_back():
             <= 32 * lam + 1e-9
 
 
+def test_patches_from_local_subgraphs_equal_the_whole_graph_ones():
+    """extract_patches runs each chunk's Dijkstra on the vertices in the chunk's box grown by
+    the radius; the patches (in seed order) must be those of the nearest max_verts vertices by
+    edge-path distance on the whole mesh."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from prs_jax.patches import edge_graph
+
+    c = make_coarse(generate_shape(1), seed=1, resolution=64)
+    lam = c.voxel_size
+    seeds = poisson_disk_seeds(c.verts, 8 * lam, seed=3)[:40]
+    patches = extract_patches(c.verts, c.faces, seeds, radius=12 * lam, max_verts=150, chunk=7)
+    assert [p.seed_vertex for p in patches] == [int(s) for s in seeds]
+    dist = dijkstra(edge_graph(c.verts, c.faces), indices=seeds, limit=12 * lam)
+    for p, row in zip(patches, dist):
+        reach = np.nonzero(np.isfinite(row))[0]
+        near = set(reach[np.argsort(row[reach], kind="stable")[:150]].tolist())
+        kept = set(np.unique(c.faces[p.face_ids]).tolist())
+        assert kept <= near and len(kept) >= 0.9 * len(near)
+        # every face whose three vertices are among the nearest is in the patch
+        full = np.all(np.isin(c.faces, list(near)), axis=1)
+        assert set(np.nonzero(full)[0].tolist()) == set(p.face_ids.tolist())
+
+
 def test_shard_patches_hold_restricted_fields_and_maps():
     cfg = DataConfig(patch_size=500, resolution_range=(48, 48))
     shape = generate_shape(2)

@@ -112,15 +112,34 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     corner_face = by_vertex // 3
     vf_start = np.searchsorted(f.reshape(-1)[by_vertex], np.arange(len(v) + 1))
     keep = np.zeros(len(v), bool)
-    out = []
     seeds = np.asarray(seeds, np.int64)
+    found: dict = {}
+    # Seeds are taken in chunks of nearby ones (raster order of cells of two radii), and each
+    # chunk's Dijkstra runs on the sub-graph of the vertices within ``radius`` (Euclidean) of
+    # one of its seeds: a path no longer than the radius never leaves that ball, so the
+    # distances are the same as on the whole graph, but the cost and the dense [chunk, V]
+    # distance rows no longer grow with the mesh (the covering was quadratic in its size).
+    by_x = np.argsort(v[:, 0], kind="stable")
+    xs = v[by_x, 0]
+    cell = np.floor(v[seeds] / (2 * radius)).astype(np.int64) if len(seeds) else np.zeros((0, 3), np.int64)
+    order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
+    pad = radius * (1 + 1e-9)
     for start in range(0, len(seeds), chunk):
-        block = seeds[start:start + chunk]
-        dist = dijkstra(g, indices=block, limit=radius)
-        for row, s in zip(dist, block):
+        which = order[start:start + chunk]
+        block = seeds[which]
+        # the chunk's bounding box grown by the radius holds every seed's ball: the slab of
+        # x-sorted vertices, then y and z
+        lo, hi = v[block].min(0) - pad, v[block].max(0) + pad
+        slab = by_x[np.searchsorted(xs, lo[0]):np.searchsorted(xs, hi[0], side="right")]
+        inside = np.all((v[slab, 1:] >= lo[1:]) & (v[slab, 1:] <= hi[1:]), axis=1)
+        sub = np.sort(slab[inside])
+        local_seed = np.searchsorted(sub, block)
+        dist = dijkstra(g[sub][:, sub], indices=local_seed, limit=radius)
+        for row, s, at in zip(dist, block, which):
             cand = np.nonzero(np.isfinite(row))[0]
             if len(cand) > max_verts:
                 cand = cand[np.argsort(row[cand], kind="stable")[:max_verts]]
+            cand = sub[cand]       # global ids, in the same order as on the whole graph
             keep[cand] = True
             lo, hi = vf_start[cand], vf_start[cand + 1]
             touching = np.unique(corner_face[_ranges(lo, hi)])
@@ -131,6 +150,6 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
             used = np.unique(f[face_ids])
             # local ids by binary search in the sorted ``used`` (a V-sized lookup table per
             # patch made the covering quadratic in the mesh size)
-            out.append(Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
-                             faces=np.searchsorted(used, f[face_ids])))
-    return out
+            found[int(at)] = Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
+                                   faces=np.searchsorted(used, f[face_ids]))
+    return [found[i] for i in sorted(found)]      # in the order of the seeds
