@@ -92,25 +92,25 @@ def main(argv=None):
             sys.exit(f"bench_remesh: the {target}-face run failed:\n{proc.stderr[-2000:]}")
         r = json.loads(proc.stdout.strip().splitlines()[-1])
         rows.append(r)
-        print(f"{r['faces']:>8} faces (res {r['resolution']}): cold {r['cold']:.1f}s, warm " +
-              " ".join(f"{k} {r[k]:.1f}s" for k in STAGES + ("priors", "total")) +
-              f", peak RSS {r['rss_gib']:.2f} GiB", flush=True)
-    lines = ["| MC33 faces | res | cold call | prepare | snap (incl. fields priors) | flip (incl. "
-             "flip priors) | post | priors | warm total | warm ratio vs previous | peak RSS (GiB) |",
-             "|" + " --- |" * 11]
+        print(f"{r['faces']:>8} faces (res {r['resolution']}): cold {r['cold']:.1f}s, warm priors "
+              f"{r['priors']:.1f}s total {r['total']:.1f}s, peak RSS {r['rss_gib']:.2f} GiB", flush=True)
+    # the stages' own seconds are not tabled: with the do-no-harm guard the report holds the
+    # re-run's (cached flip scores), not the whole cost; profile_remesh.py splits the time
+    lines = ["| MC33 faces | res | cold call (s) | priors, warm (s) | warm total (s) | warm ratio vs "
+             "previous size | peak RSS (GiB) |", "|" + " --- |" * 7]
     for i, r in enumerate(rows):
         ratio = "" if i == 0 else (f"{r['total'] / rows[i - 1]['total']:.2f}x for "
                                    f"{r['faces'] / rows[i - 1]['faces']:.2f}x faces")
-        lines.append(f"| {r['faces']} | {r['resolution']} | {r['cold']:.1f} | {r['prepare']:.1f} "
-                     f"| {r['snap']:.1f} | {r['flip']:.1f} | {r['post']:.1f} | {r['priors']:.1f} | "
+        lines.append(f"| {r['faces']} | {r['resolution']} | {r['cold']:.1f} | {r['priors']:.1f} | "
                      f"{r['total']:.1f} | {ratio} | {r['rss_gib']:.2f} |")
     text = write_markdown(
         args.out, "Remeshing speed and memory versus mesh size",
         f"Shape {rows[0]['shape'] if rows else '?'}; shipped priors; in process, one fresh Python "
         f"process per size (cold = its first call, compilation included, no persistent cache); "
         f"warm columns are medians of {args.repeats} later calls, in seconds, on this machine "
-        "(2 CPU cores, nothing else running). The guard's re-run is inside snap/flip/post. Peak "
-        "RSS is the process's ru_maxrss (input generation included).", "\n".join(lines), argv=argv)
+        "(2 CPU cores, nothing else running); priors = the fields and flip priors' calls "
+        "(patches, networks, fusion, refinement). Peak RSS is the process's ru_maxrss (input "
+        "generation included).", "\n".join(lines), argv=argv)
     print(text)
 
 
