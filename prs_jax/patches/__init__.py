@@ -121,7 +121,7 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     # distance rows no longer grow with the mesh (the covering was quadratic in its size).
     by_x = np.argsort(v[:, 0], kind="stable")
     xs = v[by_x, 0]
-    cell = np.floor(v[seeds] / (2 * radius)).astype(np.int64) if len(seeds) else np.zeros((0, 3), np.int64)
+    cell = np.floor(v[seeds] / (2 * radius)).astype(np.int64)     # [S, 3], also when S = 0
     order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
     pad = radius * (1 + 1e-9)
     for start in range(0, len(seeds), chunk):

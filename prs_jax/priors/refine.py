@@ -271,6 +271,7 @@ def _fit_quadrics(rel, starts, size, frames, lam, good, *, gain: float = 0.5,
     A[:, iu[0], iu[1]] = sums[:, :21]
     A[:, iu[1], iu[0]] = sums[:, :21]
     rhs = sums[:, 21:27]
+    normal_eq = A.copy()                                               # BᵀB, for the residual
     A += 1e-9 * np.eye(6)
     cnt = np.maximum(size, 1)
     enough = good & (cnt >= 10)
@@ -279,8 +280,7 @@ def _fit_quadrics(rel, starts, size, frames, lam, good, *, gain: float = 0.5,
     sol = sol_s * scale
     # the quadric's residual sum of squares from the same sums: |w - B x|² = w·w - 2 x·Bᵀw + xᵀ BᵀB x
     # (in the scaled basis), without another pass over the points
-    A0 = A - 1e-9 * np.eye(6)
-    sse = sums[:, 27] - 2 * np.einsum("gk,gk->g", sol_s, rhs) + np.einsum("gk,gkl,gl->g", sol_s, A0, sol_s)
+    sse = sums[:, 27] - 2 * np.einsum("gk,gk->g", sol_s, rhs) + np.einsum("gk,gkl,gl->g", sol_s, normal_eq, sol_s)
     rms_q = np.sqrt(np.maximum(sse, 0.0) / cnt)
     rms_p = np.sqrt(sums[:, 27] / cnt)
     use = enough & (rms_p > plane_tol * lam) & (rms_q < gain * rms_p)
