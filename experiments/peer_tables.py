@@ -8,7 +8,8 @@ several runs keeps the later run's row. Rows are split into the real meshes (fil
 generated test shapes (``test:N``) and summarised separately (`prs bench`'s Table 2 layout:
 means per method per resolution, best bold, a manifold count), in
 ``OUT/real/summary.md`` and ``OUT/test/summary.md``; ``OUT/results.csv`` holds the union and
-``OUT/runs.md`` the command and commit of every run.
+``OUT/runs.md`` the command and commit of every run (a merged folder given as a run contributes
+the runs in its own ``runs.md``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from prs_jax.bench import latest_rows, summarize
+from prs_jax.bench import latest_rows, run_records, summarize, write_runs
 from prs_jax.results import git_commit, write_csv
 
 ORDER = ("MC33", "MC", "DC", "EMC", "BNF", "GNF", "NDC", "NDC-mesh", "PRS (paper)", "PRS",
@@ -33,11 +34,7 @@ def main(argv=None):
     for b in map(Path, args.bench):
         for r in csv.DictReader(open(b / "results.csv")):
             rows.append({**r, "resolution": int(r["resolution"]), "run": str(b)})
-        head = (b / "summary.md").read_text().splitlines()[:6] if (b / "summary.md").exists() else []
-        cmd = next((x.split("`")[1] for x in head if x.startswith("- command")), "?")
-        commit = next((x.split("`")[1] if x.startswith("- commit") else x.split(": ", 1)[1].split(" (")[0]
-                       for x in head if x.startswith(("- commit", "- runs"))), "?")
-        runs.append((str(b), cmd, commit))
+        runs += run_records(b)
     rows = latest_rows(rows)
     rank = {m: i for i, m in enumerate(ORDER)}
     rows.sort(key=lambda r: (r["resolution"], rank.get(r["method"], len(ORDER)), r["method"]))
@@ -55,9 +52,7 @@ def main(argv=None):
         (out / kind).mkdir(parents=True, exist_ok=True)
         (out / kind / "summary.md").write_text(text)
         print(text)
-    lines = ["# Runs merged into these tables", "", "| folder | command | commit |", "| --- | --- | --- |"]
-    lines += [f"| {b} | `{c}` | `{k}` |" for b, c, k in runs]
-    (out / "runs.md").write_text("\n".join(lines) + "\n")
+    write_runs(out / "runs.md", runs)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ against the oracle pipeline, with the regime each case falls in, and figures of 
 
 Reads ``results.csv`` of one or more ``prs bench ... --methods MC33 DC PRS PRS-oracle
 --save-meshes`` runs (the meshes are read from each run's ``meshes`` folder). With several runs
-it also writes their union as ``results.csv`` and ``summary.md`` in ``--out``. It checks the
+it also writes their union as ``results.csv`` and ``summary.md`` in ``--out``, and ``runs.md``
+with the command and commit of every run behind them. It checks the
 real-mesh issue's targets: per case no worse than MC33 on F^2λ, F^∞ and Chamfer, Hausdorff at
 most MC33's + 0.5λ; per resolution mean F_N^2λ >= 1.25x and F^2λ >= 1.15x MC33. Regimes:
   - ``ok``: PRS is no worse than MC33 on F^2λ, F^∞ and Chamfer;
@@ -23,10 +24,10 @@ import argparse
 import csv
 from pathlib import Path
 
-from prs_jax.bench import latest_rows, summarize
+from prs_jax.bench import latest_rows, run_records, summarize, write_runs
 from prs_jax.mesh import load_mesh
 from prs_jax.metrics import save_error_figure
-from prs_jax.results import write_csv, write_markdown
+from prs_jax.results import git_commit, write_csv, write_markdown
 
 
 def regime(mc: dict, prs: dict, oracle: dict | None) -> str:
@@ -48,21 +49,21 @@ def main(argv=None):
     if args.out is None and len(benches) > 1:
         ap.error("--out is required with several bench folders")
     out = Path(args.out) if args.out else benches[0]
-    all_rows, commands = [], []
+    all_rows, runs = [], []
     for b in benches:
         for r in csv.DictReader(open(b / "results.csv")):
             all_rows.append({**r, "resolution": int(r["resolution"])})
-        head = (b / "summary.md").read_text().splitlines() if (b / "summary.md").exists() else []
-        commands += [line for line in head[:6] if line.startswith(("- command", "- commit"))]
+        runs += run_records(b)
     if len(benches) > 1:
         # a (shape, resolution, method) measured in several runs: the later run's row counts
         all_rows = latest_rows(all_rows)
         write_csv(out / "results.csv", all_rows)
+        runs = write_runs(out / "runs.md", runs)
         shapes = list(dict.fromkeys(r["shape"] for r in all_rows))
-        runs = "; ".join(c.split("`")[1] for c in commands if c.startswith("- commit"))
-        text = summarize(all_rows, command=" ; ".join(c.split("`")[1] for c in commands
-                                                      if c.startswith("- command")),
-                         shapes=shapes, commit=f"runs at {runs}")
+        commits = "; ".join(sorted({k for _, _, k in runs}))
+        text = summarize(all_rows, command="python experiments/real_mesh_losses.py --bench "
+                                           f"{' '.join(args.bench)} --out {out}",
+                         shapes=shapes, commit=f"runs at {commits} (runs.md); merged at {git_commit()}")
         (out / "summary.md").write_text(text)
     rows = [r for r in all_rows if r["status"] == "ok"]
 

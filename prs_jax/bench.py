@@ -255,6 +255,41 @@ def latest_rows(rows: list[dict]) -> list[dict]:
     return [r for i, r in enumerate(rows) if last[(r["shape"], int(r["resolution"]), r["method"])] == i]
 
 
+def run_records(folder) -> list[tuple[str, str, str]]:
+    """``(folder, command, commit)`` of every bench run behind a results folder.
+
+    A folder merged from several runs lists them in its ``runs.md`` (see :func:`write_runs`); a
+    folder written by one ``prs bench`` has its command and commit at the head of ``summary.md``.
+    Merging merged folders therefore lists the original runs once each, instead of nesting their
+    commands."""
+    folder = Path(folder)
+    if (folder / "runs.md").exists():
+        records = []
+        for line in (folder / "runs.md").read_text().splitlines():
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) == 3 and cells[1].startswith("`"):
+                records.append((cells[0], cells[1].strip("`"), cells[2].strip("`")))
+        return records
+    head = (folder / "summary.md").read_text().splitlines()[:6] if (folder / "summary.md").exists() else []
+    command = next((x.split("`")[1] for x in head if x.startswith("- command") and "`" in x), "?")
+    commit = next((x.split("`")[1] for x in head if x.startswith("- commit") and "`" in x), "?")
+    return [(str(folder), command, commit)]
+
+
+def write_runs(path, records) -> list[tuple[str, str, str]]:
+    """Write ``runs.md``: one row per run folder (a folder listed twice keeps its later record,
+    at its first place). Returns the rows written."""
+    last = {}
+    for folder, command, commit in records:
+        last[folder] = (command, commit)
+    rows = [(f, *last[f]) for f in dict.fromkeys(f for f, _, _ in records)]
+    lines = ["# Runs merged into these tables", "", "| folder | command | commit |", "| --- | --- | --- |"]
+    lines += [f"| {f} | `{c}` | `{k}` |" for f, c, k in rows]
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text("\n".join(lines) + "\n")
+    return rows
+
+
 def _num(v) -> float:
     try:
         return float(v)

@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import pytest
 
@@ -124,3 +125,19 @@ def test_latest_rows_keeps_the_later_run():
             dict(shape="a", resolution="64", method="PRS", v=3),   # a later run, CSV-typed
             dict(shape="a", resolution=96, method="PRS", v=4)]
     assert [r["v"] for r in latest_rows(rows)] == [2, 3, 4]
+
+
+def test_run_records_of_merged_folders_list_each_original_run_once(tmp_path):
+    """Merging a merged folder lists the runs behind it, not its own nested command."""
+    from prs_jax.bench import run_records, summarize, write_runs
+
+    for name, commit in (("a", "c1"), ("b", "c2"), ("c", "c3")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.md").write_text(
+            summarize([], command=f"prs bench --out {name}", commit=commit))
+    merged = tmp_path / "m"
+    write_runs(merged / "runs.md", run_records(tmp_path / "a") + run_records(tmp_path / "b"))
+    rows = write_runs(tmp_path / "runs.md", run_records(merged) + run_records(tmp_path / "b")
+                      + run_records(tmp_path / "c"))
+    assert [(Path(f).name, c, k) for f, c, k in rows] == [
+        ("a", "prs bench --out a", "c1"), ("b", "prs bench --out b", "c2"), ("c", "prs bench --out c", "c3")]

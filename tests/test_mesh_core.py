@@ -406,6 +406,39 @@ def test_load_merges_binary_stl_soup(tmp_path):
     assert len(lv) == 8 and len(lf) == 12
 
 
+def _edge_face_counts(faces):
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0, return_counts=True)[1]
+
+
+def test_load_keeps_coincident_vertices_of_an_indexed_mesh_apart_when_welding_pinches(tmp_path):
+    """Two closed cubes touching along an edge, as marching cubes makes where the SDF is exactly
+    0 at grid corners: indexed (PLY) they stay two manifold sheets; as a soup (STL) the copies
+    are welded, and the shared edge then has four faces (refused downstream as non-manifold)."""
+    import trimesh
+
+    v, f = meshes.cube()
+    v = np.asarray(v, np.float64)
+    v = (v - v.min(0)) / np.ptp(v, 0)                        # unit cube at the origin
+    two_v = np.concatenate([v, v + [1.0, 1.0, 0.0]])         # they share the edge x = y = 1
+    two_f = np.concatenate([f, np.asarray(f) + len(v)])
+    indexed = tmp_path / "two.ply"
+    trimesh.Trimesh(two_v, two_f, process=False).export(indexed)
+    lv, lf = M.load_mesh(indexed)
+    assert len(lv) == 16 and len(lf) == 24
+    assert _edge_face_counts(lf).max() == 2
+    soup = tmp_path / "two.stl"
+    trimesh.Trimesh(two_v[two_f].reshape(-1, 3), np.arange(72).reshape(24, 3), process=False).export(soup)
+    sv, sf = M.load_mesh(soup)
+    assert len(sv) == 14 and _edge_face_counts(sf).max() == 4
+    # an indexed mesh's coincident vertices that weld cleanly (a seam) are still merged
+    seam_v = np.concatenate([v, v[:1]])
+    seam_f = np.asarray(f).copy()
+    seam_f[seam_f == 0] = np.where(np.arange((seam_f == 0).sum()) % 2 == 0, 0, len(v))
+    wv, wf = M.merge_vertices(seam_v, seam_f)
+    assert len(wv) == 8 and _edge_face_counts(wf).max() == 2
+
+
 def test_save_is_atomic_and_protects_input(tmp_path):
     v, f = meshes.cube()
     p = tmp_path / "cube.ply"

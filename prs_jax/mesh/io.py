@@ -51,18 +51,51 @@ def _polygon_faces_in_text(path: Path) -> int:
     return 0
 
 
-def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None = None):
+def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None = None,
+                   keep_manifold: bool = True):
     """Merge exactly coincident vertices (or coincident after rounding to ``digits`` decimals)
-    and drop unreferenced ones. Returns ``(verts, faces)``; face order is preserved."""
+    and drop unreferenced ones. Returns ``(verts, faces)``; face order is preserved.
+
+    ``keep_manifold``: a group of coincident vertices whose merge would make an edge shared by
+    more than two faces stays split when each of its vertices is already used by several faces.
+    Those are distinct vertices of an indexed mesh that happen to coincide (marching cubes puts
+    two at one grid corner where the SDF is exactly 0), and welding them would pinch a
+    manifold surface. The copies in a triangle soup (STL: one face each) are always merged, so
+    a soup that is non-manifold stays non-manifold and is refused as such."""
+    verts = np.asarray(verts)
+    faces = np.asarray(faces, np.int64)
     key = verts if digits is None else np.round(verts, digits)
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1).astype(np.int64)
+    if keep_manifold and len(faces):
+        use = np.bincount(faces.reshape(-1), minlength=len(verts))
+        for _ in range(4):      # splitting a group can only remove non-manifold edges; 1-2 rounds
+            size = np.bincount(group)
+            merged = size[group] > 1
+            if not merged.any():
+                break
+            g = group[faces]
+            e = np.sort(np.concatenate([g[:, [0, 1]], g[:, [1, 2]], g[:, [2, 0]]]), axis=1)
+            ue, count = np.unique(e, axis=0, return_counts=True)
+            bad_groups = np.unique(ue[count > 2])
+            if len(bad_groups) == 0:
+                break
+            at_bad = merged & np.isin(group, bad_groups)
+            # only groups all of whose vertices are shared by several faces (indexed, not soup)
+            soup = np.zeros(len(size), bool)
+            soup[group[at_bad & (use < 2)]] = True
+            split = at_bad & ~soup[group]
+            if not split.any():
+                break
+            group = group.copy()
+            group[split] = group.max() + 1 + np.arange(int(split.sum()))
     # Use the first original coordinate of each group, not the rounded key.
-    first = np.full(len(uniq), -1, np.int64)
+    n_groups = int(group.max()) + 1 if len(group) else 0
+    first = np.full(n_groups, -1, np.int64)
     order = np.arange(len(verts))[::-1]
-    first[inverse[order]] = order
-    new_faces = inverse[faces]
-    used = np.zeros(len(uniq), bool)
+    first[group[order]] = order
+    new_faces = group[faces]
+    used = np.zeros(n_groups, bool)
     used[new_faces.reshape(-1)] = True
     remap = np.cumsum(used) - 1
     return verts[first[used]], remap[new_faces]
