@@ -21,7 +21,7 @@ from pathlib import Path
 from prs_jax.bench import latest_rows, run_records, summarize, write_runs
 from prs_jax.results import git_commit, write_csv
 
-ORDER = ("MC33", "MC", "DC", "EMC", "BNF", "GNF", "NDC", "NDC-mesh", "PRS (paper)", "PRS",
+ORDER = ("MC33", "MC", "DC", "EMC", "BNF", "GNF", "NDC", "NDC-mesh", "PRS (paper)", "PRS", "PRS 2-pass",
          "PRS-oracle")
 
 
