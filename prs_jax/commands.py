@@ -254,6 +254,22 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
 _WORKER_PROVIDER: list = []   # the provider of this batch process, made on its first file
 
 
+def _pin_batch_worker(counter, jobs: int) -> None:
+    """Pool initializer: worker k of ``jobs`` runs on its own share of this machine's cores.
+    Unpinned, every worker sizes its thread pools to all the cores, and on 2 cores two jobs
+    were 1.85x slower than one (experiments/results/bench_batch.md)."""
+    try:
+        cores = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):     # no affinity control here (not Linux): leave it
+        return
+    with counter.get_lock():
+        k = counter.value
+        counter.value += 1
+    share = max(len(cores) // jobs, 1)
+    mine = cores[(k % jobs) * share:(k % jobs) * share + share] or cores
+    os.sched_setaffinity(0, mine)
+
+
 def _batch_worker(job) -> dict:
     """One file of a batch: never raises, the error becomes the row's one-line message."""
     args, input_path, output_path = job
@@ -417,7 +433,9 @@ def _remesh_batch(args, inputs, out) -> int:
     elif args.jobs == 1:
         results = map(_batch_worker, jobs)
     else:
-        pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn"))
+        ctx = mp.get_context("spawn")
+        pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_pin_batch_worker,
+                                                      initargs=(ctx.Value("i", 0), args.jobs))
         results = pool.map(_batch_worker, jobs)
     try:
         for k, row in enumerate(results, 1):
@@ -451,7 +469,8 @@ def register(sub) -> None:
                         "make a batch")
     r.add_argument("-o", "--output", required=True,
                    help="output mesh (any supported format), or the output folder of a batch")
-    r.add_argument("--jobs", type=int, default=1, help="batch: meshes remeshed in parallel (processes)")
+    r.add_argument("--jobs", type=int, default=1,
+                   help="batch: meshes remeshed in parallel, one process each on its share of the cores")
     r.add_argument("--ray", metavar="ADDRESS",
                    help="batch: run each mesh as a task on this Ray cluster (host:port; optional extra "
                         "[ray]; inputs and outputs travel as bytes, so no shared file system is needed)")

@@ -1,6 +1,7 @@
 """The `prs` command: bad input gets one line and a non-zero exit code; nothing is written."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -302,3 +303,30 @@ def test_batch_on_a_local_ray_cluster_gives_the_same_bytes(tmp_path, capsys, mon
     # a cluster that is not there: one line, nothing written
     code, _, err = run_cli(["remesh", folder, "-o", tmp_path / "none", "--ray", "127.0.0.1:1", *common], capsys)
     assert_one_line_error(code, err, "Ray cluster")
+
+
+def _affinity_after_a_pause(_):
+    import time
+
+    time.sleep(0.3)
+    return os.getpid(), tuple(sorted(os.sched_getaffinity(0)))
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs CPU affinity control and at least 2 cores")
+def test_batch_workers_are_pinned_to_disjoint_cores():
+    """--jobs N gives each worker its own share of the cores (unpinned, two workers on two cores
+    were 1.85x slower than one)."""
+    import concurrent.futures
+    import multiprocessing as mp
+
+    from prs_jax.commands import _pin_batch_worker
+
+    ctx = mp.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx, initializer=_pin_batch_worker,
+                                                initargs=(ctx.Value("i", 0), 2)) as pool:
+        seen = dict(pool.map(_affinity_after_a_pause, range(6)))
+    assert len(seen) == 2
+    a, b = seen.values()
+    assert a and b and not set(a) & set(b)
+    assert set(a) | set(b) <= set(os.sched_getaffinity(0))
