@@ -13,13 +13,16 @@ from prs_jax.mesh.io import atomic_write_bytes
 
 
 def git_commit(short: bool = True) -> str:
-    """The current commit (``unknown`` outside a git checkout); ``+dirty`` when uncommitted."""
+    """The current commit (``unknown`` outside a git checkout); ``+dirty`` when tracked files
+    have uncommitted changes. Result files (``experiments/results/``) do not count: a script that
+    draws its figure before it writes its table would otherwise stamp its own output dirty."""
     args = ["git", "rev-parse"] + (["--short"] if short else []) + ["HEAD"]
     try:
         here = Path(__file__).resolve().parent
         commit = subprocess.run(args, capture_output=True, text=True, check=True, cwd=here,
                                 timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ":(top)", ":(top,exclude)experiments/results"],
                                capture_output=True, text=True, cwd=here, timeout=10).stdout.strip()
     except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired):
         return "unknown"
