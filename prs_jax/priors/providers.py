@@ -21,7 +21,7 @@ from prs_jax.fields import distance_direction_to_feature, surface_improvement
 from prs_jax.params import PAPER
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
-from prs_jax.priors.weights import card_band_threshold
+from prs_jax.priors.weights import calibrate_band, card_band_calibration, card_band_threshold
 from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
 __all__ = ["OracleProvider", "BandOracleProvider", "LearnedProvider"]
@@ -133,6 +133,9 @@ class LearnedProvider(FieldProvider):
         # 0.5 without one); a prior without one by d̂ <= snap_band, as before.
         self.band_threshold = (band_threshold if band_threshold is not None
                                else card_band_threshold(self.field_priors))
+        # the card's monotone map to a calibrated P(d <= 2λ) (None: the head's own), reported
+        # as FeatureFields.band_probability; decisions stay on the head's probability
+        self.band_calibration = card_band_calibration(self.field_priors)
 
     def _never_snaps(self, d):
         """``d`` pushed just past the snap band: the snap rule then leaves those vertices alone."""
@@ -152,7 +155,9 @@ class LearnedProvider(FieldProvider):
         d, r = out.pop("distance"), out.pop("direction")
         spread = out.pop("distance_spread")
         band = out.pop("band", None)
+        band_probability = None
         if band is not None:
+            band_probability = calibrate_band(band, self.band_calibration).astype(np.float32)
             near = band >= self.band_threshold
             # the band head gates the snap: a vertex it calls far never snaps on d̂ alone
             d = np.where(near, d, self._never_snaps(d))
@@ -161,7 +166,8 @@ class LearnedProvider(FieldProvider):
             near = d <= self.snap_band
         out["near"] = near        # the near-feature decision the refinement fits (bool[V])
         if not self.refine:
-            return FeatureFields(distance=d, direction=r, distance_spread=spread, stats=out)
+            return FeatureFields(distance=d, direction=r, distance_spread=spread,
+                                 band_probability=band_probability, stats=out)
         hint = verts + (d * lam)[:, None] * r
         tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
                                      hint_tolerance=self.refine_tolerance,
@@ -174,7 +180,7 @@ class LearnedProvider(FieldProvider):
         return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
                              direction=np.where(ok[:, None], r2, r).astype(np.float32),
                              distance_spread=spread, refined=ok, learned_distance=d,
-                             learned_direction=r, stats=out)
+                             learned_direction=r, band_probability=band_probability, stats=out)
 
     def improvement(self, verts, faces, lam):
         if self.flip_prior is None:

@@ -56,6 +56,29 @@ def _abstract_params(model, config: TrainConfig):
     return jax.eval_shape(fn)["params"]
 
 
+def card_band_calibration(priors):
+    """``(x, y)``: the monotone map from the fused band-head probability to a calibrated one, from
+    the first card that has one (``experiments/fit_band_calibration.py`` writes it as
+    ``band_calibration``), or None."""
+    for prior in priors:
+        card = getattr(prior, "card", None) or {}
+        cal = card.get("band_calibration")
+        if cal:
+            return np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
+    return None
+
+
+def calibrate_band(prob, calibration) -> np.ndarray:
+    """The calibrated ``P(d <= 2λ)``: ``prob`` mapped through ``calibration = (x, y)`` (knots
+    with x increasing and y non-decreasing, linear between them, flat beyond), or ``prob``
+    unchanged when there is no map."""
+    p = np.asarray(prob, np.float64)
+    if calibration is None:
+        return p
+    x, y = calibration
+    return np.clip(np.interp(p, x, y), 0.0, 1.0)
+
+
 def card_band_threshold(priors, default: float = 0.5) -> float:
     """The operating threshold of the first prior whose card has a band head's
     ``band_threshold`` (``experiments/finish_priors.py`` writes it), else ``default``."""

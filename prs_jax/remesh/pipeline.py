@@ -97,6 +97,9 @@ class FeatureFields:
       distance_spread: ``f32[V]`` or None: the fusion spread (a confidence) of learned fields.
       refined: ``bool[V]`` or None: vertices whose target the geometric refinement replaced.
       learned_distance, learned_direction: the network's fields before the refinement, or None.
+      band_probability: ``f32[V]`` or None: P(d <= 2λ) from a prior with a band head, calibrated
+        by its card's map where it has one (``--save-fields`` writes it; the snap decisions use
+        the head's own probability and threshold, so the map never changes a mesh).
       stats: anything else the provider reports (patch counts, seconds).
     """
 
@@ -106,6 +109,7 @@ class FeatureFields:
     refined: np.ndarray | None = None
     learned_distance: np.ndarray | None = None
     learned_direction: np.ndarray | None = None
+    band_probability: np.ndarray | None = None
     stats: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
