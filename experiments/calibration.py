@@ -10,7 +10,9 @@ models for "the vertex is within 2λ of a feature":
 - ``isotonic``: P = a monotone (pooled-adjacent-violators) map of d̂, fitted on the calibration
   half;
 - ``band head`` (priors trained with a band head): the head's fused probability itself, with
-  nothing fitted.
+  nothing fitted;
+- ``band head, card map``: that probability through the monotone map in the prior's card
+  (``experiments/fit_band_calibration.py``, fitted on train-split shapes, not on these).
 
 Shapes are split in two halves by index (fit on one, report on the other, so no vertex is scored
 by a map fitted on it). Reports, on the evaluation half: AUROC of d̂, the expected calibration
@@ -30,7 +32,7 @@ from prs_jax.coarse import split_cases
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
-from prs_jax.priors.weights import card_band_threshold
+from prs_jax.priors.weights import calibrate_band, card_band_calibration, card_band_threshold
 from prs_jax.results import write_markdown
 from prs_jax.train.evaluate import auroc, reliability
 
@@ -114,6 +116,11 @@ def main(argv=None):
         # the band head's own fused probability: nothing fitted here
         models["band head"] = he
         shown.append("band head")
+        cal = card_band_calibration(fields)
+        if cal is not None:
+            # the card's map (experiments/fit_band_calibration.py, fitted on train-split shapes)
+            models["band head, card map"] = calibrate_band(he, cal)
+            shown.append("band head, card map")
     lines = [f"AUROC of -d̂ for d <= 2λ: {auroc(-de, ye):.3f}; fitted σ0 = {sigma0:.3f}λ; "
              f"evaluation half: {len(de)} vertices, {ye.mean():.3f} near.", "",
              "| model | ECE | log loss | band recall at P >= 0.5 | FPR at P >= 0.5 |",
