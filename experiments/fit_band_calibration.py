@@ -6,7 +6,7 @@
 Per patch the band head is calibrated, but the probability fused over overlapping patches on a
 full mesh is under-confident (experiments/results/calibration.md). This fits a monotone map from
 the fused probability to the observed fraction of vertices within 2λ of a feature: pooled
-adjacent violators over equal-count bins, on full uncollapsed MC33 meshes of train-split shapes
+adjacent violators over equal-width bins, on full uncollapsed MC33 meshes of train-split shapes
 from dataset seed 9 (``split_seed("train", 9 * 10^6 + i)``; the shipped data used seeds 0-2, so
 none of these shapes was trained on), all families. The map goes into the card as
 ``band_calibration`` (knots ``x``, ``y``, and where they came from). The remeshing decisions
@@ -51,15 +51,17 @@ def pav_increasing(y, w):
 
 
 def fit_map(prob, near, bins: int = 20):
-    """Knots ``(x, y)`` of the monotone map: equal-count bins of ``prob``, their mean probability
-    and observed near fraction, made non-decreasing, with flat ends at 0 and 1."""
-    order = np.argsort(prob, kind="stable")
-    parts = np.array_split(order, bins)
-    x = np.array([prob[p].mean() for p in parts])
-    y = pav_increasing([near[p].mean() for p in parts], [len(p) for p in parts])
-    x, keep = np.unique(x, return_index=True)
-    y = y[keep]
-    return np.r_[0.0, x, 1.0], np.r_[y[0], y, y[-1]]
+    """Knots ``(x, y)`` of the monotone map: ``bins`` equal-width bins of ``prob`` (the empty ones
+    dropped), their mean probability and observed near fraction, made non-decreasing (weighted
+    by their counts), with flat ends at 0 and 1; x strictly increasing."""
+    idx = np.minimum((np.asarray(prob) * bins).astype(int), bins - 1)
+    count = np.bincount(idx, minlength=bins)
+    full = count > 0
+    x = (np.bincount(idx, prob, bins)[full] / count[full])
+    y = pav_increasing(np.bincount(idx, near.astype(np.float64), bins)[full] / count[full], count[full])
+    x, y = np.r_[0.0, x, 1.0], np.r_[y[0], y, y[-1]]
+    keep = np.r_[True, np.diff(x) > 0]
+    return x[keep], y[keep]
 
 
 def main(argv=None):
@@ -90,7 +92,7 @@ def main(argv=None):
     card = json.loads(card_path.read_text())
     card["band_calibration"] = dict(
         x=[round(float(a), 6) for a in x], y=[round(float(b), 6) for b in v],
-        source=(f"fit_band_calibration.py: PAV over {args.bins} equal-count bins of the fused band probability "
+        source=(f"fit_band_calibration.py: PAV over {args.bins} equal-width bins of the fused band probability "
                 f"on {args.shapes} train-split shapes x {len(args.resolutions)} resolutions "
                 f"({', '.join(map(str, args.resolutions))} voxels), dataset seed 9 (never trained on), all "
                 f"families, {len(p)} vertices; ECE there {before:.3f} -> {after:.3f}"),
