@@ -271,3 +271,32 @@ def test_flip_prior_skips_planar_patches_only():
     agree = ((skip["probability"] > 0.5) == (full["probability"] > 0.5))[bent]
     assert agree.mean() > 0.97
 
+
+
+def test_the_card_band_calibration_maps_the_probability_and_changes_no_decision():
+    """The shipped card's monotone map calibrates FeatureFields.band_probability; the snap fields
+    (which threshold the head's own probability) are bit for bit those without the map."""
+    import copy
+
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.providers import LearnedProvider
+    from prs_jax.priors.weights import calibrate_band, card_band_calibration
+
+    fields, flip = load_priors_dir("default")
+    cal = card_band_calibration(fields)
+    assert cal is not None
+    x, y = cal
+    assert np.all(np.diff(x) > 0) and np.all(np.diff(y) >= 0) and 0 <= y[0] and y[-1] <= 1
+    grid = np.linspace(0, 1, 101)
+    assert np.all(np.diff(calibrate_band(grid, cal)) >= 0)
+    np.testing.assert_array_equal(calibrate_band(grid, None), grid)
+    c = make_coarse(generate_shape(split_seed("val", 2)), seed=0, resolution=40, collapse_fraction=None)
+    with_map = LearnedProvider(fields, flip)
+    without = copy.copy(with_map)
+    without.band_calibration = None
+    a = with_map.fields(c.mc_verts, c.mc_faces, c.voxel_size)
+    b = without.fields(c.mc_verts, c.mc_faces, c.voxel_size)
+    np.testing.assert_array_equal(a.distance, b.distance)
+    np.testing.assert_array_equal(a.direction, b.direction)
+    np.testing.assert_allclose(a.band_probability, calibrate_band(b.band_probability, cal), atol=1e-6)
+    assert np.abs(a.band_probability - b.band_probability).max() > 0.05
