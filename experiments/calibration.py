@@ -34,7 +34,7 @@ from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
 from prs_jax.priors.weights import calibrate_band, card_band_calibration, card_band_threshold
 from prs_jax.results import write_markdown
-from prs_jax.train.evaluate import auroc, reliability
+from prs_jax.train.evaluate import auroc, pav_blocks, reliability
 
 BAND = 2.0
 BINS = np.linspace(0.0, 1.0, 11)
@@ -52,21 +52,8 @@ def isotonic_fit(x, y):
     """Decreasing step map from x (d̂) to P(y): pooled adjacent violators on x sorted
     ascending, fitted so that P does not increase with d̂. Returns (knots, values)."""
     order = np.argsort(x)
-    xs, ys = x[order], y[order].astype(np.float64)
-    # PAV for a non-increasing fit = PAV non-decreasing on -y
-    vals, wts, ends = [], [], []
-    for i, v in enumerate(-ys):
-        vals.append(v)
-        wts.append(1.0)
-        ends.append(i)
-        while len(vals) > 1 and vals[-2] > vals[-1]:
-            w = wts[-2] + wts[-1]
-            vals[-2] = (vals[-2] * wts[-2] + vals[-1] * wts[-1]) / w
-            wts[-2] = w
-            ends[-2] = ends[-1]
-            vals.pop(), wts.pop(), ends.pop()
-    knots = xs[np.asarray(ends)]
-    return knots, -np.asarray(vals)
+    vals, sizes = pav_blocks(-y[order].astype(np.float64))   # non-increasing = PAV on -y
+    return x[order][np.cumsum(sizes) - 1], -vals
 
 
 def isotonic_prob(x, knots, values):

@@ -8,7 +8,8 @@ feature within 2λ against those with two or more (dense features, corners, thin
 
 Each case is built exactly as `prs bench` builds it (same seed, rotation, λ and MC33 input).
 The near vertices are the GT band (d <= 2λ), so the learned priors are out of the picture; the
-refinement runs with the learned provider's settings. A near vertex is *dense* when some GT
+refinement runs as the bench's ``PRS-oracle-band`` runs it (:class:`BandOracleProvider`, the learned
+provider's settings). A near vertex is *dense* when some GT
 feature point within 2λ of it lies more than 1λ from its closest feature point and off that
 feature's line (more than 30° from its tangent): a second feature, a corner, or the far side
 of a wall thinner than 2λ. Its target error is measured against its closest GT feature point
@@ -29,7 +30,7 @@ from scipy.spatial import cKDTree
 from prs_jax.bench import _prepare_case, parse_gt_specs
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.params import PAPER
-from prs_jax.priors.refine import refine_snap_targets
+from prs_jax.priors.providers import BandOracleProvider
 from prs_jax.results import write_markdown
 
 
@@ -40,7 +41,8 @@ def dense_mask(points, closest, segments, lam: float, *, radius: float = 2.0, ap
     length = np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1)
     n = np.maximum(np.ceil(length / (spacing * lam)).astype(int), 1)
     seg_of = np.repeat(np.arange(len(segs)), n + 1)
-    t = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in n])
+    # points 0, 1/k, ..., 1 along each segment of k pieces, without a loop over segments
+    t = (np.arange(len(seg_of)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)) / np.repeat(n, n + 1)
     samples = segs[seg_of, 0] + t[:, None] * (segs[seg_of, 1] - segs[seg_of, 0])
     tangent = (segs[:, 1] - segs[:, 0]) / np.maximum(length, 1e-300)[:, None]
     # the tangent at each point's closest feature point: that of the nearest sample
@@ -78,8 +80,10 @@ def main(argv=None):
             segs = feature_segments(c["gt_verts"], c["gt_feature_edges"])
             d, _, closest = distance_direction_to_feature(v, segs, lam)
             near = d <= PAPER.snap_band
-            # the learned provider's refinement settings (LearnedProvider's defaults)
-            tg, ok = refine_snap_targets(v, f, near, lam, side_normal_deg=3.0, small_radius=4.0)
+            # the GT band with the learned provider's refinement (the bench's PRS-oracle-band)
+            ff = BandOracleProvider(c["gt_verts"], c["gt_faces"], c["gt_feature_edges"]).fields(v, f, lam)
+            ok = np.asarray(ff.refined, bool)
+            tg = v + (np.asarray(ff.distance, np.float64) * lam)[:, None] * ff.direction
             off = ok & (np.linalg.norm(tg - closest, axis=1) > 0.5 * lam)
             idx = np.nonzero(near)[0]
             dense = dense_mask(v[idx], closest[idx], segs, lam)

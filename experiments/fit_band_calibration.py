@@ -29,25 +29,9 @@ from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
 from prs_jax.results import git_commit
 from prs_jax.shapes import ALL_FAMILIES
-from prs_jax.train.evaluate import reliability
+from prs_jax.train.evaluate import pav_blocks, reliability
 
 FIRST = 9_000_000     # dataset seed 9 of the train split: never used for training data
-
-
-def pav_increasing(y, w):
-    """Weighted pooled adjacent violators: the non-decreasing fit of ``y`` with weights ``w``."""
-    vals, wts, sizes = [], [], []
-    for v, k in zip(map(float, y), map(float, w)):
-        vals.append(v)
-        wts.append(k)
-        sizes.append(1)
-        while len(vals) > 1 and vals[-2] > vals[-1]:
-            k2 = wts[-2] + wts[-1]
-            vals[-2] = (vals[-2] * wts[-2] + vals[-1] * wts[-1]) / k2
-            wts[-2] = k2
-            sizes[-2] += sizes[-1]
-            vals.pop(), wts.pop(), sizes.pop()
-    return np.repeat(vals, sizes)
 
 
 def fit_map(prob, near, bins: int = 20):
@@ -58,7 +42,7 @@ def fit_map(prob, near, bins: int = 20):
     count = np.bincount(idx, minlength=bins)
     full = count > 0
     x = (np.bincount(idx, prob, bins)[full] / count[full])
-    y = pav_increasing(np.bincount(idx, near.astype(np.float64), bins)[full] / count[full], count[full])
+    y = np.repeat(*pav_blocks(np.bincount(idx, near.astype(np.float64), bins)[full] / count[full], count[full]))
     x, y = np.r_[0.0, x, 1.0], np.r_[y[0], y, y[-1]]
     keep = np.r_[True, np.diff(x) > 0]
     return x[keep], y[keep]
@@ -72,6 +56,8 @@ def main(argv=None):
     ap.add_argument("--card", required=True, help="the fields prior's model card (.json) to write the map into")
     ap.add_argument("--bins", type=int, default=20)
     args = ap.parse_args(argv)
+    if not Path(args.card).is_file():
+        raise SystemExit(f"fit_band_calibration: no model card {args.card}; give the fields prior's .json")
     fields, _ = load_priors_dir(args.priors, need_flip=False)
     probs, truth = [], []
     for res in args.resolutions:

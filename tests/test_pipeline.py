@@ -1,5 +1,7 @@
 """The remeshing pipeline: oracle improves the measures; every output keeps the invariants."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -300,3 +302,24 @@ def test_the_card_band_calibration_maps_the_probability_and_changes_no_decision(
     np.testing.assert_array_equal(a.direction, b.direction)
     np.testing.assert_allclose(a.band_probability, calibrate_band(b.band_probability, cal), atol=1e-6)
     assert np.abs(a.band_probability - b.band_probability).max() > 0.05
+
+
+def test_a_corrupt_band_calibration_in_the_card_is_refused_on_load(tmp_path):
+    """A model card whose band map is not monotone is a corrupt card: one-line PriorsError."""
+    import json
+    import shutil
+
+    from prs_jax.priors import PriorsError, load_prior_file
+
+    src = Path(__file__).resolve().parents[1] / "prs_jax" / "weights" / "fields.msgpack"
+    dst = tmp_path / "fields.msgpack"
+    shutil.copy(src, dst)
+    card = json.loads(Path(str(src) + ".json").read_text())
+    card["band_calibration"]["y"] = card["band_calibration"]["y"][::-1]
+    Path(str(dst) + ".json").write_text(json.dumps(card))
+    with pytest.raises(PriorsError, match="band_calibration is not a monotone map") as err:
+        load_prior_file(dst)
+    assert "\n" not in str(err.value)
+    del card["band_calibration"]
+    Path(str(dst) + ".json").write_text(json.dumps(card))
+    assert load_prior_file(dst).card.get("band_calibration") is None

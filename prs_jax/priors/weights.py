@@ -41,7 +41,22 @@ def load_priors(path: str) -> Prior:
     want = jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), expected)
     if got != want:
         raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
+    if card.get("band_calibration"):
+        _check_band_calibration(card["band_calibration"])
     return Prior(model, params, config, card)
+
+
+def _check_band_calibration(cal) -> None:
+    """A card's ``band_calibration`` must be knots with x strictly increasing in [0, 1] and y
+    non-decreasing in [0, 1]; anything else is a corrupt card (ValueError, one line)."""
+    try:
+        x, y = np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError("its band_calibration is not a map of knots x and y") from None
+    if (x.ndim != 1 or x.shape != y.shape or len(x) < 2 or not np.all(np.isfinite(x)) or not np.all(np.isfinite(y))
+            or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or x[-1] > 1 or y[0] < 0 or y[-1] > 1):
+        raise ValueError("its band_calibration is not a monotone map of [0, 1] into [0, 1] "
+                         "(x increasing, y non-decreasing)")
 
 
 def _abstract_params(model, config: TrainConfig):

@@ -119,6 +119,24 @@ def auroc(score, label) -> float:
     return float((ranks[label].sum() - n1 * (n1 + 1) / 2) / max(n1 * n0, 1))
 
 
+def pav_blocks(y, w=None):
+    """Weighted pooled adjacent violators: the least-squares non-decreasing fit of ``y`` (in
+    order, weights ``w``, default 1) as ``(block values, block sizes)``; ``np.repeat`` of the two
+    gives the fit per point."""
+    vals, wts, sizes = [], [], []
+    for v, k in zip(np.asarray(y, np.float64), np.ones(len(y)) if w is None else np.asarray(w, np.float64)):
+        vals.append(float(v))
+        wts.append(float(k))
+        sizes.append(1)
+        while len(vals) > 1 and vals[-2] > vals[-1]:
+            k2 = wts[-2] + wts[-1]
+            vals[-2] = (vals[-2] * wts[-2] + vals[-1] * wts[-1]) / k2
+            wts[-2] = k2
+            sizes[-2] += sizes[-1]
+            vals.pop(), wts.pop(), sizes.pop()
+    return np.asarray(vals), np.asarray(sizes, np.int64)
+
+
 def reliability(prob, label, *, bins: int = 10):
     """Reliability table ``[[lo, hi, mean p, observed fraction, count], ...]`` over equal-width
     probability bins (empty bins left out) and the expected calibration error."""
