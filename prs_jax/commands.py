@@ -142,9 +142,10 @@ def _cmd_eval_priors(args) -> int:
             from prs_jax.train.evaluate import evaluate_by_family, shape_families
 
             res = evaluate_by_family(priors, ds, shape_families(data), max_batches=args.max_batches,
-                                     band_threshold=band_threshold)
+                                     band_threshold=band_threshold, calibrate=not args.raw_distance)
         else:
-            res = evaluate(priors, ds, max_batches=args.max_batches, band_threshold=band_threshold)
+            res = evaluate(priors, ds, max_batches=args.max_batches, band_threshold=band_threshold,
+                           calibrate=not args.raw_distance)
     except FileNotFoundError as exc:
         raise cli.CLIError(str(exc)) from None
     print(json.dumps(res, indent=2, default=float))
@@ -536,6 +537,9 @@ def register(sub) -> None:
     e.add_argument("--by-family", action="store_true",
                    help="also report every measure per shape family (from the folders' shapes.jsonl)")
     e.add_argument("--max-batches", type=int, default=0)
+    e.add_argument("--raw-distance", action="store_true",
+                   help="score the distance head's own d̂, not d̂ through the card's distance_calibration "
+                        "(the distances the remeshing uses)")
     e.set_defaults(func=_cmd_eval_priors)
 
     p = sub.add_parser("data", help="make or inspect training datasets")

@@ -304,8 +304,55 @@ def test_the_card_band_calibration_maps_the_probability_and_changes_no_decision(
     assert np.abs(a.band_probability - b.band_probability).max() > 0.05
 
 
-def test_a_corrupt_band_calibration_in_the_card_is_refused_on_load(tmp_path):
-    """A model card whose band map is not monotone is a corrupt card: one-line PriorsError."""
+def test_the_card_distance_calibration_maps_each_patch_before_fusion():
+    """predict_fields applies the card's distance map to every patch's d̂ before fusing (a linear
+    map commutes with the weighted fusion, so halving the map halves the fused distances), and a
+    card without one gives the head's own."""
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, predict_fields
+    from prs_jax.priors.weights import Prior, card_distance_calibration
+
+    fields, _ = load_priors_dir("default")
+    cal = card_distance_calibration(fields)
+    assert cal is not None and np.all(np.diff(cal[0]) > 0) and np.all(np.diff(cal[1]) >= 0)
+    (model, params, config), card = fields[0], dict(fields[0].card)
+    card.pop("distance_calibration")
+    raw = [Prior(model, params, config, card)]
+    half = [Prior(model, params, config, dict(card, distance_calibration=dict(x=[0.0, 100.0], y=[0.0, 50.0])))]
+    c = make_coarse(generate_shape(split_seed("val", 2)), seed=0, resolution=40, collapse_fraction=None)
+    cfg = InferenceConfig.from_cards(fields)
+    a = predict_fields(raw, c.mc_verts, c.mc_faces, c.voxel_size, cfg)
+    b = predict_fields(half, c.mc_verts, c.mc_faces, c.voxel_size, cfg)
+    s = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, cfg)
+    hit = a["count"] > 0
+    assert hit.mean() > 0.5 and a["excluded"] == b["excluded"]
+    np.testing.assert_allclose(b["distance"][hit], 0.5 * a["distance"][hit], rtol=1e-5, atol=1e-6)
+    assert np.abs(s["distance"] - a["distance"])[hit].max() > 0.05
+    np.testing.assert_array_equal(s["direction"], a["direction"])
+
+
+def test_fit_distance_map_undoes_a_known_bias():
+    """The PAV map of E[d | d̂] recovers d̂ - 0.2 from noisy estimates biased by +0.2λ, and is monotone."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "fit_patch_calibration", Path(__file__).resolve().parents[1] / "experiments" / "fit_patch_calibration.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.0, 4.0, 200_000)
+    dhat = d + 0.2 + rng.normal(0, 0.01, d.shape)
+    x, y = mod.fit_distance_map(dhat, d)
+    assert x[0] == 0 and np.all(np.diff(x) > 0) and np.all(np.diff(y) >= 0) and y.min() >= 0
+    grid = np.linspace(0.5, 4.0, 50)
+    np.testing.assert_allclose(np.interp(grid, x, y), grid - 0.2, atol=0.03)
+    m = mod.distance_measures(np.interp(dhat, x, y), d)
+    assert m["recall"] > 0.98 > mod.distance_measures(dhat, d)["recall"]
+
+
+@pytest.mark.parametrize("key", ["band_calibration", "distance_calibration"])
+def test_a_corrupt_calibration_in_the_card_is_refused_on_load(tmp_path, key):
+    """A model card whose band or distance map is not monotone is a corrupt card: one-line PriorsError."""
     import json
     import shutil
 
@@ -315,11 +362,11 @@ def test_a_corrupt_band_calibration_in_the_card_is_refused_on_load(tmp_path):
     dst = tmp_path / "fields.msgpack"
     shutil.copy(src, dst)
     card = json.loads(Path(str(src) + ".json").read_text())
-    card["band_calibration"]["y"] = card["band_calibration"]["y"][::-1]
+    card[key]["y"] = card[key]["y"][::-1]
     Path(str(dst) + ".json").write_text(json.dumps(card))
-    with pytest.raises(PriorsError, match="band_calibration is not a monotone map") as err:
+    with pytest.raises(PriorsError, match=f"{key} is not a monotone map") as err:
         load_prior_file(dst)
     assert "\n" not in str(err.value)
-    del card["band_calibration"]
+    del card[key]
     Path(str(dst) + ".json").write_text(json.dumps(card))
-    assert load_prior_file(dst).card.get("band_calibration") is None
+    assert load_prior_file(dst).card.get(key) is None

@@ -255,6 +255,11 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     q = np.nanquantile(np.where(real, out["distance"], np.nan), cfg.exclude_quantile, axis=1)
     use = q <= cfg.exclude_threshold
     rows = real & use[:, None]
+    # the card's map from the head's d̂ to E[d | d̂] (fitted on held-out patches), applied per
+    # patch before fusion; the exclusion rule above stays on the head's own values
+    from prs_jax.priors.weights import calibrate_distance, card_distance_calibration
+
+    out["distance"] = calibrate_distance(out["distance"], card_distance_calibration(priors))
     vid = inp["vert_ids"][rows]
     rho = np.linalg.norm(inp["verts"], axis=2)[rows]
     sigma = 1.0 + (rho / cfg.radius) ** 2

@@ -43,6 +43,8 @@ def load_priors(path: str) -> Prior:
         raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
     if card.get("band_calibration"):
         _check_band_calibration(card["band_calibration"])
+    if card.get("distance_calibration"):
+        _check_distance_calibration(card["distance_calibration"])
     return Prior(model, params, config, card)
 
 
@@ -57,6 +59,19 @@ def _check_band_calibration(cal) -> None:
             or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or x[-1] > 1 or y[0] < 0 or y[-1] > 1):
         raise ValueError("its band_calibration is not a monotone map of [0, 1] into [0, 1] "
                          "(x increasing, y non-decreasing)")
+
+
+def _check_distance_calibration(cal) -> None:
+    """A card's ``distance_calibration`` must be knots with x strictly increasing from 0 and y
+    non-decreasing and non-negative (λ units); anything else is a corrupt card (ValueError)."""
+    try:
+        x, y = np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError("its distance_calibration is not a map of knots x and y") from None
+    if (x.ndim != 1 or x.shape != y.shape or len(x) < 2 or not np.all(np.isfinite(x)) or not np.all(np.isfinite(y))
+            or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or y[0] < 0):
+        raise ValueError("its distance_calibration is not a monotone map of distances (x increasing from 0, "
+                         "y non-decreasing and non-negative)")
 
 
 def _abstract_params(model, config: TrainConfig):
@@ -92,6 +107,28 @@ def calibrate_band(prob, calibration) -> np.ndarray:
         return p
     x, y = calibration
     return np.clip(np.interp(p, x, y), 0.0, 1.0)
+
+
+def card_distance_calibration(priors):
+    """``(x, y)``: the monotone map from the distance head's per-patch d̂ to E[d | d̂] (λ), from the
+    first card that has one (``experiments/fit_patch_calibration.py`` writes it as
+    ``distance_calibration``), or None."""
+    for prior in priors:
+        card = getattr(prior, "card", None) or {}
+        cal = card.get("distance_calibration")
+        if cal:
+            return np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
+    return None
+
+
+def calibrate_distance(dist, calibration) -> np.ndarray:
+    """``dist`` (λ) mapped through ``calibration = (x, y)`` (linear between knots, flat beyond),
+    in float32 and the input's shape, or ``dist`` unchanged when there is no map."""
+    if calibration is None:
+        return dist
+    x, y = calibration
+    d = np.asarray(dist)
+    return np.interp(d.astype(np.float64), x, y).astype(np.float32).reshape(d.shape)
 
 
 def card_band_threshold(priors, default: float = 0.5) -> float:

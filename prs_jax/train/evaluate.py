@@ -25,14 +25,21 @@ from scipy.special import expit
 
 from prs_jax.nn.registry import apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
+from prs_jax.priors.weights import calibrate_distance, card_distance_calibration
 from prs_jax.priors.weights import load_priors  # noqa: F401 - re-exported for old callers
 from prs_jax.train.config import TrainConfig
 from prs_jax.train.data import ShardDataset, iterate_once
 from prs_jax.train.trainer import Trainer
 
 
-def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0):
-    """Run each (model, params, config) over a split; yields (host batch, merged predictions)."""
+def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0,
+                  calibrate: bool = True):
+    """Run each (model, params, config) over a split; yields (host batch, merged predictions).
+
+    With ``calibrate`` the distances go through the card's ``distance_calibration`` (as
+    :func:`prs_jax.priors.inference.predict_fields` does), so the measures are those of the
+    distances the remeshing uses; ``calibrate=False`` gives the head's own."""
+    cal = card_distance_calibration(priors) if calibrate else None
     fns = [(jax.jit(lambda p, b, m=m, c=c: apply_model(m, p, c, b)), p, c) for m, p, c in priors]
     k = max((knn_k(c) or 0) for _, _, c in priors) or None
     for i, batch in enumerate(iterate_once(dataset, batch_size, knn_k=k)):
@@ -44,6 +51,8 @@ def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batche
             if "neighbors" in b and knn_k(c) is not None:
                 b["neighbors"] = b["neighbors"][..., : knn_k(c)]
             preds.update(jax.device_get(fn(p, b)))
+        if cal is not None and "distance" in preds:
+            preds["distance"] = calibrate_distance(preds["distance"], cal)
         yield batch, preds
 
 
@@ -193,10 +202,10 @@ def shape_families(data_dirs) -> dict:
 
 
 def evaluate_by_family(priors, dataset: ShardDataset, families: dict, *, batch_size: int = 8,
-                       max_batches: int = 0, **kw) -> dict:
+                       max_batches: int = 0, calibrate: bool = True, **kw) -> dict:
     """:func:`evaluate` over the whole split (``"all"``) and per shape family (``families``:
     shape_id -> name, from :func:`shape_families`; unknown ids count as ``"?"``)."""
-    pairs = list(predict_split(priors, dataset, batch_size, max_batches))
+    pairs = list(predict_split(priors, dataset, batch_size, max_batches, calibrate=calibrate))
     fam = [np.array([families.get(int(s), "?") for s in b["shape_id"]]) for b, _ in pairs]
     out = {"all": field_measures(pairs, **kw)}
     for name in sorted(set(np.concatenate(fam)) if fam else ()):
@@ -205,10 +214,12 @@ def evaluate_by_family(priors, dataset: ShardDataset, families: dict, *, batch_s
     return out
 
 
-def evaluate(priors, dataset: ShardDataset, *, batch_size: int = 8, max_batches: int = 0, **kw) -> dict:
+def evaluate(priors, dataset: ShardDataset, *, batch_size: int = 8, max_batches: int = 0, calibrate: bool = True,
+             **kw) -> dict:
     """Field measures of one or more priors [(model, params, config)] on a split (predictions of
-    separately trained distance and direction models are merged for the snap-target error)."""
-    return field_measures(predict_split(priors, dataset, batch_size, max_batches), **kw)
+    separately trained distance and direction models are merged for the snap-target error;
+    ``calibrate``: see :func:`predict_split`)."""
+    return field_measures(predict_split(priors, dataset, batch_size, max_batches, calibrate=calibrate), **kw)
 
 
 # ----------------------------------------------------------------------------- export / load
