@@ -11,7 +11,8 @@
 # are uncollapsed MC33 meshes (what `prs remesh` feeds the priors) at 48-192 voxels per shape,
 # uniform random rotations. The fields model is the joint DGCNN with the near-band head
 # (experiments/configs/fields_band.py); finish_priors.py picks the band threshold on held-out
-# shapes of the training folders and writes the cards.
+# shapes of the training folders and writes the cards; the calibration steps at the end refit
+# the card's distance map, band threshold and band probability map on held-out shapes.
 # Wall time on 2 CPU cores: data ~2 h (WORKERS=2), fields model ~35 min, flip data + model ~1 h.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -38,4 +39,11 @@ $PRS train --config experiments/configs/flip_cpu.py --data "$DATA/flip_train" \
 .venv/bin/python experiments/finish_priors.py --fields-run "$RUNS/fields" --flip-run "$RUNS/flip" \
   --fields-data "$DATA/fields_v1:$DATA/fields_extra:$DATA/fields_all" --fields-val "$DATA/fields_val" \
   --flip-data "$DATA/flip_train" --out prs_jax/weights
+# the card's calibration, on shapes neither trained nor scored on (train split, dataset seed 9):
+# the distance map and band threshold on patches, the band probability map on full meshes
+$PRS data make --split train --shapes 24 --seed 9 --families all --out "$DATA/calibration" "${RAW[@]}"
+.venv/bin/python experiments/fit_patch_calibration.py --data "$DATA/calibration" \
+  --card prs_jax/weights/fields.msgpack.json --val "$DATA/fields_val"
+.venv/bin/python experiments/fit_band_calibration.py --shapes 8 --resolutions 64 96 128 \
+  --card prs_jax/weights/fields.msgpack.json
 $PRS eval-priors --data "$DATA/fields_val" --priors prs_jax/weights/fields.msgpack

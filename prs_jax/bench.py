@@ -65,6 +65,14 @@ PRS_VARIANTS = {
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
     "PRS large-ball": ("learned", {}, dict(refine_small_radius=None)),
     "PRS-oracle-band large-ball": ("oracle-band", {}, dict(small_radius=None)),
+    # the learned pipeline with corner snapping, and the refinement's hint tolerance varied
+    # (the default is 1.5λ since v4.2; 1λ before; experiments/results/hint_tolerance_val.md)
+    "PRS corners": ("learned", dict(snap_corners=True)),
+    "PRS hint-0.75": ("learned", {}, dict(refine_tolerance=0.75)),
+    "PRS hint-1": ("learned", {}, dict(refine_tolerance=1.0)),
+    "PRS hint-1.5": ("learned", {}, dict(refine_tolerance=1.5)),
+    "PRS hint-2": ("learned", {}, dict(refine_tolerance=2.0)),
+    "PRS hint-3": ("learned", {}, dict(refine_tolerance=3.0)),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",

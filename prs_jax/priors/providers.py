@@ -95,7 +95,7 @@ class LearnedProvider(FieldProvider):
     flip_threshold = 0.0
 
     def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
-                 refine_tolerance: float = 1.0, refine_side_normal_deg: float | None = 3.0,
+                 refine_tolerance: float = 1.5, refine_side_normal_deg: float | None = 3.0,
                  refine_max_side_rms: float | None = None, learned_fallback: bool = False,
                  refine_small_radius: float | None = 4.0,
                  band_threshold: float | None = None,
@@ -106,6 +106,10 @@ class LearnedProvider(FieldProvider):
         self.inference = inference or InferenceConfig.from_cards(
             self.field_priors + ([flip_prior] if flip_prior is not None else []))
         self.refine = refine
+        # a refined target farther than this (λ) from the learned hint v + d̂ r̂ is rejected. 1.5
+        # since the card's distance map (v4.2): on val:0-3 1.5, 2 and 3 gave +0.2 / +0.3 F^2λ /
+        # F_N^2λ over 1 at 64 voxels and level at 96, 0.75 -0.4 / -0.5
+        # (experiments/results/hint_tolerance_val.md)
         self.refine_tolerance = refine_tolerance
         # band faces whose normals agree within this angle join a side (refine_snap_targets'
         # side_normal_deg; None: the original rule). On 6 val shapes at 96 voxels with the
