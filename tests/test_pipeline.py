@@ -370,3 +370,40 @@ def test_a_corrupt_calibration_in_the_card_is_refused_on_load(tmp_path, key):
     del card[key]
     Path(str(dst) + ".json").write_text(json.dumps(card))
     assert load_prior_file(dst).card.get(key) is None
+
+
+def test_the_parameter_structure_check_is_cached_and_still_refuses_mismatched_weights(tmp_path, monkeypatch):
+    """load_priors traces the model once per cache folder to learn its parameter shapes; a later
+    load reads them from the cache (no trace) and still refuses weights whose shapes differ."""
+    import shutil
+
+    from flax import serialization
+
+    from prs_jax.priors import weights
+
+    monkeypatch.setenv("PRS_JAX_CACHE_DIR", str(tmp_path / "cache"))
+    src = Path(__file__).resolve().parents[1] / "prs_jax" / "weights" / "fields.msgpack"
+    dst = tmp_path / "fields.msgpack"
+    shutil.copy(src, dst)
+    shutil.copy(str(src) + ".json", str(dst) + ".json")
+    weights.load_priors(str(dst))
+    assert len(list((tmp_path / "cache" / "prs_param_shapes").glob("*.json"))) == 1
+
+    def no_trace(*a, **k):
+        raise AssertionError("traced the model although its shapes are cached")
+
+    monkeypatch.setattr(weights, "_abstract_params", no_trace)
+    prior = weights.load_priors(str(dst))
+    params = serialization.msgpack_restore(dst.read_bytes())
+    layer = next(iter(params))
+    name = next(iter(params[layer]))
+    leaf = params[layer][name]
+    if hasattr(leaf, "items"):
+        key = next(iter(leaf))
+        leaf[key] = np.zeros(np.shape(leaf[key])[:-1] + (np.shape(leaf[key])[-1] + 1,), np.float32)
+    else:
+        params[layer][name] = np.zeros(np.shape(leaf) + (1,), np.float32)
+    dst.write_bytes(serialization.msgpack_serialize(params))
+    with pytest.raises(ValueError, match="do not match the model"):
+        weights.load_priors(str(dst))
+    assert prior.card["task"] == "joint"

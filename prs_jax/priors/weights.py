@@ -35,11 +35,9 @@ def load_priors(path: str) -> Prior:
     model = build_model(config)
     with open(path, "rb") as f:
         params = serialization.msgpack_restore(f.read())
-    # check the structure against a fresh abstract init (no compute)
-    expected = _abstract_params(model, config)
-    got = jax.tree_util.tree_map(lambda x: (tuple(np.shape(x)), str(np.asarray(x).dtype)), params)
-    want = jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), expected)
-    if got != want:
+    # check the structure against a fresh abstract init (no compute; cached per model, below)
+    got = _structure(params, lambda x: [list(np.shape(x)), str(np.asarray(x).dtype)])
+    if got != _expected_structure(model, config, card["config"]):
         raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
     if card.get("band_calibration"):
         _check_band_calibration(card["band_calibration"])
@@ -72,6 +70,50 @@ def _check_distance_calibration(cal) -> None:
             or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or y[0] < 0):
         raise ValueError("its distance_calibration is not a monotone map of distances (x increasing from 0, "
                          "y non-decreasing and non-negative)")
+
+
+def _structure(tree, leaf):
+    """``tree`` (nested mappings of arrays) as plain nested dicts with ``leaf(x)`` at the leaves."""
+    if hasattr(tree, "items"):
+        return {str(k): _structure(v, leaf) for k, v in tree.items()}
+    return leaf(tree)
+
+
+def _expected_structure(model, config: TrainConfig, config_dict: dict) -> dict:
+    """Shapes and dtypes of the parameters ``model`` initialises (nested dicts of
+    ``[shape, dtype]``), from an abstract init: ``jax.eval_shape`` of ``model.init``, which traces
+    the whole network (about 0.2 s per prior, paid by every CLI call). The result is kept beside
+    JAX's compilation cache (:func:`prs_jax.runtime.compilation_cache_dir`, subfolder
+    ``prs_param_shapes``) under a key of the model config, the jax and flax versions and the
+    source of ``prs_jax.nn``, so a second call reads it instead; no cache folder: always traced."""
+    import hashlib
+    from pathlib import Path
+
+    import flax
+
+    from prs_jax.mesh.io import atomic_write_bytes
+    from prs_jax.runtime import compilation_cache_dir
+
+    folder = compilation_cache_dir()
+    path = None
+    if folder is not None:
+        h = hashlib.sha256(json.dumps(config_dict, sort_keys=True, default=str).encode())
+        h.update(f"jax {jax.__version__} flax {flax.__version__}".encode())
+        for src in sorted((Path(__file__).resolve().parents[1] / "nn").glob("*.py")):
+            h.update(src.read_bytes())
+        path = folder / "prs_param_shapes" / f"{h.hexdigest()[:32]}.json"
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            pass
+    want = _structure(_abstract_params(model, config), lambda x: [list(x.shape), str(x.dtype)])
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(path, json.dumps(want).encode())
+        except OSError:
+            pass            # a read-only cache only costs the trace next time
+    return want
 
 
 def _abstract_params(model, config: TrainConfig):

@@ -307,8 +307,11 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
         dist = np.asarray(fields.distance, np.float32)
         d = jnp.asarray(pad_rows(dist, vc, TRUNCATION))
         r = jnp.asarray(pad_rows(fields.direction, vc, 0.0))
-        # frozen vertices are skipped through the snap's own confidence mask
-        sure = None if frozen_pad is None else (~frozen_pad).astype(jnp.float32)
+        # frozen vertices are skipped through the snap's own confidence mask; without frozen
+        # vertices the mask is all ones (the same snap), so the guard's re-runs reuse the first
+        # run's compiled program instead of tracing and compiling a second one
+        sure = (jnp.ones((vc,), jnp.float32) if frozen_pad is None
+                else (~frozen_pad).astype(jnp.float32))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits,
                                        confidence=sure)

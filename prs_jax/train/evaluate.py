@@ -25,8 +25,11 @@ from scipy.special import expit
 
 from prs_jax.nn.registry import apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
-from prs_jax.priors.weights import calibrate_distance, card_distance_calibration
-from prs_jax.priors.weights import load_priors  # noqa: F401 - re-exported for old callers
+from prs_jax.priors.weights import (
+    calibrate_distance,
+    card_distance_calibration,
+    load_priors,  # noqa: F401 - re-exported for old callers
+)
 from prs_jax.train.config import TrainConfig
 from prs_jax.train.data import ShardDataset, iterate_once
 from prs_jax.train.trainer import Trainer
