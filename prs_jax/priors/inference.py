@@ -42,6 +42,7 @@ from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
 from prs_jax.patches import edge_graph, extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import patch_inputs
+from prs_jax.priors.weights import calibrate_distance, card_distance_calibration
 from prs_jax.progress import track
 
 
@@ -257,8 +258,6 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     rows = real & use[:, None]
     # the card's map from the head's d̂ to E[d | d̂] (fitted on held-out patches), applied per
     # patch before fusion; the exclusion rule above stays on the head's own values
-    from prs_jax.priors.weights import calibrate_distance, card_distance_calibration
-
     out["distance"] = calibrate_distance(out["distance"], card_distance_calibration(priors))
     vid = inp["vert_ids"][rows]
     rho = np.linalg.norm(inp["verts"], axis=2)[rows]

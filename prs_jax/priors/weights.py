@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+from pathlib import Path
 
+import flax
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
+from prs_jax.mesh.io import atomic_write_bytes
 from prs_jax.nn.config import TrainConfig
 from prs_jax.nn.registry import build_model
+from prs_jax.runtime import compilation_cache_dir
 
 
 class Prior(tuple):
@@ -86,14 +91,6 @@ def _expected_structure(model, config: TrainConfig, config_dict: dict) -> dict:
     JAX's compilation cache (:func:`prs_jax.runtime.compilation_cache_dir`, subfolder
     ``prs_param_shapes``) under a key of the model config, the jax and flax versions and the
     source of ``prs_jax.nn``, so a second call reads it instead; no cache folder: always traced."""
-    import hashlib
-    from pathlib import Path
-
-    import flax
-
-    from prs_jax.mesh.io import atomic_write_bytes
-    from prs_jax.runtime import compilation_cache_dir
-
     folder = compilation_cache_dir()
     path = None
     if folder is not None:
