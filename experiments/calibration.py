@@ -32,7 +32,7 @@ from prs_jax.coarse import split_cases
 from prs_jax.fields import distance_direction_to_feature, feature_segments
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
-from prs_jax.priors.weights import calibrate_band, card_band_calibration, card_band_threshold
+from prs_jax.priors.weights import apply_map, card_band_threshold, card_map
 from prs_jax.results import write_markdown
 from prs_jax.train.evaluate import auroc, pav_blocks, reliability
 
@@ -103,10 +103,10 @@ def main(argv=None):
         # the band head's own fused probability: nothing fitted here
         models["band head"] = he
         shown.append("band head")
-        cal = card_band_calibration(fields)
+        cal = card_map(fields, "band_calibration")
         if cal is not None:
             # the card's map (experiments/fit_band_calibration.py, fitted on train-split shapes)
-            models["band head, card map"] = calibrate_band(he, cal)
+            models["band head, card map"] = np.clip(apply_map(he, cal), 0.0, 1.0)
             shown.append("band head, card map")
     lines = [f"AUROC of -d̂ for d <= 2λ: {auroc(-de, ye):.3f}; fitted σ0 = {sigma0:.3f}λ; "
              f"evaluation half: {len(de)} vertices, {ye.mean():.3f} near.", "",

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import expit
 
+from prs_jax.mesh.io import atomic_write_bytes
 from prs_jax.params import TRUNCATION
 from prs_jax.priors.weights import Prior, load_priors
 from prs_jax.results import git_commit
@@ -88,8 +89,12 @@ def main(argv=None):
         raise SystemExit(f"fit_patch_calibration: no model card {args.card}; give the fields prior's .json")
     prior = load_priors(str(card_path)[: -len(".json")])
     data = ":".join(args.data)
+    try:
+        held, val = ShardDataset(data, split="all"), args.val and ShardDataset(":".join(args.val), split="all")
+    except FileNotFoundError as exc:
+        raise SystemExit(f"fit_patch_calibration: {exc}") from None
     d, dh, bp, bl = [], [], [], []
-    for batch, pred in predict_split([prior], ShardDataset(data, split="all"), calibrate=False):
+    for batch, pred in predict_split([prior], held, calibrate=False):
         valid = batch["valid"][:, None] & batch["vertex_mask"]
         d.append(batch["distance"][valid])
         dh.append(pred["distance"][valid])
@@ -125,7 +130,7 @@ def main(argv=None):
     if args.val:
         new = Prior(*prior, card=card)
         band = dict(band_threshold=card["band_threshold"]) if "band_threshold" in card else {}
-        pairs = list(predict_split([new], ShardDataset(":".join(args.val), split="all")))
+        pairs = list(predict_split([new], val))
         card["validation"] = dict(at_lambda=field_measures(pairs, threshold=1.0, **band),
                                   at_2lambda=field_measures(pairs, threshold=2.0, **band),
                                   patches=sum(int(b["valid"].sum()) for b, _ in pairs),
@@ -137,7 +142,7 @@ def main(argv=None):
     if args.dry_run:
         print("dry run: nothing written")
         return
-    card_path.write_text(json.dumps(card, indent=1, default=float) + "\n")
+    atomic_write_bytes(card_path, (json.dumps(card, indent=1, default=float) + "\n").encode())
     print(f"written to {card_path}")
 
 

@@ -282,16 +282,16 @@ def test_the_card_band_calibration_maps_the_probability_and_changes_no_decision(
 
     from prs_jax.priors import load_priors_dir
     from prs_jax.priors.providers import LearnedProvider
-    from prs_jax.priors.weights import calibrate_band, card_band_calibration
+    from prs_jax.priors.weights import apply_map, card_map
 
     fields, flip = load_priors_dir("default")
-    cal = card_band_calibration(fields)
+    cal = card_map(fields, "band_calibration")
     assert cal is not None
     x, y = cal
     assert np.all(np.diff(x) > 0) and np.all(np.diff(y) >= 0) and 0 <= y[0] and y[-1] <= 1
     grid = np.linspace(0, 1, 101)
-    assert np.all(np.diff(calibrate_band(grid, cal)) >= 0)
-    np.testing.assert_array_equal(calibrate_band(grid, None), grid)
+    assert np.all(np.diff(apply_map(grid, cal)) >= 0)
+    np.testing.assert_array_equal(apply_map(grid, None), grid)
     c = make_coarse(generate_shape(split_seed("val", 2)), seed=0, resolution=40, collapse_fraction=None)
     with_map = LearnedProvider(fields, flip)
     without = copy.copy(with_map)
@@ -300,7 +300,7 @@ def test_the_card_band_calibration_maps_the_probability_and_changes_no_decision(
     b = without.fields(c.mc_verts, c.mc_faces, c.voxel_size)
     np.testing.assert_array_equal(a.distance, b.distance)
     np.testing.assert_array_equal(a.direction, b.direction)
-    np.testing.assert_allclose(a.band_probability, calibrate_band(b.band_probability, cal), atol=1e-6)
+    np.testing.assert_allclose(a.band_probability, np.clip(apply_map(b.band_probability, cal), 0, 1), atol=1e-6)
     assert np.abs(a.band_probability - b.band_probability).max() > 0.05
 
 
@@ -310,10 +310,10 @@ def test_the_card_distance_calibration_maps_each_patch_before_fusion():
     card without one gives the head's own."""
     from prs_jax.priors import load_priors_dir
     from prs_jax.priors.inference import InferenceConfig, predict_fields
-    from prs_jax.priors.weights import Prior, card_distance_calibration
+    from prs_jax.priors.weights import Prior, card_map
 
     fields, _ = load_priors_dir("default")
-    cal = card_distance_calibration(fields)
+    cal = card_map(fields, "distance_calibration")
     assert cal is not None and np.all(np.diff(cal[0]) > 0) and np.all(np.diff(cal[1]) >= 0)
     (model, params, config), card = fields[0], dict(fields[0].card)
     card.pop("distance_calibration")
@@ -374,7 +374,8 @@ def test_a_corrupt_calibration_in_the_card_is_refused_on_load(tmp_path, key):
 
 def test_the_parameter_structure_check_is_cached_and_still_refuses_mismatched_weights(tmp_path, monkeypatch):
     """load_priors traces the model once per cache folder to learn its parameter shapes; a later
-    load reads them from the cache (no trace) and still refuses weights whose shapes differ."""
+    load reads them from the cache (no trace), still refuses weights whose shapes differ, and a
+    damaged cache entry never refuses good weights."""
     import shutil
 
     from flax import serialization
@@ -392,8 +393,15 @@ def test_the_parameter_structure_check_is_cached_and_still_refuses_mismatched_we
     def no_trace(*a, **k):
         raise AssertionError("traced the model although its shapes are cached")
 
+    traced = weights._abstract_params
     monkeypatch.setattr(weights, "_abstract_params", no_trace)
     prior = weights.load_priors(str(dst))
+    monkeypatch.setattr(weights, "_abstract_params", traced)
+    entry = next((tmp_path / "cache" / "prs_param_shapes").glob("*.json"))
+    good = entry.read_text()
+    entry.write_text("{}")                       # valid JSON, wrong structure
+    weights.load_priors(str(dst))
+    assert entry.read_text() == good             # re-derived and rewritten
     params = serialization.msgpack_restore(dst.read_bytes())
     layer = next(iter(params))
     name = next(iter(params[layer]))

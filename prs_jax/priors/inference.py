@@ -42,7 +42,7 @@ from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
 from prs_jax.patches import edge_graph, extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import patch_inputs
-from prs_jax.priors.weights import calibrate_distance, card_distance_calibration
+from prs_jax.priors.weights import apply_map, card_map
 from prs_jax.progress import track
 
 
@@ -256,9 +256,10 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     q = np.nanquantile(np.where(real, out["distance"], np.nan), cfg.exclude_quantile, axis=1)
     use = q <= cfg.exclude_threshold
     rows = real & use[:, None]
-    # the card's map from the head's d̂ to E[d | d̂] (fitted on held-out patches), applied per
-    # patch before fusion; the exclusion rule above stays on the head's own values
-    out["distance"] = calibrate_distance(out["distance"], card_distance_calibration(priors))
+    # the card's distance map (the inverse of the head's median response, fitted on held-out
+    # patches), applied per patch before fusion; the exclusion rule above stays on the head's
+    # own values, the scale its threshold was chosen on
+    out["distance"] = apply_map(out["distance"], card_map(priors, "distance_calibration")).astype(np.float32)
     vid = inp["vert_ids"][rows]
     rho = np.linalg.norm(inp["verts"], axis=2)[rows]
     sigma = 1.0 + (rho / cfg.radius) ** 2

@@ -21,7 +21,7 @@ from prs_jax.fields import distance_direction_to_feature, surface_improvement
 from prs_jax.params import PAPER
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
 from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
-from prs_jax.priors.weights import calibrate_band, card_band_calibration, card_band_threshold
+from prs_jax.priors.weights import apply_map, card_band_threshold, card_map
 from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
 __all__ = ["OracleProvider", "BandOracleProvider", "LearnedProvider"]
@@ -139,7 +139,7 @@ class LearnedProvider(FieldProvider):
                                else card_band_threshold(self.field_priors))
         # the card's monotone map to a calibrated P(d <= 2λ) (None: the head's own), reported
         # as FeatureFields.band_probability; decisions stay on the head's probability
-        self.band_calibration = card_band_calibration(self.field_priors)
+        self.band_calibration = card_map(self.field_priors, "band_calibration")
 
     def _never_snaps(self, d):
         """``d`` pushed just past the snap band: the snap rule then leaves those vertices alone."""
@@ -161,7 +161,7 @@ class LearnedProvider(FieldProvider):
         band = out.pop("band", None)
         band_probability = None
         if band is not None:
-            band_probability = calibrate_band(band, self.band_calibration).astype(np.float32)
+            band_probability = np.clip(apply_map(band, self.band_calibration), 0.0, 1.0).astype(np.float32)
             near = band >= self.band_threshold
             # the band head gates the snap: a vertex it calls far never snaps on d̂ alone
             d = np.where(near, d, self._never_snaps(d))

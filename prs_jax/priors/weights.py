@@ -42,39 +42,35 @@ def load_priors(path: str) -> Prior:
         params = serialization.msgpack_restore(f.read())
     # check the structure against a fresh abstract init (no compute; cached per model, below)
     got = _structure(params, lambda x: [list(np.shape(x)), str(np.asarray(x).dtype)])
-    if got != _expected_structure(model, config, card["config"]):
+    # a cached structure that disagrees is re-derived before the weights are refused, so a stale
+    # or damaged cache file can never reject good weights
+    if got != _expected_structure(model, config, card["config"]) and \
+            got != _expected_structure(model, config, card["config"], refresh=True):
         raise ValueError(f"weights {path} do not match the model in their card ({config.task}, {config.model})")
-    if card.get("band_calibration"):
-        _check_band_calibration(card["band_calibration"])
-    if card.get("distance_calibration"):
-        _check_distance_calibration(card["distance_calibration"])
+    for key in CARD_MAPS:
+        if card.get(key):
+            _check_map(key, card[key])
     return Prior(model, params, config, card)
 
 
-def _check_band_calibration(cal) -> None:
-    """A card's ``band_calibration`` must be knots with x strictly increasing in [0, 1] and y
-    non-decreasing in [0, 1]; anything else is a corrupt card (ValueError, one line)."""
+# the monotone maps a card may hold (name -> the largest x and y allowed; None: unbounded)
+CARD_MAPS = {"band_calibration": 1.0, "distance_calibration": None}
+
+
+def _check_map(key: str, cal) -> None:
+    """A card's ``key`` map must be knots with x strictly increasing from 0 and y non-decreasing
+    from 0 (within [0, 1] for the band map); anything else is a corrupt card (ValueError, one
+    line)."""
     try:
         x, y = np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
     except (KeyError, TypeError, ValueError):
-        raise ValueError("its band_calibration is not a map of knots x and y") from None
+        raise ValueError(f"its {key} is not a map of knots x and y") from None
+    top = CARD_MAPS[key]
     if (x.ndim != 1 or x.shape != y.shape or len(x) < 2 or not np.all(np.isfinite(x)) or not np.all(np.isfinite(y))
-            or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or x[-1] > 1 or y[0] < 0 or y[-1] > 1):
-        raise ValueError("its band_calibration is not a monotone map of [0, 1] into [0, 1] "
-                         "(x increasing, y non-decreasing)")
-
-
-def _check_distance_calibration(cal) -> None:
-    """A card's ``distance_calibration`` must be knots with x strictly increasing from 0 and y
-    non-decreasing and non-negative (λ units); anything else is a corrupt card (ValueError)."""
-    try:
-        x, y = np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
-    except (KeyError, TypeError, ValueError):
-        raise ValueError("its distance_calibration is not a map of knots x and y") from None
-    if (x.ndim != 1 or x.shape != y.shape or len(x) < 2 or not np.all(np.isfinite(x)) or not np.all(np.isfinite(y))
-            or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or y[0] < 0):
-        raise ValueError("its distance_calibration is not a monotone map of distances (x increasing from 0, "
-                         "y non-decreasing and non-negative)")
+            or np.any(np.diff(x) <= 0) or np.any(np.diff(y) < 0) or x[0] < 0 or y[0] < 0
+            or (top is not None and (x[-1] > top or y[-1] > top))):
+        into = "[0, 1] into [0, 1]" if top == 1.0 else "non-negative values into non-negative values"
+        raise ValueError(f"its {key} is not a monotone map of {into} (x increasing, y non-decreasing)")
 
 
 def _structure(tree, leaf):
@@ -84,13 +80,14 @@ def _structure(tree, leaf):
     return leaf(tree)
 
 
-def _expected_structure(model, config: TrainConfig, config_dict: dict) -> dict:
+def _expected_structure(model, config: TrainConfig, config_dict: dict, *, refresh: bool = False) -> dict:
     """Shapes and dtypes of the parameters ``model`` initialises (nested dicts of
     ``[shape, dtype]``), from an abstract init: ``jax.eval_shape`` of ``model.init``, which traces
     the whole network (about 0.2 s per prior, paid by every CLI call). The result is kept beside
     JAX's compilation cache (:func:`prs_jax.runtime.compilation_cache_dir`, subfolder
     ``prs_param_shapes``) under a key of the model config, the jax and flax versions and the
-    source of ``prs_jax.nn``, so a second call reads it instead; no cache folder: always traced."""
+    source of ``prs_jax.nn``, so a second call reads it instead; no cache folder: always traced.
+    ``refresh`` traces again and rewrites the entry."""
     folder = compilation_cache_dir()
     path = None
     if folder is not None:
@@ -100,7 +97,8 @@ def _expected_structure(model, config: TrainConfig, config_dict: dict) -> dict:
             h.update(src.read_bytes())
         path = folder / "prs_param_shapes" / f"{h.hexdigest()[:32]}.json"
         try:
-            return json.loads(path.read_text())
+            if not refresh:
+                return json.loads(path.read_text())
         except (OSError, ValueError):
             pass
     want = _structure(_abstract_params(model, config), lambda x: [list(x.shape), str(x.dtype)])
@@ -125,49 +123,24 @@ def _abstract_params(model, config: TrainConfig):
     return jax.eval_shape(fn)["params"]
 
 
-def card_band_calibration(priors):
-    """``(x, y)``: the monotone map from the fused band-head probability to a calibrated one, from
-    the first card that has one (``experiments/fit_band_calibration.py`` writes it as
-    ``band_calibration``), or None."""
+def card_map(priors, key: str):
+    """``(x, y)``: the monotone map ``key`` of :data:`CARD_MAPS` from the first card that has it,
+    or None. ``band_calibration`` (``experiments/fit_band_calibration.py``) maps the fused
+    band-head probability to a calibrated P(d <= 2λ); ``distance_calibration``
+    (``experiments/fit_patch_calibration.py``) maps the distance head's per-patch d̂ (λ) to the
+    inverse of its median response, a median-unbiased distance."""
     for prior in priors:
-        card = getattr(prior, "card", None) or {}
-        cal = card.get("band_calibration")
+        cal = (getattr(prior, "card", None) or {}).get(key)
         if cal:
             return np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
     return None
 
 
-def calibrate_band(prob, calibration) -> np.ndarray:
-    """The calibrated ``P(d <= 2λ)``: ``prob`` mapped through ``calibration = (x, y)`` (knots
-    with x increasing and y non-decreasing, linear between them, flat beyond), or ``prob``
-    unchanged when there is no map."""
-    p = np.asarray(prob, np.float64)
-    if calibration is None:
-        return p
-    x, y = calibration
-    return np.clip(np.interp(p, x, y), 0.0, 1.0)
-
-
-def card_distance_calibration(priors):
-    """``(x, y)``: the monotone map from the distance head's per-patch d̂ to E[d | d̂] (λ), from the
-    first card that has one (``experiments/fit_patch_calibration.py`` writes it as
-    ``distance_calibration``), or None."""
-    for prior in priors:
-        card = getattr(prior, "card", None) or {}
-        cal = card.get("distance_calibration")
-        if cal:
-            return np.asarray(cal["x"], np.float64), np.asarray(cal["y"], np.float64)
-    return None
-
-
-def calibrate_distance(dist, calibration) -> np.ndarray:
-    """``dist`` (λ) mapped through ``calibration = (x, y)`` (linear between knots, flat beyond),
-    in float32 and the input's shape, or ``dist`` unchanged when there is no map."""
-    if calibration is None:
-        return dist
-    x, y = calibration
-    d = np.asarray(dist)
-    return np.interp(d.astype(np.float64), x, y).astype(np.float32).reshape(d.shape)
+def apply_map(values, calibration) -> np.ndarray:
+    """``values`` through ``calibration = (x, y)`` (linear between the knots, flat beyond), as
+    float64 of the same shape; unchanged (as float64) when there is no map."""
+    v = np.asarray(values, np.float64)
+    return v if calibration is None else np.interp(v, *calibration)
 
 
 def card_band_threshold(priors, default: float = 0.5) -> float:

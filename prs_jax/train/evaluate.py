@@ -26,8 +26,8 @@ from scipy.special import expit
 from prs_jax.nn.registry import apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
 from prs_jax.priors.weights import (
-    calibrate_distance,
-    card_distance_calibration,
+    apply_map,
+    card_map,
     load_priors,  # noqa: F401 - re-exported for old callers
 )
 from prs_jax.train.config import TrainConfig
@@ -42,7 +42,7 @@ def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batche
     With ``calibrate`` the distances go through the card's ``distance_calibration`` (as
     :func:`prs_jax.priors.inference.predict_fields` does), so the measures are those of the
     distances the remeshing uses; ``calibrate=False`` gives the head's own."""
-    cal = card_distance_calibration(priors) if calibrate else None
+    cal = card_map(priors, "distance_calibration") if calibrate else None
     fns = [(jax.jit(lambda p, b, m=m, c=c: apply_model(m, p, c, b)), p, c) for m, p, c in priors]
     k = max((knn_k(c) or 0) for _, _, c in priors) or None
     for i, batch in enumerate(iterate_once(dataset, batch_size, knn_k=k)):
@@ -55,7 +55,7 @@ def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batche
                 b["neighbors"] = b["neighbors"][..., : knn_k(c)]
             preds.update(jax.device_get(fn(p, b)))
         if cal is not None and "distance" in preds:
-            preds["distance"] = calibrate_distance(preds["distance"], cal)
+            preds["distance"] = apply_map(preds["distance"], cal).astype(np.float32)   # as predict_fields
         yield batch, preds
 
 
