@@ -40,7 +40,7 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 # Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are no collapse and
 # the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
 # 33% short-edge collapse (unbounded), no guard.
-_PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None)
+_PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None, resnap=False)
 PRS_VARIANTS = {
     "PRS": ("learned", {}),
     "PRS (paper)": ("paper", _PAPER_PIPELINE),
@@ -68,6 +68,9 @@ PRS_VARIANTS = {
     # the learned pipeline with corner snapping, and the refinement's hint tolerance varied
     # (the default is 1.5λ since v4.2; 1λ before; experiments/results/hint_tolerance_val.md)
     "PRS corners": ("learned", dict(snap_corners=True)),
+    # the re-snap after the flips (the default since session 11) off: the paper's single snap
+    "PRS no-resnap": ("learned", dict(resnap=False)),
+    "PRS-oracle no-resnap": ("oracle", dict(resnap=False)),
     "PRS hint-0.75": ("learned", {}, dict(refine_tolerance=0.75)),
     "PRS hint-1": ("learned", {}, dict(refine_tolerance=1.0)),
     "PRS hint-1.5": ("learned", {}, dict(refine_tolerance=1.5)),

@@ -217,7 +217,8 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
                        collapse_fraction=None if args.no_collapse else args.collapse,
                        seed=args.seed, require_mc_like=not args.force,
                        guard=None if args.no_guard else GuardConfig(),
-                       passes=args.passes, snap_corners=args.snap_corners)
+                       passes=args.passes, snap_corners=args.snap_corners,
+                       resnap=not args.no_resnap)
     out = remesh(verts, faces, provider, cfg, log=log)
     save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
@@ -494,6 +495,9 @@ def register(sub) -> None:
     r.add_argument("--passes", type=_positive_int, default=1,
                    help="snap/flip/postprocess passes (beyond the paper; each later pass reruns the priors "
                         "on the previous output, so it costs about as much as the first)")
+    r.add_argument("--no-resnap", action="store_true",
+                   help="snap once (the paper): by default the vertices the snap's invariants refused "
+                        "try again after the flips and after the postprocess (same targets, no priors)")
     r.add_argument("--snap-corners", action="store_true",
                    help="move the nearest vertex onto each feature corner the priors report (the oracle "
                         "reports GT corners; the shipped learned priors report none)")

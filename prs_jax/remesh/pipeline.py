@@ -76,6 +76,12 @@ class RemeshConfig:
     # feature corner the provider reports (FieldProvider.corners) moves onto it, under the
     # snap's invariants. Providers that report none (the learned one, today) leave it a no-op.
     snap_corners: bool = False
+    # Beyond the paper: after the flip sets and again after the postprocess, the vertices that
+    # the snap's invariants kept from their targets try again (same targets, same invariants, no
+    # priors), since the flips have changed the faces that refused them. Inside each pass, so the
+    # guard measures it. On by default: +0.4 F_N^2λ on val:0-3 for about 10% more time
+    # (experiments/results/resnap_val.md); False (--no-resnap) is the paper's single snap.
+    resnap: bool = True
     corner_radius: float = 1.5
 
 
@@ -162,13 +168,15 @@ def aligned_scores(edges, scores, topology) -> np.ndarray:
     """Scores keyed by vertex pair, aligned to ``topology.edges`` (-inf where unknown)."""
     ne = int(topology.n_edges)
     te = np.asarray(topology.edges[:ne], np.int64)
+    out = np.full(topology.edge_capacity, -np.inf, np.float32)
+    if len(edges) == 0:           # a provider that scores no edge: nothing is flipped
+        return out
     keys = edge_keys(edges)
     order = np.argsort(keys)
     keys, scores = keys[order], np.asarray(scores)[order]
     tk = edge_keys(te)
     pos = np.clip(np.searchsorted(keys, tk), 0, len(keys) - 1)
     ok = keys[pos] == tk
-    out = np.full(topology.edge_capacity, -np.inf, np.float32)
     out[:ne] = np.where(ok, scores[pos], -np.inf)
     return out
 
@@ -301,6 +309,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     vc = mesh.vert_capacity
     frozen_pad = None if frozen is None or not frozen.any() else jnp.asarray(pad_rows(frozen, vc, False))
     snapped = np.zeros(len(v), bool)
+    resnap_rounds: list = []
     if fields is not None:
         t0 = time.perf_counter()
         topo = _topology(mesh)
@@ -349,25 +358,80 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             f"({report['flip']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("flip" + suffix, *mesh.to_numpy())
+        if fields is not None and config.resnap:
+            t0 = time.perf_counter()
+            mesh, rrep, moved = _resnap(mesh, v, fields, lam, config, sure)
+            snapped |= moved
+            resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0))
     if config.post:
         t0 = time.perf_counter()
-        # edges between two snapped vertices (on the feature) are never flipped; re-evaluated
-        # every iteration, so edges created on the feature are kept too
-        on_feature = None
-        if config.protect_features and snapped.any():
-            on_feature = jnp.asarray(pad_rows(snapped, mesh.vert_capacity, False))
         protected = None
         if frozen_pad is not None:
             protected = frozen_edge_mask(_topology(mesh), frozen_pad)
-        mesh, prep = postprocess(mesh, dot_threshold=config.post_dot, protected_edges=protected,
-                                 protected_vertices=on_feature, max_iters=config.post_max_iters,
-                                 limits=config.limits)
+
+        def post(m):
+            # edges between two snapped vertices (on the feature) are never flipped; re-evaluated
+            # every iteration, so edges created on the feature are kept too
+            on_feature = None
+            if config.protect_features and snapped.any():
+                on_feature = jnp.asarray(pad_rows(snapped, m.vert_capacity, False))
+            return postprocess(m, dot_threshold=config.post_dot, protected_edges=protected,
+                               protected_vertices=on_feature, max_iters=config.post_max_iters,
+                               limits=config.limits)
+
+        mesh, prep = post(mesh)
         report["post"] = prep.with_seconds(time.perf_counter() - t0).to_dict()
         log(f"postprocess{suffix}: {report['post']['applied']} edges flipped "
             f"({report['post']['seconds']:.1f} s)")
         if stage_callback:
             stage_callback("post" + suffix, *mesh.to_numpy())
+        if fields is not None and config.resnap:
+            # the postprocess flips change the faces again: one more try, and a postprocess
+            # around what moved (its edges on the feature now protected)
+            t0 = time.perf_counter()
+            mesh, rrep, moved = _resnap(mesh, v, fields, lam, config, sure)
+            snapped |= moved
+            post_applied = 0
+            if moved.any():
+                mesh, prep2 = post(mesh)
+                post_applied = int(prep2.to_dict().get("applied", 0))
+            resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0,
+                                      post_applied=post_applied))
+    if resnap_rounds:
+        report["resnap"] = dict(proposed=int(resnap_rounds[0].get("proposed", 0)),
+                                applied=int(sum(r.get("applied", 0) for r in resnap_rounds)),
+                                seconds=float(sum(r["seconds"] for r in resnap_rounds)),
+                                rounds=resnap_rounds)
+        log(f"resnap{suffix}: {report['resnap']['applied']} of {report['resnap']['proposed']} vertices "
+            f"that had not reached their target moved after the flips ({report['resnap']['seconds']:.1f} s)")
+        if stage_callback:
+            stage_callback("resnap" + suffix, *mesh.to_numpy())
     return mesh, snapped, report
+
+
+def _resnap(mesh, v, fields: FeatureFields, lam, config: RemeshConfig, sure):
+    """After the flips, snap again the vertices that have not reached the target the snap gave
+    them (``v + d r``, on the pass's starting mesh ``v``): the snap's invariants refused them
+    against the faces they had then, and the flips have changed those faces. Same targets, same
+    invariants, no new priors; the same compiled snap (the confidence mask ``sure`` skips the
+    frozen vertices). Returns ``(mesh, StageReport, moved bool[V])``."""
+    n = len(v)
+    dist = np.asarray(fields.distance, np.float64)
+    direction = np.asarray(fields.direction, np.float64)
+    near = np.isfinite(dist) & (dist <= config.snap_threshold) & np.all(np.isfinite(direction), axis=1)
+    target = np.asarray(v, np.float64) + (np.where(near, dist, 0.0) * lam)[:, None] * direction
+    now = np.asarray(mesh.verts[:n], np.float64)
+    gap = target - now
+    left = np.linalg.norm(gap, axis=1) / lam
+    todo = near & (left > 1e-4)
+    d2 = np.where(todo, left, TRUNCATION).astype(np.float32)
+    r2 = np.where(todo[:, None], gap / np.maximum(left * lam, 1e-30)[:, None], 0.0).astype(np.float32)
+    vc = mesh.vert_capacity
+    topo = _topology(mesh)
+    new_mesh, rep = snap_vertices(mesh, topo, jnp.asarray(pad_rows(d2, vc, TRUNCATION)),
+                                  jnp.asarray(pad_rows(r2, vc, 0.0)), voxel_size=float(lam),
+                                  threshold=config.snap_threshold, limits=config.limits, confidence=sure)
+    return new_mesh, rep, np.asarray(rep.extra["moved"][:n])
 
 
 def _cached_improvement(provider, lam, first: list):
