@@ -119,6 +119,42 @@ def test_second_pass_and_corner_snap():
         remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base, passes=0), log=quiet)
 
 
+def test_resnap_moves_refused_vertices_onto_their_targets_after_the_flips():
+    """The re-snap (default on) gives the vertices the first snap refused a second try after the
+    flips: every vertex it moves ends exactly on its target, no other vertex moves, and the
+    output keeps the invariants. Without it the same vertices stay where the snap left them."""
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=0, resolution=32, collapse_fraction=None)
+    oracle = OracleProvider(c.gt_verts, c.gt_faces, c.gt_feature_edges)
+    base = dict(voxel_size=c.voxel_size, guard=None)
+    on = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base), log=quiet)
+    off = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base, resnap=False), log=quiet)
+    assert_valid_output(on, c.mc_verts, c.mc_faces)
+    assert "resnap" in on["report"] and "resnap" not in off["report"]
+    applied = on["report"]["resnap"]["applied"]
+    assert applied > 0
+    v, lam = on["prepared"][0], c.voxel_size
+    f = on["fields"]
+    near = f.distance <= 2.0
+    target = v + (np.where(near, f.distance, 0.0) * lam)[:, None] * f.direction
+
+    def at_target(out):
+        return near & (np.linalg.norm(out["verts"] - target, axis=1) < 1e-4 * lam)
+
+    moved = np.linalg.norm(on["verts"] - off["verts"], axis=1) > 1e-7
+    assert moved.sum() == applied                       # only the re-snapped vertices differ
+    assert np.all(at_target(on)[moved]) and not np.any(at_target(off)[moved])
+
+
+def test_a_provider_that_scores_no_edge_flips_nothing():
+    from prs_jax.mesh.topology import compute_topology_jit
+    from prs_jax.remesh.pipeline import aligned_scores
+
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=0, resolution=16, collapse_fraction=None)
+    topo = compute_topology_jit(allocate(c.mc_verts, c.mc_faces))
+    out = aligned_scores(np.zeros((0, 2), np.int64), np.zeros(0, np.float32), topo)
+    assert out.shape == (topo.edge_capacity,) and np.all(np.isneginf(out))
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_random_fields_never_break_invariants(seed):
     c = make_coarse(generate_shape(seed), seed=seed, resolution=32, collapse_fraction=None)

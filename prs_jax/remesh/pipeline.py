@@ -329,14 +329,14 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             on_feature &= ~frozen
         snapped = np.asarray(srep.extra["moved"][: len(v)]) | on_feature
         mesh = new_mesh
-        report["snap"] = srep.with_seconds(time.perf_counter() - t0).to_dict()
+        report["snap"] = srep.timed_since(t0).to_dict()
         log(f"snap{suffix}: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
             f"vertices moved ({report['snap']['seconds']:.1f} s)")
         if corners is not None and len(corners):
             t0 = time.perf_counter()
             mesh, crep, moved = _snap_corners(mesh, corners, lam, config, frozen_pad)
             snapped |= moved[: len(v)]
-            report["corners"] = crep.with_seconds(time.perf_counter() - t0).to_dict()
+            report["corners"] = crep.timed_since(t0).to_dict()
             log(f"corners{suffix}: {report['corners'].get('applied', 0)} of {len(corners)} corners got "
                 f"a vertex ({report['corners'].get('proposed', 0)} within {config.corner_radius:g}λ)")
         if stage_callback:
@@ -353,7 +353,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
 
         mesh, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
                                max_iters=config.flip_max_iters, limits=config.limits)
-        report["flip"] = frep.with_seconds(time.perf_counter() - t0).to_dict()
+        report["flip"] = frep.timed_since(t0).to_dict()
         log(f"flip{suffix}: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
             f"({report['flip']['seconds']:.1f} s)")
         if stage_callback:
@@ -380,7 +380,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
                                limits=config.limits)
 
         mesh, prep = post(mesh)
-        report["post"] = prep.with_seconds(time.perf_counter() - t0).to_dict()
+        report["post"] = prep.timed_since(t0).to_dict()
         log(f"postprocess{suffix}: {report['post']['applied']} edges flipped "
             f"({report['post']['seconds']:.1f} s)")
         if stage_callback:

@@ -8,6 +8,7 @@ with :meth:`StageReport.to_dict` once, after the stage. ``seconds`` is filled in
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import jax
 import jax.numpy as jnp
@@ -59,6 +60,13 @@ class StageReport:
 
     def with_seconds(self, seconds: float) -> "StageReport":
         return dataclasses.replace(self, seconds=jnp.float32(seconds))
+
+    def timed_since(self, t0: float) -> "StageReport":
+        """This report with ``seconds`` = now − ``t0`` (``time.perf_counter``), taken after the
+        stage's device work has finished: JAX dispatches asynchronously, so a clock read right
+        after the call would time the dispatch and bill the work to whatever reads it next."""
+        jax.block_until_ready(self)
+        return self.with_seconds(time.perf_counter() - t0)
 
     def to_dict(self) -> dict:
         """Host-side plain numbers (not jittable): counts as ints, ``rejected`` as
