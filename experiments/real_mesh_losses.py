@@ -106,7 +106,7 @@ def main(argv=None):
         ratio = {k: sum(m["PRS"][k] for m in sel) / max(sum(m["MC33"][k] for m in sel), 1e-9)
                  for k in ("FN_2l", "F_2l")}
         targets.append(f"| {res} | {len(sel)} | {worse['F_2l']} | {worse['F_inf']} | {worse['chamfer']} | "
-                       f"{haus} | {ratio['FN_2l']:.2f} | {ratio['F_2l']:.2f} |")
+                       f"{haus} | {ratio['FN_2l']:.3f} | {ratio['F_2l']:.3f} |")
     desc = (f"{len(cases)} mesh × resolution cases: {counts['ok']} ok, {counts['priors']} lost in the learned "
             f"priors (the oracle pipeline reaches ≥ 95 F^2λ), {counts['pipeline']} lost in the pipeline itself. "
             "F in %, chamfer in hundredths of λ.")
