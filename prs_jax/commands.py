@@ -125,6 +125,8 @@ def _cmd_eval_priors(args) -> int:
     from prs_jax.train.data import ShardDataset
     from prs_jax.train.evaluate import evaluate, load_priors
 
+    if args.by_family and args.by_resolution:
+        raise cli.CLIError("choose one of --by-family and --by-resolution")
     priors = []
     for p in args.priors:
         try:
@@ -138,10 +140,14 @@ def _cmd_eval_priors(args) -> int:
     band_threshold = card_band_threshold(priors)
     try:
         ds = ShardDataset(data, split="all")
-        if args.by_family:
-            from prs_jax.train.evaluate import evaluate_by_family, shape_families
+        if args.by_family or args.by_resolution:
+            from prs_jax.train.evaluate import evaluate_by_family, shape_families, shape_resolutions
 
-            res = evaluate_by_family(priors, ds, shape_families(data), max_batches=args.max_batches,
+            try:
+                groups = shape_families(data) if args.by_family else shape_resolutions(data)
+            except ValueError as exc:
+                raise cli.CLIError(str(exc)) from None
+            res = evaluate_by_family(priors, ds, groups, max_batches=args.max_batches,
                                      band_threshold=band_threshold, calibrate=not args.raw_distance)
         else:
             res = evaluate(priors, ds, max_batches=args.max_batches, band_threshold=band_threshold,
@@ -540,6 +546,9 @@ def register(sub) -> None:
     e.add_argument("--priors", nargs="+", required=True, help="exported weights (.msgpack)")
     e.add_argument("--by-family", action="store_true",
                    help="also report every measure per shape family (from the folders' shapes.jsonl)")
+    e.add_argument("--by-resolution", action="store_true",
+                   help="also report every measure per resolution (R64, ...; bins such as R81-112 "
+                        "when the folders hold many resolutions)")
     e.add_argument("--max-batches", type=int, default=0)
     e.add_argument("--raw-distance", action="store_true",
                    help="score the distance head's own d̂, not d̂ through the card's distance_calibration "

@@ -202,6 +202,29 @@ def test_measures_per_shape_family(data_dir, tmp_path):
     assert lo - 1e-9 <= res["all"]["band_recall"] <= hi + 1e-9
 
 
+def test_resolution_groups_are_exact_for_fixed_resolutions_and_binned_otherwise(tmp_path):
+    import json
+
+    from prs_jax.train.evaluate import shape_resolutions
+
+    def folder(name, resolutions):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "shapes.jsonl").write_text("".join(
+            json.dumps(dict(shape=f"plate_{i}", seed=i, resolution=r)) + "\n" for i, r in enumerate(resolutions)))
+        return str(d)
+
+    assert shape_resolutions(folder("fixed", [64, 96, 64])) == {0: "R64", 1: "R96", 2: "R64"}
+    mixed = shape_resolutions(folder("mixed", [48, 80, 81, 100, 112, 150, 192]))
+    assert mixed == {0: "R<=80", 1: "R<=80", 2: "R81-112", 3: "R81-112", 4: "R81-112",
+                     5: "R113-160", 6: "R>160"}
+    with pytest.raises(FileNotFoundError, match="per-resolution"):
+        shape_resolutions(str(tmp_path / "nothing"))
+    # the same shapes at another resolution in a second folder cannot be told apart by seed
+    with pytest.raises(ValueError, match="two resolutions"):
+        shape_resolutions([folder("a", [64, 64]), folder("b", [96, 96])])
+
+
 def test_band_head_trains_exports_and_is_measured(data_dir, tmp_path):
     """band_weight > 0 adds a band logit to the joint model: its BCE falls in training, the
     exported prior keeps it, and the measures report recall/FPR, AUROC and a reliability table."""

@@ -186,21 +186,53 @@ def _frac(x) -> float:
     return float(np.mean(x)) if len(x) else float("nan")
 
 
-def shape_families(data_dirs) -> dict:
-    """``shape_id -> family`` from the ``shapes.jsonl`` of shard folders (a folder, a list, or
-    several joined by ``os.pathsep``); the family is the shape name before its ``_seed``."""
+def _shape_rows(data_dirs, what: str):
+    """The rows of the ``shapes.jsonl`` of shard folders (a folder, a list, or several joined by
+    ``os.pathsep``); ``what`` names the measure that needs them, for the error."""
     folders = data_dirs.split(os.pathsep) if isinstance(data_dirs, str) else list(data_dirs)
-    out = {}
     for d in folders:
         path = os.path.join(d, "shapes.jsonl")
         if not os.path.exists(path):
-            raise FileNotFoundError(f"{path} is missing: per-family measures need the shapes.jsonl "
+            raise FileNotFoundError(f"{path} is missing: {what} measures need the shapes.jsonl "
                                     "that `prs data make` writes")
         with open(path) as f:
             for line in f:
                 if line.strip():
-                    row = json.loads(line)
-                    out[int(row["seed"])] = str(row["shape"]).rsplit("_", 1)[0]
+                    yield json.loads(line)
+
+
+def shape_families(data_dirs) -> dict:
+    """``shape_id -> family`` from the ``shapes.jsonl`` of shard folders; the family is the
+    shape name before its ``_seed``."""
+    return {int(r["seed"]): str(r["shape"]).rsplit("_", 1)[0] for r in _shape_rows(data_dirs, "per-family")}
+
+
+# resolution groups when a folder holds many resolutions (data made with --resolution LO HI)
+RESOLUTION_BINS = ((0, 80), (81, 112), (113, 160), (161, 10**6))
+
+
+def shape_resolutions(data_dirs, *, max_exact: int = 6) -> dict:
+    """``shape_id -> resolution group`` from the ``shapes.jsonl`` of shard folders: ``"R64"`` per
+    exact resolution when the folders hold at most ``max_exact`` distinct ones (data made at
+    fixed resolutions), else the :data:`RESOLUTION_BINS` they fall in (``"R81-112"``)."""
+    rows = [r for r in _shape_rows(data_dirs, "per-resolution") if "resolution" in r]
+    values = {int(r["resolution"]) for r in rows}
+
+    def label(res: int) -> str:
+        if len(values) <= max_exact:
+            return f"R{res}"
+        lo, hi = next(b for b in RESOLUTION_BINS if b[0] <= res <= b[1])
+        if lo == 0:
+            return f"R<={hi}"
+        return f"R{lo}-{hi}" if hi < 10**6 else f"R>{lo - 1}"
+
+    out: dict = {}
+    for r in rows:
+        seed, lab = int(r["seed"]), label(int(r["resolution"]))
+        if out.setdefault(seed, lab) != lab:
+            # patches name their shape by seed only, so they could not be told apart
+            raise ValueError(f"shape {seed} is in these folders at two resolutions ({out[seed]}, {lab}); "
+                             "score one folder per resolution (experiments/priors_by_resolution.py)")
     return out
 
 
