@@ -23,11 +23,46 @@ from prs_jax.priors.providers import LearnedProvider, OracleProvider
 from prs_jax.remesh.pipeline import RemeshConfig, remesh
 from prs_jax.results import write_markdown
 
-KEYS = ("FN_2l", "F_2l", "FN_inf", "F_inf", "seconds")
+MEASURES = ("FN_2l", "F_2l", "FN_inf", "F_inf")
+KEYS = MEASURES + ("seconds",)
 VARIANTS = {"learned": (("1 pass (default)", dict()), ("2 passes", dict(passes=2))),
             "oracle": (("1 pass (default)", dict()), ("2 passes", dict(passes=2)),
                        ("1 pass + corners", dict(snap_corners=True)),
                        ("2 passes + corners", dict(passes=2, snap_corners=True)))}
+
+
+def measure_variants(split: str, n_shapes: int, resolutions, priors: str, variants, *, repeats: int = 1,
+                     mc_row: bool = True, log=print):
+    """Remesh ``n_shapes`` shapes of ``split`` at each resolution with every variant
+    ``(provider, label, RemeshConfig overrides)`` (provider ``learned`` or ``oracle``) and score
+    them. Each variant runs ``repeats`` times and the last run is timed (``repeats=2`` leaves the
+    compilation out). Returns ``(rows, names)``: one row per shape and variant (``res``, ``shape``,
+    ``method``, ``seconds``, ``resnapped``: vertices the re-snap moved in pass 1, the measures),
+    with an ``MC33 input`` row per shape when ``mc_row``."""
+    fields, flip = load_priors_dir(priors)
+    rows, names = [], []
+    for res in resolutions:
+        for shape, c in split_cases(split, n_shapes, resolution=res):
+            gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
+            names.append(f"{shape.name}@{res}")
+            if mc_row:
+                m0 = surface_measures(c.mc_verts, c.mc_faces, *gt, c.voxel_size, n_samples=100_000, seed=0)
+                rows.append(dict(res=res, shape=shape.name, method="MC33 input", seconds=0.0, resnapped=0,
+                                 **{k: float(m0.get(k, 0.0)) for k in MEASURES}))
+            for pname, label, overrides in variants:
+                cfg = RemeshConfig(voxel_size=c.voxel_size, **overrides)
+                for _ in range(repeats):
+                    prov = LearnedProvider(fields, flip) if pname == "learned" else OracleProvider(*gt)
+                    t0 = time.perf_counter()
+                    out = remesh(c.mc_verts, c.mc_faces, prov, cfg, log=lambda *a, **k: None)
+                    sec = time.perf_counter() - t0
+                m = surface_measures(out["verts"], out["faces"], *gt, c.voxel_size, n_samples=100_000, seed=0)
+                moved = int(out["report"].get("resnap", {}).get("applied", 0))
+                rows.append(dict(res=res, shape=shape.name, method=label, seconds=sec, resnapped=moved,
+                                 **{k: float(m[k]) for k in MEASURES}))
+                log(f"{shape.name:>18}@{res} {label:<42} " + " ".join(f"{k}={m[k]:.2f}" for k in MEASURES)
+                    + f" re-snapped={moved} t={sec:.2f}s")
+    return rows, names
 
 
 def main(argv=None):
@@ -38,25 +73,9 @@ def main(argv=None):
     ap.add_argument("--priors", default="default")
     ap.add_argument("--out", default="experiments/results/second_pass.md")
     args = ap.parse_args(argv)
-    fields, flip = load_priors_dir(args.priors)
-    rows, names = [], []
-    for res in args.resolution:
-        for shape, c in split_cases(args.split, args.shapes, resolution=res):
-            gt = (c.gt_verts, c.gt_faces, c.gt_feature_edges)
-            names.append(f"{shape.name}@{res}")
-            m0 = surface_measures(c.mc_verts, c.mc_faces, *gt, c.voxel_size, n_samples=100_000, seed=0)
-            rows.append(dict(res=res, method="MC33 input", **{k: float(m0.get(k, 0.0)) for k in KEYS}))
-            for pname, prov in (("learned", LearnedProvider(fields, flip)), ("oracle", OracleProvider(*gt))):
-                for vname, overrides in VARIANTS[pname]:
-                    t0 = time.perf_counter()
-                    out = remesh(c.mc_verts, c.mc_faces, prov, RemeshConfig(voxel_size=c.voxel_size, **overrides),
-                                 log=lambda *a, **k: None)
-                    sec = time.perf_counter() - t0
-                    m = dict(surface_measures(out["verts"], out["faces"], *gt, c.voxel_size,
-                                              n_samples=100_000, seed=0), seconds=sec)
-                    rows.append(dict(res=res, method=f"{pname}: {vname}", **{k: float(m[k]) for k in KEYS}))
-                    print(f"{shape.name:>18}@{res} {pname}: {vname:<20} " +
-                          " ".join(f"{k}={m[k]:.1f}" for k in KEYS), flush=True)
+    variants = [(p, f"{p}: {label}", ov) for p in VARIANTS for label, ov in VARIANTS[p]]
+    rows, names = measure_variants(args.split, args.shapes, args.resolution, args.priors, variants,
+                                   log=lambda msg: print(msg, flush=True))
     tables = []
     for res in args.resolution:
         sel = [r for r in rows if r["res"] == res]

@@ -328,6 +328,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
         if frozen is not None:
             on_feature &= ~frozen
         snapped = np.asarray(srep.extra["moved"][: len(v)]) | on_feature
+        targets = _snap_targets(v, fields, lam, config) if config.resnap else None
         mesh = new_mesh
         report["snap"] = srep.timed_since(t0).to_dict()
         log(f"snap{suffix}: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
@@ -360,7 +361,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             stage_callback("flip" + suffix, *mesh.to_numpy())
         if fields is not None and config.resnap:
             t0 = time.perf_counter()
-            mesh, rrep, moved = _resnap(mesh, v, fields, lam, config, sure)
+            mesh, rrep, moved = _resnap(mesh, targets, lam, config, sure)
             snapped |= moved
             resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0))
     if config.post:
@@ -389,7 +390,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             # the postprocess flips change the faces again: one more try, and a postprocess
             # around what moved (its edges on the feature now protected)
             t0 = time.perf_counter()
-            mesh, rrep, moved = _resnap(mesh, v, fields, lam, config, sure)
+            mesh, rrep, moved = _resnap(mesh, targets, lam, config, sure)
             snapped |= moved
             post_applied = 0
             if moved.any():
@@ -409,26 +410,30 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     return mesh, snapped, report
 
 
-def _resnap(mesh, v, fields: FeatureFields, lam, config: RemeshConfig, sure):
-    """After the flips, snap again the vertices that have not reached the target the snap gave
-    them (``v + d r``, on the pass's starting mesh ``v``): the snap's invariants refused them
-    against the faces they had then, and the flips have changed those faces. Same targets, same
-    invariants, no new priors; the same compiled snap (the confidence mask ``sure`` skips the
-    frozen vertices). Returns ``(mesh, StageReport, moved bool[V])``."""
-    n = len(v)
+def _snap_targets(v, fields: FeatureFields, lam, config: RemeshConfig):
+    """The target ``v + d r`` the snap gives each vertex of the pass's starting mesh ``v``
+    (``f64[V, 3]``), and which vertices have one (``bool[V]``: within the snap threshold)."""
     dist = np.asarray(fields.distance, np.float64)
     direction = np.asarray(fields.direction, np.float64)
     near = np.isfinite(dist) & (dist <= config.snap_threshold) & np.all(np.isfinite(direction), axis=1)
-    target = np.asarray(v, np.float64) + (np.where(near, dist, 0.0) * lam)[:, None] * direction
-    now = np.asarray(mesh.verts[:n], np.float64)
-    gap = target - now
+    return np.asarray(v, np.float64) + (np.where(near, dist, 0.0) * lam)[:, None] * direction, near
+
+
+def _resnap(mesh, targets, lam, config: RemeshConfig, sure):
+    """After the flips, snap again the vertices that have not reached their target
+    (``targets = (f64[V, 3], bool[V])`` from :func:`_snap_targets`): the snap's invariants
+    refused them against the faces they had then, and the flips have changed those faces. Same
+    targets, same invariants, no new priors; the same compiled snap (the confidence mask ``sure``
+    skips the frozen vertices). Returns ``(mesh, StageReport, moved bool[V])``."""
+    target, near = targets
+    n = len(target)
+    gap = target - np.asarray(mesh.verts[:n], np.float64)
     left = np.linalg.norm(gap, axis=1) / lam
     todo = near & (left > 1e-4)
     d2 = np.where(todo, left, TRUNCATION).astype(np.float32)
     r2 = np.where(todo[:, None], gap / np.maximum(left * lam, 1e-30)[:, None], 0.0).astype(np.float32)
     vc = mesh.vert_capacity
-    topo = _topology(mesh)
-    new_mesh, rep = snap_vertices(mesh, topo, jnp.asarray(pad_rows(d2, vc, TRUNCATION)),
+    new_mesh, rep = snap_vertices(mesh, _topology(mesh), jnp.asarray(pad_rows(d2, vc, TRUNCATION)),
                                   jnp.asarray(pad_rows(r2, vc, 0.0)), voxel_size=float(lam),
                                   threshold=config.snap_threshold, limits=config.limits, confidence=sure)
     return new_mesh, rep, np.asarray(rep.extra["moved"][:n])
