@@ -153,6 +153,32 @@ def test_patches_from_local_subgraphs_equal_the_whole_graph_ones():
         assert set(np.nonzero(full)[0].tolist()) == set(p.face_ids.tolist())
 
 
+def test_patches_of_the_short_first_search_equal_the_full_radius_ones():
+    """extract_patches searches to a short radius first and only the seeds that find fewer than
+    max_verts vertices there search to the full radius: the patches must be those of one search
+    to the full radius, with no seed falling back (the default), some, or all of them."""
+    from prs_jax.patches import _nearest_vertices, _search_radius, edge_graph
+
+    c = make_coarse(generate_shape(3), seed=3, resolution=64)
+    lam = c.voxel_size
+    seeds = poisson_disk_seeds(c.verts, 6 * lam, seed=1)[:60]
+    full = extract_patches(c.verts, c.faces, seeds, radius=32 * lam, max_verts=300, search_radius=np.inf)
+    g = edge_graph(c.verts, c.faces)
+    default = _search_radius(c.verts, c.faces, 300)
+    assert default < 32 * lam
+    for first in (None, 0.75 * default, 2 * lam):
+        got = extract_patches(c.verts, c.faces, seeds, radius=32 * lam, max_verts=300, search_radius=first)
+        assert len(got) == len(full)
+        for a, b in zip(got, full):
+            assert a.seed_vertex == b.seed_vertex
+            np.testing.assert_array_equal(a.vert_ids, b.vert_ids)
+            np.testing.assert_array_equal(a.face_ids, b.face_ids)
+            np.testing.assert_array_equal(a.faces, b.faces)
+    short = [len(x) < 300 for x in _nearest_vertices(c.verts, g, seeds, 0.75 * default, 300, 64)]
+    assert 0 < sum(short) < len(seeds)       # the middle case really mixes both searches
+    assert not any(len(x) < 300 for x in _nearest_vertices(c.verts, g, seeds, default, 300, 64))
+
+
 def test_shard_patches_hold_restricted_fields_and_maps():
     cfg = DataConfig(patch_size=500, resolution_range=(48, 48))
     shape = generate_shape(2)

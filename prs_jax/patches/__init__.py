@@ -95,16 +95,74 @@ class Patch:
     faces: np.ndarray      # i64[m, 3] local indices
 
 
+def _search_radius(v, f, max_verts: int, margin: float = 1.5) -> float:
+    """``margin`` times the radius of a flat disc holding ``max_verts`` vertices at the mesh's mean
+    area per vertex: the nearest ``max_verts`` vertices of a seed almost always lie inside it."""
+    if not len(f) or not len(v):
+        return np.inf
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area = 0.5 * float(np.linalg.norm(cross, axis=1).sum())
+    return margin * float(np.sqrt(max_verts * area / max(len(v), 1) / np.pi))
+
+
+def _nearest_vertices(v, g, seeds, limit: float, max_verts: int, chunk: int) -> list:
+    """Per seed, the global ids of its at most ``max_verts`` nearest vertices within edge-path
+    distance ``limit`` (ties at the cut broken by id)."""
+    out: list = [None] * len(seeds)
+    # Seeds are taken in chunks of nearby ones (raster order of cells of two limits), and each
+    # chunk's Dijkstra runs on the sub-graph of the vertices within ``limit`` (Euclidean) of
+    # one of its seeds: a path no longer than the limit never leaves that ball, so the
+    # distances are the same as on the whole graph, but the cost and the dense [chunk, V]
+    # distance rows no longer grow with the mesh (the covering was quadratic in its size).
+    by_x = np.argsort(v[:, 0], kind="stable")
+    xs = v[by_x, 0]
+    cell = np.floor(v[seeds] / (2 * limit)).astype(np.int64)      # [S, 3], also when S = 0
+    order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
+    pad = limit * (1 + 1e-9)
+    for start in range(0, len(seeds), chunk):
+        which = order[start:start + chunk]
+        block = seeds[which]
+        # the chunk's bounding box grown by the limit holds every seed's ball: the slab of
+        # x-sorted vertices, then y and z
+        lo, hi = v[block].min(0) - pad, v[block].max(0) + pad
+        slab = by_x[np.searchsorted(xs, lo[0]):np.searchsorted(xs, hi[0], side="right")]
+        inside = np.all((v[slab, 1:] >= lo[1:]) & (v[slab, 1:] <= hi[1:]), axis=1)
+        sub = np.sort(slab[inside])
+        local_seed = np.searchsorted(sub, block)
+        dist = dijkstra(g[sub][:, sub], indices=local_seed, limit=limit)
+        for row, at in zip(dist, which):
+            cand = np.nonzero(np.isfinite(row))[0]
+            if len(cand) > max_verts:    # ties at the cut keep the lower ids (``sub`` is sorted)
+                cand = cand[np.argsort(row[cand], kind="stable")[:max_verts]]
+            out[at] = sub[cand]
+    return out
+
+
 def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
-                    chunk: int = 64, graph=None) -> list[Patch]:
+                    chunk: int = 64, graph=None, search_radius: float | None = None) -> list[Patch]:
     """Connected sub-meshes within ``radius`` (edge-path distance) of each seed, capped at
     ``max_verts`` vertices (the nearest ones). Returns one :class:`Patch` per seed (patches with
     fewer than 3 faces are skipped). ``graph``: the mesh's :func:`edge_graph`, when the caller
-    extracts several batches from one mesh."""
+    extracts several batches from one mesh.
+
+    The search first runs to ``search_radius`` (default :func:`_search_radius`, about 9λ for
+    500-vertex patches on a marching-cubes mesh, where ``radius`` is 32λ): a seed that finds
+    ``max_verts`` vertices there has found its nearest ones, exactly; the others search again
+    to ``radius``. The patches are those of a single search to ``radius`` (tests/test_data.py),
+    for a tenth of the ball."""
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     g = edge_graph(v, f) if graph is None else graph
+    seeds = np.asarray(seeds, np.int64)
+    first = _search_radius(v, f, max_verts) if search_radius is None else float(search_radius)
+    first = min(first, float(radius))
+    near = _nearest_vertices(v, g, seeds, first, max_verts, chunk)
+    if first < radius:
+        redo = np.asarray([i for i, c in enumerate(near) if len(c) < max_verts], np.int64)
+        if len(redo):
+            for i, c in zip(redo, _nearest_vertices(v, g, seeds[redo], float(radius), max_verts, chunk)):
+                near[i] = c
     # vertex -> incident faces (CSR), so a patch's faces are found from its own vertices: the
     # cost per patch is its size, not the mesh's (a full face scan per patch made the covering
     # quadratic in the mesh size)
@@ -112,44 +170,18 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     corner_face = by_vertex // 3
     vf_start = np.searchsorted(f.reshape(-1)[by_vertex], np.arange(len(v) + 1))
     keep = np.zeros(len(v), bool)
-    seeds = np.asarray(seeds, np.int64)
-    found: dict = {}
-    # Seeds are taken in chunks of nearby ones (raster order of cells of two radii), and each
-    # chunk's Dijkstra runs on the sub-graph of the vertices within ``radius`` (Euclidean) of
-    # one of its seeds: a path no longer than the radius never leaves that ball, so the
-    # distances are the same as on the whole graph, but the cost and the dense [chunk, V]
-    # distance rows no longer grow with the mesh (the covering was quadratic in its size).
-    by_x = np.argsort(v[:, 0], kind="stable")
-    xs = v[by_x, 0]
-    cell = np.floor(v[seeds] / (2 * radius)).astype(np.int64)     # [S, 3], also when S = 0
-    order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
-    pad = radius * (1 + 1e-9)
-    for start in range(0, len(seeds), chunk):
-        which = order[start:start + chunk]
-        block = seeds[which]
-        # the chunk's bounding box grown by the radius holds every seed's ball: the slab of
-        # x-sorted vertices, then y and z
-        lo, hi = v[block].min(0) - pad, v[block].max(0) + pad
-        slab = by_x[np.searchsorted(xs, lo[0]):np.searchsorted(xs, hi[0], side="right")]
-        inside = np.all((v[slab, 1:] >= lo[1:]) & (v[slab, 1:] <= hi[1:]), axis=1)
-        sub = np.sort(slab[inside])
-        local_seed = np.searchsorted(sub, block)
-        dist = dijkstra(g[sub][:, sub], indices=local_seed, limit=radius)
-        for row, s, at in zip(dist, block, which):
-            cand = np.nonzero(np.isfinite(row))[0]
-            if len(cand) > max_verts:
-                cand = cand[np.argsort(row[cand], kind="stable")[:max_verts]]
-            cand = sub[cand]       # global ids, in the same order as on the whole graph
-            keep[cand] = True
-            lo, hi = vf_start[cand], vf_start[cand + 1]
-            touching = np.unique(corner_face[_ranges(lo, hi)])
-            face_ids = touching[keep[f[touching]].all(1)]
-            keep[cand] = False
-            if len(face_ids) < 3:
-                continue
-            used = np.unique(f[face_ids])
-            # local ids by binary search in the sorted ``used`` (a V-sized lookup table per
-            # patch made the covering quadratic in the mesh size)
-            found[int(at)] = Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
-                                   faces=np.searchsorted(used, f[face_ids]))
-    return [found[i] for i in sorted(found)]      # in the order of the seeds
+    patches = []
+    for s, cand in zip(seeds, near):
+        keep[cand] = True
+        lo, hi = vf_start[cand], vf_start[cand + 1]
+        touching = np.unique(corner_face[_ranges(lo, hi)])
+        face_ids = touching[keep[f[touching]].all(1)]
+        keep[cand] = False
+        if len(face_ids) < 3:
+            continue
+        used = np.unique(f[face_ids])
+        # local ids by binary search in the sorted ``used`` (a V-sized lookup table per
+        # patch made the covering quadratic in the mesh size)
+        patches.append(Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
+                             faces=np.searchsorted(used, f[face_ids])))
+    return patches                # in the order of the seeds
