@@ -146,3 +146,21 @@ def test_segment_quadric_fit_matches_a_direct_least_squares_fit():
             np.testing.assert_allclose(rms[g], rms_q, rtol=1e-3, atol=1e-9 * lam)
         else:
             np.testing.assert_allclose(rms[g], rms_p, rtol=1e-9)
+
+
+def test_query_chunks_on_threads_give_the_single_thread_targets(monkeypatch):
+    """The fit runs its query chunks on a thread pool; every chunk is computed alone, so one
+    thread and two (with chunks small enough that there are many) give identical targets."""
+    import prs_jax.priors.refine as refine
+
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=5, resolution=32, collapse_fraction=None)
+    monkeypatch.setattr(refine, "QUERY_CHUNK", 37)
+    got = {}
+    for threads in ("1", "2"):
+        monkeypatch.setenv("PRS_INFERENCE_THREADS", threads)
+        assert refine.refine_threads() == int(threads)
+        near, ok, err = _targets(c, side_normal_deg=3.0, small_radius=4.0)
+        assert near.sum() > 4 * 37          # several chunks
+        got[threads] = (ok, err)
+    np.testing.assert_array_equal(got["1"][0], got["2"][0])
+    np.testing.assert_array_equal(got["1"][1], got["2"][1])

@@ -22,6 +22,9 @@ not jittable. Units: world units; ``voxel_size`` is λ.
 
 from __future__ import annotations
 
+import concurrent.futures
+import os
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -144,13 +147,38 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
 QUERY_CHUNK = 2048
 
 
+def refine_threads() -> int:
+    """Query chunks fitted at once: ``$PRS_INFERENCE_THREADS`` (the inference's setting), else
+    the CPU cores this process may use, at most 4 (each chunk holds about 150 MB)."""
+    env = os.environ.get("PRS_INFERENCE_THREADS")
+    if env:
+        from prs_jax.priors.inference import inference_threads   # one parser for the variable
+        return min(inference_threads(), 4)
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:     # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, 4))
+
+
 def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **kw):
     """The fit of :func:`refine_snap_targets` in balls of ``radius`` λ around the query vertices
     ``qi``, :data:`QUERY_CHUNK` at a time. Returns ``(best f64[Q], x f64[Q, 3], rms f64[Q])``:
     the distance of the chosen target to ``ref`` (inf: none), the target, and the larger RMS
     residual of its two sides."""
-    parts = [_targets_chunk(v, vlab, side_idx, tree, qi[s:s + QUERY_CHUNK], ref[s:s + QUERY_CHUNK],
-                            lam, radius, **kw) for s in range(0, len(qi), QUERY_CHUNK)]
+    def one(s):
+        return _targets_chunk(v, vlab, side_idx, tree, qi[s:s + QUERY_CHUNK], ref[s:s + QUERY_CHUNK],
+                              lam, radius, **kw)
+
+    starts = range(0, len(qi), QUERY_CHUNK)
+    threads = min(refine_threads(), len(starts))
+    if threads > 1:
+        # numpy and the KD-tree release the GIL in their loops, so chunks on two threads run on
+        # two cores; every chunk is computed alone, so the result does not depend on the count
+        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+            parts = list(pool.map(one, starts))
+    else:
+        parts = [one(s) for s in starts]
     if not parts:
         return np.zeros(0), np.zeros((0, 3)), np.zeros(0)
     return tuple(np.concatenate(x) for x in zip(*parts))
