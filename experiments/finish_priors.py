@@ -66,10 +66,21 @@ def main(argv=None):
 
 
 def export_fields(args, out: Path, commit: str) -> None:
+    # a fine-tune: the card says what it started from (that prior's data and budget), read before
+    # the export, which may overwrite that very card
+    run_cfg = json.loads((Path(args.fields_run) / "config.json").read_text())
+    init = run_cfg.get("init_from")
+    base = None
+    if init and Path(str(init) + ".json").is_file():
+        base = json.loads(Path(str(init) + ".json").read_text())
+        base = dict({k: base.get(k) for k in ("steps", "train_seconds", "best_val_loss", "data", "commit",
+                                              "band_threshold")}, path=str(init))
     # fields prior: measured on the separate validation split (val seeds, never trained on)
     card = export_weights(args.fields_run, str(out / "fields.msgpack"), extra_card=dict(
         data=data_summary(args.fields_data), validation_data=data_summary(args.fields_val),
         commit=commit))
+    if base is not None:
+        card["fine_tuned_from"] = base
     prior = load_priors(str(out / "fields.msgpack"))
     band = {}
     if prior[2].band_weight > 0:
