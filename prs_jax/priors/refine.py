@@ -32,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from prs_jax.mesh.host import face_adjacency, face_areas, face_normals
 from prs_jax.params import TRUNCATION
+from prs_jax.priors.inference import inference_threads
 
 
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -152,8 +153,7 @@ def refine_threads() -> int:
     the CPU cores this process may use, at most 4 (each chunk holds about 150 MB)."""
     env = os.environ.get("PRS_INFERENCE_THREADS")
     if env:
-        from prs_jax.priors.inference import inference_threads   # one parser for the variable
-        return min(inference_threads(), 4)
+        return min(inference_threads(), 4)     # the inference's parser of the variable
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:     # not Linux
