@@ -23,7 +23,6 @@ not jittable. Units: world units; ``voxel_size`` is λ.
 from __future__ import annotations
 
 import concurrent.futures
-import os
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -149,16 +148,9 @@ QUERY_CHUNK = 2048
 
 
 def refine_threads() -> int:
-    """Query chunks fitted at once: ``$PRS_INFERENCE_THREADS`` (the inference's setting), else
-    the CPU cores this process may use, at most 4 (each chunk holds about 150 MB)."""
-    env = os.environ.get("PRS_INFERENCE_THREADS")
-    if env:
-        return min(inference_threads(), 4)     # the inference's parser of the variable
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:     # not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, 4))
+    """Query chunks fitted at once: :func:`~prs_jax.priors.inference.inference_threads`
+    (``$PRS_INFERENCE_THREADS``, else the usable cores), at most 4 (a chunk holds about 150 MB)."""
+    return min(inference_threads(), 4)
 
 
 def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **kw):
