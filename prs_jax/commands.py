@@ -50,7 +50,6 @@ def load_config_module(spec: str):
     """(module, function name) of a config spec: ``path/to/config.py`` or ``module.path``,
     optionally ``:function`` (default get_config). Raises CLIError (one line)."""
     import importlib
-    import importlib.util
     from pathlib import Path
 
     target, _, fn = spec.partition(":")
@@ -59,9 +58,9 @@ def load_config_module(spec: str):
         path = Path(target)
         if not path.exists():
             raise cli.CLIError(f"config file {path} does not exist")
-        mod_spec = importlib.util.spec_from_file_location(path.stem, path)
-        module = importlib.util.module_from_spec(mod_spec)
-        mod_spec.loader.exec_module(module)
+        from prs_jax.train.config import load_config_file
+
+        module = load_config_file(path)
     else:
         try:
             module = importlib.import_module(target)

@@ -12,15 +12,11 @@ threshold is picked afterwards on held-out shapes (experiments/finish_priors.py 
 card as ``band_threshold``). Same network and budget as the v2 prior (8000 steps of batch 8,
 ~1 h on 2 CPU cores), so the two compare at equal cost.
 """
-import importlib.util
 from pathlib import Path
 
-from prs_jax.train.config import TrainConfig
+from prs_jax.train.config import TrainConfig, load_config_file
 
-# `prs train --config FILE` loads this file by path, so the sibling config is loaded the same way
-_spec = importlib.util.spec_from_file_location("fields_cpu", Path(__file__).with_name("fields_cpu.py"))
-fields_cpu = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fields_cpu)
+fields_cpu = load_config_file(Path(__file__).with_name("fields_cpu.py"))
 
 
 def get_config(data_dir: str = "") -> TrainConfig:

@@ -9,22 +9,18 @@ voxels so that 96-192 is not forgotten.
     prs train --config experiments/configs/fields_band_lowres.py --data DATA_LOW DATA_REPLAY \
         --init prs_jax/weights/fields.msgpack --workdir RUN --export W
 
-fields_band's model and losses (it must be, to start from the shipped weights); the learning
-rate is the usual fine-tuning choice, 3e-4 instead of 1e-3, and the budget 3000 steps of batch 8
-(~25 min on 2 CPU cores). Seeds 5 and 6 are disjoint from the shipped prior's training folders
-(0, 1, 2) and from the calibration folder (9).
+fields_band's model and losses (it must be, to start from the shipped weights) with
+fields_finetune's recipe (lr 3e-4 instead of 1e-3, 3000 steps of batch 8; 12 min here). Seeds 5
+and 6 are disjoint from the shipped prior's training folders (0, 1, 2) and from the calibration
+folder (9).
 """
-import importlib.util
 from pathlib import Path
 
-from prs_jax.train.config import TrainConfig
+from prs_jax.train.config import TrainConfig, load_config_file
 
-_spec = importlib.util.spec_from_file_location("fields_band", Path(__file__).with_name("fields_band.py"))
-fields_band = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fields_band)
+fields_band = load_config_file(Path(__file__).with_name("fields_band.py"))
+fields_finetune = load_config_file(Path(__file__).with_name("fields_finetune.py"))
 
 
 def get_config(data_dir: str = "") -> TrainConfig:
-    return fields_band.get_config(data_dir).replace(
-        learning_rate=3e-4, decay_steps=1000, decay_rate=0.8, num_steps=3000, eval_every=500,
-        eval_batches=32, checkpoint_every=250, patience=3)
+    return fields_band.get_config(data_dir).replace(**fields_finetune.FINETUNE)

@@ -9,19 +9,17 @@ The model is fields_cpu's (it must be, to start from the shipped weights); the l
 lower (3e-4 instead of 1e-3, the usual fine-tuning choice) and the budget shorter (3000 steps of
 batch 8, ~15-25 min on 2 CPU cores).
 """
-import importlib.util
 from pathlib import Path
 
-from prs_jax.train.config import TrainConfig
+from prs_jax.train.config import TrainConfig, load_config_file
 
-# `prs train --config FILE` loads this file by path, so the sibling config is loaded the same way
-# (``experiments`` is not an installed package)
-_spec = importlib.util.spec_from_file_location("fields_cpu", Path(__file__).with_name("fields_cpu.py"))
-fields_cpu = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fields_cpu)
+fields_cpu = load_config_file(Path(__file__).with_name("fields_cpu.py"))
+
+
+# the fine-tuning recipe (fields_band_lowres.py applies it to the band model too)
+FINETUNE = dict(learning_rate=3e-4, decay_steps=1000, decay_rate=0.8, num_steps=3000, eval_every=500,
+                eval_batches=32, checkpoint_every=250, patience=3)
 
 
 def get_config(data_dir: str = "") -> TrainConfig:
-    return fields_cpu.get_config(data_dir).replace(
-        learning_rate=3e-4, decay_steps=1000, decay_rate=0.8, num_steps=3000, eval_every=500,
-        eval_batches=32, checkpoint_every=250, patience=3)
+    return fields_cpu.get_config(data_dir).replace(**FINETUNE)

@@ -24,7 +24,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import unique_edges
+from prs_jax.mesh.host import face_areas, unique_edges
 
 PATCH_CAPACITIES = {
     # n_v: (vertex, face, edge) capacities
@@ -100,8 +100,7 @@ def _search_radius(v, f, max_verts: int, margin: float = 1.5) -> float:
     area per vertex: the nearest ``max_verts`` vertices of a seed almost always lie inside it."""
     if not len(f) or not len(v):
         return np.inf
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    area = 0.5 * float(np.linalg.norm(cross, axis=1).sum())
+    area = float(face_areas(v, f).sum())
     return margin * float(np.sqrt(max_verts * area / max(len(v), 1) / np.pi))
 
 
@@ -145,11 +144,11 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     fewer than 3 faces are skipped). ``graph``: the mesh's :func:`edge_graph`, when the caller
     extracts several batches from one mesh.
 
-    The search first runs to ``search_radius`` (default :func:`_search_radius`, about 9λ for
+    The search first runs to ``search_radius`` (default :func:`_search_radius`, about 15λ for
     500-vertex patches on a marching-cubes mesh, where ``radius`` is 32λ): a seed that finds
     ``max_verts`` vertices there has found its nearest ones, exactly; the others search again
-    to ``radius``. The patches are those of a single search to ``radius`` (tests/test_data.py),
-    for a tenth of the ball."""
+    to ``radius``. The patches are those of a single search to ``radius``
+    (tests/test_data_pipeline.py), for about a fifth of the ball."""
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)

@@ -4,10 +4,24 @@ model card of shipped weights stores it, and inference must read it without the 
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 from prs_jax.nn.config import TrainConfig
 from prs_jax.nn.registry import model_keys
 
-__all__ = ["TrainConfig", "apply_overrides"]
+__all__ = ["TrainConfig", "apply_overrides", "load_config_file"]
+
+
+def load_config_file(path):
+    """The module of a config file, loaded by path (``prs train --config FILE`` loads configs
+    this way, so a config builds on a sibling with ``load_config_file(Path(__file__).with_name(
+    "fields_cpu.py"))``; ``experiments/configs`` is not a package)."""
+    path = Path(path)
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def apply_overrides(config: TrainConfig, overrides: dict) -> TrainConfig:
