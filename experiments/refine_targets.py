@@ -45,6 +45,11 @@ VARIANTS = {
     "3° sides, radius 6λ, small ball 3λ": dict(side_normal_deg=3.0, radius=6.0, small_radius=3.0),
     "3° sides, small ball 4λ, 2 sides": dict(side_normal_deg=3.0, small_radius=4.0, n_sides=2),
     "3° sides, small ball 4λ, min angle 30°": dict(side_normal_deg=3.0, small_radius=4.0, min_angle_deg=30.0),
+    # sides split locally by normals where a side fits badly (issue 12: a hole in the predicted
+    # band joins two sides into one global component)
+    "3° sides, small ball 4λ, split 0.05λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.05),
+    "3° sides, small ball 4λ, split 0.1λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1),
+    "3° sides, small ball 4λ, split 0.2λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.2),
 }
 
 
@@ -56,8 +61,9 @@ def main(argv=None):
     ap.add_argument("--resolution", type=int, default=96)
     ap.add_argument("--variant", nargs="*", default=list(VARIANTS))
     ap.add_argument("--mask", choices=["gt", "learned"], default="gt",
-                    help="near-feature mask: ground truth, or the shipped fields prior (d̂ <= 2λ, "
-                         "with its targets as hints and fallbacks, as `prs remesh` does)")
+                    help="near-feature mask: ground truth, or the shipped fields prior's (its band "
+                         "decision, with v + d̂ r̂ as hints and the provider's hint tolerance, as "
+                         "`prs remesh` does; unrefined vertices do not move)")
     ap.add_argument("--families", choices=["v1", "all"], default="v1",
                     help="shape families of the split: the original ones, or with the five newer ones")
     ap.add_argument("--out", default=None)
@@ -78,22 +84,21 @@ def main(argv=None):
         d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
         near_true = d <= PAPER.snap_band
         truth = c.mc_verts + (d * lam)[:, None] * r
-        kw, fallback, near = {}, None, near_true
+        kw, near = {}, near_true
         if fields is not None:
-            from prs_jax.priors.inference import predict_fields
+            from prs_jax.priors.providers import LearnedProvider
+            from prs_jax.remesh.pipeline import RemeshConfig
 
-            pred = predict_fields(fields, c.mc_verts, c.mc_faces, lam)
-            near = pred["distance"] <= PAPER.snap_band
-            fallback = c.mc_verts + (pred["distance"] * lam)[:, None] * pred["direction"]
-            kw = dict(hint=fallback, hint_tolerance=1.0)
+            provider = LearnedProvider(fields, None, refine=False).for_config(RemeshConfig(voxel_size=lam))
+            pred = provider.fields(c.mc_verts, c.mc_faces, lam)
+            near = pred.stats["near"]
+            hint = c.mc_verts + (np.asarray(pred.distance) * lam)[:, None] * np.asarray(pred.direction)
+            kw = dict(hint=hint, hint_tolerance=provider.refine_tolerance)
         for name in args.variant:
             t0 = time.perf_counter()
             tg, ok = refine_snap_targets(c.mc_verts, c.mc_faces, near, lam, **kw, **VARIANTS[name])
             sec = time.perf_counter() - t0
             refined = float(ok[near_true].mean())
-            if fallback is not None:  # the provider's rule: refined where accepted, else learned
-                tg = np.where(ok[:, None], tg, np.where(near[:, None], fallback, c.mc_verts))
-                ok = near
             err = np.linalg.norm(tg - truth, axis=1)[near_true & ok] / lam
             row = dict(shape=shape.name, near=int(near_true.sum()),
                        coverage=float(ok[near_true].mean()), refined=refined,
@@ -101,23 +106,26 @@ def main(argv=None):
                        q90=float(np.quantile(err, 0.9)) if len(err) else np.nan,
                        within_005=float(np.mean(err <= 0.05)) if len(err) else np.nan,
                        # moves that would go wrong: targets more than 0.5λ off, over all near vertices
-                       bad=float(np.sum(err > 0.5) / max(near_true.sum(), 1)), seconds=sec)
+                       bad=float(np.sum(err > 0.5) / max(near_true.sum(), 1)),
+                       # targets given to vertices that are not within 2λ of a feature
+                       false=float(np.sum(ok & ~near_true) / max(near_true.sum(), 1)), seconds=sec)
             per[name].append(row)
             print(f"{shape.name:>22} {name:<30} cov {row['coverage']:.3f} ref {refined:.3f} med {row['median']:.3f}"
                   f" q90 {row['q90']:.3f} <=0.05λ {row['within_005']:.3f} ({sec:.1f} s)", flush=True)
-    lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | off > 0.5λ (of near) | s/mesh |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | off > 0.5λ (of near) "
+             "| targets off the band (of near) | s/mesh |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, rows in per.items():
-        keys = ("coverage", "refined", "median", "q90", "within_005", "bad", "seconds")
+        keys = ("coverage", "refined", "median", "q90", "within_005", "bad", "false", "seconds")
         m = {k: np.mean([r[k] for r in rows]) for k in keys}
         lines.append(f"| {name} | {m['coverage']:.3f} | {m['refined']:.3f} | {m['median']:.3f} | {m['q90']:.3f} | "
-                     f"{m['within_005']:.3f} | {m['bad']:.3f} | {m['seconds']:.1f} |")
+                     f"{m['within_005']:.3f} | {m['bad']:.3f} | {m['false']:.3f} | {m['seconds']:.1f} |")
     shapes = ", ".join(r["shape"] for r in next(iter(per.values())))
-    text = write_markdown(args.out, "Snap-target refinement with the GT near mask",
+    text = write_markdown(args.out, f"Snap-target refinement with the {args.mask} near mask",
                           f"{args.shapes} {args.split}-split shapes, families {args.families} ({shapes}), "
                           f"MC33 at {args.resolution} voxels, no collapse, {args.mask} near mask; errors over "
-                          "GT-near vertices given a target (refined where the refinement accepts one, else the "
-                          "learned one); means over shapes.", "\n".join(lines), argv=argv)
+                          "GT-near vertices given a target (the refinement's; vertices it gives none do not "
+                          "move); means over shapes.", "\n".join(lines), argv=argv)
     print(text)
 
 

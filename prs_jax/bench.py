@@ -65,6 +65,10 @@ PRS_VARIANTS = {
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
     "PRS large-ball": ("learned", {}, dict(refine_small_radius=None)),
     "PRS-oracle-band large-ball": ("oracle-band", {}, dict(small_radius=None)),
+    # the refinement's local split of badly fitting sides (the default since session 13) off:
+    # sides are the global components of the faces off the band alone
+    "PRS global-sides": ("learned", {}, dict(refine_split_rms=None)),
+    "PRS-oracle-band global-sides": ("oracle-band", {}, dict(split_rms=None)),
     # the learned pipeline with corner snapping, and the refinement's hint tolerance varied
     # (the default is 1.5λ since v4.2; 1λ before; experiments/results/hint_tolerance_val.md)
     "PRS corners": ("learned", dict(snap_corners=True)),

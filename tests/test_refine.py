@@ -164,3 +164,37 @@ def test_query_chunks_on_threads_give_the_single_thread_targets(monkeypatch):
         got[threads] = (ok, err)
     np.testing.assert_array_equal(got["1"][0], got["2"][0])
     np.testing.assert_array_equal(got["1"][1], got["2"][1])
+
+
+def test_sides_joined_through_a_hole_in_the_band_are_split_locally():
+    """A 3λ gap in the near band along one box edge joins that edge's two sides into one global
+    component, so no vertex along the whole edge finds two sides; with ``split_rms`` each ball
+    splits the badly fitting side by normals and the edge's targets come back, precise."""
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=5, resolution=32, collapse_fraction=None)
+    lam = c.voxel_size
+    segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
+    d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
+    truth = c.mc_verts + (d * lam)[:, None] * r          # closest feature point
+    # the longest box edge (about 29λ): the vertices whose closest feature point lies on it, with
+    # the gap at its middle (s: arc length from there, world units)
+    a, b = segs[np.argmax(np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1))]
+    u = (b - a) / np.linalg.norm(b - a)
+    s = np.einsum("vk,k->v", truth - 0.5 * (a + b), u)
+    on_line = np.linalg.norm(truth - 0.5 * (a + b) - s[:, None] * u, axis=1) < 0.05 * lam
+    near = d <= 2.0
+    gap = near & on_line & (np.abs(s) < 1.5 * lam)
+    assert gap.sum() > 5
+    edge = near & on_line & (np.abs(s) > 4.0 * lam) & (np.abs(s) < 0.5 * np.linalg.norm(b - a) - 2.0 * lam)
+    assert edge.sum() > 50
+    for kw in (dict(), dict(side_normal_deg=3.0)):
+        _, ok_global = refine_snap_targets(c.mc_verts, c.mc_faces, near & ~gap, lam, **kw)
+        tg, ok = refine_snap_targets(c.mc_verts, c.mc_faces, near & ~gap, lam, split_rms=0.1, **kw)
+        err = np.linalg.norm(tg - truth, axis=1) / lam
+        assert ok_global[edge].mean() < 0.3, kw
+        assert ok[edge].mean() > 0.9 and np.median(err[edge & ok]) < 0.02, (kw, ok[edge].mean())
+        # the other edges (some of whose balls reach the joined side) lose nothing
+        other = near & ~on_line
+        tg0, _ = refine_snap_targets(c.mc_verts, c.mc_faces, near & ~gap, lam, **kw)
+        err0 = np.linalg.norm(tg0 - truth, axis=1) / lam
+        assert ok[other].mean() >= ok_global[other].mean()
+        assert np.mean((err <= 0.05)[other & ok]) >= np.mean((err0 <= 0.05)[other & ok_global]) - 0.01

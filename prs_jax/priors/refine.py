@@ -11,7 +11,10 @@ geometry once the priors say where"):
    fin narrower than 4λ) is still found.
 2. For each near vertex, gather the side points (vertices of remaining faces) within ``radius``
    and group them by side. Fit a plane to each side by PCA (a least-squares plane through the
-   local points).
+   local points). With ``split_rms`` (the providers' default, 0.1λ), a side that neither a
+   plane nor a quadric fits inside the ball is split in two by its points' normals (2-means on
+   the sphere): a hole in the predicted band joins two sides into one global component, and the
+   split separates them again where it matters, locally.
 3. Among the (up to three) nearest sides, take the pair whose intersection line passes closest
    to the vertex; the target is the closest point on that line. Pairs that meet at less than
    ``min_angle_deg`` are not a feature (e.g. the two faces of a thin wall) and give no target.
@@ -72,7 +75,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         max_move: float = 2.5, n_sides: int = 3, hint=None,
                         hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None,
                         max_side_rms: float | None = None, small_radius: float | None = None,
-                        rms_switch: float = 0.05):
+                        rms_switch: float = 0.05, split_rms: float | None = None,
+                        split_gain: float = 0.5):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -87,6 +91,10 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         adjacent face join its side (:func:`_coplanar_components`): sides survive where the
         band covers them, as on features closer than 4λ. None: sides are only the faces off
         the band (the original rule).
+      split_rms: when set, sides are also split locally: inside each ball, a side whose fit
+        leaves an RMS residual above this many λ (two sides joined through a hole in the band,
+        which the global components cannot tell apart) is split in two by its points' normals,
+        and the halves replace it when each fits better than ``split_gain`` times the whole.
       max_side_rms: when set, a side whose fit (plane, or quadric where it is used) leaves an RMS
         residual above this many λ within the ball is not used (no target from it).
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
@@ -118,10 +126,20 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     if len(side_idx) < min_points:
         return targets, ok
     tree = cKDTree(v[side_idx])
+    vn = None
+    if split_rms is not None:
+        # side points' normals from their side faces only (area-weighted): the band faces
+        # around a feature would blend the two sides the split is meant to separate
+        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]) * (flab >= 0)[:, None]
+        vn = np.zeros_like(v)
+        for c in range(3):
+            np.add.at(vn, f[:, c], fn)
+        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
     qi = np.nonzero(near if query is None else np.asarray(query, bool))[0]
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
-                  n_sides=n_sides, max_side_rms=max_side_rms)
+                  n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
+                  split_gain=split_gain)
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
     if small_radius is not None and len(qi):
         # a second fit in a smaller ball, taken where the large ball's sides fit badly (a hole
@@ -176,30 +194,17 @@ def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **kw):
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 
-def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
-                   max_move, n_sides, max_side_rms):
-    """:func:`_targets_at` for one chunk of query vertices."""
-    best = np.full(len(qi), np.inf)
-    best_x = v[qi].copy()
-    best_rms = np.full(len(qi), np.inf)
-    # every (query vertex, side point) pair within the ball, with its distance, as arrays
-    pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
-    if len(pairs) == 0:
-        return best, best_x, best_rms
-    pair_q = pairs["i"].astype(np.int64)
-    pair_p = side_idx[pairs["j"]]
-    dist = pairs["v"]
-    lab = vlab[pair_p]
-    n_lab = int(lab.max()) + 1
-    # one (query vertex, side) group per distinct key; the pairs are sorted by key once, so
-    # every per-group sum below is a contiguous segment (np.add.reduceat) instead of a
-    # scattered bincount, and per-group values reach their points by np.repeat, not a gather
-    gkey = pair_q * n_lab + lab
+def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points):
+    """Per-group fits of the (query vertex, side point) pairs grouped by ``gkey``: the pairs are
+    sorted by key once, so every per-group sum is a contiguous segment (np.add.reduceat) instead
+    of a scattered bincount, and per-group values reach their points by np.repeat, not a gather.
+    Returns a dict of per-group arrays (``gq`` query index, ``gmin`` nearest point distance,
+    ``normal``, ``offset``, ``mean``, ``frames``, ``coef``, ``use_quad``, ``rms``, ``good``) and
+    of the sorted pairs (``pair_q``, ``pair_p``, ``dist``, ``size``)."""
     order = np.argsort(gkey, kind="stable")
     gkey, pair_q, pair_p, dist = gkey[order], pair_q[order], pair_p[order], dist[order]
     starts = np.flatnonzero(np.r_[True, gkey[1:] != gkey[:-1]])
     G = len(starts)
-    gq = pair_q[starts]
     size = np.diff(np.r_[starts, len(gkey)])
     cnt = size.astype(np.float64)
     # point data as rows ([3, P], contiguous): segment sums along rows are one fast pass
@@ -210,17 +215,99 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     cov = np.zeros((G, 3, 3))
     cov[:, iu[0], iu[1]] = (np.add.reduceat(cen[iu[0]] * cen[iu[1]], starts, axis=1) / cnt).T
     cov[:, iu[1], iu[0]] = cov[:, iu[0], iu[1]]
-    gmin = np.minimum.reduceat(dist, starts)
     _, evec = np.linalg.eigh(cov)
     normal = evec[:, :, 0]                                    # smallest-variance direction
-    offset = np.einsum("gk,gk->g", normal, mean)
     good = cnt >= min_points
-    frames = evec                                             # columns: n, t2, t1
-    coef, use_quad, rms = _fit_quadrics(cen, starts, size, frames, lam, good)
+    coef, use_quad, rms = _fit_quadrics(cen, starts, size, evec, lam, good)   # frames: n, t2, t1
+    return dict(gq=pair_q[starts], gmin=np.minimum.reduceat(dist, starts), normal=normal,
+                offset=np.einsum("gk,gk->g", normal, mean), mean=mean, frames=evec, coef=coef,
+                use_quad=use_quad, rms=rms, good=good,
+                pair_q=pair_q, pair_p=pair_p, dist=dist, size=size)
+
+
+_GROUP_KEYS = ("gq", "gmin", "normal", "offset", "mean", "frames", "coef", "use_quad", "rms", "good")
+
+
+def _two_normal_clusters(n, seg, n_seg, iters: int = 3) -> np.ndarray:
+    """Per segment (``seg`` sorted, ``n_seg`` segments), a split of the unit normals ``n f64[P, 3]``
+    into two clusters by 2-means on the sphere, seeded with the normal farthest from the
+    segment's mean and the normal farthest from that one. Returns ``bool[P]`` (True: second)."""
+    first = np.searchsorted(seg, np.arange(n_seg))
+
+    def seg_mean(w):
+        m = np.stack([np.bincount(seg, weights=n[:, k] * w, minlength=n_seg) for k in range(3)], 1)
+        nm = np.linalg.norm(m, axis=1, keepdims=True)
+        return m / np.where(nm > 0, nm, 1.0), nm[:, 0] > 0
+
+    def farthest_from(c):
+        dot = np.einsum("pk,pk->p", n, c[seg])
+        return n[np.lexsort((dot, seg))[first]]
+
+    ca = farthest_from(seg_mean(np.ones(len(n)))[0])
+    cb = farthest_from(ca)
+    second = np.zeros(len(n), bool)
+    for _ in range(iters):
+        second = np.einsum("pk,pk->p", n, cb[seg]) > np.einsum("pk,pk->p", n, ca[seg])
+        ma, oka = seg_mean((~second).astype(np.float64))
+        mb, okb = seg_mean(second.astype(np.float64))
+        ca = np.where(oka[:, None], ma, ca)
+        cb = np.where(okb[:, None], mb, cb)
+    return second
+
+
+def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain):
+    """Sides split locally: a (query, side) group that no plane or quadric fits (RMS residual
+    above ``split_rms`` λ: typically two sides joined through a hole in the predicted band) is
+    split in two by its points' normals; the split is kept when both halves can be fitted and
+    each fits better than ``split_gain`` times the whole. Returns the per-group arrays with the
+    split groups replaced by their halves."""
+    cand = fit["good"] & (fit["rms"] > split_rms * lam)
+    if not cand.any():
+        return fit
+    sel = np.repeat(cand, fit["size"])
+    pair_p = fit["pair_p"][sel]
+    seg = np.repeat(np.arange(int(cand.sum())), fit["size"][cand])
+    second = _two_normal_clusters(vn[pair_p], seg, int(cand.sum()))
+    sub = _fit_groups(v, fit["pair_q"][sel], pair_p, fit["dist"][sel], seg * 2 + second, lam, min_points)
+    # the halves' parents (sub groups come sorted by key, so a parent's halves are adjacent)
+    skey = np.unique(seg * 2 + second)
+    parent = skey // 2
+    both = np.bincount(parent, weights=sub["good"].astype(np.float64), minlength=int(cand.sum())) == 2
+    worst = np.zeros(int(cand.sum()))
+    np.maximum.at(worst, parent, sub["rms"])
+    cand_idx = np.nonzero(cand)[0]
+    take = both & (worst < split_gain * fit["rms"][cand_idx])
+    if not take.any():
+        return fit
+    keep_old = np.ones(len(cand), bool)
+    keep_old[cand_idx[take]] = False
+    keep_sub = take[parent]
+    return {k: np.concatenate([fit[k][keep_old], sub[k][keep_sub]]) for k in _GROUP_KEYS}
+
+
+def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
+                   max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5):
+    """:func:`_targets_at` for one chunk of query vertices."""
+    best = np.full(len(qi), np.inf)
+    best_x = v[qi].copy()
+    best_rms = np.full(len(qi), np.inf)
+    # every (query vertex, side point) pair within the ball, with its distance, as arrays
+    pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
+    if len(pairs) == 0:
+        return best, best_x, best_rms
+    pair_q = pairs["i"].astype(np.int64)
+    pair_p = side_idx[pairs["j"]]
+    lab = vlab[pair_p]
+    # one (query vertex, side) group per distinct key
+    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points)
+    if split_rms is not None:
+        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain)
+    gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
+    G = len(gq)
     if max_side_rms is not None:
         # a side that neither a plane nor a quadric fits (a fillet, a blend, two sides merged
         # through a hole in the band) gives a target that cannot be trusted
-        good &= rms <= max_side_rms * lam
+        good = good & (rms <= max_side_rms * lam)
     # nearest n_sides good groups per query vertex
     order = np.lexsort((gmin, ~good, gq))
     gq_s = gq[order]
