@@ -46,10 +46,21 @@ VARIANTS = {
     "3° sides, small ball 4λ, 2 sides": dict(side_normal_deg=3.0, small_radius=4.0, n_sides=2),
     "3° sides, small ball 4λ, min angle 30°": dict(side_normal_deg=3.0, small_radius=4.0, min_angle_deg=30.0),
     # sides split locally by normals where a side fits badly (issue 12: a hole in the predicted
-    # band joins two sides into one global component)
-    "3° sides, small ball 4λ, split 0.05λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.05),
-    "3° sides, small ball 4λ, split 0.1λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1),
-    "3° sides, small ball 4λ, split 0.2λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.2),
+    # band joins two sides into one global component), without the spread check (these rows
+    # of refine_targets_split_val.md were run before it existed)
+    "3° sides, small ball 4λ, split 0.05λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.05,
+                                                 split_spread_deg=None),
+    "3° sides, small ball 4λ, split 0.1λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1,
+                                                split_spread_deg=None),
+    "3° sides, small ball 4λ, split 0.2λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.2,
+                                                split_spread_deg=None),
+    # ... only where both halves' normals are tight (a crease, not a wrapped cylinder wall)
+    "3° sides, small ball 4λ, split 0.1λ, spread 5°": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1,
+                                                           split_spread_deg=5.0),
+    "3° sides, small ball 4λ, split 0.1λ, spread 10°": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1,
+                                                            split_spread_deg=10.0),
+    "3° sides, small ball 4λ, split 0.1λ, spread 15°": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1,
+                                                            split_spread_deg=15.0),
 }
 
 

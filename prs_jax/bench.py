@@ -75,6 +75,10 @@ PRS_VARIANTS = {
     # the re-snap after the flips (the default since session 11) off: the paper's single snap
     "PRS no-resnap": ("learned", dict(resnap=False)),
     "PRS-oracle no-resnap": ("oracle", dict(resnap=False)),
+    # the band head's decision threshold varied (the card's value, 0.315 for v4.3, is chosen on
+    # validation data at 48-192 voxels; lower: more recall, more false positives)
+    "PRS band-0.2": ("learned", {}, dict(band_threshold=0.2)),
+    "PRS band-0.45": ("learned", {}, dict(band_threshold=0.45)),
     "PRS hint-0.75": ("learned", {}, dict(refine_tolerance=0.75)),
     "PRS hint-1": ("learned", {}, dict(refine_tolerance=1.0)),
     "PRS hint-1.5": ("learned", {}, dict(refine_tolerance=1.5)),

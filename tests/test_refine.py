@@ -198,3 +198,26 @@ def test_sides_joined_through_a_hole_in_the_band_are_split_locally():
         err0 = np.linalg.norm(tg0 - truth, axis=1) / lam
         assert ok[other].mean() >= ok_global[other].mean()
         assert np.mean((err <= 0.05)[other & ok]) >= np.mean((err0 <= 0.05)[other & ok_global]) - 0.01
+
+
+def test_a_hole_wall_is_not_split_into_a_fake_crease():
+    """A through hole of radius 6λ: its wall wraps round inside the ball, so its fit is poor and
+    it is a split candidate. Split by normals without the spread check, the two halves' planes
+    meet in a feature that is not there and about a quarter of the rim targets land more than
+    0.5λ off (measured 0.24); with the check (the default, 10°) the halves' normals are too
+    wide for a crease, nothing is split, and the rim keeps the targets of the unsplit fit."""
+    res = 40
+    solid = Manifold.cube([1.0, 0.8, 0.3], center=True) - \
+        Manifold.cylinder(0.5, 6.0 / res, 6.0 / res, 64, center=True)
+    shape, why = shape_from_manifold(solid, "holed", 0, normalise=False)
+    assert shape is not None, why
+    c = make_coarse(shape, seed=2, resolution=res, collapse_fraction=None)
+    rim = np.linalg.norm(c.mc_verts[:, :2], axis=1) < 12.0 / res
+    base = dict(side_normal_deg=3.0, small_radius=4.0)
+    near, ok0, err0 = _targets(c, **base)
+    _, ok_wide, err_wide = _targets(c, split_rms=0.1, split_spread_deg=None, **base)
+    _, ok, err = _targets(c, split_rms=0.1, **base)
+    sel = near & rim
+    assert (ok_wide & (err_wide > 0.5))[sel].mean() > 0.1
+    assert (ok & (err > 0.5))[sel].mean() <= (ok0 & (err0 > 0.5))[sel].mean() + 0.01
+    assert (ok & (err <= 0.25))[sel].mean() >= (ok0 & (err0 <= 0.25))[sel].mean() - 0.01

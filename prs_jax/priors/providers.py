@@ -125,9 +125,11 @@ class LearnedProvider(FieldProvider):
         # end on val:0-3 at 64/96 level or better (+0.5 on a gear). None: the 8λ ball alone.
         self.refine_small_radius = refine_small_radius
         # refine_snap_targets' split_rms (λ): inside each ball, a side that fits worse than this
-        # is split in two by normals (two sides joined through a hole in the band). On test:0 at
-        # 128 voxels (a flange) it raised the refined vertices from 9,724 to 11,840 of 11,871
-        # near ones; 0.05-0.2 gave the same. None: sides are the global components alone.
+        # and whose normals form two tight clusters is split in two (two sides joined through a
+        # hole in the band). On test:0 at 128 voxels (a flange) it raised the refined vertices
+        # from 9,724 to 11,840 of 11,871 near ones; 0.05-0.2 gave the same; on val shapes the
+        # share within 0.05λ rose slightly at 64 and 96 voxels (refine_targets_split_val.md). None:
+        # sides are the global components alone.
         self.refine_split_rms = refine_split_rms
         # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
         # stay where they are (False, the default since v4: on val:0-3 it gave +2.1/+2.5

@@ -76,7 +76,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None,
                         max_side_rms: float | None = None, small_radius: float | None = None,
                         rms_switch: float = 0.05, split_rms: float | None = None,
-                        split_gain: float = 0.5):
+                        split_gain: float = 0.5, split_spread_deg: float | None = 10.0):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -94,7 +94,10 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
       split_rms: when set, sides are also split locally: inside each ball, a side whose fit
         leaves an RMS residual above this many λ (two sides joined through a hole in the band,
         which the global components cannot tell apart) is split in two by its points' normals,
-        and the halves replace it when each fits better than ``split_gain`` times the whole.
+        and the halves replace it when each fits better than ``split_gain`` times the whole and
+        each half's normals lie within ``split_spread_deg`` of their mean on average (a crease
+        gives two tight clusters; a cylinder wall that wraps round inside the ball two wide
+        ones, whose planes would meet in a feature that is not there; None: no such check).
       max_side_rms: when set, a side whose fit (plane, or quadric where it is used) leaves an RMS
         residual above this many λ within the ball is not used (no target from it).
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
@@ -139,7 +142,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
                   n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
-                  split_gain=split_gain)
+                  split_gain=split_gain, split_spread_deg=split_spread_deg)
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
     if small_radius is not None and len(qi):
         # a second fit in a smaller ball, taken where the large ball's sides fit badly (a hole
@@ -255,7 +258,7 @@ def _two_normal_clusters(n, seg, n_seg, iters: int = 3) -> np.ndarray:
     return second
 
 
-def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain):
+def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg=None):
     """Sides split locally: a (query, side) group that no plane or quadric fits (RMS residual
     above ``split_rms`` λ: typically two sides joined through a hole in the predicted band) is
     split in two by its points' normals; the split is kept when both halves can be fitted and
@@ -277,6 +280,18 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain):
     np.maximum.at(worst, parent, sub["rms"])
     cand_idx = np.nonzero(cand)[0]
     take = both & (worst < split_gain * fit["rms"][cand_idx])
+    if split_spread_deg is not None:
+        # a crease splits into two tight clusters of normals; a curved side (a cylinder wall
+        # wrapping round inside the ball) into two wide ones, whose planes would meet in a
+        # feature that is not there
+        key = seg * 2 + second
+        n = vn[pair_p]
+        m = np.stack([np.bincount(key, weights=n[:, k], minlength=2 * len(cand_idx)) for k in range(3)], 1)
+        m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
+        ang = np.arccos(np.clip(np.einsum("pk,pk->p", n, m[key]), -1.0, 1.0))
+        cnt = np.bincount(key, minlength=2 * len(cand_idx))
+        spread = np.bincount(key, weights=ang, minlength=2 * len(cand_idx)) / np.maximum(cnt, 1)
+        take &= np.max(spread.reshape(-1, 2), axis=1) <= np.deg2rad(split_spread_deg)
     if not take.any():
         return fit
     keep_old = np.ones(len(cand), bool)
@@ -286,7 +301,8 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain):
 
 
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
-                   max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5):
+                   max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
+                   split_spread_deg=None):
     """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
@@ -301,7 +317,7 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     # one (query vertex, side) group per distinct key
     fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points)
     if split_rms is not None:
-        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain)
+        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
     gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
     G = len(gq)
     if max_side_rms is not None:
