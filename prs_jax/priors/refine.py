@@ -261,8 +261,9 @@ def _two_normal_clusters(n, seg, n_seg, iters: int = 3) -> np.ndarray:
 def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg=None):
     """Sides split locally: a (query, side) group that no plane or quadric fits (RMS residual
     above ``split_rms`` λ: typically two sides joined through a hole in the predicted band) is
-    split in two by its points' normals; the split is kept when both halves can be fitted and
-    each fits better than ``split_gain`` times the whole. Returns the per-group arrays with the
+    split in two by its points' normals; the split is kept when both halves can be fitted, each
+    fits better than ``split_gain`` times the whole and (with ``split_spread_deg``) each half's
+    normals lie within that mean angle of their own mean. Returns the per-group arrays with the
     split groups replaced by their halves."""
     cand = fit["good"] & (fit["rms"] > split_rms * lam)
     if not cand.any():
