@@ -73,6 +73,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--baseline", help="commit to compare against (default: none)")
     ap.add_argument("--shape", type=int, default=0)
+    ap.add_argument("--priors", help="also run this commit with `--priors DIR` (candidate weights), "
+                                     "against this commit with the shipped ones when there is no --baseline")
     ap.add_argument("--out", default="experiments/results/bench_remesh_cli.md")
     args = ap.parse_args(argv)
     from prs_jax.results import git_commit, write_markdown
@@ -91,23 +93,27 @@ def main(argv=None):
                         rev], check=True, capture_output=True)
         short = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev],
                                check=True, capture_output=True, text=True).stdout.strip()
-        versions.append((name, folder, short))
+        versions.append((name, folder, short, []))
+    if args.priors:
+        versions.append(("this commit, --priors", versions[-1][1], versions[-1][2],
+                         ["--priors", str(Path(args.priors).resolve())]))
     rows = []
     try:
         help_times = {}
-        for name, root, _ in versions:
+        for name, root, _, _ in versions[:2 if args.baseline else 1]:
             help_times[name] = float(np.median([run_cli(root, ["--help"], work / "c_help", work)[0]
                                                 for _ in range(args.repeats)]))
         for target in args.faces:
             path, n_faces, res = make_input(work, target, args.shape)
             res_by_version = {}
             for rep in range(args.repeats):
-                for name, root, _ in versions:      # interleaved: drift hits both alike
+                for name, root, _, extra in versions:      # interleaved: drift hits both alike
                     cache = work / f"cache_{name.replace(' ', '_')}_{n_faces}_{rep}"
                     shutil.rmtree(cache, ignore_errors=True)
                     out = work / f"out_{name.replace(' ', '_')}_{n_faces}.obj"
-                    cold = run_cli(root, ["remesh", str(path), "-o", str(out), "-q"], cache, work)
-                    warm = run_cli(root, ["remesh", str(path), "-o", str(out), "-q"], cache, work)
+                    cmd = ["remesh", str(path), "-o", str(out), "-q", *extra]
+                    cold = run_cli(root, cmd, cache, work)
+                    warm = run_cli(root, cmd, cache, work)
                     if cold[2] or warm[2]:
                         raise SystemExit(f"{name}: prs remesh failed on {path}")
                     r = res_by_version.setdefault(name, dict(cold=[], warm=[], rss=[]))
@@ -117,23 +123,24 @@ def main(argv=None):
                     r["digest"] = digest(out)
                     print(f"{n_faces} faces, {name}, run {rep + 1}: cold {cold[0]:.1f} s, warm "
                           f"{warm[0]:.1f} s, peak RSS {max(cold[1], warm[1]):.2f} GiB", flush=True)
-            for name, _, commit in versions:
+            for name, _, commit, _ in versions:
                 r = res_by_version[name]
                 rows.append(dict(faces=n_faces, res=res, version=name, commit=commit,
                                  cold=float(np.median(r["cold"])), warm=float(np.median(r["warm"])),
                                  rss=float(np.max(r["rss"])), digest=r["digest"]))
     finally:
-        for _, folder, _ in versions:
+        for _, folder, _, _ in versions[:2 if args.baseline else 1]:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)],
                            capture_output=True)
         shutil.rmtree(work, ignore_errors=True)
     lines = ["| MC33 faces | res | version | commit | cold call (s) | warm call (s) | peak RSS (GiB) "
              "| speed-up cold / warm | output sha256 |", "|" + " --- |" * 9]
-    base_rows = {r["faces"]: r for r in rows if r["version"] == "baseline"}
+    base_name = "baseline" if args.baseline else "this commit"
+    base_rows = {r["faces"]: r for r in rows if r["version"] == base_name}
     for r in rows:
         b = base_rows.get(r["faces"])
         ratio = "" if b is None or b is r else f"{b['cold'] / r['cold']:.2f}x / {b['warm'] / r['warm']:.2f}x"
-        same = "" if b is None or b is r else (" (same as baseline)" if b["digest"] == r["digest"] else " (differs)")
+        same = "" if b is None or b is r else (f" (same as {base_name})" if b["digest"] == r["digest"] else " (differs)")
         lines.append(f"| {r['faces']} | {r['res']} | {r['version']} | `{r['commit']}` | {r['cold']:.1f} | "
                      f"{r['warm']:.1f} | {r['rss']:.2f} | {ratio} | `{r['digest']}`{same} |")
     ours = [r for r in rows if r["version"] == "this commit"]
@@ -142,7 +149,9 @@ def main(argv=None):
                      f"{b['faces'] / a['faces']:.2f}x faces ({a['faces']} -> {b['faces']}).")
     lines.append("\n`prs --help`: " + ", ".join(f"{k} {v:.2f} s" for k, v in help_times.items()) + ".")
     write_markdown(args.out, "`prs remesh` from the command line",
-                   f"Shape test:{args.shape}; shipped priors; this machine (2 CPU cores); medians of "
+                   f"Shape test:{args.shape}; shipped priors"
+                   + (f" (and `--priors {args.priors}` on this commit)" if args.priors else "")
+                   + "; this machine (2 CPU cores); medians of "
                    f"{args.repeats} runs per version, interleaved; cold = empty JAX compilation "
                    "cache, warm = the second call.", "\n".join(lines), argv=argv,
                    prog="experiments/bench_cli.py")
