@@ -140,7 +140,8 @@ def main(argv=None):
     for r in rows:
         b = base_rows.get(r["faces"])
         ratio = "" if b is None or b is r else f"{b['cold'] / r['cold']:.2f}x / {b['warm'] / r['warm']:.2f}x"
-        same = "" if b is None or b is r else (f" (same as {base_name})" if b["digest"] == r["digest"] else " (differs)")
+        same = "" if b is None or b is r else (
+            f" (same as {base_name})" if b["digest"] == r["digest"] else " (differs)")
         lines.append(f"| {r['faces']} | {r['res']} | {r['version']} | `{r['commit']}` | {r['cold']:.1f} | "
                      f"{r['warm']:.1f} | {r['rss']:.2f} | {ratio} | `{r['digest']}`{same} |")
     ours = [r for r in rows if r["version"] == "this commit"]
