@@ -13,8 +13,9 @@ geometry once the priors say where"):
    and group them by side. Fit a plane to each side by PCA (a least-squares plane through the
    local points). With ``split_rms`` (the providers' default, 0.1λ), a side that neither a
    plane nor a quadric fits inside the ball is split in two by its points' normals (2-means on
-   the sphere): a hole in the predicted band joins two sides into one global component, and the
-   split separates them again where it matters, locally.
+   the sphere) where both halves' normals are tight (``split_spread_deg``, 10°): a hole in the
+   predicted band joins two sides into one global component, and the split separates them
+   again where it matters, locally; a curved wall (wide normals) is never split.
 3. Among the (up to three) nearest sides, take the pair whose intersection line passes closest
    to the vertex; the target is the closest point on that line. Pairs that meet at less than
    ``min_angle_deg`` are not a feature (e.g. the two faces of a thin wall) and give no target.
