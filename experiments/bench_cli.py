@@ -84,7 +84,7 @@ def main(argv=None):
     if commit.endswith("+dirty"):
         print("bench_cli: uncommitted changes are not measured (both versions are checked-out "
               "commits, so edits made while this runs cannot leak in)", file=sys.stderr)
-    versions = []
+    versions, worktrees = [], []
     for name, rev in (("baseline", args.baseline), ("this commit", "HEAD")):
         if rev is None:
             continue
@@ -94,13 +94,14 @@ def main(argv=None):
         short = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev],
                                check=True, capture_output=True, text=True).stdout.strip()
         versions.append((name, folder, short, []))
+        worktrees.append((name, folder))
     if args.priors:
         versions.append(("this commit, --priors", versions[-1][1], versions[-1][2],
                          ["--priors", str(Path(args.priors).resolve())]))
     rows = []
     try:
         help_times = {}
-        for name, root, _, _ in versions[:2 if args.baseline else 1]:
+        for name, root in worktrees:
             help_times[name] = float(np.median([run_cli(root, ["--help"], work / "c_help", work)[0]
                                                 for _ in range(args.repeats)]))
         for target in args.faces:
@@ -129,7 +130,7 @@ def main(argv=None):
                                  cold=float(np.median(r["cold"])), warm=float(np.median(r["warm"])),
                                  rss=float(np.max(r["rss"])), digest=r["digest"]))
     finally:
-        for _, folder, _, _ in versions[:2 if args.baseline else 1]:
+        for _, folder in worktrees:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)],
                            capture_output=True)
         shutil.rmtree(work, ignore_errors=True)

@@ -6,9 +6,10 @@ Isolates the refinement from the priors: the GT mask ``d <= 2λ`` says which ver
 feature, ``refine_snap_targets`` computes where the feature is, and the error is measured against
 the exact closest point on the GT feature segments (eq. 1), in λ, over the GT-near vertices.
 Reports per variant: coverage (fraction of near vertices given a target), the median and 90th
-percentile error of the targets given, and the fraction within 0.05λ (the precision the oracle
-study says the pipeline needs). Inputs: test-split shapes, uncollapsed MC33 (what `prs remesh`
-feeds the priors by default). Writes experiments/results/refine_targets.md.
+percentile error of the targets given, the fraction within 0.05λ (the precision the oracle
+study says the pipeline needs), and the targets given to vertices off the true band. Inputs:
+shapes of a split (`--split`), uncollapsed MC33 (what `prs remesh` feeds the priors by
+default). Writes experiments/results/refine_targets_MASK.md unless `--out` says otherwise.
 """
 
 from __future__ import annotations
@@ -109,10 +110,9 @@ def main(argv=None):
             t0 = time.perf_counter()
             tg, ok = refine_snap_targets(c.mc_verts, c.mc_faces, near, lam, **kw, **VARIANTS[name])
             sec = time.perf_counter() - t0
-            refined = float(ok[near_true].mean())
             err = np.linalg.norm(tg - truth, axis=1)[near_true & ok] / lam
             row = dict(shape=shape.name, near=int(near_true.sum()),
-                       coverage=float(ok[near_true].mean()), refined=refined,
+                       coverage=float(ok[near_true].mean()),
                        median=float(np.median(err)) if len(err) else np.nan,
                        q90=float(np.quantile(err, 0.9)) if len(err) else np.nan,
                        within_005=float(np.mean(err <= 0.05)) if len(err) else np.nan,
@@ -121,15 +121,15 @@ def main(argv=None):
                        # targets given to vertices that are not within 2λ of a feature
                        false=float(np.sum(ok & ~near_true) / max(near_true.sum(), 1)), seconds=sec)
             per[name].append(row)
-            print(f"{shape.name:>22} {name:<30} cov {row['coverage']:.3f} ref {refined:.3f} med {row['median']:.3f}"
+            print(f"{shape.name:>22} {name:<30} cov {row['coverage']:.3f} med {row['median']:.3f}"
                   f" q90 {row['q90']:.3f} <=0.05λ {row['within_005']:.3f} ({sec:.1f} s)", flush=True)
-    lines = ["| variant | coverage | refined | median (λ) | q90 (λ) | within 0.05λ | off > 0.5λ (of near) "
+    lines = ["| variant | coverage | median (λ) | q90 (λ) | within 0.05λ | off > 0.5λ (of near) "
              "| targets off the band (of near) | s/mesh |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, rows in per.items():
-        keys = ("coverage", "refined", "median", "q90", "within_005", "bad", "false", "seconds")
+        keys = ("coverage", "median", "q90", "within_005", "bad", "false", "seconds")
         m = {k: np.mean([r[k] for r in rows]) for k in keys}
-        lines.append(f"| {name} | {m['coverage']:.3f} | {m['refined']:.3f} | {m['median']:.3f} | {m['q90']:.3f} | "
+        lines.append(f"| {name} | {m['coverage']:.3f} | {m['median']:.3f} | {m['q90']:.3f} | "
                      f"{m['within_005']:.3f} | {m['bad']:.3f} | {m['false']:.3f} | {m['seconds']:.1f} |")
     shapes = ", ".join(r["shape"] for r in next(iter(per.values())))
     text = write_markdown(args.out, f"Snap-target refinement with the {args.mask} near mask",

@@ -479,3 +479,20 @@ def test_radix_lexsort_pairs_equals_lexsort():
         lo[: n // 3] = vmax                       # a block of sentinel ties, as padding makes
         got = np.asarray(jax.jit(lexsort_pairs, static_argnums=2)(jnp.asarray(lo), jnp.asarray(hi), vmax))
         np.testing.assert_array_equal(got, np.lexsort((hi, lo)))
+
+
+def test_host_vertex_normals_are_unit_outward_and_respect_the_face_mask():
+    """mesh.host.vertex_normals on a closed box: every normal is unit and points away from the
+    centre; with a face mask, a vertex none of whose faces is kept gets a zero normal."""
+    import trimesh
+
+    from prs_jax.mesh.host import vertex_normals
+
+    box = trimesh.creation.box((1.0, 2.0, 3.0))
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    n = vertex_normals(v, f)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+    assert np.all(np.einsum("ij,ij->i", n, v - v.mean(0)) > 0)
+    keep = ~np.isin(f, [0]).any(1)           # drop every face of vertex 0
+    m = vertex_normals(v, f, keep)
+    assert np.all(m[0] == 0) and np.allclose(np.linalg.norm(m[1:], axis=1), 1.0)

@@ -21,6 +21,17 @@ def _targets(c, **kw):
     return near, ok, err
 
 
+def _holed_plate(radius: float, res: int = 40):
+    """A plate with a through hole of ``radius`` λ, as MC33 at ``res`` voxels, and a mask of the
+    vertices within two radii of the hole's axis (its rim and wall)."""
+    solid = Manifold.cube([1.0, 0.8, 0.3], center=True) - \
+        Manifold.cylinder(0.5, radius / res, radius / res, 64, center=True)
+    shape, why = shape_from_manifold(solid, "holed", 0, normalise=False)
+    assert shape is not None, why
+    c = make_coarse(shape, seed=2, resolution=res, collapse_fraction=None)
+    return c, np.linalg.norm(c.mc_verts[:, :2], axis=1) < 2.0 * radius / res
+
+
 def test_box_edges_are_recovered_from_the_sides():
     c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=5, resolution=32, collapse_fraction=None)
     for kw in (dict(), dict(side_normal_deg=3.0)):
@@ -92,13 +103,7 @@ def test_small_ball_fits_the_rim_of_a_small_hole():
     field, so the large-ball fit misses or misplaces the rim; the second fit in a 4λ ball
     (``small_radius``) covers more of the rim, more precisely, and changes nothing where the
     large ball's sides already fit (``rms_switch`` = inf keeps every large-ball target)."""
-    res = 40
-    solid = Manifold.cube([1.0, 0.8, 0.3], center=True) - \
-        Manifold.cylinder(0.5, 4.0 / res, 4.0 / res, 64, center=True)
-    shape, why = shape_from_manifold(solid, "holed", 0, normalise=False)
-    assert shape is not None, why
-    c = make_coarse(shape, seed=2, resolution=res, collapse_fraction=None)
-    rim = np.linalg.norm(c.mc_verts[:, :2], axis=1) < 8.0 / res
+    c, rim = _holed_plate(4.0)
     near, ok_big, err_big = _targets(c, side_normal_deg=3.0)
     _, ok_small, err_small = _targets(c, side_normal_deg=3.0, small_radius=4.0)
     sel = near & rim
@@ -206,13 +211,7 @@ def test_a_hole_wall_is_not_split_into_a_fake_crease():
     meet in a feature that is not there and about a quarter of the rim targets land more than
     0.5λ off (measured 0.24); with the check (the default, 10°) the halves' normals are too
     wide for a crease, nothing is split, and the rim keeps the targets of the unsplit fit."""
-    res = 40
-    solid = Manifold.cube([1.0, 0.8, 0.3], center=True) - \
-        Manifold.cylinder(0.5, 6.0 / res, 6.0 / res, 64, center=True)
-    shape, why = shape_from_manifold(solid, "holed", 0, normalise=False)
-    assert shape is not None, why
-    c = make_coarse(shape, seed=2, resolution=res, collapse_fraction=None)
-    rim = np.linalg.norm(c.mc_verts[:, :2], axis=1) < 12.0 / res
+    c, rim = _holed_plate(6.0)
     base = dict(side_normal_deg=3.0, small_radius=4.0)
     near, ok0, err0 = _targets(c, **base)
     _, ok_wide, err_wide = _targets(c, split_rms=0.1, split_spread_deg=None, **base)

@@ -79,6 +79,21 @@ def face_normals(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     return n, ok
 
 
+def vertex_normals(verts: np.ndarray, faces: np.ndarray, face_mask: np.ndarray | None = None) -> np.ndarray:
+    """Unit area-weighted vertex normals f64[V, 3] from the faces where ``face_mask`` (default:
+    all); a vertex with no such face (or only degenerate ones) gets a zero normal. Host side (the
+    jitted one on a PaddedMesh is ``prs_jax.mesh.geometry.vertex_normals``)."""
+    v = np.asarray(verts, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])   # length = 2 area
+    if face_mask is not None:
+        fn = fn * np.asarray(face_mask, bool)[:, None]
+    vn = np.stack([np.bincount(f.ravel(), weights=np.repeat(fn[:, k], 3), minlength=len(v))
+                   for k in range(3)], 1)
+    length = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, length, out=np.zeros_like(vn), where=length > 0)
+
+
 def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
     f = np.asarray(faces, np.int64)

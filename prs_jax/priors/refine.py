@@ -33,7 +33,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import face_adjacency, face_areas, face_normals
+from prs_jax.mesh.host import face_adjacency, face_areas, face_normals, vertex_normals
 from prs_jax.params import TRUNCATION
 from prs_jax.priors.inference import inference_threads
 
@@ -130,15 +130,9 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     if len(side_idx) < min_points:
         return targets, ok
     tree = cKDTree(v[side_idx])
-    vn = None
-    if split_rms is not None:
-        # side points' normals from their side faces only (area-weighted): the band faces
-        # around a feature would blend the two sides the split is meant to separate
-        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]) * (flab >= 0)[:, None]
-        vn = np.zeros_like(v)
-        for c in range(3):
-            np.add.at(vn, f[:, c], fn)
-        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+    # side points' normals from their side faces only: the band faces around a feature would
+    # blend the two sides the split is meant to separate
+    vn = vertex_normals(v, f, flab >= 0) if split_rms is not None else None
     qi = np.nonzero(near if query is None else np.asarray(query, bool))[0]
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
@@ -232,10 +226,12 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points):
 _GROUP_KEYS = ("gq", "gmin", "normal", "offset", "mean", "frames", "coef", "use_quad", "rms", "good")
 
 
-def _two_normal_clusters(n, seg, n_seg, iters: int = 3) -> np.ndarray:
+def _two_normal_clusters(n, seg, n_seg, iters: int = 3):
     """Per segment (``seg`` sorted, ``n_seg`` segments), a split of the unit normals ``n f64[P, 3]``
     into two clusters by 2-means on the sphere, seeded with the normal farthest from the
-    segment's mean and the normal farthest from that one. Returns ``bool[P]`` (True: second)."""
+    segment's mean and the normal farthest from that one. Returns ``second bool[P]`` (True: the
+    second cluster) and ``spread f64[n_seg, 2]``: each cluster's mean angle (radians) from its
+    mean normal (0 for an empty cluster)."""
     first = np.searchsorted(seg, np.arange(n_seg))
 
     def seg_mean(w):
@@ -249,14 +245,18 @@ def _two_normal_clusters(n, seg, n_seg, iters: int = 3) -> np.ndarray:
 
     ca = farthest_from(seg_mean(np.ones(len(n)))[0])
     cb = farthest_from(ca)
-    second = np.zeros(len(n), bool)
     for _ in range(iters):
         second = np.einsum("pk,pk->p", n, cb[seg]) > np.einsum("pk,pk->p", n, ca[seg])
         ma, oka = seg_mean((~second).astype(np.float64))
         mb, okb = seg_mean(second.astype(np.float64))
         ca = np.where(oka[:, None], ma, ca)
         cb = np.where(okb[:, None], mb, cb)
-    return second
+    # the centres are the means of the final assignment: the spread of each cluster about them
+    ang = np.arccos(np.clip(np.einsum("pk,pk->p", n, np.where(second[:, None], cb[seg], ca[seg])), -1.0, 1.0))
+    key = seg * 2 + second
+    spread = (np.bincount(key, weights=ang, minlength=2 * n_seg)
+              / np.maximum(np.bincount(key, minlength=2 * n_seg), 1)).reshape(n_seg, 2)
+    return second, spread
 
 
 def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg=None):
@@ -264,36 +264,28 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
     above ``split_rms`` λ: typically two sides joined through a hole in the predicted band) is
     split in two by its points' normals; the split is kept when both halves can be fitted, each
     fits better than ``split_gain`` times the whole and (with ``split_spread_deg``) each half's
-    normals lie within that mean angle of their own mean. Returns the per-group arrays with the
-    split groups replaced by their halves."""
+    normals lie within that mean angle of their own mean: a crease splits into two tight
+    clusters, a curved side (a cylinder wall wrapping round inside the ball) into two wide
+    ones, whose planes would meet in a feature that is not there. Returns the per-group arrays
+    with the split groups replaced by their halves."""
     cand = fit["good"] & (fit["rms"] > split_rms * lam)
-    if not cand.any():
+    cand_idx = np.nonzero(cand)[0]
+    n_cand = len(cand_idx)
+    if n_cand == 0:
         return fit
     sel = np.repeat(cand, fit["size"])
     pair_p = fit["pair_p"][sel]
-    seg = np.repeat(np.arange(int(cand.sum())), fit["size"][cand])
-    second = _two_normal_clusters(vn[pair_p], seg, int(cand.sum()))
-    sub = _fit_groups(v, fit["pair_q"][sel], pair_p, fit["dist"][sel], seg * 2 + second, lam, min_points)
-    # the halves' parents (sub groups come sorted by key, so a parent's halves are adjacent)
-    skey = np.unique(seg * 2 + second)
-    parent = skey // 2
-    both = np.bincount(parent, weights=sub["good"].astype(np.float64), minlength=int(cand.sum())) == 2
-    worst = np.zeros(int(cand.sum()))
+    seg = np.repeat(np.arange(n_cand), fit["size"][cand_idx])
+    second, spread = _two_normal_clusters(vn[pair_p], seg, n_cand)
+    key = seg * 2 + second
+    sub = _fit_groups(v, fit["pair_q"][sel], pair_p, fit["dist"][sel], key, lam, min_points)
+    parent = np.unique(key) // 2      # the sub groups' parents (sub groups come sorted by key)
+    both = np.bincount(parent, weights=sub["good"].astype(np.float64), minlength=n_cand) == 2
+    worst = np.zeros(n_cand)
     np.maximum.at(worst, parent, sub["rms"])
-    cand_idx = np.nonzero(cand)[0]
     take = both & (worst < split_gain * fit["rms"][cand_idx])
     if split_spread_deg is not None:
-        # a crease splits into two tight clusters of normals; a curved side (a cylinder wall
-        # wrapping round inside the ball) into two wide ones, whose planes would meet in a
-        # feature that is not there
-        key = seg * 2 + second
-        n = vn[pair_p]
-        m = np.stack([np.bincount(key, weights=n[:, k], minlength=2 * len(cand_idx)) for k in range(3)], 1)
-        m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
-        ang = np.arccos(np.clip(np.einsum("pk,pk->p", n, m[key]), -1.0, 1.0))
-        cnt = np.bincount(key, minlength=2 * len(cand_idx))
-        spread = np.bincount(key, weights=ang, minlength=2 * len(cand_idx)) / np.maximum(cnt, 1)
-        take &= np.max(spread.reshape(-1, 2), axis=1) <= np.deg2rad(split_spread_deg)
+        take &= spread.max(axis=1) <= np.deg2rad(split_spread_deg)
     if not take.any():
         return fit
     keep_old = np.ones(len(cand), bool)
