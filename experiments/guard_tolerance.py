@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from prs_jax.coarse import split_cases
+from prs_jax.mesh.host import surface_distance
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.providers import LearnedProvider, OracleProvider
-from prs_jax.remesh.guard import surface_distance
 from prs_jax.remesh.pipeline import RemeshConfig, remesh
 from prs_jax.results import write_markdown
 

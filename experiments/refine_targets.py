@@ -62,6 +62,10 @@ VARIANTS = {
                                                             split_spread_deg=10.0),
     "3° sides, small ball 4λ, split 0.1λ, spread 15°": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1,
                                                             split_spread_deg=15.0),
+    # the providers' settings (split 0.1λ, spread 10°) with pairs that meet farther than this
+    # from the input surface rejected (a virtual edge over a chamfer or a thin wall's end)
+    **{f"providers' settings, surface gate {g}λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1,
+                                                        max_surface_dist=g) for g in (0.65, 0.8, 1.0)},
 }
 
 

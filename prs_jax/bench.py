@@ -46,6 +46,10 @@ PRS_VARIANTS = {
     "PRS (paper)": ("paper", _PAPER_PIPELINE),
     "PRS-oracle": ("oracle", {}),
     "PRS-oracle-band": ("oracle-band", {}),
+    # the flip prior's scores instead of the bending drop (the default since session 14)
+    "PRS learned-flips": ("learned", {}, dict(flip_scores="learned")),
+    # the learned fields with GT flip scores: what the flip prior costs (a diagnostic)
+    "PRS oracle-flips": ("learned-oracle-flips", {}),
     "PRS no-guard": ("learned", dict(guard=None)),
     "PRS collapse": ("learned", _PAPER_PIPELINE),
     "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33)),
@@ -75,8 +79,22 @@ PRS_VARIANTS = {
     # the re-snap after the flips (the default since session 11) off: the paper's single snap
     "PRS no-resnap": ("learned", dict(resnap=False)),
     "PRS-oracle no-resnap": ("oracle", dict(resnap=False)),
+    # the refined targets that lie far off the input surface are withdrawn by default (0.65λ)
+    "PRS no-surface-gate": ("learned", {}, dict(refine_max_surface_dist=None)),
+    "PRS-oracle-band no-surface-gate": ("oracle-band", {}, dict(max_surface_dist=None)),
     # the band head's decision threshold varied (the card's value, 0.315 for v4.3, is chosen on
     # validation data at 48-192 voxels; lower: more recall, more false positives)
+    # the flip prior's decision P(s > α_s) > p varied (the default p is 1/2: score P - 1/2 > 0)
+    **{f"PRS flip-p{p:g}": ("learned", dict(flip_threshold=p - 0.5)) for p in (0.3, 0.4, 0.6, 0.7)},
+    # flip scores from the mesh alone (the drop in total absolute bending, priors/bending.py),
+    # instead of the flip prior's or with it, at a few thresholds (λ·rad)
+    **{f"PRS bending-flips-{t:g}": ("learned", {}, dict(flip_scores="bending", bending_threshold=t))
+       for t in (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)},
+    **{f"PRS bending-flips-0 {n}-sets": ("learned", dict(flip_sets=n),
+                                          dict(flip_scores="bending", bending_threshold=0.0))
+       for n in (1, 3, 4)},
+    **{f"PRS both-flips-{t:g}": ("learned", {}, dict(flip_scores="both", bending_threshold=t))
+       for t in (0.02, 0.05, 0.1, 0.2)},
     "PRS band-0.2": ("learned", {}, dict(band_threshold=0.2)),
     "PRS band-0.45": ("learned", {}, dict(band_threshold=0.45)),
     "PRS hint-0.75": ("learned", {}, dict(refine_tolerance=0.75)),
@@ -158,7 +176,7 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
         return BASELINES[name](case["grid"], case["origin"], case["lam"],
                                mc_verts=case["mc_verts"], mc_faces=case["mc_faces"])
     if name in PRS_METHODS:
-        from prs_jax.priors.providers import BandOracleProvider, LearnedProvider, OracleProvider
+        from prs_jax.priors.providers import BandOracleProvider, LearnedProvider, OracleFlipsProvider, OracleProvider
         from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
         priors, overrides, *rest = PRS_VARIANTS[name]
@@ -170,7 +188,13 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
             from prs_jax.priors import load_priors_dir
 
             fields, flip = load_priors_dir(priors_dir)  # PriorsError when missing
-            provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
+            if priors == "learned-oracle-flips":
+                provider = OracleFlipsProvider(fields, flip, case["gt_verts"], case["gt_faces"],
+                                               case["gt_feature_edges"], **kw)
+            else:
+                if priors == "paper":      # the paper's flips come from its flip prior
+                    kw = dict(flip_scores="learned", **kw)
+                provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)
         return out["verts"], out["faces"]

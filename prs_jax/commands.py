@@ -193,11 +193,12 @@ def make_provider(args, log):
             raise cli.CLIError(str(exc).splitlines()[0]) from None
         return OracleProvider(gt.verts, gt.faces, gt.feature_edges)
     try:
-        fields, flip = load_priors_dir(args.priors, need_flip=not args.no_flip)
+        # the default flip scores (the bending drop) need no flip prior
+        fields, flip = load_priors_dir(args.priors, need_flip=not args.no_flip and args.flip_scores != "bending")
     except PriorsError as exc:
         raise cli.CLIError(str(exc)) from None
-    return LearnedProvider(fields, flip, refine=not args.no_refine, progress=log,
-                           show_progress=not getattr(args, "quiet", False))
+    return LearnedProvider(fields, flip, refine=not args.no_refine, flip_scores=args.flip_scores,
+                           progress=log, show_progress=not getattr(args, "quiet", False))
 
 
 def _remesh_one(args, input_path, output_path, *, provider=None, report=None, save_fields=None) -> dict:
@@ -511,6 +512,10 @@ def register(sub) -> None:
     r.add_argument("--no-post", action="store_true")
     r.add_argument("--no-refine", action="store_true",
                    help="use the learned snap targets as they are (the paper's configuration)")
+    r.add_argument("--flip-scores", choices=["bending", "learned", "both"], default="bending",
+                   help="which edges the flip stage flips: where the flip lowers the mesh's total "
+                        "absolute bending (default, no flip prior needed), where the flip prior says "
+                        "so (the paper's configuration), or where either does")
     r.add_argument("--report", help="write the stage report (JSON) here")
     r.add_argument("--save-fields", help="write the fused fields and their mesh (npz) here")
     r.add_argument("--seed", type=int, default=0,

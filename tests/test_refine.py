@@ -220,3 +220,23 @@ def test_a_hole_wall_is_not_split_into_a_fake_crease():
     assert (ok_wide & (err_wide > 0.5))[sel].mean() > 0.1
     assert (ok & (err > 0.5))[sel].mean() <= (ok0 & (err0 > 0.5))[sel].mean() + 0.01
     assert (ok & (err <= 0.25))[sel].mean() >= (ok0 & (err0 <= 0.25))[sel].mean() - 0.01
+
+
+def test_surface_gate_withdraws_virtual_edges_over_a_narrow_cone_chamfer():
+    """A cylinder whose top rim is cut by a cone 1λ wide: MC33 cannot resolve the chamfer, so the
+    sides meet in the rim that is not there, about 0.7λ outside the input surface; the gate
+    (max_surface_dist) withdraws those targets and keeps the good ones."""
+    res, w, r, h = 40, 1.0 / 40, 0.4, 0.3
+    top = r + h - w                         # a cone through (r - w, h) and (r, h - w)
+    solid = Manifold.cylinder(h, r, r, 96) ^ Manifold.cylinder(top, top, 0.0, 96)
+    shape, why = shape_from_manifold(solid, "cone_chamfer", 0, normalise=False)
+    assert shape is not None, why
+    c = make_coarse(shape, seed=1, resolution=res, collapse_fraction=None)
+    kw = dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.1)
+    near, ok_any, err_any = _targets(c, **kw)
+    _, ok_gate, err_gate = _targets(c, max_surface_dist=0.65, **kw)
+    bad_any = np.sum(near & ok_any & (err_any > 0.5))
+    bad_gate = np.sum(near & ok_gate & (err_gate > 0.5))
+    assert bad_any >= 50 and bad_gate <= 0.6 * bad_any      # measured 116 -> 59
+    good = lambda ok, err: np.mean(ok[near] & (err[near] <= 0.05))     # noqa: E731
+    assert good(ok_gate, err_gate) >= good(ok_any, err_any) - 0.01   # measured 0.673 -> 0.675

@@ -94,6 +94,29 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray, face_mask: np.ndarray |
     return np.divide(vn, length, out=np.zeros_like(vn), where=length > 0)
 
 
+def surface_distance(points: np.ndarray, verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``f64[P]``: distance from each point to the triangle mesh ``(verts, faces)`` (libigl's AABB
+    tree), in world units."""
+    return surface_distance_to(verts, faces)(points)
+
+
+def surface_distance_to(verts: np.ndarray, faces: np.ndarray):
+    """:func:`surface_distance` with the AABB tree built once: returns ``points -> f64[P]``, for
+    many queries against one mesh."""
+    import igl  # lazy: 0.26 s to import, and `prs info` / `prs --help` never measure distances
+
+    v = np.ascontiguousarray(verts, np.float64)
+    f = np.ascontiguousarray(faces, np.int64)
+    tree = igl.AABB()
+    tree.init(v, f)
+
+    def query(points: np.ndarray) -> np.ndarray:
+        sq, _, _ = tree.squared_distance(v, f, np.ascontiguousarray(points, np.float64).reshape(-1, 3))
+        return np.sqrt(np.maximum(sq, 0.0))
+
+    return query
+
+
 def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
     f = np.asarray(faces, np.int64)

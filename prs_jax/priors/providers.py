@@ -18,13 +18,15 @@ import dataclasses
 import numpy as np
 
 from prs_jax.fields import distance_direction_to_feature, surface_improvement
+from prs_jax.mesh.host import edge_keys
 from prs_jax.params import PAPER
+from prs_jax.priors.bending import bending_improvement
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
-from prs_jax.priors.refine import refine_snap_targets, targets_to_fields
+from prs_jax.priors.refine import REFINE_MAX_SURFACE_DIST, refine_snap_targets, targets_to_fields
 from prs_jax.priors.weights import apply_map, card_band_threshold, card_map
 from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
-__all__ = ["OracleProvider", "BandOracleProvider", "LearnedProvider"]
+__all__ = ["OracleProvider", "BandOracleProvider", "LearnedProvider", "OracleFlipsProvider"]
 
 
 class OracleProvider(FieldProvider):
@@ -67,9 +69,11 @@ class BandOracleProvider(OracleProvider):
     name = "oracle-band"
 
     def __init__(self, *args, side_normal_deg: float | None = 3.0, max_side_rms: float | None = None,
-                 small_radius: float | None = 4.0, split_rms: float | None = 0.1, **kw):
+                 small_radius: float | None = 4.0, split_rms: float | None = 0.1,
+                 max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST, **kw):
         super().__init__(*args, **kw)
         self.side_normal_deg = side_normal_deg
+        self.max_surface_dist = max_surface_dist
         self.split_rms = split_rms
         self.max_side_rms = max_side_rms
         self.small_radius = small_radius
@@ -85,7 +89,7 @@ class BandOracleProvider(OracleProvider):
         near = exact.distance <= self.snap_band
         tg, ok = refine_snap_targets(verts, faces, near, lam, side_normal_deg=self.side_normal_deg,
                                      max_side_rms=self.max_side_rms, small_radius=self.small_radius,
-                                     split_rms=self.split_rms)
+                                     split_rms=self.split_rms, max_surface_dist=self.max_surface_dist)
         d, r = targets_to_fields(verts, tg, ok, lam)   # no target: ε, so it never snaps (no GT leaks in)
         return FeatureFields(distance=d, direction=r, refined=ok)
 
@@ -101,6 +105,8 @@ class LearnedProvider(FieldProvider):
                  refine_max_side_rms: float | None = None, learned_fallback: bool = False,
                  refine_small_radius: float | None = 4.0, refine_split_rms: float | None = 0.1,
                  band_threshold: float | None = None,
+                 refine_max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST,
+                 flip_scores: str = "bending", bending_threshold: float = 0.0,
                  progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
@@ -131,6 +137,19 @@ class LearnedProvider(FieldProvider):
         # share within 0.05λ rose slightly at 64 and 96 voxels (refine_targets_split_val.md). None:
         # sides are the global components alone.
         self.refine_split_rms = refine_split_rms
+        # refine_snap_targets' max_surface_dist (λ): a refined target farther than this from the
+        # input mesh is withdrawn (REFINE_MAX_SURFACE_DIST says why 0.65λ)
+        self.refine_max_surface_dist = refine_max_surface_dist
+        # which flip scores: "bending" (the default since session 14: the drop in total absolute
+        # bending, priors/bending.py, less bending_threshold λ·rad), "learned" (the flip prior's
+        # P(s > α_s) - 1/2, the paper's) or "both" (an edge flips when either says so). On val:0-7
+        # bending at threshold 0 raised F_N^2λ from 87.5 to 88.7 at 64 voxels and from 89.2 to
+        # 90.5 at 96, every shape up, and skips the flip prior's inference (GT flip scores: 88.8
+        # at 64); thresholds 0.01-0.2 and "both" scored lower (experiments/results/bending_flips_val.md)
+        if flip_scores not in ("learned", "bending", "both"):
+            raise ValueError(f"flip_scores must be 'learned', 'bending' or 'both', got {flip_scores!r}")
+        self.flip_scores = flip_scores
+        self.bending_threshold = float(bending_threshold)
         # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
         # stay where they are (False, the default since v4: on val:0-3 it gave +2.1/+2.5
         # F^2λ/F_N^2λ at 64 voxels and +0.4/+0.4 at 96, no case worse, and on the real meshes
@@ -187,7 +206,8 @@ class LearnedProvider(FieldProvider):
                                      side_normal_deg=self.refine_side_normal_deg,
                                      max_side_rms=self.refine_max_side_rms,
                                      small_radius=self.refine_small_radius,
-                                     split_rms=self.refine_split_rms)
+                                     split_rms=self.refine_split_rms,
+                                     max_surface_dist=self.refine_max_surface_dist)
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
         if not self.learned_fallback:
             d = self._never_snaps(d)    # unrefined vertices stay put
@@ -197,10 +217,37 @@ class LearnedProvider(FieldProvider):
                              learned_direction=r, band_probability=band_probability, stats=out)
 
     def improvement(self, verts, faces, lam):
+        if self.flip_scores != "learned":
+            b_edges, bend = bending_improvement(verts, faces, lam)
+            bend = bend - self.bending_threshold
+            if self.flip_scores == "bending":
+                return b_edges, bend
         if self.flip_prior is None:
             raise ValueError("no flip prior loaded; run with --no-flip or give flip weights")
         out = predict_improvement(self.flip_prior, verts, faces, lam, self.inference,
                                   show_progress=self.show_progress)
         # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
+        if self.flip_scores == "both":
+            keys, b_keys = edge_keys(out["edges"]), edge_keys(b_edges)
+            order = np.argsort(b_keys)
+            pos = order[np.clip(np.searchsorted(b_keys[order], keys), 0, len(order) - 1)]
+            other = np.where(b_keys[pos] == keys, bend[pos], -np.inf)
+            score = np.maximum(score, other)
         return out["edges"], score
+
+
+class OracleFlipsProvider(LearnedProvider):
+    """The learned fields (band, refined targets) with ground-truth flip scores: separates what
+    the flip prior costs from what the band costs (bench method ``PRS oracle-flips``; a
+    diagnostic, it needs the GT mesh)."""
+
+    name = "learned-oracle-flips"
+    flip_threshold = OracleProvider.flip_threshold
+
+    def __init__(self, field_priors, flip_prior, gt_verts, gt_faces, gt_feature_edges, **kw):
+        super().__init__(field_priors, flip_prior, **kw)
+        self.oracle = OracleProvider(gt_verts, gt_faces, gt_feature_edges)
+
+    def improvement(self, verts, faces, lam):
+        return self.oracle.improvement(verts, faces, lam)

@@ -33,9 +33,16 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import face_adjacency, face_areas, face_normals, vertex_normals
+from prs_jax.mesh.host import face_adjacency, face_areas, face_normals, surface_distance_to, vertex_normals
 from prs_jax.params import TRUNCATION
 from prs_jax.priors.inference import inference_threads
+
+# The providers' max_surface_dist (λ). Marching cubes cuts a sharp edge by a fraction of a voxel:
+# on 16 val shapes at 64 voxels (all families, GT band; /work/runs/s14/gate_diag.py, summarised in
+# experiments/results/surface_gate_val.md) the targets within 0.05λ of the truth lie at most
+# 0.58λ from the MC33 surface at the 99th percentile, and 0.65λ keeps 99.98% of them, while it
+# withdraws 9% of the targets more than 0.5λ off.
+REFINE_MAX_SURFACE_DIST = 0.65
 
 
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -77,7 +84,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         hint_tolerance: float = 1.0, query=None, side_normal_deg: float | None = None,
                         max_side_rms: float | None = None, small_radius: float | None = None,
                         rms_switch: float = 0.05, split_rms: float | None = None,
-                        split_gain: float = 0.5, split_spread_deg: float | None = 10.0):
+                        split_gain: float = 0.5, split_spread_deg: float | None = 10.0,
+                        max_surface_dist: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -101,6 +109,11 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         ones, whose planes would meet in a feature that is not there; None: no such check).
       max_side_rms: when set, a side whose fit (plane, or quadric where it is used) leaves an RMS
         residual above this many λ within the ball is not used (no target from it).
+      max_surface_dist: when set, a target farther than this many λ from the input surface is
+        rejected. Marching cubes cuts a sharp edge by a fraction of a voxel, so a true feature
+        point lies close to the input mesh; two sides that meet well outside it (a chamfer or a
+        thin wall's end face that the band covers, so its own side is missing) give a virtual
+        edge that is not there.
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -132,12 +145,13 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     tree = cKDTree(v[side_idx])
     # side points' normals from their side faces only: the band faces around a feature would
     # blend the two sides the split is meant to separate
-    vn = vertex_normals(v, f, flab >= 0) if split_rms is not None else None
+    vn = vertex_normals(v, f, flab >= 0) if (split_rms is not None or max_surface_dist is not None) else None
     qi = np.nonzero(near if query is None else np.asarray(query, bool))[0]
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
                   n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
-                  split_gain=split_gain, split_spread_deg=split_spread_deg)
+                  split_gain=split_gain, split_spread_deg=split_spread_deg,
+                  surface=None if max_surface_dist is None else (surface_distance_to(v, f), max_surface_dist * lam))
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
     if small_radius is not None and len(qi):
         # a second fit in a smaller ball, taken where the large ball's sides fit badly (a hole
@@ -192,7 +206,7 @@ def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **kw):
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 
-def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points):
+def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points, vn=None):
     """Per-group fits of the (query vertex, side point) pairs grouped by ``gkey``: the pairs are
     sorted by key once, so every per-group sum is a contiguous segment (np.add.reduceat) instead
     of a scattered bincount, and per-group values reach their points by np.repeat, not a gather.
@@ -215,6 +229,11 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points):
     cov[:, iu[1], iu[0]] = cov[:, iu[0], iu[1]]
     _, evec = np.linalg.eigh(cov)
     normal = evec[:, :, 0]                                    # smallest-variance direction
+    if vn is not None:
+        # outward, as the side points' normals say (the angle between two sides is then the
+        # dihedral's, not its supplement)
+        nsum = np.add.reduceat(np.ascontiguousarray(vn[pair_p].T), starts, axis=1).T
+        normal = np.where((np.einsum("gk,gk->g", normal, nsum) < 0)[:, None], -normal, normal)
     good = cnt >= min_points
     coef, use_quad, rms = _fit_quadrics(cen, starts, size, evec, lam, good)   # frames: n, t2, t1
     return dict(gq=pair_q[starts], gmin=np.minimum.reduceat(dist, starts), normal=normal,
@@ -278,7 +297,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
     seg = np.repeat(np.arange(n_cand), fit["size"][cand_idx])
     second, spread = _two_normal_clusters(vn[pair_p], seg, n_cand)
     key = seg * 2 + second
-    sub = _fit_groups(v, fit["pair_q"][sel], pair_p, fit["dist"][sel], key, lam, min_points)
+    sub = _fit_groups(v, fit["pair_q"][sel], pair_p, fit["dist"][sel], key, lam, min_points, vn)
     parent = np.unique(key) // 2      # the sub groups' parents (sub groups come sorted by key)
     both = np.bincount(parent, weights=sub["good"].astype(np.float64), minlength=n_cand) == 2
     worst = np.zeros(n_cand)
@@ -296,7 +315,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
 
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
                    max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
-                   split_spread_deg=None):
+                   split_spread_deg=None, surface=None):
     """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
@@ -309,7 +328,7 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     pair_p = side_idx[pairs["j"]]
     lab = vlab[pair_p]
     # one (query vertex, side) group per distinct key
-    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points)
+    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points, vn)
     if split_rms is not None:
         fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
     gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
@@ -353,6 +372,13 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
                 valid &= np.all(np.isfinite(x), axis=1)
             d = np.linalg.norm(x - ref, axis=1)
             valid &= np.linalg.norm(x - p, axis=1) <= max_move * lam
+            if surface is not None and valid.any():
+                # a pair that meets far off the input surface is a virtual edge (max_surface_dist,
+                # the allowance at a right angle; marching cubes cuts sharper edges deeper: the
+                # allowance grows as 1/cos(θ/2), θ the angle between the sides' outward normals)
+                idx = np.nonzero(valid)[0]
+                cos_half = np.sqrt(np.clip(0.5 * (1.0 + np.einsum("qd,qd->q", n1[idx], n2[idx])), 0.04, 1.0))
+                valid[idx] = surface[0](x[idx]) <= surface[1] * np.sqrt(0.5) / cos_half
             better = valid & (d < best)
             best[better] = d[better]
             best_x[better] = x[better]

@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import dataclasses
 
-import igl
 import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
+from prs_jax.mesh.host import surface_distance
 from prs_jax.mesh.topology import MeshTopology
 
 
@@ -60,14 +60,6 @@ class GuardConfig:
                 raise ValueError(f"guard {name} must be a positive number of λ, got {value}")
         if self.rounds < 0:
             raise ValueError(f"guard rounds must be >= 0, got {self.rounds}")
-
-
-def surface_distance(points, verts, faces) -> np.ndarray:
-    """``f64[P]``: distance from each point to the triangle mesh ``(verts, faces)``."""
-    sq, _, _ = igl.point_mesh_squared_distance(np.ascontiguousarray(points, np.float64),
-                                               np.ascontiguousarray(verts, np.float64),
-                                               np.ascontiguousarray(faces, np.int64))
-    return np.sqrt(np.maximum(sq, 0.0))
 
 
 @dataclasses.dataclass
@@ -133,5 +125,4 @@ def frozen_edge_mask(topology: MeshTopology, frozen_padded) -> jnp.ndarray:
     return jnp.any(pv[quad], axis=1)
 
 
-__all__ = ["GuardConfig", "Harm", "measure_harm", "harm_region", "frozen_edge_mask",
-           "surface_distance"]
+__all__ = ["GuardConfig", "Harm", "measure_harm", "harm_region", "frozen_edge_mask"]

@@ -20,12 +20,12 @@ from scipy.spatial import cKDTree
 
 from prs_jax.coarse import collapse_short_edges
 from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
-from prs_jax.mesh.host import edge_keys, input_profile, unique_edges
+from prs_jax.mesh.host import edge_keys, input_profile, surface_distance, unique_edges
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.remesh.flip import flip_sets
-from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm, surface_distance
+from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm
 from prs_jax.remesh.invariants import RemeshLimits
 from prs_jax.remesh.postprocess import postprocess
 from prs_jax.remesh.report import StageReport

@@ -1,0 +1,94 @@
+"""Flip scores from the mesh alone: the drop in total absolute bending (beyond the paper).
+
+After the snap, the vertices near a feature sit on it, but the edges between them need not run
+along it: an edge that crosses the feature bends both its triangles, and the flip onto the
+feature's diagonal concentrates the bend in one edge on the feature. The total absolute bending
+``B = sum_e |e| * theta_e`` (edge length times the angle between its two faces' normals, the L1
+discrete mean curvature of Dyn, Hormann, Kim and Levin, "Optimizing 3D triangulations using
+discrete curvature analysis", 2001) is lowest when the creases lie on edges, so the isolated
+flip of edge ``(a, b)`` is scored by how much it lowers ``B`` over the five edges it touches (the
+flipped edge and the quad's four outer edges). No training, no ground truth: it scores every
+interior edge from the current mesh, as the flip prior does, in the units of ``λ`` (length in λ
+times radians).
+
+Host side (numpy), vectorised over edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prs_jax.fields.improvement import edge_flip_quads, flipped_triangles
+from prs_jax.mesh.host import edge_keys
+
+__all__ = ["bending_improvement"]
+
+
+def _unit_normals(tri: np.ndarray):
+    cr = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
+    norm = np.linalg.norm(cr, axis=-1)
+    return cr / np.where(norm > 0, norm, 1.0)[..., None], 0.5 * norm
+
+
+def _angle(n1, n2):
+    return np.arccos(np.clip(np.einsum("...d,...d->...", n1, n2), -1.0, 1.0))
+
+
+def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float = 1e-3, quads=None):
+    """The drop in total absolute bending of every interior edge's isolated flip.
+
+    Args:
+      verts ``f[V, 3]``, faces ``i[F, 3]``: a consistently oriented mesh; voxel_size: λ.
+      min_area_rel: a flip that makes a face smaller than this times the mean face area, or
+        folds one against the old faces, is invalid.
+      quads: optional precomputed :func:`prs_jax.fields.edge_flip_quads`.
+    Returns:
+      ``edges i64[E, 2]`` and ``improvement f64[E]`` (λ · rad; positive: the flip lowers the
+      bending; -inf where the flip is invalid).
+    """
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
+    q = edge_flip_quads(v, f) if quads is None else quads
+    edges, ef, opp = q["edges"], q["faces"], q["opposite"]
+    score = np.full(len(edges), -np.inf)
+    idx = np.nonzero(q["valid"])[0]
+    if len(idx) == 0:
+        return edges, score
+    fn, fa = _unit_normals(v[f])
+    keys = edge_keys(edges)            # edges come sorted by key (unique edges)
+    order = np.argsort(keys)
+    skeys = keys[order]
+
+    def other_face(x, y, face):
+        """The face across edge (x, y) from ``face`` (-1: boundary or unknown)."""
+        k = edge_keys(np.stack([x, y], 1))
+        pos = order[np.clip(np.searchsorted(skeys, k), 0, len(skeys) - 1)]
+        found = keys[pos] == k
+        f0, f1 = ef[pos, 0], ef[pos, 1]
+        g = np.where(f0 == face, f1, f0)
+        return np.where(found, g, -1)
+
+    def bend(nf, g, x, y):
+        """|xy| * angle between the normal ``nf`` and face ``g``'s (0 across a boundary)."""
+        length = np.linalg.norm(v[x] - v[y], axis=1)
+        return np.where(g >= 0, length * _angle(nf, fn[np.maximum(g, 0)]), 0.0)
+
+    a, b = edges[idx, 0], edges[idx, 1]
+    c, d = opp[idx, 0], opp[idx, 1]
+    f0, f1 = ef[idx, 0], ef[idx, 1]        # f0 = (a, b, c), f1 = (b, a, d)
+    g_bc, g_ca = other_face(b, c, f0), other_face(c, a, f0)
+    g_ad, g_db = other_face(a, d, f1), other_face(d, b, f1)
+    n0, n1 = fn[f0], fn[f1]
+    before = (np.linalg.norm(v[a] - v[b], axis=1) * _angle(n0, n1)
+              + bend(n0, g_bc, b, c) + bend(n0, g_ca, c, a) + bend(n1, g_ad, a, d) + bend(n1, g_db, d, b))
+    tris = flipped_triangles(v, edges[idx], opp[idx])        # t0 = (a, d, c), t1 = (d, b, c)
+    nt, at = _unit_normals(tris)
+    t0, t1 = nt[:, 0], nt[:, 1]
+    after = (np.linalg.norm(v[c] - v[d], axis=1) * _angle(t0, t1)
+             + bend(t0, g_ad, a, d) + bend(t0, g_ca, c, a) + bend(t1, g_db, d, b) + bend(t1, g_bc, b, c))
+    # geometric validity, as for the GT improvement: no tiny face, no fold against the old faces
+    mean_old = n0 + n1
+    folds = (np.einsum("ekd,ed->ek", nt, mean_old) <= 0).any(1)
+    tiny = (at <= min_area_rel * max(fa.mean(), 1e-300)).any(1)
+    score[idx] = np.where(folds | tiny, -np.inf, (before - after) / float(voxel_size))
+    return edges, score
