@@ -496,3 +496,17 @@ def test_host_vertex_normals_are_unit_outward_and_respect_the_face_mask():
     keep = ~np.isin(f, [0]).any(1)           # drop every face of vertex 0
     m = vertex_normals(v, f, keep)
     assert np.all(m[0] == 0) and np.allclose(np.linalg.norm(m[1:], axis=1), 1.0)
+
+
+def test_edge_lookup_finds_undirected_edges_and_reports_missing_ones():
+    from prs_jax.mesh.host import edge_lookup, surface_distance
+
+    edges = np.array([[3, 1], [0, 2], [2, 5], [4, 0]])
+    query = np.array([[1, 3], [2, 0], [5, 2], [0, 4], [1, 2], [7, 7]])
+    assert edge_lookup(edges, query).tolist() == [0, 1, 2, 3, -1, -1]
+    assert edge_lookup(np.zeros((0, 2), int), query).tolist() == [-1] * 6
+    # distance to a unit square in z = 0: the height above it, or the Euclidean distance beside it
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    d = surface_distance(np.array([[0.5, 0.5, 2.0], [2.0, 0.5, 0.0], [0.2, 0.3, -0.5]]), v, f)
+    assert np.allclose(d, [2.0, 1.0, 0.5])

@@ -63,6 +63,18 @@ def edge_keys(edges: np.ndarray) -> np.ndarray:
     return e[:, 0] * (1 << 31) + e[:, 1]
 
 
+def edge_lookup(edges: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """``i64[Q]``: the row of ``edges`` (undirected, any order) holding each ``query`` edge, or -1
+    where it has none."""
+    keys = edge_keys(edges)
+    if len(keys) == 0:
+        return np.full(len(query), -1, np.int64)
+    order = np.argsort(keys, kind="stable")
+    qk = edge_keys(query)
+    pos = order[np.clip(np.searchsorted(keys[order], qk), 0, len(keys) - 1)]
+    return np.where(keys[pos] == qk, pos, -1)
+
+
 def face_normals(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals f64[F, 3] (right-hand rule) and a bool[F] mask of non-degenerate faces.
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from prs_jax.fields.improvement import edge_flip_quads, flipped_triangles
-from prs_jax.mesh.host import edge_keys
+from prs_jax.mesh.host import edge_lookup
 
 __all__ = ["bending_improvement"]
 
@@ -55,18 +55,12 @@ def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float 
     if len(idx) == 0:
         return edges, score
     fn, fa = _unit_normals(v[f])
-    keys = edge_keys(edges)            # edges come sorted by key (unique edges)
-    order = np.argsort(keys)
-    skeys = keys[order]
 
     def other_face(x, y, face):
         """The face across edge (x, y) from ``face`` (-1: boundary or unknown)."""
-        k = edge_keys(np.stack([x, y], 1))
-        pos = order[np.clip(np.searchsorted(skeys, k), 0, len(skeys) - 1)]
-        found = keys[pos] == k
-        f0, f1 = ef[pos, 0], ef[pos, 1]
-        g = np.where(f0 == face, f1, f0)
-        return np.where(found, g, -1)
+        pos = edge_lookup(edges, np.stack([x, y], 1))
+        f0, f1 = ef[np.maximum(pos, 0), 0], ef[np.maximum(pos, 0), 1]
+        return np.where(pos >= 0, np.where(f0 == face, f1, f0), -1)
 
     def bend(nf, g, x, y):
         """|xy| * angle between the normal ``nf`` and face ``g``'s (0 across a boundary)."""

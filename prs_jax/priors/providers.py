@@ -18,7 +18,7 @@ import dataclasses
 import numpy as np
 
 from prs_jax.fields import distance_direction_to_feature, surface_improvement
-from prs_jax.mesh.host import edge_keys
+from prs_jax.mesh.host import edge_lookup
 from prs_jax.params import PAPER
 from prs_jax.priors.bending import bending_improvement
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
@@ -229,11 +229,8 @@ class LearnedProvider(FieldProvider):
         # flip where the prior says P(s > α_s) > 1/2: the score is positive exactly there
         score = np.where(out["count"] > 0, out["probability"] - 0.5, -np.inf)
         if self.flip_scores == "both":
-            keys, b_keys = edge_keys(out["edges"]), edge_keys(b_edges)
-            order = np.argsort(b_keys)
-            pos = order[np.clip(np.searchsorted(b_keys[order], keys), 0, len(order) - 1)]
-            other = np.where(b_keys[pos] == keys, bend[pos], -np.inf)
-            score = np.maximum(score, other)
+            pos = edge_lookup(b_edges, out["edges"])
+            score = np.maximum(score, np.where(pos >= 0, bend[np.maximum(pos, 0)], -np.inf))
         return out["edges"], score
 
 

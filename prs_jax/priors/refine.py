@@ -37,11 +37,11 @@ from prs_jax.mesh.host import face_adjacency, face_areas, face_normals, surface_
 from prs_jax.params import TRUNCATION
 from prs_jax.priors.inference import inference_threads
 
-# The providers' max_surface_dist (λ). Marching cubes cuts a sharp edge by a fraction of a voxel:
-# on 16 val shapes at 64 voxels (all families, GT band; /work/runs/s14/gate_diag.py, summarised in
-# experiments/results/surface_gate_val.md) the targets within 0.05λ of the truth lie at most
-# 0.58λ from the MC33 surface at the 99th percentile, and 0.65λ keeps 99.98% of them, while it
-# withdraws 9% of the targets more than 0.5λ off.
+# The providers' max_surface_dist (λ, at a right angle). Marching cubes cuts a sharp edge by a
+# fraction of a voxel: on 16 val shapes at 64 voxels (all families, GT band;
+# experiments/surface_gate.py -> experiments/results/surface_gate_val.md) the targets within 0.05λ
+# of the truth lie within 0.56λ of the MC33 surface at the 99th percentile and 0.61λ at the 99.9th;
+# 0.65λ keeps 99.98% of them and withdraws 9% of the targets more than 0.5λ off.
 REFINE_MAX_SURFACE_DIST = 0.65
 
 
@@ -109,8 +109,10 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         ones, whose planes would meet in a feature that is not there; None: no such check).
       max_side_rms: when set, a side whose fit (plane, or quadric where it is used) leaves an RMS
         residual above this many λ within the ball is not used (no target from it).
-      max_surface_dist: when set, a target farther than this many λ from the input surface is
-        rejected. Marching cubes cuts a sharp edge by a fraction of a voxel, so a true feature
+      max_surface_dist: when set, a pair of sides whose target lies farther than this many λ
+        (at a right angle; times cos 45° / cos(θ/2) for sides whose outward normals differ by θ,
+        since sharper edges are cut deeper) from the input surface is rejected, and another pair
+        may win. Marching cubes cuts a sharp edge by a fraction of a voxel, so a true feature
         point lies close to the input mesh; two sides that meet well outside it (a chamfer or a
         thin wall's end face that the band covers, so its own side is missing) give a virtual
         edge that is not there.

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from prs_jax.coarse import collapse_short_edges
 from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
-from prs_jax.mesh.host import edge_keys, input_profile, surface_distance, unique_edges
+from prs_jax.mesh.host import edge_lookup, input_profile, surface_distance, unique_edges
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.params import PAPER, TRUNCATION
@@ -171,13 +171,8 @@ def aligned_scores(edges, scores, topology) -> np.ndarray:
     out = np.full(topology.edge_capacity, -np.inf, np.float32)
     if len(edges) == 0:           # a provider that scores no edge: nothing is flipped
         return out
-    keys = edge_keys(edges)
-    order = np.argsort(keys)
-    keys, scores = keys[order], np.asarray(scores)[order]
-    tk = edge_keys(te)
-    pos = np.clip(np.searchsorted(keys, tk), 0, len(keys) - 1)
-    ok = keys[pos] == tk
-    out[:ne] = np.where(ok, scores[pos], -np.inf)
+    pos = edge_lookup(edges, te)
+    out[:ne] = np.where(pos >= 0, np.asarray(scores)[np.maximum(pos, 0)], -np.inf)
     return out
 
 
