@@ -14,8 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import trimesh
-
+from prs_jax.mesh.io import save_mesh
 from prs_jax.shapes import ALL_FAMILIES, generate_shape
 from prs_jax.shapes.procedural import split_seed
 
@@ -34,7 +33,7 @@ def main(argv=None):
         for i in range(args.per_family):
             shape = generate_shape(split_seed(args.split, 1000 + i), family=fam)
             path = out / f"{fam}{i}.obj"
-            trimesh.Trimesh(shape.verts, shape.faces, process=False).export(path)
+            save_mesh(path, shape.verts, shape.faces)
             print(f"{path}: {len(shape.faces)} faces", flush=True)
 
 

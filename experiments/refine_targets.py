@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from prs_jax.coarse import split_cases
-from prs_jax.fields import distance_direction_to_feature
+from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
 from prs_jax.params import PAPER
 from prs_jax.priors.refine import refine_snap_targets
 from prs_jax.results import write_markdown
@@ -96,10 +96,9 @@ def main(argv=None):
     fams = ALL_FAMILIES if args.families == "all" else None
     for shape, c in split_cases(args.split, args.shapes, resolution=args.resolution, families=fams):
         lam = c.voxel_size
-        segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
-        d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
+        d, r, _ = distance_direction_to_feature(c.mc_verts, feature_segments(c.gt_verts, c.gt_feature_edges), lam)
         near_true = d <= PAPER.snap_band
-        truth = c.mc_verts + (d * lam)[:, None] * r
+        truth = snap_targets(c.mc_verts, d, r, lam)
         kw, near = {}, near_true
         if fields is not None:
             from prs_jax.priors.providers import LearnedProvider

@@ -19,11 +19,12 @@ import argparse
 import numpy as np
 
 from prs_jax.coarse import split_cases
-from prs_jax.fields import distance_direction_to_feature
+from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
 from prs_jax.mesh.host import surface_distance
 from prs_jax.params import PAPER
 from prs_jax.priors.refine import refine_snap_targets
 from prs_jax.results import write_markdown
+from prs_jax.shapes import ALL_FAMILIES
 
 
 def main(argv=None):
@@ -34,17 +35,14 @@ def main(argv=None):
     ap.add_argument("--gate", type=float, nargs="+", default=[0.5, 0.6, 0.65, 0.7, 0.8])
     ap.add_argument("--out", default="experiments/results/surface_gate_val.md")
     args = ap.parse_args(argv)
-    from prs_jax.shapes import ALL_FAMILIES
-
     sections = []
     for res in args.resolution:
         err_all, dist_all, truth_all, names = [], [], [], []
         for shape, c in split_cases(args.split, args.shapes, resolution=res, families=ALL_FAMILIES):
             v, f, lam = c.mc_verts, np.asarray(c.mc_faces, np.int64), c.voxel_size
-            segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
-            d, r, _ = distance_direction_to_feature(v, segs, lam)
+            d, r, _ = distance_direction_to_feature(v, feature_segments(c.gt_verts, c.gt_feature_edges), lam)
             near = d <= PAPER.snap_band
-            truth = v + (d * lam)[:, None] * r
+            truth = snap_targets(v, d, r, lam)
             # the providers' refinement settings, without the gate
             tg, ok = refine_snap_targets(v, f, near, lam, side_normal_deg=3.0, small_radius=4.0, split_rms=0.1)
             sel = np.nonzero(near & ok)[0]

@@ -36,14 +36,15 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
            "SUMMARY_COLUMNS", "evaluate_pair", "latest_rows"]
 
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
-# "PRS (paper)" uses the learned targets as they are, the paper's configuration.
+# "PRS (paper)" uses the learned targets as they are and the flip prior's flips, the paper's
+# configuration.
 # Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are no collapse and
 # the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
 # 33% short-edge collapse (unbounded), no guard.
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None, resnap=False)
 PRS_VARIANTS = {
     "PRS": ("learned", {}),
-    "PRS (paper)": ("paper", _PAPER_PIPELINE),
+    "PRS (paper)": ("paper", _PAPER_PIPELINE, dict(flip_scores="learned")),
     "PRS-oracle": ("oracle", {}),
     "PRS-oracle-band": ("oracle-band", {}),
     # the flip prior's scores instead of the bending drop (the default since session 14)
@@ -192,8 +193,6 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
                 provider = OracleFlipsProvider(fields, flip, case["gt_verts"], case["gt_faces"],
                                                case["gt_feature_edges"], **kw)
             else:
-                if priors == "paper":      # the paper's flips come from its flip prior
-                    kw = dict(flip_scores="learned", **kw)
                 provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)

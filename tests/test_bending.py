@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
+from prs_jax.mesh.host import edge_lookup, unique_edges
 from prs_jax.priors.bending import bending_improvement
+from prs_jax.priors.providers import OracleProvider
 
 
 def _roof(n: int = 6, diagonal: str = "across"):
@@ -48,24 +50,16 @@ def test_scores_scale_with_the_voxel_size_and_invalid_flips_are_minus_inf():
     assert np.array_equal(e1, e2)
     fin = np.isfinite(s1)
     assert np.array_equal(fin, np.isfinite(s2)) and np.allclose(s1[fin], s2[fin], atol=1e-9)
-    # boundary edges cannot flip
-    boundary = (np.bincount(np.searchsorted(np.unique(e1[:, 0] * 10_000 + e1[:, 1]),
-                                            np.sort(np.r_[faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], 1)
-                                            @ [10_000, 1]), minlength=len(e1)) == 1)
-    assert boundary.any() and np.all(np.isneginf(s1[boundary]))
+    # boundary edges (one face) cannot flip
+    edges, _, counts = unique_edges(faces)
+    boundary = edge_lookup(e1, edges[counts == 1])
+    assert len(boundary) > 0 and np.all(boundary >= 0) and np.all(np.isneginf(s1[boundary]))
 
 
-class _BendingOracle:
+class _BendingOracle(OracleProvider):
     """Exact snap targets (the oracle's) with the bending drop as flip scores."""
 
-    def __init__(self, c):
-        from prs_jax.priors.providers import OracleProvider
-
-        self.oracle = OracleProvider(c.gt_verts, c.gt_faces, c.gt_feature_edges)
-        self.name, self.flip_threshold = "bending-oracle", 0.0
-
-    def __getattr__(self, name):
-        return getattr(self.oracle, name)
+    name, flip_threshold = "bending-oracle", 0.0
 
     def improvement(self, verts, faces, lam):
         return bending_improvement(verts, faces, lam)
@@ -76,7 +70,7 @@ def test_bending_flips_after_an_exact_snap_lower_the_normal_error_near_features(
     lowers the area-weighted normal deviation of the faces near the edges, against no flips, and
     keeps the output valid."""
     from prs_jax.coarse import make_coarse
-    from prs_jax.fields import distance_direction_to_feature, face_normal_consistency
+    from prs_jax.fields import distance_direction_to_feature, face_normal_consistency, feature_segments
     from prs_jax.mesh import allocate, check_invariants
     from prs_jax.mesh.invariants import output_violations
     from prs_jax.remesh.pipeline import RemeshConfig, remesh
@@ -84,11 +78,12 @@ def test_bending_flips_after_an_exact_snap_lower_the_normal_error_near_features(
 
     c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=5, resolution=32, collapse_fraction=None)
     lam = c.voxel_size
-    segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
+    segs = feature_segments(c.gt_verts, c.gt_feature_edges)
     outs = {}
     for flip in (False, True):
         config = RemeshConfig(voxel_size=lam, flip=flip, guard=None)
-        out = remesh(c.mc_verts, c.mc_faces, _BendingOracle(c), config, log=lambda *a, **k: None)
+        provider = _BendingOracle(c.gt_verts, c.gt_faces, c.gt_feature_edges)
+        out = remesh(c.mc_verts, c.mc_faces, provider, config, log=lambda *a, **k: None)
         v, f = out["verts"], out["faces"]
         summary = check_invariants(allocate(v, f)).summary()
         assert output_violations(summary, check_invariants(allocate(*out["prepared"])).summary()) == []

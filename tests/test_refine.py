@@ -4,7 +4,7 @@ import numpy as np
 from manifold3d import Manifold
 
 from prs_jax.coarse import make_coarse
-from prs_jax.fields import distance_direction_to_feature
+from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
 from prs_jax.priors.refine import refine_snap_targets
 from prs_jax.shapes import box_shape
 from prs_jax.shapes.procedural import shape_from_manifold
@@ -12,10 +12,9 @@ from prs_jax.shapes.procedural import shape_from_manifold
 
 def _targets(c, **kw):
     lam = c.voxel_size
-    segs = c.gt_verts[np.asarray(c.gt_feature_edges, np.int64).reshape(-1, 2)]
-    d, r, _ = distance_direction_to_feature(c.mc_verts, segs, lam)
+    d, r, _ = distance_direction_to_feature(c.mc_verts, feature_segments(c.gt_verts, c.gt_feature_edges), lam)
     near = d <= 2.0
-    truth = c.mc_verts + (d * lam)[:, None] * r
+    truth = snap_targets(c.mc_verts, d, r, lam)
     tg, ok = refine_snap_targets(c.mc_verts, c.mc_faces, near, lam, **kw)
     err = np.linalg.norm(tg - truth, axis=1) / lam
     return near, ok, err

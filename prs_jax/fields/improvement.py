@@ -37,11 +37,21 @@ def barycentric_pattern(k: int) -> np.ndarray:
     return np.stack([1 - uv.sum(1), uv[:, 0], uv[:, 1]], -1)
 
 
-def _tri_normals_areas(tri: np.ndarray):
-    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(cr, axis=1)
-    n = cr / np.where(norm > 0, norm, 1.0)[:, None]
+def triangle_normals_areas(tri: np.ndarray):
+    """Unit normals ``f64[..., 3]`` and areas ``f64[...]`` of triangles ``f[..., 3, 3]``."""
+    cr = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
+    norm = np.linalg.norm(cr, axis=-1)
+    n = cr / np.where(norm > 0, norm, 1.0)[..., None]
     return n, 0.5 * norm
+
+
+def flip_folds_or_shrinks(new_normals, new_areas, old_normals, mean_area: float, min_area_rel: float):
+    """``bool[E]``: isolated flips that are geometrically invalid: a new face (``new_normals
+    f[E, 2, 3]``, ``new_areas f[E, 2]``) folds against the two old faces' mean normal
+    (``old_normals f[E, 2, 3]``) or is smaller than ``min_area_rel * mean_area``."""
+    folds = (np.einsum("ekd,ed->ek", new_normals, old_normals.sum(1)) <= 0).any(1)
+    tiny = (new_areas <= min_area_rel * max(mean_area, 1e-300)).any(1)
+    return folds | tiny
 
 
 class GTQuery:
@@ -50,7 +60,7 @@ class GTQuery:
     def __init__(self, gt_verts, gt_faces):
         self.v = np.ascontiguousarray(gt_verts, dtype=np.float64)
         self.f = np.ascontiguousarray(gt_faces, dtype=np.int64)
-        self.n, _ = _tri_normals_areas(self.v[self.f])
+        self.n, _ = triangle_normals_areas(self.v[self.f])
 
     def closest(self, points: np.ndarray):
 
@@ -65,7 +75,7 @@ def triangle_normal_consistency(tri: np.ndarray, gt: GTQuery, *, k: int = 3):
     """``nc`` of arbitrary triangles ``f[T, 3, 3]`` against the GT: mean over ``k*k`` samples of
     ``|n_tri - n_gt(closest(p))|`` (range [0, 2]). Returns ``(nc f64[T], area f64[T])``."""
     bary = barycentric_pattern(k)                                  # [S, 3]
-    n, area = _tri_normals_areas(tri)
+    n, area = triangle_normals_areas(tri)
     pts = np.einsum("sc,tcd->tsd", bary, tri).reshape(-1, 3)        # [T*S, 3]
     ngt = gt.normals_at(pts).reshape(len(tri), len(bary), 3)
     dev = np.linalg.norm(n[:, None, :] - ngt, axis=2).mean(1)
@@ -149,7 +159,7 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
     if face_nc is None and edge_subset is None:
         face_nc, face_area = triangle_normal_consistency(v[f], gt, k=k)
     else:
-        face_area = _tri_normals_areas(v[f])[1]
+        face_area = triangle_normals_areas(v[f])[1]
     if face_nc is None:          # only the faces of the evaluated edges
         need = np.zeros(len(f), bool)
         sel = ef[edge_subset]
@@ -170,14 +180,9 @@ def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=N
     nc_new = nc_new.reshape(-1, 2)
     area_new = area_new.reshape(-1, 2)
     # geometric validity: no (near) degenerate new face, no fold against the old faces
-    n_new, _ = _tri_normals_areas(tris.reshape(-1, 3, 3))
-    n_new = n_new.reshape(-1, 2, 3)
-    n_old, _ = _tri_normals_areas(v[f[np.maximum(ef[idx], 0)].reshape(-1, 3)].reshape(-1, 3, 3))
-    n_old = n_old.reshape(-1, 2, 3)
-    mean_old = n_old.sum(1)
-    folds = (np.einsum("ekd,ed->ek", n_new, mean_old) <= 0).any(1)
-    tiny = (area_new <= min_area_rel * max(face_area.mean(), 1e-300)).any(1)
-    ok = ~(folds | tiny)
+    n_new, _ = triangle_normals_areas(tris)
+    n_old, _ = triangle_normals_areas(v[f[np.maximum(ef[idx], 0)]])
+    ok = ~flip_folds_or_shrinks(n_new, area_new, n_old, face_area.mean(), min_area_rel)
     nc_flip = np.zeros(len(q["edges"]))
     nc_flip[idx] = (area_new * nc_new).sum(1) / np.maximum(area_new.sum(1), 1e-300)
     valid[idx] = ok

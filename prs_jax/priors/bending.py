@@ -18,16 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from prs_jax.fields.improvement import edge_flip_quads, flipped_triangles
+from prs_jax.fields.improvement import edge_flip_quads, flip_folds_or_shrinks, flipped_triangles, triangle_normals_areas
 from prs_jax.mesh.host import edge_lookup
 
 __all__ = ["bending_improvement"]
-
-
-def _unit_normals(tri: np.ndarray):
-    cr = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
-    norm = np.linalg.norm(cr, axis=-1)
-    return cr / np.where(norm > 0, norm, 1.0)[..., None], 0.5 * norm
 
 
 def _angle(n1, n2):
@@ -54,7 +48,7 @@ def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float 
     idx = np.nonzero(q["valid"])[0]
     if len(idx) == 0:
         return edges, score
-    fn, fa = _unit_normals(v[f])
+    fn, fa = triangle_normals_areas(v[f])
 
     def other_face(x, y, face):
         """The face across edge (x, y) from ``face`` (-1: boundary or unknown)."""
@@ -76,13 +70,11 @@ def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float 
     before = (np.linalg.norm(v[a] - v[b], axis=1) * _angle(n0, n1)
               + bend(n0, g_bc, b, c) + bend(n0, g_ca, c, a) + bend(n1, g_ad, a, d) + bend(n1, g_db, d, b))
     tris = flipped_triangles(v, edges[idx], opp[idx])        # t0 = (a, d, c), t1 = (d, b, c)
-    nt, at = _unit_normals(tris)
+    nt, at = triangle_normals_areas(tris)
     t0, t1 = nt[:, 0], nt[:, 1]
     after = (np.linalg.norm(v[c] - v[d], axis=1) * _angle(t0, t1)
              + bend(t0, g_ad, a, d) + bend(t0, g_ca, c, a) + bend(t1, g_db, d, b) + bend(t1, g_bc, b, c))
     # geometric validity, as for the GT improvement: no tiny face, no fold against the old faces
-    mean_old = n0 + n1
-    folds = (np.einsum("ekd,ed->ek", nt, mean_old) <= 0).any(1)
-    tiny = (at <= min_area_rel * max(fa.mean(), 1e-300)).any(1)
-    score[idx] = np.where(folds | tiny, -np.inf, (before - after) / float(voxel_size))
+    invalid = flip_folds_or_shrinks(nt, at, np.stack([n0, n1], 1), fa.mean(), min_area_rel)
+    score[idx] = np.where(invalid, -np.inf, (before - after) / float(voxel_size))
     return edges, score
