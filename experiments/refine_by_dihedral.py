@@ -1,0 +1,136 @@
+"""Where the snap-target refinement fails, by the dihedral angle of the nearest true feature.
+
+    .venv/bin/python experiments/refine_by_dihedral.py --gt ../shared/data/abc/*.stl \
+        --resolution 64 --out experiments/results/refine_by_dihedral_real64.md
+    .venv/bin/python experiments/refine_by_dihedral.py --families shell faceted blade rounded \
+        --per-family 3 --resolution 64 --out experiments/results/refine_by_dihedral_val64.md
+
+A diagnostic, not a tuning loop: the near-feature band is the ground truth's (``d <= 2λ``), so
+only the refinement is measured (``refine_snap_targets`` with the providers' settings). Inputs
+are built as ``prs bench`` builds them (``--gt``: files or ``test:I`` / ``val:I``, seed-0
+rotation, MC33, no collapse) or, with ``--families``, shapes of any family written by the same
+seeds as ``experiments/export_shapes.py``. For each mesh and each class of the nearest GT
+feature's dihedral angle (the angle between its two faces' normals), the table gives the near
+vertices, the share with a target within 0.05λ of the truth (good), more than 0.5λ off (bad:
+a snap there moves the vertex the wrong way) and with none (missed), and the median error of
+the targets along the feature's bisector (the unit sum of its faces' normals; positive: the
+target lies beyond the true edge, in the air).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.params import PAPER
+from prs_jax.priors.providers import BandOracleProvider
+from prs_jax.priors.refine import refine_snap_targets
+from prs_jax.results import write_markdown
+
+CLASSES = [(30, 40), (40, 60), (60, 80), (80, 100), (100, 180)]
+
+
+def feature_dihedral(gt_verts, gt_faces, feature_edges, *, bisectors: bool = False):
+    """Dihedral angle (degrees, between the two face normals) of every GT feature edge; with
+    ``bisectors``, also the unit sum of the two face normals (the side the air is on)."""
+    from prs_jax.mesh.host import edge_lookup, face_normals, unique_edges
+
+    f = np.asarray(gt_faces, np.int64)
+    n, _ = face_normals(gt_verts, f)
+    edges, of_half, _ = unique_edges(f)
+    # the first and last face on each edge (an interior manifold edge has exactly two)
+    face_of_half = np.repeat(np.arange(len(f)), 3)
+    a = np.full(len(edges), -1, np.int64)
+    b = np.full(len(edges), -1, np.int64)
+    a[of_half[::-1]] = face_of_half[::-1]
+    b[of_half] = face_of_half
+    pos = edge_lookup(edges, np.asarray(feature_edges, np.int64).reshape(-1, 2))
+    a, b = a[np.maximum(pos, 0)], b[np.maximum(pos, 0)]
+    ok = (pos >= 0) & (a >= 0) & (a != b)
+    ang = np.where(ok, np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n[a], n[b]), -1, 1))), np.nan)
+    if not bisectors:
+        return ang
+    bis = n[a] + n[b]
+    return ang, bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-12)
+
+
+def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam) -> list[dict]:
+    seg = feature_segments(gt_verts, gt_feature_edges)
+    d, r, _ = distance_direction_to_feature(mc_verts, seg, lam)
+    near = d <= PAPER.snap_band
+    truth = snap_targets(mc_verts, d, r, lam)
+    # the providers' refinement settings (BandOracleProvider's defaults are the learned provider's)
+    kw = {k: getattr(BandOracleProvider, "__init__").__kwdefaults__[k]
+          for k in ("side_normal_deg", "small_radius", "split_rms", "max_surface_dist")}
+    tg, ok = refine_snap_targets(mc_verts, mc_faces, near, lam, **kw)
+    err = np.linalg.norm(tg - truth, axis=1) / lam
+    # the dihedral of the feature edge nearest each truth point (segments sampled at 11 points)
+    ang, bis = feature_dihedral(gt_verts, gt_faces, gt_feature_edges, bisectors=True)
+    ts = np.linspace(0.0, 1.0, 11)
+    pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in ts])
+    si = cKDTree(pts).query(truth)[1] % len(seg)
+    vang = ang[si]
+    # the target's error along the feature's bisector (λ; positive: beyond the true edge, into
+    # the air, for a convex and a concave edge alike)
+    along = np.einsum("ij,ij->i", tg - truth, bis[si]) / lam
+    good, bad, miss = near & ok & (err <= 0.05), near & ok & (err > 0.5), near & ~ok
+    rows = []
+    for lo, hi in [(0, 180)] + CLASSES:
+        k = near & (vang >= lo) & (vang < hi)
+        if k.any():
+            rows.append(dict(mesh=name, cls="all" if (lo, hi) == (0, 180) else f"{lo}-{hi}°",
+                             near=int(k.sum()), good=float(good[k].mean()), bad=float(bad[k].mean()),
+                             miss=float(miss[k].mean()),
+                             bisector=float(np.median(along[k & ok])) if (k & ok).any() else np.nan))
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gt", nargs="*", default=[], help="mesh files or test:I / val:I, as prs bench takes")
+    ap.add_argument("--families", nargs="*", default=[], help="generated shapes of these families (val seeds)")
+    ap.add_argument("--per-family", type=int, default=2)
+    ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    if not args.gt and not args.families:
+        raise SystemExit("give --gt FILES or --families NAMES")
+    rows = []
+    from prs_jax.bench import _prepare_case
+
+    for spec in args.gt:
+        c = _prepare_case(spec, args.resolution, 0)
+        rows += measure(c["name"], c["mc_verts"], c["mc_faces"], c["gt_verts"], c["gt_faces"],
+                        c["gt_feature_edges"], c["lam"])
+        print(rows[-1]["mesh"], [f"{r['cls']} {r['good']:.2f}/{r['bad']:.2f}/{r['miss']:.2f}"
+                                 for r in rows if r["mesh"] == c["name"]], flush=True)
+    if args.families:
+        from prs_jax.coarse.pipeline import make_coarse
+        from prs_jax.shapes import generate_shape
+        from prs_jax.shapes.procedural import split_seed
+
+        for fam in args.families:
+            for i in range(args.per_family):
+                seed = split_seed("val", 1000 + i)      # export_shapes.py's seeds
+                c = make_coarse(generate_shape(seed, family=fam), seed=seed, resolution=args.resolution)
+                rows += measure(f"{fam}{i}", c.mc_verts, c.mc_faces, c.gt_verts, c.gt_faces,
+                                c.gt_feature_edges, c.voxel_size)
+                print(rows[-1]["mesh"], flush=True)
+    lines = ["| mesh | dihedral | near vertices | good (≤ 0.05λ) | bad (> 0.5λ) | missed "
+             "| median error along the bisector (λ) |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    lines += [f"| {r['mesh']} | {r['cls']} | {r['near']} | {r['good']:.3f} | {r['bad']:.3f} | {r['miss']:.3f} "
+              f"| {r['bisector']:+.2f} |" for r in rows]
+    text = write_markdown(args.out, "Refinement quality by feature dihedral (GT band)",
+                          f"MC33 at {args.resolution} voxels, no collapse, ground-truth band d <= 2λ, the "
+                          "providers' refinement settings; shares of the near vertices of each class; "
+                          "bisector error positive: targets beyond the true edge, in the air.",
+                          "\n".join(lines), argv=argv)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
