@@ -39,18 +39,24 @@ from prs_jax.mesh.topology import MeshTopology
 @dataclasses.dataclass(frozen=True)
 class GuardConfig:
     """Bounds of the do-no-harm guard (in λ). The defaults were chosen on generated validation
-    shapes (``experiments/guard_tolerance.py``), never on the real meshes.
+    shapes (``experiments/guard_tolerance.py`` for the tolerances, ``experiments/guard_radius.py``
+    for the radius), never on the real meshes.
 
     Attributes:
       tolerance: an input vertex farther than this from the output marks harm.
       vertex_tolerance: an output vertex farther than this from the input marks harm.
-      radius: vertices within this distance of a harm are frozen.
+      radius: vertices within this distance of a harm are frozen. 1λ since session 15 (it was
+        2.5λ, from the time the snap targets were the network's): on val:0-7 at 64 voxels
+        F_N^2λ 88.7 -> 89.7, on 10 shapes of the newer families 82.8 -> 84.2 (none lower), at 96
+        voxels 90.5 -> 91.8, with about an eighth of the vertices frozen and no harm left
+        (experiments/results/guard_radius_val64.md, guard_radius_val96.md). Radii of 0.5-0.75λ
+        score the same as 1λ and need more re-runs.
       rounds: at most this many re-runs of the edits.
     """
 
     tolerance: float = 0.25
     vertex_tolerance: float = 0.75
-    radius: float = 2.5
+    radius: float = 1.0
     rounds: int = 3
 
     def __post_init__(self):
