@@ -6,7 +6,8 @@
         --per-family 3 --resolution 64 --out experiments/results/refine_by_dihedral_val64.md
 
 A diagnostic, not a tuning loop: the near-feature band is the ground truth's (``d <= 2λ``), so
-only the refinement is measured (``refine_snap_targets`` with the providers' settings). Inputs
+only the refinement is measured (``BandOracleProvider``: ``refine_snap_targets`` with the
+providers' settings). Inputs
 are built as ``prs bench`` builds them (``--gt``: files or ``test:I`` / ``val:I``, seed-0
 rotation, MC33, no collapse) or, with ``--families``, shapes of any family written by the same
 seeds as ``experiments/export_shapes.py``. For each mesh and each class of the nearest GT
@@ -27,33 +28,25 @@ from scipy.spatial import cKDTree
 from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
 from prs_jax.params import PAPER
 from prs_jax.priors.providers import BandOracleProvider
-from prs_jax.priors.refine import refine_snap_targets
 from prs_jax.results import write_markdown
 
 CLASSES = [(30, 40), (40, 60), (60, 80), (80, 100), (100, 180)]
 
 
-def feature_dihedral(gt_verts, gt_faces, feature_edges, *, bisectors: bool = False):
-    """Dihedral angle (degrees, between the two face normals) of every GT feature edge; with
-    ``bisectors``, also the unit sum of the two face normals (the side the air is on)."""
-    from prs_jax.mesh.host import edge_lookup, face_normals, unique_edges
+def feature_dihedral(gt_verts, gt_faces, feature_edges):
+    """Dihedral angle (degrees, between the two face normals) of every GT feature edge, and the
+    unit sum of the two normals (the side the air is on); NaN / 0 where the edge does not have
+    two faces."""
+    from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
 
-    f = np.asarray(gt_faces, np.int64)
-    n, _ = face_normals(gt_verts, f)
-    edges, of_half, _ = unique_edges(f)
-    # the first and last face on each edge (an interior manifold edge has exactly two)
-    face_of_half = np.repeat(np.arange(len(f)), 3)
-    a = np.full(len(edges), -1, np.int64)
-    b = np.full(len(edges), -1, np.int64)
-    a[of_half[::-1]] = face_of_half[::-1]
-    b[of_half] = face_of_half
+    n, _ = face_normals(gt_verts, gt_faces)
+    edges, f1, f2 = edge_face_pairs(gt_faces)
     pos = edge_lookup(edges, np.asarray(feature_edges, np.int64).reshape(-1, 2))
-    a, b = a[np.maximum(pos, 0)], b[np.maximum(pos, 0)]
-    ok = (pos >= 0) & (a >= 0) & (a != b)
+    a, b = f1[np.maximum(pos, 0)], f2[np.maximum(pos, 0)]
+    ok = (pos >= 0) & (a >= 0)
+    a, b = np.maximum(a, 0), np.maximum(b, 0)
     ang = np.where(ok, np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n[a], n[b]), -1, 1))), np.nan)
-    if not bisectors:
-        return ang
-    bis = n[a] + n[b]
+    bis = np.where(ok[:, None], n[a] + n[b], 0.0)
     return ang, bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-12)
 
 
@@ -62,13 +55,13 @@ def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam)
     d, r, _ = distance_direction_to_feature(mc_verts, seg, lam)
     near = d <= PAPER.snap_band
     truth = snap_targets(mc_verts, d, r, lam)
-    # the providers' refinement settings (BandOracleProvider's defaults are the learned provider's)
-    kw = {k: getattr(BandOracleProvider, "__init__").__kwdefaults__[k]
-          for k in ("side_normal_deg", "small_radius", "split_rms", "max_surface_dist")}
-    tg, ok = refine_snap_targets(mc_verts, mc_faces, near, lam, **kw)
+    # the refinement as PRS-oracle-band runs it: the GT band, the providers' refinement settings
+    fields = BandOracleProvider(gt_verts, gt_faces, gt_feature_edges).fields(mc_verts, mc_faces, lam)
+    ok = np.asarray(fields.refined, bool)
+    tg = snap_targets(mc_verts, fields.distance, fields.direction, lam)
     err = np.linalg.norm(tg - truth, axis=1) / lam
     # the dihedral of the feature edge nearest each truth point (segments sampled at 11 points)
-    ang, bis = feature_dihedral(gt_verts, gt_faces, gt_feature_edges, bisectors=True)
+    ang, bis = feature_dihedral(gt_verts, gt_faces, gt_feature_edges)
     ts = np.linspace(0.0, 1.0, 11)
     pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in ts])
     si = cKDTree(pts).query(truth)[1] % len(seg)

@@ -510,3 +510,21 @@ def test_edge_lookup_finds_undirected_edges_and_reports_missing_ones():
     f = np.array([[0, 1, 2], [0, 2, 3]])
     d = surface_distance(np.array([[0.5, 0.5, 2.0], [2.0, 0.5, 0.0], [0.2, 0.3, -0.5]]), v, f)
     assert np.allclose(d, [2.0, 1.0, 0.5])
+
+
+def test_edge_face_pairs_gives_each_interior_edge_its_two_faces_and_marks_the_rest():
+    from prs_jax.mesh.host import edge_face_pairs
+
+    v, f = meshes.icosphere(1)
+    f = np.asarray(f, np.int64)
+    open_f = f[1:]                          # drop one face: its three edges become boundary edges
+    edges, f1, f2 = edge_face_pairs(open_f)
+    assert len(edges) == 3 * len(f) // 2
+    two = f1 >= 0
+    assert int((~two).sum()) == 3 and np.all(f2[~two] == -1)
+    # each pair: two different faces that both hold the edge
+    for (a, b), x, y in zip(edges[two], f1[two], f2[two]):
+        assert x != y and {a, b} <= set(open_f[x]) and {a, b} <= set(open_f[y])
+    # the dropped face's edges are the ones without a pair
+    dropped = {tuple(sorted(e)) for e in [(f[0, 0], f[0, 1]), (f[0, 1], f[0, 2]), (f[0, 2], f[0, 0])]}
+    assert {tuple(e) for e in edges[~two]} == dropped

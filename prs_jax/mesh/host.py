@@ -57,6 +57,23 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return edges, inverse.reshape(-1), counts
 
 
+def edge_face_pairs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unique edges and their two faces: ``edges i64[E, 2]`` (as :func:`unique_edges`) and
+    ``f1, f2 i64[E]``, the faces of the edge's first and second half-edge in face order, -1 for
+    edges that do not have exactly two faces (boundary or non-manifold)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    edges, e_of_h, counts = unique_edges(faces)
+    face_of_h = np.repeat(np.arange(faces.shape[0]), 3)
+    order = np.argsort(e_of_h, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    two = counts == 2
+    f1 = np.full(len(edges), -1, np.int64)
+    f2 = np.full(len(edges), -1, np.int64)
+    f1[two] = face_of_h[order[starts[two]]]
+    f2[two] = face_of_h[order[starts[two] + 1]]
+    return edges, f1, f2
+
+
 def edge_keys(edges: np.ndarray) -> np.ndarray:
     """``i64`` keys of undirected edges (order independent), for searchsorted lookups."""
     e = np.sort(np.asarray(edges, np.int64), axis=1)

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from prs_jax.mesh.host import face_areas, face_normals, unique_edges  # noqa: F401 - re-exported
+from prs_jax.mesh.host import edge_face_pairs, face_areas, face_normals, unique_edges  # noqa: F401 - re-exported
 
 __all__ = [
     "CADShape",
@@ -105,13 +105,9 @@ def dihedral_feature_edges(
     if faces.shape[0] == 0:
         return np.zeros((0, 2), np.int32)
     normals, ok = face_normals(verts, faces)
-    edges, e_of_h, counts = unique_edges(faces)
-    face_of_h = np.repeat(np.arange(faces.shape[0]), 3)
-    order = np.argsort(e_of_h, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    two = np.flatnonzero(counts == 2)
-    f1 = face_of_h[order[starts[two]]]
-    f2 = face_of_h[order[starts[two] + 1]]
+    edges, f1, f2 = edge_face_pairs(faces)
+    two = np.flatnonzero(f1 >= 0)
+    f1, f2 = f1[two], f2[two]
     cos = np.einsum("ij,ij->i", normals[f1], normals[f2])
     sharp = (cos < np.cos(np.deg2rad(angle_deg))) & ok[f1] & ok[f2]
     return edges[two[sharp]].astype(np.int32)
