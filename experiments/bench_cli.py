@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -75,6 +76,9 @@ def main(argv=None):
     ap.add_argument("--shape", type=int, default=0)
     ap.add_argument("--priors", help="also run this commit with `--priors DIR` (candidate weights), "
                                      "against this commit with the shipped ones when there is no --baseline")
+    ap.add_argument("--variant", action="append", default=[], metavar="ARGS",
+                    help="also run this commit with these extra `prs remesh` arguments (quoted; "
+                         "repeatable), e.g. --variant '--no-warmup'")
     ap.add_argument("--out", default="experiments/results/bench_remesh_cli.md")
     args = ap.parse_args(argv)
     from prs_jax.results import git_commit, write_markdown
@@ -98,6 +102,8 @@ def main(argv=None):
     if args.priors:
         versions.append(("this commit, --priors", versions[-1][1], versions[-1][2],
                          ["--priors", str(Path(args.priors).resolve())]))
+    for extra in args.variant:
+        versions.append((f"this commit, {extra}", versions[-1][1], versions[-1][2], shlex.split(extra)))
     rows = []
     try:
         help_times = {}

@@ -224,7 +224,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
                        seed=args.seed, require_mc_like=not args.force,
                        guard=None if args.no_guard else GuardConfig(),
                        passes=args.passes, snap_corners=args.snap_corners,
-                       resnap=not args.no_resnap)
+                       resnap=not args.no_resnap, warmup=not args.no_warmup)
     out = remesh(verts, faces, provider, cfg, log=log)
     save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
@@ -504,6 +504,9 @@ def register(sub) -> None:
     r.add_argument("--no-resnap", action="store_true",
                    help="snap once (the paper): by default the vertices the snap's invariants refused "
                         "try again after the flips and after the postprocess (same targets, no priors)")
+    r.add_argument("--no-warmup", action="store_true",
+                   help="compile each edit stage when it is first called, instead of in the background "
+                        "while the priors run (same output; for timing comparisons)")
     r.add_argument("--snap-corners", action="store_true",
                    help="move the nearest vertex onto each feature corner the priors report (the oracle "
                         "reports GT corners; the shipped learned priors report none)")

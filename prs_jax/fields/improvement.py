@@ -16,10 +16,10 @@ positive labels ``s > α_s``; since ``nc`` measures normal *deviation*, we store
 from __future__ import annotations
 
 import igl
-import jax
 import numpy as np
 
-from prs_jax.mesh import allocate, find_edges
+from prs_jax.mesh import allocate
+from prs_jax.mesh.host import edge_lookup
 from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.metrics.sampling import closest_points, sample_surface
 
@@ -103,17 +103,15 @@ def edge_flip_quads(verts, faces):
     topo = compute_topology_jit(mesh)
     ne = int(topo.n_edges)
     fc, vc = mesh.face_capacity, mesh.vert_capacity
-    edges = np.asarray(topo.edges[:ne], np.int64)
-    ef = np.asarray(topo.edge_faces[:ne], np.int64)
-    opp = np.asarray(topo.edge_opposite[:ne], np.int64)
-    interior = np.asarray(topo.interior_edge_mask[:ne]) & ~np.asarray(
-        topo.edge_same_direction[:ne])
+    # everything on the host from here: eager slices of device arrays compile a program each
+    edges = np.asarray(topo.edges)[:ne].astype(np.int64)
+    ef = np.asarray(topo.edge_faces)[:ne].astype(np.int64)
+    opp = np.asarray(topo.edge_opposite)[:ne].astype(np.int64)
+    interior = (np.asarray(topo.edge_face_count)[:ne] == 2) & ~np.asarray(topo.edge_same_direction)[:ne]
     ef = np.where(ef == fc, -1, ef)
     opp = np.where(opp == vc, -1, opp)
     c, d = opp[:, 0], opp[:, 1]
-    exists = np.asarray(jax.jit(find_edges)(topo.edges, topo.n_edges,
-                                            np.maximum(c, 0).astype(np.int32),
-                                            np.maximum(d, 0).astype(np.int32))) >= 0
+    exists = edge_lookup(edges, np.stack([np.maximum(c, 0), np.maximum(d, 0)], 1)) >= 0
     valid = interior & (c >= 0) & (d >= 0) & (c != d) & ~exists
     return dict(edges=edges, faces=ef, opposite=opp, interior=interior, valid=valid)
 

@@ -18,6 +18,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
@@ -55,17 +56,20 @@ class InvariantReport:
                  | (self.error != 0))
 
     def summary(self) -> dict:
-        """Host-side counts (not jittable)."""
+        """Host-side counts (not jittable). Counted with numpy: eager jnp reductions would
+        compile a small program each in every new process."""
+        h = jax.tree.map(np.asarray, self)
+        counts = {name: int(np.sum(getattr(h, attr))) for name, attr in (
+            ("nonmanifold_edges", "nonmanifold_edge"), ("inconsistent_edges", "inconsistent_edge"),
+            ("boundary_edges", "boundary_edge"), ("degenerate_faces", "degenerate_face"),
+            ("duplicate_faces", "duplicate_face"))}
+        valid = not (counts["nonmanifold_edges"] or counts["inconsistent_edges"]
+                     or counts["degenerate_faces"] or counts["duplicate_faces"] or int(h.error))
         return dict(
-            valid=bool(self.valid),
-            nonmanifold_edges=int(jnp.sum(self.nonmanifold_edge)),
-            inconsistent_edges=int(jnp.sum(self.inconsistent_edge)),
-            boundary_edges=int(jnp.sum(self.boundary_edge)),
-            degenerate_faces=int(jnp.sum(self.degenerate_face)),
-            duplicate_faces=int(jnp.sum(self.duplicate_face)),
-            euler_characteristic=int(self.euler_characteristic),
-            n_verts=int(self.n_verts), n_edges=int(self.n_edges), n_faces=int(self.n_faces),
-            error=int(self.error),
+            valid=valid, **counts,
+            euler_characteristic=int(h.euler_characteristic),
+            n_verts=int(h.n_verts), n_edges=int(h.n_edges), n_faces=int(h.n_faces),
+            error=int(h.error),
         )
 
 

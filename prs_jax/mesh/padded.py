@@ -104,8 +104,9 @@ class PaddedMesh:
     def to_numpy(self) -> tuple[np.ndarray, np.ndarray]:
         """Unpadded ``(verts f64[V,3], faces i64[F,3])`` (host side, not jittable)."""
         nv, nf = int(self.n_verts), int(self.n_faces)
-        return (np.asarray(self.verts[:nv], dtype=np.float64),
-                np.asarray(self.faces[:nf], dtype=np.int64))
+        # slice on the host: an eager slice of a device array compiles a program per shape
+        return (np.asarray(self.verts)[:nv].astype(np.float64),
+                np.asarray(self.faces)[:nf].astype(np.int64))
 
     def to_trimesh(self):
         """A ``trimesh.Trimesh`` of the real elements (host side, no processing)."""
@@ -220,7 +221,7 @@ def allocate(verts, faces, *, vert_capacity: int | None = None,
     # Faces that point at truncated vertices become sentinel rows (never out of bounds).
     keep = np.where(keep < vc, keep, vc)
     pf[:nf] = keep
-    return PaddedMesh(verts=jnp.asarray(pv), faces=jnp.asarray(pf),
-                      n_verts=jnp.int32(nv), n_faces=jnp.int32(nf),
-                      error=jnp.int32(error), edge_capacity=ec)
+    # jax.device_put, not jnp.asarray: the latter compiles a small program per shape and dtype
+    pv, pf, nv, nf, error = jax.device_put((pv, pf, np.int32(nv), np.int32(nf), np.int32(error)))
+    return PaddedMesh(verts=pv, faces=pf, n_verts=nv, n_faces=nf, error=error, edge_capacity=ec)
 

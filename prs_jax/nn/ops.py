@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from prs_jax.mesh import geometry
 from prs_jax.mesh.topology import stable_argsort_small
@@ -25,7 +26,7 @@ from prs_jax.mesh.topology import stable_argsort_small
 # Squared-norm floor of the networks' safe norms (inputs are in λ units).
 NN_EPS = 1e-12
 
-_BIG = jnp.float32(1e30)
+_BIG = np.float32(1e30)   # numpy: a jnp scalar at import compiles a program
 
 
 # ------------------------------------------------------------------------------------------ helpers

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -57,7 +57,8 @@ _FLIP_KEYS = ("verts", "edge_quads", "edge_neighbors", "edge_mask", "improvement
 def device_batch(config: TrainConfig, batch: dict) -> dict:
     """The arrays of a host batch that the task's step needs, as jnp arrays."""
     keys = _FLIP_KEYS if config.task == "flip" else _DGCNN_KEYS + (("neighbors",) if "neighbors" in batch else ())
-    return {k: jnp.asarray(batch[k]) for k in keys}
+    # device_put: jnp.asarray compiles a small program per shape and dtype
+    return jax.device_put({k: batch[k] for k in keys})
 
 
 def apply_model(model, params, config: TrainConfig, batch: dict) -> dict:

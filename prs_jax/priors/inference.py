@@ -33,7 +33,6 @@ import os
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from scipy.special import expit
 
@@ -175,11 +174,11 @@ def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
 
     def one(item):
         idx, batch = item
-        dev = {k: jnp.asarray(v) for k, v in device_batch(config, {
+        dev = device_batch(config, {
             **batch, "distance": np.zeros(batch["verts"].shape[:2], np.float32),
             "direction": np.zeros(batch["verts"].shape, np.float32),
             "improvement": np.zeros(batch["edges"].shape[:2], np.float32),
-            "improvement_mask": np.zeros(batch["edges"].shape[:2], bool)}).items()}
+            "improvement_mask": np.zeros(batch["edges"].shape[:2], bool)})
         return {k: np.asarray(val)[: len(idx)] for k, val in fn(params, dev).items()}
 
     threads = inference_threads() if threads is None else max(1, int(threads))

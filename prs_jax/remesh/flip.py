@@ -25,6 +25,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from prs_jax.mesh.geometry import padded_verts
 from prs_jax.mesh.padded import PaddedMesh
@@ -354,7 +355,10 @@ _topology = compute_topology_jit
 
 
 def _score(improvement_fn, mesh, topology):
-    s = jnp.asarray(improvement_fn(mesh, topology), jnp.float32)
+    s = improvement_fn(mesh, topology)
+    # host scores go over with device_put (jnp.asarray compiles a program per shape and dtype)
+    s = (jax.device_put(np.asarray(s, np.float32)) if not isinstance(s, jax.Array)
+         else s if s.dtype == jnp.float32 else s.astype(jnp.float32))
     if s.shape != (topology.edge_capacity,):
         raise ValueError(f"improvement_fn must return f32[{topology.edge_capacity}] aligned to "
                          f"topology.edges, got shape {s.shape}")
@@ -396,9 +400,9 @@ def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: floa
     """
     topology = _topology(mesh)
     score = _score(improvement_fn, mesh, topology)
-    mesh, report = flip_iterations(mesh, topology, score, jnp.float32(threshold), jnp.int32(max_iters),
+    mesh, report = flip_iterations(mesh, topology, score, np.float32(threshold), np.int32(max_iters),
                                    limits=limits)
-    return mesh, dataclasses.replace(report, extra={**report.extra, "sets": jnp.int32(1)})
+    return mesh, dataclasses.replace(report, extra={**report.extra, "sets": np.int32(1)})
 
 
 def flip_sets(mesh: PaddedMesh, improvement_fn: ImprovementFn, n_sets: int = 2, *,

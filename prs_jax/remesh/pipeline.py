@@ -14,7 +14,7 @@ import dataclasses
 import time
 from typing import Callable
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -30,6 +30,7 @@ from prs_jax.remesh.invariants import RemeshLimits
 from prs_jax.remesh.postprocess import postprocess
 from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import snap_vertices
+from prs_jax.remesh.warmup import StageWarmup
 
 # Median edge length / λ measured on our MC33 meshes (1.00-1.05) and after the 33% collapse
 # (1.52-1.70), 16 generated shapes at 64 and 128 voxels; see docs/architecture.md.
@@ -83,6 +84,9 @@ class RemeshConfig:
     # (experiments/results/resnap_val.md); False (--no-resnap) is the paper's single snap.
     resnap: bool = True
     corner_radius: float = 1.5
+    # Execution only, never the result: compile the edit stages on a background thread while the
+    # priors run (remesh.warmup); False compiles each stage when it is first called.
+    warmup: bool = True
 
 
 def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
@@ -167,7 +171,7 @@ class FieldProvider:
 def aligned_scores(edges, scores, topology) -> np.ndarray:
     """Scores keyed by vertex pair, aligned to ``topology.edges`` (-inf where unknown)."""
     ne = int(topology.n_edges)
-    te = np.asarray(topology.edges[:ne], np.int64)
+    te = np.asarray(topology.edges)[:ne].astype(np.int64)
     out = np.full(topology.edge_capacity, -np.inf, np.float32)
     if len(edges) == 0:           # a provider that scores no edge: nothing is flipped
         return out
@@ -259,7 +263,7 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
     (the report is the first round's, with ``applied`` counting corners that got a vertex)."""
     corners = np.asarray(corners, np.float64)
     vc = mesh.vert_capacity
-    sure = None if frozen_pad is None else (~frozen_pad).astype(jnp.float32)
+    sure = None if frozen_pad is None else jax.device_put((~np.asarray(frozen_pad)).astype(np.float32))
     moved = np.zeros(vc, bool)
     done = np.zeros(len(corners), bool)
     pv, _ = mesh.to_numpy()
@@ -281,7 +285,7 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
         r = np.zeros((vc, 3), np.float32)
         d[ids[order]] = gap[order] / lam
         r[ids[order]] = (cs[order] - pv[ids[order]]) / np.maximum(gap[order], 1e-30)[:, None]
-        mesh, rep = snap_vertices(mesh, _topology(mesh), jnp.asarray(d), jnp.asarray(r),
+        mesh, rep = snap_vertices(mesh, _topology(mesh), *jax.device_put((d, r)),
                                   voxel_size=float(lam), threshold=config.corner_radius,
                                   limits=config.limits, confidence=sure)
         now = np.asarray(rep.extra["moved"])
@@ -290,39 +294,44 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
         first = rep if first is None else first
     if first is None:
         first = StageReport.zeros()
-    return mesh, dataclasses.replace(first, applied=jnp.int32(done.sum())), moved
+    return mesh, dataclasses.replace(first, applied=np.int32(done.sum())), moved
 
 
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
-          frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix=""):
+          frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix="", ready=None):
     """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``; vertices marked
     ``frozen`` keep their position and every face around them (the guard's re-runs).
     ``corners f[K, 3]`` (optional) are snapped to after the snap. ``suffix`` names the stages
-    of a later pass (``snap2``...). Returns ``(mesh, snapped bool[V], report)``."""
+    of a later pass (``snap2``...). ``ready(stage)`` (a :class:`~prs_jax.remesh.warmup.StageWarmup`'s)
+    is called before each stage. Returns ``(mesh, snapped bool[V], report)``."""
+    ready = ready or (lambda stage: None)
     report: dict = {}
     mesh = allocate(v, f)
     vc = mesh.vert_capacity
-    frozen_pad = None if frozen is None or not frozen.any() else jnp.asarray(pad_rows(frozen, vc, False))
+    # host arrays go to the device with jax.device_put: jnp.asarray, eager jnp ops and slices of
+    # device arrays each compile a small program in every new process (seconds per CLI call)
+    frozen_np = None if frozen is None or not frozen.any() else pad_rows(frozen, vc, False)
+    frozen_pad = None if frozen_np is None else jax.device_put(frozen_np)
     snapped = np.zeros(len(v), bool)
     resnap_rounds: list = []
     if fields is not None:
         t0 = time.perf_counter()
+        ready("snap")
         topo = _topology(mesh)
         dist = np.asarray(fields.distance, np.float32)
-        d = jnp.asarray(pad_rows(dist, vc, TRUNCATION))
-        r = jnp.asarray(pad_rows(fields.direction, vc, 0.0))
+        d, r = jax.device_put((pad_rows(dist, vc, TRUNCATION), pad_rows(fields.direction, vc, 0.0)))
         # frozen vertices are skipped through the snap's own confidence mask; without frozen
         # vertices the mask is all ones (the same snap), so the guard's re-runs reuse the first
         # run's compiled program instead of tracing and compiling a second one
-        sure = (jnp.ones((vc,), jnp.float32) if frozen_pad is None
-                else (~frozen_pad).astype(jnp.float32))
+        sure = jax.device_put(np.ones((vc,), np.float32) if frozen_np is None
+                              else (~frozen_np).astype(np.float32))
         new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
                                        threshold=config.snap_threshold, limits=config.limits,
                                        confidence=sure)
         on_feature = dist <= PAPER.on_feature
         if frozen is not None:
             on_feature &= ~frozen
-        snapped = np.asarray(srep.extra["moved"][: len(v)]) | on_feature
+        snapped = np.asarray(srep.extra["moved"])[: len(v)] | on_feature
         targets = _snap_targets(v, fields, lam, config) if config.resnap else None
         mesh = new_mesh
         report["snap"] = srep.timed_since(t0).to_dict()
@@ -339,12 +348,14 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             stage_callback("snap" + suffix, *mesh.to_numpy())
     if improvement_fn is not None:
         t0 = time.perf_counter()
+        ready("flip")
         threshold = config.flip_threshold
 
         def scores(m, topology):
             s = improvement_fn(m, topology)
             if frozen_pad is not None:
-                s = jnp.where(frozen_edge_mask(topology, frozen_pad), -jnp.inf, s)
+                s = np.where(np.asarray(frozen_edge_mask(topology, frozen_pad)), -np.inf,
+                             np.asarray(s)).astype(np.float32)
             return s
 
         mesh, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
@@ -361,6 +372,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0))
     if config.post:
         t0 = time.perf_counter()
+        ready("post")
         protected = None
         if frozen_pad is not None:
             protected = frozen_edge_mask(_topology(mesh), frozen_pad)
@@ -370,7 +382,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             # every iteration, so edges created on the feature are kept too
             on_feature = None
             if config.protect_features and snapped.any():
-                on_feature = jnp.asarray(pad_rows(snapped, m.vert_capacity, False))
+                on_feature = jax.device_put(pad_rows(snapped, m.vert_capacity, False))
             return postprocess(m, dot_threshold=config.post_dot, protected_edges=protected,
                                protected_vertices=on_feature, max_iters=config.post_max_iters,
                                limits=config.limits)
@@ -422,16 +434,17 @@ def _resnap(mesh, targets, lam, config: RemeshConfig, sure):
     skips the frozen vertices). Returns ``(mesh, StageReport, moved bool[V])``."""
     target, near = targets
     n = len(target)
-    gap = target - np.asarray(mesh.verts[:n], np.float64)
+    gap = target - np.asarray(mesh.verts)[:n].astype(np.float64)
     left = np.linalg.norm(gap, axis=1) / lam
     todo = near & (left > 1e-4)
     d2 = np.where(todo, left, TRUNCATION).astype(np.float32)
     r2 = np.where(todo[:, None], gap / np.maximum(left * lam, 1e-30)[:, None], 0.0).astype(np.float32)
     vc = mesh.vert_capacity
-    new_mesh, rep = snap_vertices(mesh, _topology(mesh), jnp.asarray(pad_rows(d2, vc, TRUNCATION)),
-                                  jnp.asarray(pad_rows(r2, vc, 0.0)), voxel_size=float(lam),
+    new_mesh, rep = snap_vertices(mesh, _topology(mesh),
+                                  *jax.device_put((pad_rows(d2, vc, TRUNCATION), pad_rows(r2, vc, 0.0))),
+                                  voxel_size=float(lam),
                                   threshold=config.snap_threshold, limits=config.limits, confidence=sure)
-    return new_mesh, rep, np.asarray(rep.extra["moved"][:n])
+    return new_mesh, rep, np.asarray(rep.extra["moved"])[:n]
 
 
 def _cached_improvement(provider, lam, first: list):
@@ -453,14 +466,14 @@ def _cached_improvement(provider, lam, first: list):
             cache.append((edges, scores))
             if not first:
                 first.append((mv, mf, edges, scores))
-        return jnp.asarray(aligned_scores(edges, scores, topology))
+        return jax.device_put(aligned_scores(edges, scores, topology))
 
     improvement_fn.restart = lambda: calls.__setitem__(0, 0)
     return improvement_fn
 
 
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
-                  suffix, log, stage_callback):
+                  suffix, log, stage_callback, ready=None):
     """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
     input ``(verts, faces)``). Returns ``(mesh, snapped, report, frozen, guard_log)``."""
     frozen = None
@@ -471,7 +484,7 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
             improvement_fn.restart()
         mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
                                       stage_callback=stage_callback if round_ == 0 else None,
-                                      corners=corners, suffix=suffix)
+                                      corners=corners, suffix=suffix, ready=ready)
         if config.guard is None:
             break
         out_v, out_f = mesh.to_numpy()
@@ -523,6 +536,8 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         stage_callback("prepare", v, f)
     if config.flip_threshold is None:
         config = dataclasses.replace(config, flip_threshold=provider.flip_threshold)
+    # the edit stages compile in the background while the priors run (remesh.warmup)
+    warmup = StageWarmup(v, f, lam, config, enabled=config.warmup)
     first: list = []      # the first ŝ estimate, kept for --save-fields
     pv, pf = v, f         # the mesh a pass starts from (pass 1: the prepared mesh)
     snapped_all = np.zeros(len(v), bool)
@@ -544,7 +559,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             improvement_fn = _cached_improvement(provider, lam, first)
         mesh, snapped, report, frozen, guard_log = _guarded_edit(
             verts, faces, pv, pf, lam, fields_p, improvement_fn, config, corners=corners, suffix=suffix,
-            log=log, stage_callback=stage_callback)
+            log=log, stage_callback=stage_callback, ready=warmup.ready)
         pass_reports.append((report, guard_log))
         snapped_all |= snapped
         if fields_p is not None and "seconds" in fields_p.stats and "snap" in report:
@@ -569,6 +584,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             log(f"guard: {last['frozen']} of {len(v)} vertices left as prepared; "
                 f"{last['bad_samples'] + last['bad_vertices']} deviations remain")
     out_v, out_f = mesh.to_numpy()
+    warmup.ready("invariants")
     final = check_invariants(allocate(out_v, out_f)).summary()
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all

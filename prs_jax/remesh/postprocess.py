@@ -29,6 +29,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
@@ -229,18 +230,19 @@ def postprocess(mesh: PaddedMesh, *, dot_threshold: float = 0.95,
     """
     topology = _topology(mesh)
     protected_fn = protected_edges if callable(protected_edges) else None
-    if protected_edges is None or protected_fn is not None:
-        carried = jnp.zeros((topology.edge_capacity,), bool)
-    else:
-        carried = jnp.asarray(protected_edges, bool)
-        if carried.shape != (topology.edge_capacity,):
-            raise ValueError(f"protected_edges must be bool[{topology.edge_capacity}], "
-                             f"got shape {carried.shape}")
-    if protected_vertices is None:
-        pv = jnp.zeros((mesh.vert_capacity,), bool)
-    else:
-        pv = jnp.asarray(protected_vertices, bool)
-        if pv.shape != (mesh.vert_capacity,):
-            raise ValueError(f"protected_vertices must be bool[{mesh.vert_capacity}], got shape {pv.shape}")
-    return postprocess_loop(mesh, topology, carried, pv, jnp.float32(dot_threshold), jnp.int32(max_iters),
+    carried = _bool_mask(None if protected_fn is not None else protected_edges,
+                         topology.edge_capacity, "protected_edges")
+    pv = _bool_mask(protected_vertices, mesh.vert_capacity, "protected_vertices")
+    return postprocess_loop(mesh, topology, carried, pv, np.float32(dot_threshold), np.int32(max_iters),
                             protected_fn=protected_fn, limits=limits)
+
+
+def _bool_mask(values, size: int, name: str):
+    """``values`` as ``bool[size]`` (all False for None), checked. Host values stay numpy, which
+    the jitted loop takes as they are: ``jnp.asarray`` or ``jnp.zeros`` here would each compile
+    a small program in every new process."""
+    out = np.zeros((size,), bool) if values is None else (
+        values if isinstance(values, jax.Array) else np.asarray(values))
+    if out.shape != (size,):
+        raise ValueError(f"{name} must be bool[{size}], got shape {out.shape}")
+    return out if out.dtype == bool else out.astype(bool)

@@ -11,10 +11,23 @@ import dataclasses
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from prs_jax.remesh.invariants import N_REASONS, reason_counts_to_dict
+
+
+def _as_array(value):
+    """``value`` as an array: traced and device values as they are, anything else as numpy."""
+    return value if isinstance(value, jax.Array) else np.asarray(value)
+
+
+def _add(a, b):
+    """``a + b``; on the host (numpy) when neither is traced. :meth:`StageReport.merge` runs both
+    inside ``lax`` loops and in host loops (the flip sets), where an eager jnp add would compile
+    a program per shape in every new process."""
+    if isinstance(a, jax.core.Tracer) or isinstance(b, jax.core.Tracer):
+        return a + b
+    return np.asarray(a) + np.asarray(b)
 
 
 @jax.tree_util.register_dataclass
@@ -43,23 +56,25 @@ class StageReport:
     @staticmethod
     def zeros(**extra) -> "StageReport":
         """An empty report whose ``extra`` has the given initial values (for loop carries)."""
-        return StageReport(proposed=jnp.int32(0), applied=jnp.int32(0),
-                           rejected=jnp.zeros((N_REASONS,), jnp.int32), iterations=jnp.int32(0),
-                           seconds=jnp.float32(0), extra={k: jnp.asarray(v) for k, v in extra.items()})
+        # numpy constants: inside jit they are staged as constants; eagerly, jnp would compile
+        # a small program per value in every new process
+        return StageReport(proposed=np.int32(0), applied=np.int32(0),
+                           rejected=np.zeros((N_REASONS,), np.int32), iterations=np.int32(0),
+                           seconds=np.float32(0), extra={k: _as_array(v) for k, v in extra.items()})
 
     def merge(self, other: "StageReport", **extra) -> "StageReport":
         """The sum of two reports (jittable); ``extra`` entries given here replace the summed
         ones (use it for minima, first values or per-element arrays)."""
-        summed = {k: self.extra[k] + other.extra[k] for k in self.extra if k in other.extra}
+        summed = {k: _add(self.extra[k], other.extra[k]) for k in self.extra if k in other.extra}
         summed.update(extra)
-        return StageReport(proposed=self.proposed + other.proposed,
-                           applied=self.applied + other.applied,
-                           rejected=self.rejected + other.rejected,
-                           iterations=self.iterations + other.iterations,
-                           seconds=self.seconds + other.seconds, extra=summed)
+        return StageReport(proposed=_add(self.proposed, other.proposed),
+                           applied=_add(self.applied, other.applied),
+                           rejected=_add(self.rejected, other.rejected),
+                           iterations=_add(self.iterations, other.iterations),
+                           seconds=_add(self.seconds, other.seconds), extra=summed)
 
     def with_seconds(self, seconds: float) -> "StageReport":
-        return dataclasses.replace(self, seconds=jnp.float32(seconds))
+        return dataclasses.replace(self, seconds=np.float32(seconds))
 
     def timed_since(self, t0: float) -> "StageReport":
         """This report with ``seconds`` = now − ``t0`` (``time.perf_counter``), taken after the
