@@ -590,3 +590,27 @@ def test_checks_on_the_proposed_edges_only_match_the_checks_on_every_edge():
         np.testing.assert_array_equal(g[where], gain_all[where])
         assert np.all(g[~where] == 0)
     assert len(set(reason_all[np.asarray(t.edge_mask)])) >= 2 and ok_all.any()
+
+
+def test_after_flips_equals_a_rebuild_whether_or_not_anything_flipped():
+    """The skipped rebuild (nothing flipped) and the rebuild give the same topology and values."""
+    from prs_jax.remesh.flip import after_flips, carry_edge_values
+
+    v, f = meshes.icosphere(2)
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    values = jnp.asarray(np.random.default_rng(0).normal(size=t.edge_capacity).astype(np.float32))
+    ok, _ = R.flip_validity(mesh, t, limits=LIMITS)
+    one = np.zeros(t.edge_capacity, bool)
+    one[int(np.flatnonzero(np.asarray(ok))[0])] = True
+    for flipped in (np.zeros(t.edge_capacity, bool), one):
+        new_mesh = flip_edges(mesh, t, jnp.asarray(flipped))
+        got_topology, got_values = jax.jit(after_flips, static_argnums=(4,))(
+            t, new_mesh, jnp.asarray(flipped), values, -np.inf)
+        want_topology = topo(new_mesh)
+        want_values = carry_edge_values(t, want_topology, values, -jnp.inf)
+        for a, b in zip(jax.tree.leaves(got_topology), jax.tree.leaves(want_topology)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(got_values), np.asarray(want_values))
+    # the flip really changed the edges, so the second case exercised the rebuild
+    assert not np.array_equal(np.asarray(topo(new_mesh).edges), np.asarray(t.edges))

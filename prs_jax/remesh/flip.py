@@ -303,6 +303,24 @@ def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, f
                      jnp.asarray(fill, values.dtype))
 
 
+def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array,
+                values: jax.Array, fill):
+    """``(topology of new_mesh, values carried to it by vertex pair)`` after the flips ``flipped``
+    made ``new_mesh`` from the mesh of ``topology`` (jittable). When nothing was flipped (the last iteration of
+    every loop), the topology is ``topology`` itself and the values stay where they are, so the
+    topology sort and the carry's binary searches are skipped (``lax.cond``): the same result
+    as recomputing both."""
+    def recompute(_):
+        new_topology = compute_topology(new_mesh)
+        return new_topology, carry_edge_values(topology, new_topology, values, fill)
+
+    def unchanged(_):
+        keep = topology.edge_mask.reshape(topology.edge_mask.shape + (1,) * (values.ndim - 1))
+        return topology, jnp.where(keep, values, jnp.asarray(fill, values.dtype))
+
+    return jax.lax.cond(jnp.any(flipped), recompute, unchanged, None)
+
+
 # ------------------------------------------------------------------------------------ flip sets
 def _modified_faces(modified, topology, flipped):
     fc = modified.shape[0]
@@ -337,8 +355,7 @@ def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
     picked = independent_edge_set(s, candidates, topology)
     final = resolve_simultaneous_flips(mesh, topology, picked, s, limits=limits)
     new_mesh = flip_edges(mesh, topology, final)
-    new_topology = compute_topology(new_mesh)
-    new_score = carry_edge_values(topology, new_topology, s, -jnp.inf)
+    new_topology, new_score = after_flips(topology, new_mesh, final, s, -jnp.inf)
     why = jnp.where(ok, jnp.where(picked & ~final, Reason.CONFLICT, Reason.OK), reason)
     stats = StageReport(
         proposed=jnp.sum(proposed.astype(jnp.int32)),

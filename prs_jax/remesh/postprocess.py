@@ -33,9 +33,9 @@ import numpy as np
 
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
-from prs_jax.mesh.topology import MeshTopology, compute_topology, compute_topology_jit
+from prs_jax.mesh.topology import MeshTopology, compute_topology_jit
 from prs_jax.remesh.flip import (
-    carry_edge_values,
+    after_flips,
     evaluate_where,
     flip_edges,
     flip_validity,
@@ -139,7 +139,7 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
                                   conflicts=second_ring_conflicts(topology))
     final = resolve_simultaneous_flips(mesh, topology, picked, gain, limits=limits)
     new_mesh = flip_edges(mesh, topology, final)
-    new_topology = compute_topology(new_mesh)
+    new_topology, new_protected = after_flips(topology, new_mesh, final, protected, False)
     why = jnp.where(ok, jnp.where(picked & ~final, Reason.CONFLICT, Reason.OK), reason)
     stats = StageReport(
         proposed=jnp.sum(proposed.astype(jnp.int32)),
@@ -150,8 +150,7 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
                    no_gain=jnp.sum((proposed & ok & ~positive).astype(jnp.int32)),
                    deferred=jnp.sum((candidates & ~picked).astype(jnp.int32)),
                    gain=jnp.sum(jnp.where(final, gain, 0.0))))
-    return (new_mesh, new_topology, carry_edge_values(topology, new_topology, protected, False),
-            stats)
+    return new_mesh, new_topology, new_protected, stats
 
 
 _topology = compute_topology_jit
