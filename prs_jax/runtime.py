@@ -4,11 +4,32 @@
 ``prs`` call (or a second test worker) loads compiled stages from disk instead of recompiling
 them. The folder is ``$PRS_JAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/prs_jax/jax`` (by default
 ``~/.cache/prs_jax/jax``); ``PRS_JAX_CACHE_DIR=off`` disables it.
+
+:func:`exported_jit` is ``jax.jit`` plus a second cache in the same folder (``exports/``), for
+what the compilation cache cannot keep. Every new process still traces each jitted function in
+Python and lowers it to StableHLO before it can look its executable up: about 2 s of a warm
+100k-face ``prs remesh`` call (flip sets 0.6 s, postprocess 0.6 s, snap 0.3 s, invariant check
+0.3 s, ...), all of it holding the GIL. On the first call with a new signature (the dynamic
+arguments' tree, shapes, dtypes and weak types, and the static arguments' values) the function
+is exported (:func:`jax.export.export`) and the serialized program written to
+``exports/<version>/``; a later process deserializes it (milliseconds) and calls it, so only
+the cached XLA executable is loaded. ``<version>`` hashes the jax and jaxlib versions and the
+source of every ``prs_jax`` module, so an edited checkout never runs a program exported from
+older code. Anything that goes wrong on the way (no cache folder, an unreadable or corrupt
+file, a static argument without a stable ``repr`` such as a function, an argument being
+traced, ``flatbuffers`` missing) falls back to the plain ``jax.jit`` call: the same function,
+so the same result. It is active only in processes that called
+:func:`enable_compilation_cache` (the CLI, the tests). Pytree classes in the signatures
+register themselves with :func:`register_pytree_class`, so exported programs rebuild them.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
+import pickle
+import threading
 from pathlib import Path
 
 # Cache every compilation that takes longer than this (JAX's default, 1 s, misses most stages).
@@ -42,6 +63,8 @@ def enable_compilation_cache() -> Path | None:
     if not os.access(folder, os.W_OK):
         return None
     jax.config.update("jax_compilation_cache_dir", str(folder))
+    global _EXPORT_DIR
+    _EXPORT_DIR = folder / "exports"
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS_TO_CACHE)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     # No size cap: JAX's LRU eviction (active when the filelock package is importable, which Ray
@@ -49,3 +72,111 @@ def enable_compilation_cache() -> Path | None:
     # warns "Error writing persistent compilation cache entry ... FileNotFoundError ...-atime".
     # The cache stays unbounded (a few hundred MB here); delete the folder to reclaim it.
     return folder
+
+
+_EXPORT_DIR: Path | None = None       # set by enable_compilation_cache
+_VERSION: str | None = None
+
+
+def register_pytree_class(cls, name: str) -> None:
+    """Let exported programs serialize the pytree class ``cls`` (its static fields pickled)."""
+    import jax
+
+    try:
+        jax.export.register_pytree_node_serialization(
+            cls, serialized_name=f"prs_jax.{name}", serialize_auxdata=pickle.dumps,
+            deserialize_auxdata=pickle.loads)
+    except Exception:   # already registered (a module reloaded), or an older jax: no export
+        pass
+
+
+def code_version() -> str:
+    """Hash of jax, jaxlib and every prs_jax source file (computed once per process)."""
+    global _VERSION
+    if _VERSION is None:
+        import jax
+        import jaxlib
+
+        h = hashlib.sha256(f"{jax.__version__} {jaxlib.__version__}".encode())
+        root = Path(__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        _VERSION = h.hexdigest()[:16]
+    return _VERSION
+
+
+def _signature(name, args, dynamic, static) -> str | None:
+    import jax
+
+    leaves, tree = jax.tree.flatten((args, dynamic))
+    parts = [name, str(tree), repr(sorted(static.items()))]
+    for leaf in leaves:
+        if isinstance(leaf, jax.core.Tracer):
+            return None          # called inside another trace: the plain jit inlines it
+        aval = jax.typeof(leaf)
+        parts.append(f"{aval.shape}{aval.dtype}{'w' if aval.weak_type else ''}")
+    if any(callable(v) or " at 0x" in repr(v) for v in static.values()):
+        return None              # no stable repr: cannot name it across processes
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:24]
+
+
+class ExportedJit:
+    """``jax.jit(fun, static_argnames=...)`` that keeps its exported programs on disk."""
+
+    def __init__(self, fun, static_argnames=()):
+        import jax
+
+        self.jitted = jax.jit(fun, static_argnames=static_argnames)
+        self.static_argnames = tuple(static_argnames)
+        self.name = f"{fun.__module__}.{fun.__qualname__}"
+        self._calls: dict = {}        # signature -> jitted Exported.call (or the plain jit)
+        functools.update_wrapper(self, fun)
+
+    def __call__(self, *args, **kwargs):
+        if _EXPORT_DIR is None:
+            return self.jitted(*args, **kwargs)
+        static = {k: kwargs[k] for k in self.static_argnames if k in kwargs}
+        dynamic = {k: v for k, v in kwargs.items() if k not in static}
+        key = _signature(self.name, args, dynamic, static)
+        if key is None:
+            return self.jitted(*args, **kwargs)
+        call = self._calls.get(key)
+        if call is None:
+            call = self._load_or_export(key, args, kwargs)
+            self._calls[key] = call
+        if call is self.jitted:
+            return self.jitted(*args, **kwargs)
+        return call(*args, **dynamic)
+
+    def _load_or_export(self, key, args, kwargs):
+        import jax
+
+        path = _EXPORT_DIR / code_version() / f"{self.name}-{key}.jaxexport"
+        # no lock: threads export different stages at once (the warm-up beside the priors); two
+        # processes writing the same file write the same bytes, each through an atomic rename
+        try:
+            if path.exists():
+                exp = jax.export.deserialize(bytearray(path.read_bytes()))
+            else:
+                exp = jax.export.export(self.jitted)(*args, **kwargs)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+                tmp.write_bytes(exp.serialize())
+                os.replace(tmp, path)          # atomic: readers never see half a file
+            return jax.jit(exp.call)
+        except Exception:   # corrupt file, no flatbuffers, unsupported pytree: plain jit
+            return self.jitted
+
+    # the jit's own API stays reachable (lower, trace, eval_shape, ...)
+    def __getattr__(self, attr):
+        return getattr(self.jitted, attr)
+
+
+def exported_jit(fun=None, *, static_argnames=()):
+    """Decorator: ``jax.jit`` whose traced and lowered programs persist across processes.
+
+    ``@exported_jit`` or ``@exported_jit(static_argnames=("limits",))``."""
+    if fun is None:
+        return functools.partial(exported_jit, static_argnames=static_argnames)
+    return ExportedJit(fun, static_argnames)

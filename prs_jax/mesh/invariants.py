@@ -23,6 +23,7 @@ import numpy as np
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology, compute_topology
+from prs_jax.runtime import exported_jit, register_pytree_class
 
 
 @jax.tree_util.register_dataclass
@@ -73,6 +74,9 @@ class InvariantReport:
         )
 
 
+register_pytree_class(InvariantReport, "InvariantReport")   # exported programs rebuild it (runtime.exported_jit)
+
+
 def duplicate_faces(mesh: PaddedMesh) -> jax.Array:
     """``bool[Fc]``: real faces whose vertex set equals another real face's (jittable)."""
     vc = mesh.vert_capacity
@@ -98,7 +102,7 @@ def degenerate_faces(mesh: PaddedMesh, *, min_area: float = 0.0,
     return bad & mesh.face_mask
 
 
-@jax.jit
+@exported_jit
 def check_invariants(mesh: PaddedMesh, topology: MeshTopology | None = None, *,
                      min_area: float = 0.0, min_angle_deg: float = 0.0) -> InvariantReport:
     """Check every invariant at once (jitted: called eagerly, its ~100 operations each compiled

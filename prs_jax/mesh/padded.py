@@ -24,6 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 import trimesh
 
+from prs_jax.runtime import register_pytree_class
+
 # Error bits shared by the mesh core and the remeshing stages.
 ERROR_VERT_OVERFLOW = 1 << 0
 ERROR_FACE_OVERFLOW = 1 << 1
@@ -116,6 +118,9 @@ class PaddedMesh:
 
 
 # -------------------------------------------------------------------------- allocation (host)
+register_pytree_class(PaddedMesh, "PaddedMesh")   # exported programs rebuild it (runtime.exported_jit)
+
+
 _BUCKET_STEPS = (1.0, 1.5)
 MIN_CAPACITY = 16
 MAX_CAPACITY = 1 << 26

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh
+from prs_jax.runtime import exported_jit, register_pytree_class
 
 
 @jax.tree_util.register_dataclass
@@ -75,6 +76,9 @@ class MeshTopology:
     def interior_edge_mask(self) -> jax.Array:
         """``bool[Ec]``: real edges with exactly two incident faces."""
         return self.edge_mask & (self.edge_face_count == 2)
+
+
+register_pytree_class(MeshTopology, "MeshTopology")   # exported programs rebuild it (runtime.exported_jit)
 
 
 def _half_edges(mesh: PaddedMesh):
@@ -219,7 +223,7 @@ def compute_topology(mesh: PaddedMesh) -> MeshTopology:
                         error=error.astype(jnp.int32))
 
 
-compute_topology_jit = jax.jit(compute_topology)
+compute_topology_jit = exported_jit(compute_topology)
 """The jitted :func:`compute_topology` that host code shares: one wrapper, so one trace and one
 compilation per mesh capacity for the whole process (a ``jax.jit(...)`` per call site, or per
 call, traces again)."""

@@ -39,6 +39,7 @@ from prs_jax.remesh.invariants import (
 )
 from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import boundary_vertices
+from prs_jax.runtime import exported_jit
 
 ImprovementFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
 
@@ -382,7 +383,7 @@ def _score(improvement_fn, mesh, topology):
     return s
 
 
-@functools.partial(jax.jit, static_argnames=("limits",))
+@exported_jit(static_argnames=("limits",))
 def flip_iterations(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, threshold, max_iters, *,
                     limits: RemeshLimits = RemeshLimits()):
     """The iterations of one flip set as one ``lax.while_loop`` (jitted, no host round trips).

@@ -45,6 +45,7 @@ from prs_jax.remesh.flip import (
 )
 from prs_jax.remesh.invariants import N_REASONS, Reason, RemeshLimits, count_reasons, triangle_measures
 from prs_jax.remesh.report import StageReport
+from prs_jax.runtime import exported_jit
 
 ProtectedFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
 
@@ -162,7 +163,7 @@ def _vertex_protection(topology: MeshTopology, protected_vertices: jax.Array) ->
     return topology.edge_mask & pv[topology.edges[:, 0]] & pv[topology.edges[:, 1]]
 
 
-@functools.partial(jax.jit, static_argnames=("limits", "protected_fn"))
+@exported_jit(static_argnames=("limits", "protected_fn"))
 def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: jax.Array,
                      protected_vertices: jax.Array, dot_threshold, max_iters, *,
                      protected_fn: ProtectedFn | None = None, limits: RemeshLimits = RemeshLimits()):

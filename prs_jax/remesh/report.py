@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 from prs_jax.remesh.invariants import N_REASONS, reason_counts_to_dict
+from prs_jax.runtime import register_pytree_class
 
 
 def _as_array(value):
@@ -96,6 +97,9 @@ class StageReport:
             elif key.startswith("rejected") and arr.shape == (N_REASONS,):
                 out[key] = reason_counts_to_dict(arr)
         return out
+
+
+register_pytree_class(StageReport, "StageReport")   # exported programs rebuild it (runtime.exported_jit)
 
 
 __all__ = ["StageReport"]

@@ -20,8 +20,6 @@ so the vertex count and the Euler characteristic are unchanged by construction.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 
@@ -30,6 +28,7 @@ from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology
 from prs_jax.remesh.invariants import Reason, RemeshLimits, count_reasons, snap_face_reasons
 from prs_jax.remesh.report import StageReport
+from prs_jax.runtime import exported_jit
 
 
 def boundary_vertices(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
@@ -40,7 +39,7 @@ def boundary_vertices(mesh: PaddedMesh, topology: MeshTopology) -> jax.Array:
     return jnp.zeros((mesh.vert_capacity,), bool).at[ids.reshape(-1)].set(True, mode="drop")
 
 
-@functools.partial(jax.jit, static_argnames=("limits", "max_rounds"))
+@exported_jit(static_argnames=("limits", "max_rounds"))
 def snap_vertices(mesh: PaddedMesh, topology: MeshTopology, distance: jax.Array,
                   direction: jax.Array, *, voxel_size=1.0, threshold=2.0,
                   limits: RemeshLimits = RemeshLimits(), max_rounds: int = 8,
