@@ -80,7 +80,7 @@ _VERSION: str | None = None
 
 def register_pytree_class(cls, name: str) -> None:
     """Let exported programs serialize the pytree class ``cls`` (its static fields pickled)."""
-    import jax
+    import jax  # lazy: `prs --help` imports this module and must not pay for jax
 
     try:
         jax.export.register_pytree_node_serialization(
@@ -94,8 +94,8 @@ def code_version() -> str:
     """Hash of jax, jaxlib and every prs_jax source file (computed once per process)."""
     global _VERSION
     if _VERSION is None:
-        import jax
-        import jaxlib
+        import jax  # lazy: `prs --help` imports this module and must not pay for jax
+        import jaxlib  # lazy: `prs --help` imports this module and must not pay for jax
 
         h = hashlib.sha256(f"{jax.__version__} {jaxlib.__version__}".encode())
         root = Path(__file__).resolve().parent
@@ -107,7 +107,7 @@ def code_version() -> str:
 
 
 def _signature(name, args, dynamic, static) -> str | None:
-    import jax
+    import jax  # lazy: `prs --help` imports this module and must not pay for jax
 
     leaves, tree = jax.tree.flatten((args, dynamic))
     parts = [name, str(tree), repr(sorted(static.items()))]
@@ -125,7 +125,7 @@ class ExportedJit:
     """``jax.jit(fun, static_argnames=...)`` that keeps its exported programs on disk."""
 
     def __init__(self, fun, static_argnames=()):
-        import jax
+        import jax  # lazy: `prs --help` imports this module and must not pay for jax
 
         self.jitted = jax.jit(fun, static_argnames=static_argnames)
         self.static_argnames = tuple(static_argnames)
@@ -150,7 +150,7 @@ class ExportedJit:
         return call(*args, **dynamic)
 
     def _load_or_export(self, key, args, kwargs):
-        import jax
+        import jax  # lazy: `prs --help` imports this module and must not pay for jax
 
         path = _EXPORT_DIR / code_version() / f"{self.name}-{key}.jaxexport"
         # no lock: threads export different stages at once (the warm-up beside the priors); two
