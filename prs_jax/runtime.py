@@ -147,6 +147,12 @@ class ExportedJit:
             self._calls[key] = call
         if call is self.jitted:
             return self.jitted(*args, **kwargs)
+        # one placement for every call: the exported program's jit otherwise lowers (and looks
+        # up) a program per mix of committed and uncommitted arguments (host arrays, device_put
+        # arrays, outputs of other jitted calls)
+        import jax  # lazy: `prs --help` imports this module and must not pay for jax
+
+        args, dynamic = jax.device_put((args, dynamic), _device())
         return call(*args, **dynamic)
 
     def _load_or_export(self, key, args, kwargs):
@@ -171,6 +177,13 @@ class ExportedJit:
     # the jit's own API stays reachable (lower, trace, eval_shape, ...)
     def __getattr__(self, attr):
         return getattr(self.jitted, attr)
+
+
+@functools.cache
+def _device():
+    import jax  # lazy: `prs --help` imports this module and must not pay for jax
+
+    return jax.devices()[0]
 
 
 def exported_jit(fun=None, *, static_argnames=()):

@@ -23,13 +23,16 @@ SCRIPT = textwrap.dedent("""
     import json, logging, re, sys
     import jax
     jax.config.update("jax_log_compiles", True)
-    traced = []
+    traced, compiled = [], []
 
     class Catch(logging.Handler):
         def emit(self, record):
             m = re.match(r"Finished tracing (\\S+) for", record.getMessage())
             if m:
                 traced.append(m.group(1))
+            m = re.match(r"Compiling jit\\((.*?)\\) with", record.getMessage())
+            if m:
+                compiled.append(m.group(1))
 
     for name in ("jax._src.interpreters.pxla", "jax._src.dispatch", "jax._src.pjit"):
         lg = logging.getLogger(name)
@@ -38,7 +41,7 @@ SCRIPT = textwrap.dedent("""
         lg.propagate = False
     from prs_jax.cli import main
     code = main(["remesh", sys.argv[1], "-o", sys.argv[2], "-q"])
-    print(json.dumps({"code": code, "traced": traced}))
+    print(json.dumps({"code": code, "traced": traced, "compiled": compiled}))
 """)
 
 
@@ -50,7 +53,7 @@ def _remesh(tmp_path, cache, out_name):
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert result["code"] == 0
-    return out.read_bytes(), result["traced"]
+    return out.read_bytes(), result["traced"], result["compiled"]
 
 
 def test_a_second_process_runs_the_exported_stages_without_tracing_them(tmp_path):
@@ -62,19 +65,23 @@ def test_a_second_process_runs_the_exported_stages_without_tracing_them(tmp_path
     c = make_coarse(generate_shape(split_seed("test", 1)), seed=0, resolution=36, collapse_fraction=None)
     trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(tmp_path / "in.obj")
     cache = tmp_path / "cache"
-    first, traced_first = _remesh(tmp_path, cache, "first.ply")
+    first, traced_first, _ = _remesh(tmp_path, cache, "first.ply")
     exports = sorted(p.name.split("-")[0] for p in (cache / "exports").rglob("*.jaxexport"))
     for stage in STAGES:
         assert any(name.endswith("." + stage) for name in exports), (stage, exports)
         assert stage in traced_first
-    second, traced_second = _remesh(tmp_path, cache, "second.ply")
+    second, traced_second, compiled_second = _remesh(tmp_path, cache, "second.ply")
     assert not set(STAGES) & set(traced_second), traced_second
-    plain, _ = _remesh(tmp_path, "off", "plain.ply")
+    # one program per exported signature: arguments are placed alike for every call, so host
+    # arrays, device_put arrays and other stages' outputs do not each lower a program of their own
+    n_exports = len(list((cache / "exports").rglob("*.jaxexport")))
+    assert compiled_second.count("call") <= n_exports, (compiled_second, n_exports)
+    plain, _, _ = _remesh(tmp_path, "off", "plain.ply")
     assert first == second == plain
     # a corrupt export is ignored (that stage is traced again), never fatal, same result
     victim = next((cache / "exports").rglob("*flip_iterations*.jaxexport"))
     victim.write_bytes(b"not an exported program")
-    third, traced_third = _remesh(tmp_path, cache, "third.ply")
+    third, traced_third, _ = _remesh(tmp_path, cache, "third.ply")
     assert third == plain and "flip_iterations" in traced_third
 
 
