@@ -13,12 +13,13 @@ Python and lowers it to StableHLO before it can look its executable up: about 2 
 arguments' tree, shapes, dtypes and weak types, and the static arguments' values) the function
 is exported (:func:`jax.export.export`) and the serialized program written to
 ``exports/<version>/``; a later process deserializes it (milliseconds) and calls it, so only
-the cached XLA executable is loaded. ``<version>`` hashes the jax and jaxlib versions and the
+the cached XLA executable is loaded. ``<version>`` hashes the jax and jaxlib versions, the backend and the
 source of every ``prs_jax`` module, so an edited checkout never runs a program exported from
 older code. Anything that goes wrong on the way (no cache folder, an unreadable or corrupt
 file, a static argument without a stable ``repr`` such as a function, an argument being
 traced, ``flatbuffers`` missing) falls back to the plain ``jax.jit`` call: the same function,
-so the same result. It is active only in processes that called
+so the same result; so does an export that fails when called (the plain jit then runs that call
+again and every later one). It is active only in processes that called
 :func:`enable_compilation_cache` (the CLI, the tests). Pytree classes in the signatures
 register themselves with :func:`register_pytree_class`, so exported programs rebuild them.
 """
@@ -91,13 +92,17 @@ def register_pytree_class(cls, name: str) -> None:
 
 
 def code_version() -> str:
-    """Hash of jax, jaxlib and every prs_jax source file (computed once per process)."""
+    """Hash of jax, jaxlib, the backend, the x64 setting and every prs_jax source file
+    (computed once per process)."""
     global _VERSION
     if _VERSION is None:
         import jax  # lazy: `prs --help` imports this module and must not pay for jax
         import jaxlib  # lazy: `prs --help` imports this module and must not pay for jax
 
-        h = hashlib.sha256(f"{jax.__version__} {jaxlib.__version__}".encode())
+        # the backend too: a cache folder shared by a CPU and a GPU machine keeps both apart
+        device = jax.devices()[0]
+        h = hashlib.sha256(f"{jax.__version__} {jaxlib.__version__} {device.platform} "
+                           f"{device.device_kind} x64={jax.config.jax_enable_x64}".encode())
         root = Path(__file__).resolve().parent
         for path in sorted(root.rglob("*.py")):
             h.update(str(path.relative_to(root)).encode())
@@ -152,8 +157,12 @@ class ExportedJit:
         # arrays, outputs of other jitted calls)
         import jax  # lazy: `prs --help` imports this module and must not pay for jax
 
-        args, dynamic = jax.device_put((args, dynamic), _device())
-        return call(*args, **dynamic)
+        placed, placed_dynamic = jax.device_put((args, dynamic), _device())
+        try:
+            return call(*placed, **placed_dynamic)
+        except Exception:   # an export this jax cannot run: the plain jit from now on
+            self._calls[key] = self.jitted
+            return self.jitted(*args, **kwargs)
 
     def _load_or_export(self, key, args, kwargs):
         import jax  # lazy: `prs --help` imports this module and must not pay for jax

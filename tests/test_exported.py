@@ -109,3 +109,22 @@ def test_the_code_version_names_jax_and_every_source_file():
     version = runtime.code_version()
     assert len(version) == 16 and int(version, 16) >= 0
     assert runtime.code_version() == version          # computed once per process
+
+
+def test_an_export_that_fails_when_called_gives_way_to_the_plain_jit(tmp_path, monkeypatch):
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", tmp_path)
+
+    @runtime.exported_jit
+    def double(x):
+        return 2 * x
+
+    x = jnp.arange(3.0)
+    np.testing.assert_array_equal(double(x), 2 * x)
+    (key,) = double._calls
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("exported for another platform")
+
+    double._calls[key] = broken
+    np.testing.assert_array_equal(double(x), 2 * x)     # the same result, from the plain jit
+    assert double._calls[key] is double.jitted          # and the plain jit from now on
