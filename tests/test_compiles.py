@@ -9,13 +9,11 @@ fails if any program other than the stages below is compiled, or if an edit stag
 anywhere but on the background warm-up thread (:mod:`prs_jax.remesh.warmup`), or twice.
 """
 
-import json
-import os
-import subprocess
 import sys
-import textwrap
 
 import pytest
+
+from tests.jax_logs import remesh_logged, write_test_mesh
 
 # Every jitted program of a remesh (priors included); a new stage belongs here by name.
 STAGE_PROGRAMS = {
@@ -25,42 +23,10 @@ STAGE_PROGRAMS = {
     "<lambda>",    # the priors' network apply (priors.inference)
 }
 
-SCRIPT = textwrap.dedent("""
-    import json, logging, re, sys, threading
-    import jax
-    jax.config.update("jax_log_compiles", True)
-    names = []
-
-    class Catch(logging.Handler):
-        def emit(self, record):
-            m = re.match(r"Compiling jit\\((.*?)\\) with", record.getMessage())
-            if m:
-                names.append([threading.current_thread().name, m.group(1)])
-
-    for logger_name in ("jax._src.interpreters.pxla", "jax._src.dispatch"):
-        lg = logging.getLogger(logger_name)
-        lg.addHandler(Catch())
-        lg.setLevel(logging.DEBUG)
-        lg.propagate = False
-    import trimesh
-    from prs_jax.cli import main
-    from prs_jax.coarse.pipeline import make_coarse
-    from prs_jax.shapes import generate_shape, split_seed
-    c = make_coarse(generate_shape(split_seed("test", 0)), seed=0, resolution=40, collapse_fraction=None)
-    trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(sys.argv[1])
-    names.clear()                       # only what the remesh compiles
-    code = main(["remesh", sys.argv[1], "-o", sys.argv[2], "-q"])
-    print(json.dumps({"code": code, "compiled": names}))
-""")
-
 
 def test_a_remesh_process_compiles_only_its_named_stages(tmp_path):
-    env = dict(os.environ, PRS_JAX_CACHE_DIR="off")
-    run = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path / "in.obj"), str(tmp_path / "out.ply")],
-                         capture_output=True, text=True, env=env, timeout=600)
-    assert run.returncode == 0, run.stderr[-2000:]
-    result = json.loads(run.stdout.strip().splitlines()[-1])
-    assert result["code"] == 0
+    write_test_mesh(tmp_path / "in.obj", shape_index=0, resolution=40)
+    result = remesh_logged(tmp_path / "in.obj", tmp_path / "out.ply", "off")
     assert (tmp_path / "out.ply").exists()
     compiled = result["compiled"]
     names = [name for _, name in compiled]

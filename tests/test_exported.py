@@ -4,11 +4,6 @@ A second process must not trace the exported stages again, must give the same by
 process without the export cache, and must survive a corrupt export file.
 """
 
-import json
-import os
-import subprocess
-import sys
-import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -16,54 +11,17 @@ import numpy as np
 
 from prs_jax import runtime
 from prs_jax.remesh.invariants import RemeshLimits
+from tests.jax_logs import remesh_logged, write_test_mesh
 
 STAGES = ("snap_vertices", "flip_iterations", "postprocess_loop", "check_invariants", "compute_topology")
 
-SCRIPT = textwrap.dedent("""
-    import json, logging, re, sys
-    import jax
-    jax.config.update("jax_log_compiles", True)
-    traced, compiled = [], []
-
-    class Catch(logging.Handler):
-        def emit(self, record):
-            m = re.match(r"Finished tracing (\\S+) for", record.getMessage())
-            if m:
-                traced.append(m.group(1))
-            m = re.match(r"Compiling jit\\((.*?)\\) with", record.getMessage())
-            if m:
-                compiled.append(m.group(1))
-
-    for name in ("jax._src.interpreters.pxla", "jax._src.dispatch", "jax._src.pjit"):
-        lg = logging.getLogger(name)
-        lg.addHandler(Catch())
-        lg.setLevel(logging.DEBUG)
-        lg.propagate = False
-    from prs_jax.cli import main
-    code = main(["remesh", sys.argv[1], "-o", sys.argv[2], "-q"])
-    print(json.dumps({"code": code, "traced": traced, "compiled": compiled}))
-""")
-
-
 def _remesh(tmp_path, cache, out_name):
-    env = dict(os.environ, PRS_JAX_CACHE_DIR=str(cache))
-    out = tmp_path / out_name
-    run = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path / "in.obj"), str(out)],
-                         capture_output=True, text=True, env=env, timeout=600)
-    assert run.returncode == 0, run.stderr[-2000:]
-    result = json.loads(run.stdout.strip().splitlines()[-1])
-    assert result["code"] == 0
-    return out.read_bytes(), result["traced"], result["compiled"]
+    result = remesh_logged(tmp_path / "in.obj", tmp_path / out_name, cache)
+    return (tmp_path / out_name).read_bytes(), result["traced"], [name for _, name in result["compiled"]]
 
 
 def test_a_second_process_runs_the_exported_stages_without_tracing_them(tmp_path):
-    import trimesh
-
-    from prs_jax.coarse.pipeline import make_coarse
-    from prs_jax.shapes import generate_shape, split_seed
-
-    c = make_coarse(generate_shape(split_seed("test", 1)), seed=0, resolution=36, collapse_fraction=None)
-    trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(tmp_path / "in.obj")
+    write_test_mesh(tmp_path / "in.obj", shape_index=1, resolution=36)
     cache = tmp_path / "cache"
     first, traced_first, _ = _remesh(tmp_path, cache, "first.ply")
     exports = sorted(p.name.split("-")[0] for p in (cache / "exports").rglob("*.jaxexport"))
