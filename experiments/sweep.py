@@ -1,7 +1,8 @@
 """Run a config's sweep() at a CPU-sized budget and tabulate the entries' validation measures.
 
     .venv/bin/python experiments/sweep.py experiments/configs/fields_cpu.py --data data/fields_train \
-        --workdir runs/sweep_fields --steps 300 [--only k8 k16] [--seed 0] [--out TABLE.md]
+        --workdir runs/sweep_fields --steps 300 [--only k8 k16] [--seed 0] [--out TABLE.md] \
+        [--val v64=data/val_v1_64 ...]
 
 CONFIG is a config file or module, optionally ``:function`` (default get_config), as for
 ``prs train``; its module's ``sweep()`` lists the entries: dicts with an optional ``name``,
@@ -20,7 +21,10 @@ checkpoint and the config are unchanged. A larger --steps continues finished ent
 
 After each entry its best-validation params (the latest where there are none) are evaluated
 by :func:`prs_jax.train.evaluate.evaluate` on the trainer's validation split (the config's
-val_fraction and seed, eval_batches batches), and one table, --out (default WORKDIR/sweep.md,
+val_fraction and seed, eval_batches batches) and, with ``--val NAME=DIR ...``, on each of those
+shard folders whole (held-out shapes at one resolution, say; their band AUROC, band FPR at recall
+0.95, distance Recall(λ) / FPR(λ) and snap-target error go into the table as NAME.<measure>),
+and one table, --out (default WORKDIR/sweep.md,
 with a CSV beside it), is rewritten atomically, one row per finished entry. One line is printed
 per entry; --verbose shows the trainer's lines too. Exit 1 when an entry failed (the others run).
 """
@@ -141,8 +145,9 @@ def check_run_dir(entry: dict, run_dir: Path) -> None:
                          f"({k}: {old.get(k)!r} there, {new[k]!r} now); remove it or use another --workdir")
 
 
-def cached_row(entry: dict, run_dir: Path) -> dict | None:
-    """The saved row of a finished entry while its checkpoint and config are unchanged."""
+def cached_row(entry: dict, run_dir: Path, val=()) -> dict | None:
+    """The saved row of a finished entry while its checkpoint, config and --val folders are
+    unchanged."""
     path = run_dir / ROW_FILE
     if not path.exists():
         return None
@@ -152,11 +157,35 @@ def cached_row(entry: dict, run_dir: Path) -> dict | None:
         return None
     if row.get("step") != latest_checkpoint_step(run_dir) or not _same(row.get("config"), entry["config"].to_dict()):
         return None
+    if not _same(row.get("val", []), [list(v) for v in val]):
+        return None
     return row
 
 
-def run_entry(entry: dict, run_dir: Path, *, print_fn) -> dict:
-    """Train (or resume) one entry to its budget, evaluate it, save and return its row."""
+# the measures of each --val folder that go into the table (prefixed with the folder's name)
+VAL_MEASURES = ("band_head_auroc", "band_head_fpr_at_target", "distance_recall", "distance_fpr",
+                "snap_target_error_median")
+
+
+def parse_val(specs) -> list[tuple[str, str]]:
+    """``NAME=DIR`` pairs of --val; SweepError on a malformed pair, a repeated name or a folder
+    without shards."""
+    out = []
+    for spec in specs or ():
+        name, sep, folder = spec.partition("=")
+        if not sep or not name or not folder or not re.fullmatch(r"[\w.-]+", name):
+            raise SweepError(f"--val {spec!r}: expected NAME=DIR (NAME of letters, digits, '.', '-', '_')")
+        if any(name == n for n, _ in out):
+            raise SweepError(f"--val name {name!r} is given twice")
+        if not sorted(Path(folder).glob("shard_*.npz")):
+            raise SweepError(f"--val {name}: no shard_*.npz in {folder}")
+        out.append((name, os.path.abspath(folder)))
+    return out
+
+
+def run_entry(entry: dict, run_dir: Path, *, print_fn, val=()) -> dict:
+    """Train (or resume) one entry to its budget, evaluate it (on the trainer's validation split
+    and on every ``val`` folder, whole), save and return its row."""
     import jax  # after argument checks: a bad command line fails without importing jax
     from flax import serialization
 
@@ -175,13 +204,21 @@ def run_entry(entry: dict, run_dir: Path, *, print_fn) -> dict:
         params = serialization.from_bytes(params, best.read_bytes())
     measures = evaluate([(trainer.model, params, cfg)], trainer.val_set, batch_size=cfg.batch_size,
                         max_batches=cfg.eval_batches, flip_threshold=cfg.flip_threshold)
+    from prs_jax.train.data import ShardDataset
+
+    for name, folder in val:
+        extra = evaluate([(trainer.model, params, cfg)], ShardDataset(folder, split="all"),
+                         batch_size=cfg.batch_size, max_batches=0, flip_threshold=cfg.flip_threshold)
+        measures.update({f"{name}.{k}": extra[k] for k in VAL_MEASURES if k in extra})
+    measures = {k: v for k, v in measures.items() if not isinstance(v, (list, tuple, dict))}
     train = [r for r in trainer.records if r["split"] == "train"]
     row = dict(name=entry["name"], overrides=entry["overrides"], step=trainer.step, stopped_early=stopped,
                wall_s=time.perf_counter() - t0, train_s=trainer.train_seconds,
                train_loss=train[-1]["loss"] if train else math.nan,
                best_val_loss=trainer.best_val if math.isfinite(trainer.best_val) else math.nan,
                val_patches=len(trainer.val_set), **measures)
-    (run_dir / ROW_FILE).write_text(json.dumps({**row, "config": cfg.to_dict()}, indent=1))
+    (run_dir / ROW_FILE).write_text(json.dumps({**row, "config": cfg.to_dict(), "val": [list(v) for v in val]},
+                                               indent=1))
     return row
 
 
@@ -200,7 +237,7 @@ def write_table(path: Path, rows: list[dict], *, description: str, argv, prog) -
     measures = []
     for r in rows:
         measures += [k for k in r if k not in measures and k not in dict(COLUMNS)
-                     and k not in ("status", "stopped_early", "config")]
+                     and k not in ("status", "stopped_early", "config", "val")]
     cols = list(COLUMNS) + [(k, k) for k in measures] + [("stopped_early", "early stop")]
     if any("status" in r for r in rows):
         cols.append(("status", "status"))
@@ -220,6 +257,9 @@ def parse_args(argv):
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these entries (in sweep() order)")
     ap.add_argument("--seed", type=int, help="seed of every entry (default: the config's)")
     ap.add_argument("--out", help="markdown table (default WORKDIR/sweep.md; a .csv beside it)")
+    ap.add_argument("--val", nargs="+", metavar="NAME=DIR",
+                    help="also score every entry on these shard folders, whole (e.g. held-out shapes at one "
+                         "resolution); columns NAME.band_head_auroc, NAME.band_head_fpr_at_target, ...")
     ap.add_argument("--verbose", action="store_true", help="show the trainer's progress lines")
     return ap.parse_args(argv)
 
@@ -243,6 +283,7 @@ def main(argv=None) -> int:
             if unknown:
                 raise SweepError(f"--only {unknown[0]!r} is no sweep() entry (entries: {', '.join(names)})")
             entries = [e for e in entries if e["name"] in args.only]
+        val = parse_val(args.val)
         for e in entries:
             check_run_dir(e, workdir / e["name"])
     except (SweepError, cli.CLIError) as exc:
@@ -257,12 +298,12 @@ def main(argv=None) -> int:
     for i, e in enumerate(entries, 1):
         run_dir = workdir / e["name"]
         t0 = time.perf_counter()
-        row = cached_row(e, run_dir)
+        row = cached_row(e, run_dir, val)
         if row is not None:
             what = f"skipped (done at step {row['step']}, {row['wall_s']:.1f} s then)"
         else:
             try:
-                row = run_entry(e, run_dir, print_fn=print if args.verbose else (lambda *a, **k: None))
+                row = run_entry(e, run_dir, print_fn=print if args.verbose else (lambda *a, **k: None), val=val)
                 what = f"done at step {row['step']} in {row['wall_s']:.1f} s"
             except Exception as exc:  # noqa: BLE001 - one line per failed entry; the others still run
                 failed += 1

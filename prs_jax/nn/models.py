@@ -50,10 +50,14 @@ class DGCNN(nn.Module):
     factored: bool = True
     use_normals: bool = False
     head_width: int = 128
+    # three more inputs per vertex: max / mean / signed mean turning angle of its mesh edges
+    # (ops.vertex_dihedral_stats); needs normals, edge_quads and edge_mask
+    dihedral_stats: bool = False
 
     @nn.compact
-    def __call__(self, verts, *, mask, normals=None, neighbors=None):
-        """verts f[B, N, 3], mask bool[B, N], normals f[B, N, 3] | None, neighbors i32[B, N, k] | None.
+    def __call__(self, verts, *, mask, normals=None, neighbors=None, edge_quads=None, edge_mask=None):
+        """verts f[B, N, 3], mask bool[B, N], normals f[B, N, 3] | None, neighbors i32[B, N, k] | None,
+        edge_quads i32[B, E, 4] and edge_mask bool[B, E] (only with ``dihedral_stats``).
 
         Returns {'distance': f[B, N] in [0, 4], 'direction': f[B, N, 3] unit, 'band_logit': f[B, N]}
         (the requested heads); padded rows are 0.
@@ -61,6 +65,11 @@ class DGCNN(nn.Module):
         x = verts
         if self.use_normals:
             x = jnp.concatenate([verts, normals], axis=-1)  # [B, N, 6]
+        if self.dihedral_stats:
+            if normals is None or edge_quads is None or edge_mask is None:
+                raise ValueError("DGCNN(dihedral_stats=True) needs normals, edge_quads and edge_mask")
+            stats = ops.vertex_dihedral_stats(verts, normals=normals, edge_quads=edge_quads, edge_mask=edge_mask)
+            x = jnp.concatenate([x, jnp.where(mask[..., None], stats, 0.0)], axis=-1)
         if neighbors is None:
             neighbors = ops.knn(verts, mask=mask, k=self.k)  # [B, N, k]
         m = mask[..., None]

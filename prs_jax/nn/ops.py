@@ -171,6 +171,43 @@ def mesh_edge_features(verts: jax.Array, *, edge_quads: jax.Array, edge_mask: ja
     return jnp.where(edge_mask[..., None], feats, 0.0)
 
 
+def vertex_dihedral_stats(verts: jax.Array, *, normals: jax.Array, edge_quads: jax.Array,
+                          edge_mask: jax.Array) -> jax.Array:
+    """Per-vertex statistics of the turning angles of its mesh edges (issue 13's low-resolution
+    inputs): f[B, V, 3] = [max, mean, signed mean] over the vertex's interior edges of the angle
+    between the two face normals (radians, 0 where flat). The sign is + where the edge is convex:
+    its two opposite vertices lie below the edge against the outward vertex normals ``normals``
+    (so no face orientation is needed). A vertex without interior edges gets zeros.
+
+    verts, normals: f[B, V, 3]; edge_quads: i32[B, E, 4] as for :func:`mesh_edge_features`;
+    edge_mask: bool[B, E]. Invariant to rigid motions and to the order inside each quad.
+    """
+    b, n_verts = verts.shape[0], verts.shape[1]
+    p = gather_rows(verts, edge_quads)  # [B, E, 4, 3]
+    u, v, wl, wr = p[..., 0, :], p[..., 1, :], p[..., 2, :], p[..., 3, :]
+    interior = edge_mask & (edge_quads[..., 2] < n_verts) & (edge_quads[..., 3] < n_verts)
+    e = v - u
+    turn = _angle(jnp.cross(e, wl - u), jnp.cross(wr - u, e))  # 0 for a flat pair
+    nrm = gather_rows(normals, edge_quads[..., :2]).sum(-2)   # [B, E, 3]
+    convex = jnp.sum(nrm * (0.5 * (wl + wr) - 0.5 * (u + v)), -1) < 0
+    signed = jnp.where(convex, turn, -turn)
+    turn = jnp.where(interior, turn, 0.0)
+    signed = jnp.where(interior, signed, 0.0)
+    # both ends of every edge; segment V (per batch row) collects the padded and boundary edges
+    ends = jnp.where(interior[..., None], edge_quads[..., :2], n_verts)  # [B, E, 2]
+    seg = (ends + jnp.arange(b)[:, None, None] * (n_verts + 1)).reshape(-1)
+    n_seg = b * (n_verts + 1)
+    t2 = jnp.repeat(turn.reshape(-1), 2)
+    s2 = jnp.repeat(signed.reshape(-1), 2)
+    count = jax.ops.segment_sum(jnp.ones_like(t2), seg, n_seg)
+    tmax = jnp.maximum(jax.ops.segment_max(t2, seg, n_seg), 0.0)
+    tsum = jax.ops.segment_sum(t2, seg, n_seg)
+    ssum = jax.ops.segment_sum(s2, seg, n_seg)
+    denom = jnp.maximum(count, 1.0)
+    out = jnp.stack([tmax, tsum / denom, ssum / denom], -1).reshape(b, n_verts + 1, 3)
+    return out[:, :n_verts]
+
+
 def mesh_conv(x: jax.Array, *, edge_neighbors: jax.Array, weight: jax.Array, bias: jax.Array) -> jax.Array:
     """Symmetric MeshCNN convolution.
 

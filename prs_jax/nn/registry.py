@@ -56,7 +56,11 @@ _FLIP_KEYS = ("verts", "edge_quads", "edge_neighbors", "edge_mask", "improvement
 
 def device_batch(config: TrainConfig, batch: dict) -> dict:
     """The arrays of a host batch that the task's step needs, as jnp arrays."""
-    keys = _FLIP_KEYS if config.task == "flip" else _DGCNN_KEYS + (("neighbors",) if "neighbors" in batch else ())
+    if config.task == "flip":
+        keys = _FLIP_KEYS
+    else:
+        keys = (_DGCNN_KEYS + (("neighbors",) if "neighbors" in batch else ())
+                + (("edge_quads",) if config.model.get("dihedral_stats") else ()))
     # device_put: jnp.asarray compiles a small program per shape and dtype
     return jax.device_put({k: batch[k] for k in keys})
 
@@ -66,8 +70,10 @@ def apply_model(model, params, config: TrainConfig, batch: dict) -> dict:
         logits = model.apply({"params": params}, batch["verts"], edge_quads=batch["edge_quads"],
                              edge_neighbors=batch["edge_neighbors"], edge_mask=batch["edge_mask"])
         return {"flip_logits": logits}
+    extra = (dict(edge_quads=batch["edge_quads"], edge_mask=batch["edge_mask"])
+             if config.model.get("dihedral_stats") else {})
     return model.apply({"params": params}, batch["verts"], mask=batch["vertex_mask"],
-                       normals=batch["normals"], neighbors=batch.get("neighbors"))
+                       normals=batch["normals"], neighbors=batch.get("neighbors"), **extra)
 
 
 def add_masks(batch: dict, *, knn_k: int | None = None) -> dict:

@@ -198,8 +198,10 @@ class Trainer:
             variables = self.model.init(init_rng, b["verts"], edge_quads=b["edge_quads"],
                                         edge_neighbors=b["edge_neighbors"], edge_mask=b["edge_mask"])
         else:
+            extra = (dict(edge_quads=b["edge_quads"], edge_mask=b["edge_mask"])
+                     if self.config.model.get("dihedral_stats") else {})
             variables = self.model.init(init_rng, b["verts"], mask=b["vertex_mask"], normals=b["normals"],
-                                        neighbors=b.get("neighbors"))
+                                        neighbors=b.get("neighbors"), **extra)
         params = variables["params"]
         if self.config.init_from:
             params = self._init_params(params)
