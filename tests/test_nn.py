@@ -124,6 +124,68 @@ def test_mesh_edge_features_known_values():
     np.testing.assert_allclose(feat2[0, 0, 0], np.pi / 2, atol=1e-3)
 
 
+def _box_patch():
+    """A closed box (each side split into 16 triangles) as one padded patch, λ = 1."""
+    import trimesh
+
+    from prs_jax.patches import Patch
+    from prs_jax.patches.inputs import patch_inputs
+
+    box = trimesh.creation.box(extents=(4, 4, 4)).subdivide().subdivide()
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    inp = patch_inputs(v, [Patch(seed_vertex=0, vert_ids=np.arange(len(v)), face_ids=np.arange(len(f)), faces=f)],
+                       1.0, patch_size=500)
+    emask = np.arange(inp["edges"].shape[1])[None] < inp["n_edges"][:, None]
+    return v, inp, emask
+
+
+@JIT
+def test_vertex_dihedral_stats_of_a_box(jit):
+    """On a box the vertices of its 12 edges see a 90° convex turn, the others none; flipping the
+    normals flips the sign only; rigid motions, the quad order and padding change nothing."""
+    v, inp, emask = _box_patch()
+    f = maybe_jit(ops.vertex_dihedral_stats, jit)
+    verts, normals = jnp.asarray(inp["verts"]), jnp.asarray(inp["normals"])
+    quads, em = jnp.asarray(inp["edge_quads"]), jnp.asarray(emask)
+    st = np.asarray(f(verts, normals=normals, edge_quads=quads, edge_mask=em))[0]
+    n = len(v)
+    on_edge = (np.abs(v) > 1.999).sum(1) >= 2
+    assert on_edge.sum() == 44 and (~on_edge).sum() == 54
+    np.testing.assert_allclose(st[:n][on_edge, 0], np.pi / 2, atol=1e-4)
+    assert (st[:n][on_edge, 1] > 0.5).all() and (st[:n][on_edge, 2] > 0.5).all()   # convex: + sign
+    np.testing.assert_allclose(st[:n][on_edge, 1], st[:n][on_edge, 2], atol=1e-5)
+    np.testing.assert_allclose(st[:n][~on_edge], 0.0, atol=1e-4)
+    assert (st[n:] == 0).all()                                                        # padded rows
+    inverted = np.asarray(f(verts, normals=-normals, edge_quads=quads, edge_mask=em))[0]
+    np.testing.assert_allclose(inverted[:, :2], st[:, :2], atol=1e-6)
+    np.testing.assert_allclose(inverted[:, 2], -st[:, 2], atol=1e-6)
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    q = q * np.sign(np.linalg.det(q))                 # a rotation (a reflection flips no sign here either)
+    rot = jnp.asarray(q, jnp.float32)
+    moved = np.asarray(f(verts @ rot.T + 0.5, normals=normals @ rot.T, edge_quads=quads, edge_mask=em))[0]
+    np.testing.assert_allclose(moved, st, atol=1e-4)
+    swapped = np.asarray(f(verts, normals=normals, edge_quads=quads[..., jnp.array([1, 0, 3, 2])], edge_mask=em))[0]
+    np.testing.assert_allclose(swapped, st, atol=1e-5)
+
+
+def test_dgcnn_with_dihedral_stats_uses_them_and_needs_the_quads(keys):
+    _, inp, emask = _box_patch()
+    verts, normals = jnp.asarray(inp["verts"]), jnp.asarray(inp["normals"])
+    mask = jnp.asarray(np.arange(verts.shape[1])[None] < inp["n_verts"][:, None])
+    quads, em = jnp.asarray(inp["edge_quads"]), jnp.asarray(emask)
+    model = DGCNN(depth=2, width=8, k=6, heads=("distance", "band"), use_normals=True, dihedral_stats=True,
+                  head_width=16)
+    params = model.init(keys[0], verts, mask=mask, normals=normals, edge_quads=quads, edge_mask=em)["params"]
+    assert params["edge_conv_0"]["weight_self"].shape == (9, 8)     # xyz, normal, 3 statistics
+    out = model.apply({"params": params}, verts, mask=mask, normals=normals, edge_quads=quads, edge_mask=em)
+    # the same geometry with every edge masked out (statistics all 0) gives other outputs
+    none = model.apply({"params": params}, verts, mask=mask, normals=normals, edge_quads=quads,
+                       edge_mask=jnp.zeros_like(em))
+    assert np.abs(np.asarray(out["band_logit"]) - np.asarray(none["band_logit"])).max() > 1e-4
+    with pytest.raises(ValueError, match=r"dihedral_stats=True\) needs normals, edge_quads and edge_mask"):
+        model.apply({"params": params}, verts, mask=mask, normals=normals)
+
+
 def test_mesh_edge_features_zero_length_edge_is_bounded():
     """Uncollapsed MC33 meshes have coincident vertices: a zero-length edge must give finite,
     capped ratios (they used to be height / 1e-12 and made flip training diverge)."""

@@ -59,3 +59,26 @@ def test_unknown_override_key_is_one_line_before_training(bad, key, data_dir, tm
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("sweep: error: sweep() entry 2 ('typo'): ") and key in err[0]
     assert not runs.exists()
+
+
+def test_val_folders_are_scored_per_entry_and_bad_ones_are_one_line(data_dir, tmp_path, capsys):
+    runs = tmp_path / "runs"
+    argv = ["experiments/configs/tiny.py", "--data", data_dir, "--workdir", str(runs), "--steps", "2",
+            "--only", "task=distance", "--val", f"held={data_dir}"]
+    assert sweep.main(argv) == 0
+    rows = _table_rows((runs / "sweep.md").read_text())
+    assert 0.0 <= float(rows[0]["held.distance_recall"]) <= 1.0
+    assert math.isfinite(float(rows[0]["held.distance_fpr"]))
+    assert "band_head_reliability" not in rows[0]        # lists stay in the row's JSON only
+    # the same --val again reuses the row; another set of folders scores the finished entry again
+    capsys.readouterr()
+    assert sweep.main(argv) == 0
+    assert ": skipped (done at step 2" in capsys.readouterr().out
+    assert sweep.main(argv[:-2]) == 0
+    out = capsys.readouterr().out
+    assert "done at step 2" in out and "skipped" not in out
+    assert "held.distance_recall" not in (runs / "sweep.md").read_text()
+    for bad, msg in (("held", "expected NAME=DIR"), (f"a={tmp_path}", "no shard_*.npz in")):
+        assert sweep.main(argv[:-1] + [bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], err
