@@ -175,6 +175,32 @@ def test_fine_tune_from_exported_prior_and_several_data_folders(data_dir, tmp_pa
         ShardDataset(os.pathsep.join([data_dir, str(tmp_path / "empty")]))
 
 
+def test_fine_tune_may_add_the_dihedral_inputs_and_starts_from_the_same_outputs(data_dir, tmp_path):
+    """A prior without the dihedral statistics fine-tunes into one with them: the new input rows
+    start at zero, so before any step the outputs equal the prior's; nothing else may change."""
+    from prs_jax.nn.registry import apply_model, device_batch
+
+    cfg = tiny.get_config("joint", data_dir).replace(band_weight=1.0, num_steps=2, eval_every=0)
+    cfg = cfg.replace(model={**cfg.model, "use_normals": True})
+    Trainer(cfg, str(tmp_path / "base"), **QUIET).train()
+    export_weights(str(tmp_path / "base"), str(tmp_path / "base.msgpack"))
+    model0, params0, cfg0 = load_priors(str(tmp_path / "base.msgpack"))
+    wide = cfg.replace(model={**cfg.model, "dihedral_stats": True}, init_from=str(tmp_path / "base.msgpack"))
+    tuned = Trainer(wide, str(tmp_path / "tuned"), **QUIET)
+    w = np.asarray(tuned.state["params"]["edge_conv_0"]["weight_self"])
+    assert w.shape[0] == 9 and (w[6:] == 0).all()
+    np.testing.assert_array_equal(w[:6], params0["edge_conv_0"]["weight_self"])
+    batch = tuned.example_batch()
+    before = apply_model(model0, params0, cfg0, device_batch(cfg0, batch))
+    after = apply_model(tuned.model, tuned.state["params"], wide, device_batch(wide, batch))
+    for k in ("distance", "band_logit"):
+        np.testing.assert_allclose(np.asarray(after[k]), np.asarray(before[k]), atol=1e-5)
+    tuned.train()
+    assert np.abs(np.asarray(tuned.state["params"]["edge_conv_0"]["weight_self"])[6:]).max() > 0
+    with pytest.raises(CheckpointError, match="this run is"):   # another change besides the inputs
+        Trainer(wide.replace(model={**wide.model, "width": 24}), str(tmp_path / "other"), **QUIET)
+
+
 def test_measures_per_shape_family(data_dir, tmp_path):
     import json
 

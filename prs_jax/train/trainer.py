@@ -127,6 +127,19 @@ def _global_array(x, sharding: NamedSharding) -> jax.Array:
     return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
 
 
+def _widen_first_layer(loaded: dict, fresh: dict) -> dict:
+    """``loaded`` DGCNN params with zero input rows appended to ``edge_conv_0``'s weights up to
+    ``fresh``'s input width (new input channels that start with no effect)."""
+    layer = dict(loaded.get("edge_conv_0", {}))
+    for name in ("weight_self", "weight_diff"):
+        if name not in layer or name not in fresh.get("edge_conv_0", {}):
+            continue
+        w, want = np.asarray(layer[name]), fresh["edge_conv_0"][name].shape
+        if w.ndim == 2 and w.shape[1] == want[1] and w.shape[0] < want[0]:
+            layer[name] = np.concatenate([w, np.zeros((want[0] - w.shape[0], w.shape[1]), w.dtype)], 0)
+    return {**loaded, "edge_conv_0": layer}
+
+
 class Trainer:
     def __init__(self, config: TrainConfig, workdir: str, *, print_fn=print, resume: bool = True):
         self.config, self.workdir, self.print = config, workdir, print_fn
@@ -218,12 +231,21 @@ class Trainer:
         except (OSError, ValueError) as e:
             raise CheckpointError(f"cannot fine-tune from {path}: {type(e).__name__}: {_first_line(e)} "
                                   "(init_from needs an exported .msgpack with its .json model card)") from None
-        theirs = json.dumps({"task": card.get("config", {}).get("task"),
-                             "model": card.get("config", {}).get("model")}, sort_keys=True)
+        their_model = dict(card.get("config", {}).get("model") or {})
+        theirs = json.dumps({"task": card.get("config", {}).get("task"), "model": their_model}, sort_keys=True)
+        # the one architecture change a fine-tune may make: adding the dihedral-statistics inputs.
+        # Their first-layer weights get zero rows for the new channels, so the run starts from
+        # exactly the prior's outputs and learns how much to use them.
+        widen = bool(self.config.model.get("dihedral_stats")) and not their_model.get("dihedral_stats")
+        if widen:
+            their_model["dihedral_stats"] = True
+            theirs = json.dumps({"task": card.get("config", {}).get("task"), "model": their_model}, sort_keys=True)
         if theirs != self.config.model_fingerprint():
             raise CheckpointError(f"cannot fine-tune from {path}: it is {theirs}, "
                                   f"this run is {self.config.model_fingerprint()}")
         loaded = loaded.get("params", loaded)
+        if widen:
+            loaded = _widen_first_layer(loaded, fresh)
         try:
             jax.tree_util.tree_map(_check_leaf, fresh, loaded)
         except Exception as e:  # noqa: BLE001 - structure or shape mismatch
