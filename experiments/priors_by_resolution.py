@@ -24,6 +24,7 @@ from prs_jax.train.data import ShardDataset
 from prs_jax.train.evaluate import evaluate
 
 COLUMNS = (("band recall", "band_head_recall"), ("band FPR", "band_head_fpr"),
+           ("band FPR at recall 0.95", "band_head_fpr_at_target"),
            ("band AUROC", "band_head_auroc"), ("band ECE", "band_head_ece"),
            ("Recall(λ)", "distance_recall"), ("FPR(λ)", "distance_fpr"),
            ("snap-target error, median (λ)", "snap_target_error_median"),

@@ -543,7 +543,7 @@ def register(sub) -> None:
     t.add_argument("--data", nargs="+",
                    help="shard folder(s) (overrides the config's data_dir; several are trained on together)")
     t.add_argument("--init", help="fine-tune: start from this exported prior (.msgpack with its .json card; "
-                                  "task and model must match the config)")
+                                  "task and model must match the config, which may add dihedral_stats)")
     t.add_argument("--workdir", required=True, help="run folder: checkpoints, metrics, config")
     t.add_argument("--steps", type=int, default=0, help="override the number of steps")
     t.add_argument("--export", help="write the trained weights (msgpack + model card) here")
