@@ -251,7 +251,8 @@ def write_table(path: Path, rows: list[dict], *, description: str, argv, prog) -
 def parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config", help="config file or module, optionally :function (default get_config)")
-    ap.add_argument("--data", required=True, help="shard folder (the config's data_dir)")
+    ap.add_argument("--data", required=True, nargs="+",
+                    help="shard folder(s) (the config's data_dir; several are trained on together)")
     ap.add_argument("--workdir", required=True, help="folder of the runs: WORKDIR/<entry name>")
     ap.add_argument("--steps", type=int, default=300, help="training steps per entry (default 300)")
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these entries (in sweep() order)")
@@ -272,11 +273,12 @@ def main(argv=None) -> int:
     try:
         if args.steps <= 0:
             raise SweepError(f"--steps must be positive, not {args.steps}")
-        if not sorted(Path(args.data).glob("shard_*.npz")):
-            raise SweepError(f"no shard_*.npz in --data {args.data}")
+        for folder in args.data:
+            if not sorted(Path(folder).glob("shard_*.npz")):
+                raise SweepError(f"no shard_*.npz in --data {folder}")
         module, fn_name = load_config_module(args.config)
-        entries = build_entries(module, fn_name, data_dir=os.path.abspath(args.data), steps=args.steps,
-                                seed=args.seed)
+        data_dir = os.pathsep.join(os.path.abspath(d) for d in args.data)
+        entries = build_entries(module, fn_name, data_dir=data_dir, steps=args.steps, seed=args.seed)
         if args.only:
             names = [e["name"] for e in entries]
             unknown = [n for n in args.only if n not in names]
@@ -317,7 +319,7 @@ def main(argv=None) -> int:
         description = (
             f"Seed: `{', '.join(map(str, seeds))}`  \n"
             f"Config `{args.config}` with each `sweep()` entry applied, {args.steps} steps each, data "
-            f"`{args.data}`, runs in `{workdir}`; {len(rows)}/{len(entries)} entries done"
+            f"`{' '.join(args.data)}`, runs in `{workdir}`; {len(rows)}/{len(entries)} entries done"
             + (f" ({failed} failed)" if failed else "") + ".\n\n"
             "Train loss: the last logged training batch. Best val loss: the trainer's validation loss, "
             "best over its evaluations. The other measures (prs_jax.train.evaluate) are those of the "
