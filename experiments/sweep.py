@@ -2,7 +2,7 @@
 
     .venv/bin/python experiments/sweep.py experiments/configs/fields_cpu.py --data data/fields_train \
         --workdir runs/sweep_fields --steps 300 [--only k8 k16] [--seed 0] [--out TABLE.md] \
-        [--val v64=data/val_v1_64 ...]
+        [--val v64=data/val_v1_64 ...] [--baseline prs_jax/weights/fields.msgpack]
 
 CONFIG is a config file or module, optionally ``:function`` (default get_config), as for
 ``prs train``; its module's ``sweep()`` lists the entries: dicts with an optional ``name``,
@@ -183,6 +183,28 @@ def parse_val(specs) -> list[tuple[str, str]]:
     return out
 
 
+def baseline_row(path: str, cfg: TrainConfig, val=()) -> dict:
+    """The row of an exported prior (``--baseline``, e.g. the weights a fine-tune starts from):
+    the same measures as an entry's, on the same validation split and --val folders, with the
+    head's own distances (an entry's params have no card, so theirs are raw too)."""
+    from prs_jax.priors.weights import load_priors
+    from prs_jax.train.data import ShardDataset
+    from prs_jax.train.evaluate import evaluate
+
+    t0 = time.perf_counter()
+    prior = load_priors(path)
+    split = ShardDataset(cfg.data_dir, split="val", val_fraction=cfg.val_fraction, seed=cfg.seed)
+    measures = evaluate([prior], split, batch_size=cfg.batch_size, max_batches=cfg.eval_batches,
+                        calibrate=False, flip_threshold=cfg.flip_threshold)
+    for name, folder in val:
+        extra = evaluate([prior], ShardDataset(folder, split="all"), batch_size=cfg.batch_size,
+                         calibrate=False, flip_threshold=cfg.flip_threshold)
+        measures.update({f"{name}.{k}": extra[k] for k in VAL_MEASURES if k in extra})
+    measures = {k: v for k, v in measures.items() if not isinstance(v, (list, tuple, dict))}
+    return dict(name=f"baseline: {Path(path).name}", overrides=f"exported prior {path}",
+                wall_s=time.perf_counter() - t0, val_patches=len(split), **measures)
+
+
 def run_entry(entry: dict, run_dir: Path, *, print_fn, val=()) -> dict:
     """Train (or resume) one entry to its budget, evaluate it (on the trainer's validation split
     and on every ``val`` folder, whole), save and return its row."""
@@ -261,6 +283,8 @@ def parse_args(argv):
     ap.add_argument("--val", nargs="+", metavar="NAME=DIR",
                     help="also score every entry on these shard folders, whole (e.g. held-out shapes at one "
                          "resolution); columns NAME.band_head_auroc, NAME.band_head_fpr_at_target, ...")
+    ap.add_argument("--baseline", metavar="W.msgpack",
+                    help="an exported prior scored as a first row (the starting point of fine-tune entries)")
     ap.add_argument("--verbose", action="store_true", help="show the trainer's progress lines")
     return ap.parse_args(argv)
 
@@ -273,6 +297,8 @@ def main(argv=None) -> int:
     try:
         if args.steps <= 0:
             raise SweepError(f"--steps must be positive, not {args.steps}")
+        if args.baseline and not (Path(args.baseline).is_file() and Path(args.baseline + ".json").is_file()):
+            raise SweepError(f"--baseline {args.baseline}: expected an exported prior (.msgpack with its .json card)")
         for folder in args.data:
             if not sorted(Path(folder).glob("shard_*.npz")):
                 raise SweepError(f"no shard_*.npz in --data {folder}")
@@ -297,6 +323,9 @@ def main(argv=None) -> int:
     enable_compilation_cache()
     seeds = sorted({e["config"].seed for e in entries})
     rows, failed = [], 0
+    if args.baseline:
+        rows.append(baseline_row(args.baseline, entries[0]["config"], val))
+        print(f"sweep: baseline {args.baseline} scored in {rows[0]['wall_s']:.1f} s", flush=True)
     for i, e in enumerate(entries, 1):
         run_dir = workdir / e["name"]
         t0 = time.perf_counter()
@@ -319,13 +348,15 @@ def main(argv=None) -> int:
         description = (
             f"Seed: `{', '.join(map(str, seeds))}`  \n"
             f"Config `{args.config}` with each `sweep()` entry applied, {args.steps} steps each, data "
-            f"`{' '.join(args.data)}`, runs in `{workdir}`; {len(rows)}/{len(entries)} entries done"
+            f"`{' '.join(args.data)}`, runs in `{workdir}`; {i}/{len(entries)} entries done"
             + (f" ({failed} failed)" if failed else "") + ".\n\n"
             "Train loss: the last logged training batch. Best val loss: the trainer's validation loss, "
             "best over its evaluations. The other measures (prs_jax.train.evaluate) are those of the "
             "best-validation params on the same validation split (eval_batches batches). Wall s: "
             "building, compiling, training and evaluating in the sweep run that finished the entry; "
-            "train s: the trainer's step time over all its resumes.")
+            "train s: the trainer's step time over all its resumes."
+            + (f" The first row is the exported prior `{args.baseline}` (--baseline) on the same split and "
+               "folders, with its head's own distances, as the entries' are." if args.baseline else ""))
         write_table(out, rows, description=description, argv=argv, prog=prog)
     print(f"sweep: wrote {out}", flush=True)
     return 1 if failed else 0

@@ -82,3 +82,26 @@ def test_val_folders_are_scored_per_entry_and_bad_ones_are_one_line(data_dir, tm
         assert sweep.main(argv[:-1] + [bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and msg in err[0], err
+
+
+def test_baseline_prior_is_the_first_row_with_the_entries_measures(data_dir, tmp_path, capsys):
+    from experiments.configs import tiny
+    from prs_jax.train.evaluate import export_weights
+    from prs_jax.train.trainer import Trainer
+
+    Trainer(tiny.get_config("distance", data_dir).replace(num_steps=2, eval_every=0), str(tmp_path / "w"),
+            print_fn=lambda *a, **k: None).train()
+    export_weights(str(tmp_path / "w"), str(tmp_path / "w.msgpack"))
+    runs = tmp_path / "runs"
+    argv = ["experiments/configs/tiny.py", "--data", data_dir, "--workdir", str(runs), "--steps", "2",
+            "--only", "task=distance", "--val", f"held={data_dir}", "--baseline", str(tmp_path / "w.msgpack")]
+    assert sweep.main(argv) == 0
+    text = (runs / "sweep.md").read_text()
+    rows = _table_rows(text)
+    assert [r["name"] for r in rows] == ["baseline: w.msgpack", "task=distance"]
+    for r in rows:
+        assert math.isfinite(float(r["distance_rmse"])) and math.isfinite(float(r["held.distance_fpr"]))
+    assert "1/1 entries done" in text and "(--baseline)" in text
+    assert sweep.main(argv[:-1] + [str(tmp_path / "none.msgpack")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected an exported prior" in err[-1]
