@@ -183,6 +183,20 @@ def parse_val(specs) -> list[tuple[str, str]]:
     return out
 
 
+def table_measures(measures: dict, prior, cfg: TrainConfig, val, *, calibrate: bool = True) -> dict:
+    """``measures`` plus the VAL_MEASURES of ``prior`` on every --val folder (whole), as
+    NAME.<measure>, less the list-valued ones (reliability tables stay out of the table)."""
+    from prs_jax.train.data import ShardDataset
+    from prs_jax.train.evaluate import evaluate
+
+    out = dict(measures)
+    for name, folder in val:
+        extra = evaluate([prior], ShardDataset(folder, split="all"), batch_size=cfg.batch_size,
+                         calibrate=calibrate, flip_threshold=cfg.flip_threshold)
+        out.update({f"{name}.{k}": extra[k] for k in VAL_MEASURES if k in extra})
+    return {k: v for k, v in out.items() if not isinstance(v, (list, tuple, dict))}
+
+
 def baseline_row(path: str, cfg: TrainConfig, val=()) -> dict:
     """The row of an exported prior (``--baseline``, e.g. the weights a fine-tune starts from):
     the same measures as an entry's, on the same validation split and --val folders, with the
@@ -196,11 +210,7 @@ def baseline_row(path: str, cfg: TrainConfig, val=()) -> dict:
     split = ShardDataset(cfg.data_dir, split="val", val_fraction=cfg.val_fraction, seed=cfg.seed)
     measures = evaluate([prior], split, batch_size=cfg.batch_size, max_batches=cfg.eval_batches,
                         calibrate=False, flip_threshold=cfg.flip_threshold)
-    for name, folder in val:
-        extra = evaluate([prior], ShardDataset(folder, split="all"), batch_size=cfg.batch_size,
-                         calibrate=False, flip_threshold=cfg.flip_threshold)
-        measures.update({f"{name}.{k}": extra[k] for k in VAL_MEASURES if k in extra})
-    measures = {k: v for k, v in measures.items() if not isinstance(v, (list, tuple, dict))}
+    measures = table_measures(measures, prior, cfg, val, calibrate=False)
     return dict(name=f"baseline: {Path(path).name}", overrides=f"exported prior {path}",
                 wall_s=time.perf_counter() - t0, val_patches=len(split), **measures)
 
@@ -226,13 +236,7 @@ def run_entry(entry: dict, run_dir: Path, *, print_fn, val=()) -> dict:
         params = serialization.from_bytes(params, best.read_bytes())
     measures = evaluate([(trainer.model, params, cfg)], trainer.val_set, batch_size=cfg.batch_size,
                         max_batches=cfg.eval_batches, flip_threshold=cfg.flip_threshold)
-    from prs_jax.train.data import ShardDataset
-
-    for name, folder in val:
-        extra = evaluate([(trainer.model, params, cfg)], ShardDataset(folder, split="all"),
-                         batch_size=cfg.batch_size, max_batches=0, flip_threshold=cfg.flip_threshold)
-        measures.update({f"{name}.{k}": extra[k] for k in VAL_MEASURES if k in extra})
-    measures = {k: v for k, v in measures.items() if not isinstance(v, (list, tuple, dict))}
+    measures = table_measures(measures, (trainer.model, params, cfg), cfg, val)
     train = [r for r in trainer.records if r["split"] == "train"]
     row = dict(name=entry["name"], overrides=entry["overrides"], step=trainer.step, stopped_early=stopped,
                wall_s=time.perf_counter() - t0, train_s=trainer.train_seconds,
