@@ -17,7 +17,7 @@ from tests.jax_logs import remesh_logged, write_test_mesh
 
 # Every jitted program of a remesh (priors included); a new stage belongs here by name.
 STAGE_PROGRAMS = {
-    "check_invariants", "compute_topology", "snap_vertices", "flip_iterations", "postprocess_loop",
+    "check_invariants", "compute_topology", "snap_vertices", "edit_loop",
     "frozen_edge_mask",
     "fn",          # the patch inputs' topology (patches.inputs)
     "<lambda>",    # the priors' network apply (priors.inference)
@@ -30,12 +30,13 @@ def test_a_remesh_process_compiles_only_its_named_stages(tmp_path):
     assert (tmp_path / "out.ply").exists()
     compiled = result["compiled"]
     names = [name for _, name in compiled]
-    assert {"snap_vertices", "flip_iterations", "postprocess_loop"} <= set(names), names
+    assert {"snap_vertices", "edit_loop"} <= set(names), names
     stray = sorted(set(names) - STAGE_PROGRAMS)
     assert not stray, f"eager jnp ops compiled programs of their own: {stray}"
     # the edit stages compile once each, on the warm-up thread, while the priors run
-    # (remesh.warmup): the main thread's calls then find them in jit's cache
-    for stage in ("snap_vertices", "flip_iterations", "postprocess_loop"):
+    # (remesh.warmup): the main thread's calls then find them in jit's cache. The flip sets and
+    # the postprocess share one program (remesh.edit_loop), compiled once for both.
+    for stage in ("snap_vertices", "edit_loop"):
         where = [thread for thread, name in compiled if name == stage]
         assert where == ["prs-stage-warmup"], (stage, where)
 

@@ -13,7 +13,7 @@ from prs_jax import runtime
 from prs_jax.remesh.invariants import RemeshLimits
 from tests.jax_logs import remesh_logged, write_test_mesh
 
-STAGES = ("snap_vertices", "flip_iterations", "postprocess_loop", "check_invariants", "compute_topology")
+STAGES = ("snap_vertices", "edit_loop", "check_invariants", "compute_topology")
 
 def _remesh(tmp_path, cache, out_name):
     result = remesh_logged(tmp_path / "in.obj", tmp_path / out_name, cache)
@@ -37,10 +37,10 @@ def test_a_second_process_runs_the_exported_stages_without_tracing_them(tmp_path
     plain, _, _ = _remesh(tmp_path, "off", "plain.ply")
     assert first == second == plain
     # a corrupt export is ignored (that stage is traced again), never fatal, same result
-    victim = next((cache / "exports").rglob("*flip_iterations*.jaxexport"))
+    victim = next((cache / "exports").rglob("*edit_loop*.jaxexport"))
     victim.write_bytes(b"not an exported program")
     third, traced_third, _ = _remesh(tmp_path, cache, "third.ply")
-    assert third == plain and "flip_iterations" in traced_third
+    assert third == plain and "edit_loop" in traced_third
 
 
 def test_exported_jit_falls_back_to_the_plain_jit_for_traced_and_callable_arguments(tmp_path, monkeypatch):

@@ -614,3 +614,32 @@ def test_after_flips_equals_a_rebuild_whether_or_not_anything_flipped():
         np.testing.assert_array_equal(np.asarray(got_values), np.asarray(want_values))
     # the flip really changed the edges, so the second case exercised the rebuild
     assert not np.array_equal(np.asarray(topo(new_mesh).edges), np.asarray(t.edges))
+
+
+def test_flip_iterations_equal_a_host_loop_of_flip_steps():
+    """The shared edit loop (remesh.edit_loop) in flip mode makes exactly the flips of
+    flip_step iterated on the host, with the same report; its postprocess mode is checked by
+    test_postprocess_loop_equals_a_host_loop_of_steps."""
+    mesh = grid_mesh(noise=0.15, seed=5)
+    t0 = topo(mesh)
+    score = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, t0.edge_capacity).astype(np.float32))
+    out, rep = R.flip_iterations(mesh, t0, score, np.float32(0.2), np.int32(10), limits=LIMITS)
+    m, t, s = mesh, t0, score
+    mod = jnp.zeros((mesh.face_capacity,), bool)
+    applied = proposed = stale = iterations = 0
+    rejected = np.zeros_like(np.asarray(rep.rejected))
+    for _ in range(10):
+        m, t, s, mod, stats = R.flip_step(m, t, s, mod, jnp.float32(0.2), limits=LIMITS)
+        iterations += 1
+        applied += int(stats.applied)
+        proposed += int(stats.proposed)
+        stale += int(stats.extra["stale"])
+        rejected += np.asarray(stats.rejected)
+        if int(stats.applied) == 0:
+            break
+    assert applied > 0 and iterations > 1
+    assert faces_of(out).tolist() == faces_of(m).tolist()
+    assert (int(rep.applied), int(rep.proposed), int(rep.iterations), int(rep.extra["stale"])) == (
+        applied, proposed, iterations, stale)
+    np.testing.assert_array_equal(np.asarray(rep.rejected), rejected)
+    assert set(rep.extra) == {"stale", "deferred", "sets"}

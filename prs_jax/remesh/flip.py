@@ -39,7 +39,6 @@ from prs_jax.remesh.invariants import (
 )
 from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import boundary_vertices
-from prs_jax.runtime import exported_jit
 
 ImprovementFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
 
@@ -383,28 +382,21 @@ def _score(improvement_fn, mesh, topology):
     return s
 
 
-@exported_jit(static_argnames=("limits",))
 def flip_iterations(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, threshold, max_iters, *,
                     limits: RemeshLimits = RemeshLimits()):
-    """The iterations of one flip set as one ``lax.while_loop`` (jitted, no host round trips).
+    """The iterations of one flip set as one ``lax.while_loop`` (no host round trips).
 
     Runs :func:`flip_step` until an iteration applies nothing or ``max_iters`` iterations ran
     (at least one). Returns ``(mesh, StageReport)``: the counts summed over the iterations.
+    The loop is :func:`~prs_jax.remesh.edit_loop.edit_loop`, the program the postprocess runs
+    too (compiled once for both).
     """
-    def cond(state):
-        _, _, _, _, rep, last = state
-        return (rep.iterations < max_iters) & ((rep.iterations == 0) | (last > 0))
+    from prs_jax.remesh.edit_loop import FLIP_EXTRA, edit_loop, keep_extra  # it imports this module
 
-    def body(state):
-        m, t, s, mod, rep, _ = state
-        m, t, s, mod, stats = flip_step(m, t, s, mod, threshold, limits=limits)
-        return m, t, s, mod, rep.merge(stats), stats.applied
-
-    state0 = (mesh, topology, score, jnp.zeros((mesh.face_capacity,), bool),
-              StageReport.zeros(stale=jnp.int32(0), deferred=jnp.int32(0), sets=jnp.int32(0)),
-              jnp.int32(0))
-    mesh, _, _, _, report, _ = jax.lax.while_loop(cond, body, state0)
-    return mesh, report
+    mesh, report = edit_loop(mesh, topology, score, np.zeros((topology.edge_capacity,), bool),
+                             np.zeros((mesh.vert_capacity,), bool), threshold, max_iters,
+                             np.bool_(False), limits=limits, protected_fn=None)   # as the postprocess
+    return mesh, keep_extra(report, FLIP_EXTRA)
 
 
 def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: float = 0.01,

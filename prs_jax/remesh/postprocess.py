@@ -43,9 +43,8 @@ from prs_jax.remesh.flip import (
     resolve_simultaneous_flips,
     second_ring_conflicts,
 )
-from prs_jax.remesh.invariants import N_REASONS, Reason, RemeshLimits, count_reasons, triangle_measures
+from prs_jax.remesh.invariants import Reason, RemeshLimits, count_reasons, triangle_measures
 from prs_jax.remesh.report import StageReport
-from prs_jax.runtime import exported_jit
 
 ProtectedFn = Callable[[PaddedMesh, MeshTopology], jax.Array]
 
@@ -163,11 +162,10 @@ def _vertex_protection(topology: MeshTopology, protected_vertices: jax.Array) ->
     return topology.edge_mask & pv[topology.edges[:, 0]] & pv[topology.edges[:, 1]]
 
 
-@exported_jit(static_argnames=("limits", "protected_fn"))
 def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: jax.Array,
                      protected_vertices: jax.Array, dot_threshold, max_iters, *,
                      protected_fn: ProtectedFn | None = None, limits: RemeshLimits = RemeshLimits()):
-    """All postprocess iterations as one ``lax.while_loop`` (jitted, no host round trips).
+    """All postprocess iterations as one ``lax.while_loop`` (no host round trips).
 
     An edge is protected when ``protected_edges`` marks it (carried to later topologies by
     vertex pair), when both its endpoints are ``protected_vertices`` (re-evaluated every
@@ -177,36 +175,17 @@ def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: 
     counts summed over the iterations; ``extra`` adds ``misaligned_first`` / ``misaligned_last``
     (faces before the first / the last iteration), ``min_gain`` (smallest summed gain of an
     iteration that applied flips; +inf when none did) and ``rejected_first``.
+
+    Each iteration makes the flips of :func:`postprocess_step`; the loop is
+    :func:`~prs_jax.remesh.edit_loop.edit_loop`, the program the flip sets run too (compiled
+    once for both).
     """
-    def protection(m, t, carried):
-        p = carried | _vertex_protection(t, protected_vertices)
-        return p | protected_fn(m, t) if protected_fn is not None else p
+    from prs_jax.remesh.edit_loop import POST_EXTRA, edit_loop, keep_extra  # it imports this module
 
-    def cond(state):
-        _, _, _, rep, last = state
-        return (rep.iterations < max_iters) & ((rep.iterations == 0) | (last > 0))
-
-    def body(state):
-        m, t, carried, rep, _ = state
-        m, t, carried, stats = postprocess_step(m, t, protection(m, t, carried), dot_threshold,
-                                                limits=limits)
-        first = rep.iterations == 0
-        min_gain = jnp.where(stats.applied > 0, jnp.minimum(rep.extra["min_gain"], stats.extra["gain"]),
-                             rep.extra["min_gain"])
-        merged = rep.merge(stats,
-                           misaligned_first=jnp.where(first, stats.extra["misaligned"],
-                                                      rep.extra["misaligned_first"]),
-                           misaligned_last=stats.extra["misaligned"], min_gain=min_gain,
-                           rejected_first=jnp.where(first, stats.rejected, rep.extra["rejected_first"]))
-        return m, t, carried, merged, stats.applied
-
-    rep0 = StageReport.zeros(misaligned=jnp.int32(0), no_gain=jnp.int32(0), deferred=jnp.int32(0),
-                             gain=jnp.float32(0), misaligned_first=jnp.int32(0),
-                             misaligned_last=jnp.int32(0), min_gain=jnp.float32(jnp.inf),
-                             rejected_first=jnp.zeros((N_REASONS,), jnp.int32))
-    state0 = (mesh, topology, protected_edges, rep0, jnp.int32(0))
-    mesh, _, _, report, _ = jax.lax.while_loop(cond, body, state0)
-    return mesh, report
+    mesh, report = edit_loop(mesh, topology, np.zeros((topology.edge_capacity,), np.float32),
+                             protected_edges, protected_vertices, dot_threshold, max_iters,
+                             np.bool_(True), limits=limits, protected_fn=protected_fn)
+    return mesh, keep_extra(report, POST_EXTRA)
 
 
 def postprocess(mesh: PaddedMesh, *, dot_threshold: float = 0.95,
