@@ -391,7 +391,7 @@ def flip_iterations(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, 
     The loop is :func:`~prs_jax.remesh.edit_loop.edit_loop`, the program the postprocess runs
     too (compiled once for both).
     """
-    from prs_jax.remesh.edit_loop import FLIP_EXTRA, edit_loop, keep_extra  # it imports this module
+    from prs_jax.remesh.edit_loop import FLIP_EXTRA, edit_loop, keep_extra  # lazy: edit_loop imports this module
 
     mesh, report = edit_loop(mesh, topology, score, np.zeros((topology.edge_capacity,), bool),
                              np.zeros((mesh.vert_capacity,), bool), threshold, max_iters,

@@ -180,7 +180,7 @@ def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: 
     :func:`~prs_jax.remesh.edit_loop.edit_loop`, the program the flip sets run too (compiled
     once for both).
     """
-    from prs_jax.remesh.edit_loop import POST_EXTRA, edit_loop, keep_extra  # it imports this module
+    from prs_jax.remesh.edit_loop import POST_EXTRA, edit_loop, keep_extra  # lazy: edit_loop imports this module
 
     mesh, report = edit_loop(mesh, topology, np.zeros((topology.edge_capacity,), np.float32),
                              protected_edges, protected_vertices, dot_threshold, max_iters,

@@ -32,6 +32,8 @@ from prs_jax.remesh.postprocess import postprocess_loop
 from prs_jax.remesh.snap import snap_vertices
 
 STAGES = ("topology", "snap", "flip", "post", "invariants")
+"""The stages :meth:`StageWarmup.ready` knows. "flip" and "post" run one program
+(:func:`~prs_jax.remesh.edit_loop.edit_loop`): whichever is compiled first serves both."""
 
 
 def empty_like(mesh: PaddedMesh) -> PaddedMesh:
