@@ -129,15 +129,14 @@ def _apply_fn(model, config):
     return _APPLY_CACHE[key]
 
 
-def _batches(inp: dict, batch_size: int, knn_k):
+def _batches(inp: dict, batch_size: int):
     P = len(inp["kept"])
     keys = ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces", "edges", "edge_quads",
             "edge_neighbors", "cot_weights")
     for s in range(0, P, batch_size):
         idx = np.arange(s, min(s + batch_size, P))
         pad = np.concatenate([idx, np.repeat(idx[-1:], batch_size - len(idx))])
-        batch = {k: inp[k][pad] for k in keys}
-        yield idx, add_masks(batch, knn_k=knn_k)
+        yield idx, {k: inp[k][pad] for k in keys}
 
 
 def inference_threads() -> int:
@@ -172,8 +171,13 @@ def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
     fn = _apply_fn(model, config)
     n_batches = -(-len(inp["kept"]) // batch_size)
 
+    knn = knn_k(config)
+
     def one(item):
+        # the masks and the k-NN graph (a KD-tree per patch) are built here, on the pool's
+        # threads, rather than in the generator that feeds them (the main thread, one core)
         idx, batch = item
+        batch = add_masks(batch, knn_k=knn)
         dev = device_batch(config, {
             **batch, "distance": np.zeros(batch["verts"].shape[:2], np.float32),
             "direction": np.zeros(batch["verts"].shape, np.float32),
@@ -184,7 +188,7 @@ def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
     threads = inference_threads() if threads is None else max(1, int(threads))
     outs: dict = {}
     with concurrent.futures.ThreadPoolExecutor(min(threads, max(n_batches, 1))) as pool:
-        results = track(pool.map(one, _batches(inp, batch_size, knn_k(config))), n_batches,
+        results = track(pool.map(one, _batches(inp, batch_size)), n_batches,
                         f"priors ({config.task}, {len(inp['kept'])} patches)", unit=" batches",
                         enabled=show_progress)
         for res in results:
