@@ -205,6 +205,32 @@ def test_independent_edge_set_on_icosphere_many_seeds():
         assert set(np.flatnonzero(chosen).tolist()) == _greedy_reference(s, c, nbrs)
 
 
+@pytest.mark.parametrize("ring", [1, 2])
+def test_independent_edge_set_compact_path_is_the_greedy(ring):
+    """Few candidates on a mesh past compact_size's floor: the rounds run on the gathered
+    candidates (the postprocess's case) and must give the sequential greedy's set, as the
+    full-array path does (explicit conflict lists force it)."""
+    from prs_jax.remesh.flip import compact_size, conflict_lists
+    v, f = meshes.icosphere(5)
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    ec = t.edge_capacity
+    assert compact_size(ec) < ec, "the mesh must be large enough for the compact path"
+    rng = np.random.default_rng(ring)
+    score = np.round(rng.uniform(size=ec) * 8).astype(np.float32) / 8   # ties are common
+    cand = np.zeros(ec, bool)
+    cand[rng.choice(int(t.n_edges), 300, replace=False)] = True
+    assert cand.sum() <= compact_size(ec)
+    nbrs = np.asarray(conflict_lists(t, jnp.arange(ec, dtype=jnp.int32), ring))
+    compact = np.asarray(jax.jit(lambda s, c: R.independent_edge_set(s, c, t, ring=ring))(score, cand))
+    full = np.asarray(jax.jit(lambda s, c: R.independent_edge_set(s, c, t, conflicts=jnp.asarray(nbrs)))(
+        score, cand))
+    ref = _greedy_reference(score, cand, [[x for x in row if x < ec and x != e] for e, row in enumerate(nbrs)])
+    assert set(np.flatnonzero(compact).tolist()) == ref
+    np.testing.assert_array_equal(compact, full)
+    assert 10 < compact.sum() < 300       # some candidates blocked, some picked
+
+
 # ------------------------------------------------------------------------------------- snaps
 def line_fields(mesh, x0, voxel):
     """Distance (in λ) and direction to the line x = x0 in the plane; padded rows get 0."""

@@ -33,7 +33,6 @@ from prs_jax.remesh.flip import (
     flip_validity,
     independent_edge_set,
     resolve_simultaneous_flips,
-    second_ring_conflicts,
 )
 from prs_jax.remesh.invariants import N_REASONS, Reason, RemeshLimits, count_reasons
 from prs_jax.remesh.postprocess import MIN_GAIN, ProtectedFn, _vertex_protection, alignment_gain, misaligned_faces
@@ -95,8 +94,7 @@ def edit_step(mesh: PaddedMesh, topology: MeshTopology, carried: jax.Array, modi
         gain = alignment_gain(mesh, topology, where=proposed & ok)   # only candidates need it
         positive = gain > MIN_GAIN
         candidates = proposed & ok & positive
-        picked = independent_edge_set(gain, candidates, topology,
-                                      conflicts=second_ring_conflicts(topology))
+        picked = independent_edge_set(gain, candidates, topology, ring=2)
         return gain, candidates, picked, _i32_sum(proposed & ok & ~positive)
 
     priority, candidates, picked, no_gain = jax.lax.cond(is_post, post_pick, flip_pick, None)

@@ -151,6 +151,20 @@ def flip_validity(mesh: PaddedMesh, topology: MeshTopology, *,
 
 
 # --------------------------------------------------------------------------- independent sets
+def conflict_lists(topology: MeshTopology, ids: jax.Array, ring: int = 1) -> jax.Array:
+    """The conflicts of the edges ``ids i32[K]`` (``Ec`` pads get all pads): ``i32[K, 4]``, the
+    4-neighbourhood (edges sharing a face, ``ring=1``), or ``i32[K, 20]``, the 4-neighbourhood
+    and the neighbours' 4-neighbourhoods (``ring=2``); ``Ec`` pads. Jittable."""
+    if ring not in (1, 2):
+        raise ValueError(f"ring must be 1 or 2, got {ring}")
+    ec = topology.edge_capacity
+    nb_pad = jnp.concatenate([topology.edge_neighbors, jnp.full((1, 4), ec, jnp.int32)], 0)
+    first = nb_pad[jnp.clip(ids, 0, ec)]
+    if ring == 1:
+        return first
+    return jnp.concatenate([first, nb_pad[first].reshape(ids.shape[0], 16)], 1)
+
+
 def second_ring_conflicts(topology: MeshTopology) -> jax.Array:
     """``i32[Ec, 20]``: the 4-neighbourhood and the neighbours' 4-neighbourhoods (``Ec`` pads).
 
@@ -158,39 +172,19 @@ def second_ring_conflicts(topology: MeshTopology) -> jax.Array:
     with these conflicts the gains of simultaneous flips add up exactly (used by the
     postprocess). May contain the edge itself, which :func:`independent_edge_set` ignores.
     """
-    ec = topology.edge_capacity
-    nb = topology.edge_neighbors
-    nb_pad = jnp.concatenate([nb, jnp.full((1, 4), ec, jnp.int32)], 0)
-    return jnp.concatenate([nb, nb_pad[nb].reshape(ec, 16)], 1)
+    return conflict_lists(topology, jnp.arange(topology.edge_capacity, dtype=jnp.int32), 2)
 
 
-def independent_edge_set(score: jax.Array, candidates: jax.Array, topology: MeshTopology, *,
-                         conflicts: jax.Array | None = None) -> jax.Array:
-    """A maximal set of candidate edges, no two of which conflict, highest score first.
-
-    Luby-style parallel greedy inside a ``lax.while_loop``: in each round every live candidate
-    that beats all its live conflicting candidates (higher score; equal scores: lower index)
-    is picked, and the picked edges and their conflicting candidates leave the pool. Ends when
-    the pool is empty (at most one round per candidate; in practice a few). Jittable.
-
-    Args:
-      score: ``f32[Ec]`` priority (non-finite counts as ``-inf``).
-      candidates: ``bool[Ec]``.
-      topology: gives the default conflicts, ``edge_neighbors``: edges sharing a face.
-      conflicts: optional symmetric ``i32[Ec, K]`` conflict lists (``Ec`` pads).
-    Returns:
-      ``bool[Ec]``. Every unselected candidate conflicts with a selected edge whose score is at
-      least its own.
-    """
-    ec = score.shape[0]
-    nbr = topology.edge_neighbors if conflicts is None else conflicts
-    idx = jnp.arange(ec, dtype=jnp.int32)
-    s = jnp.where(jnp.isfinite(score), score, -jnp.inf)
-    valid = (nbr < ec) & (nbr != idx[:, None])
-    nbc = jnp.clip(nbr, 0, ec - 1)
+def _luby_rounds(s: jax.Array, alive0: jax.Array, nbr: jax.Array) -> jax.Array:
+    """The parallel greedy of :func:`independent_edge_set` on ``n`` items: priorities ``s f[n]``,
+    live items ``alive0 bool[n]``, conflict lists ``nbr i32[n, K]`` (indices ``>= n`` are pads;
+    an item listed as its own conflict is ignored). Ties go to the lower index."""
+    n = s.shape[0]
+    idx = jnp.arange(n, dtype=jnp.int32)
+    valid = (nbr < n) & (nbr != idx[:, None])
+    nbc = jnp.clip(nbr, 0, n - 1)
     s_nb = s[nbc]
     nb_beats = valid & ((s_nb > s[:, None]) | ((s_nb == s[:, None]) & (nbr < idx[:, None])))
-    alive0 = candidates & topology.edge_mask
 
     def cond(state):
         return jnp.any(state[1])
@@ -201,8 +195,61 @@ def independent_edge_set(score: jax.Array, candidates: jax.Array, topology: Mesh
         blocked = jnp.any(picked[nbc] & valid, axis=1)
         return selected | picked, alive & ~picked & ~blocked
 
-    selected, _ = jax.lax.while_loop(cond, body, (jnp.zeros((ec,), bool), alive0))
+    selected, _ = jax.lax.while_loop(cond, body, (jnp.zeros((n,), bool), alive0))
     return selected
+
+
+def independent_edge_set(score: jax.Array, candidates: jax.Array, topology: MeshTopology, *,
+                         conflicts: jax.Array | None = None, ring: int = 1) -> jax.Array:
+    """A maximal set of candidate edges, no two of which conflict, highest score first.
+
+    Luby-style parallel greedy inside a ``lax.while_loop``: in each round every live candidate
+    that beats all its live conflicting candidates (higher score; equal scores: lower index)
+    is picked, and the picked edges and their conflicting candidates leave the pool. Ends when
+    the pool is empty (at most one round per candidate; in practice a few). Jittable.
+
+    Only candidates take part, so when they are few (at most :func:`compact_size` of the
+    capacity, as in every postprocess iteration: tens to hundreds of a mesh's 10^5 edges) the
+    rounds run on the candidates gathered into a compact array, with their conflict lists
+    restricted to candidates; otherwise on all edges. Both give the same set (non-candidates
+    are never live, so they neither block nor get picked); the compact one costs the
+    candidates' count instead of ``Ec x K`` gathers per round (48 -> ~2 ms for the 2-ring at
+    100k faces).
+
+    Args:
+      score: ``f32[Ec]`` priority (non-finite counts as ``-inf``).
+      candidates: ``bool[Ec]``.
+      topology: gives the conflicts by ``ring``: 1, edges sharing a face
+        (``edge_neighbors``); 2, also their neighbours (:func:`second_ring_conflicts`).
+      conflicts: optional explicit symmetric ``i32[Ec, K]`` conflict lists (``Ec`` pads);
+        ``ring`` is then ignored and the rounds run on all edges.
+    Returns:
+      ``bool[Ec]``. Every unselected candidate conflicts with a selected edge whose score is at
+      least its own.
+    """
+    ec = score.shape[0]
+    s = jnp.where(jnp.isfinite(score), score, -jnp.inf)
+    alive0 = candidates & topology.edge_mask
+    all_ids = jnp.arange(ec, dtype=jnp.int32)
+    if conflicts is not None:
+        return _luby_rounds(s, alive0, conflicts)
+
+    def full(_):
+        return _luby_rounds(s, alive0, conflict_lists(topology, all_ids, ring))
+
+    k = compact_size(ec)
+    if k >= ec:
+        return full(None)
+
+    def compact(_):
+        ids = jnp.nonzero(alive0, size=k, fill_value=ec)[0].astype(jnp.int32)   # ascending
+        local = jnp.full((ec + 1,), k, jnp.int32).at[ids].set(jnp.arange(k, dtype=jnp.int32))
+        local = local.at[ec].set(k)                  # pads and non-candidates: the pad index
+        nbr = local[conflict_lists(topology, ids, ring)]
+        picked = _luby_rounds(s[jnp.clip(ids, 0, ec - 1)], ids < ec, nbr)
+        return jnp.zeros((ec,), bool).at[ids].set(picked, mode="drop")
+
+    return jax.lax.cond(jnp.sum(alive0.astype(jnp.int32)) <= k, compact, full, None)
 
 
 def resolve_simultaneous_flips(mesh: PaddedMesh, topology: MeshTopology, selected: jax.Array,
@@ -428,6 +475,6 @@ def flip_sets(mesh: PaddedMesh, improvement_fn: ImprovementFn, n_sets: int = 2, 
     return mesh, report
 
 
-__all__ = ["flip_edges", "flip_validity", "independent_edge_set", "second_ring_conflicts",
+__all__ = ["flip_edges", "flip_validity", "independent_edge_set", "second_ring_conflicts", "conflict_lists",
            "resolve_simultaneous_flips", "carry_edge_values", "flip_step", "flip_set",
            "flip_sets", "flip_iterations", "quad_vertices"]
