@@ -229,23 +229,12 @@ compilation per mesh capacity for the whole process (a ``jax.jit(...)`` per call
 call, traces again)."""
 
 
-def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array) -> jax.Array:
-    """Index of edge ``(u, v)`` (either order) in the sorted ``edges``, or ``-1`` if absent.
-
-    Jittable and vectorised over any shape of ``u, v``: a branch-free binary search over the
-    lexicographically sorted real edges (``ceil(log2 Ec) + 1`` steps), so it can be used inside
-    flip checks ("does the new diagonal already exist?").
-
-    Args:
-      edges: ``i32[Ec, 2]`` sorted as produced by :func:`compute_topology`.
-      n_edges: ``i32[]`` number of real edges.
-      u, v: ``i32[...]`` query endpoints.
-    Returns:
-      ``i32[...]`` edge index or -1.
-    """
+def lower_bound_pairs(edges: jax.Array, n_edges: jax.Array, lo: jax.Array, hi: jax.Array) -> jax.Array:
+    """``i32[...]``: how many of the first ``n_edges`` rows of the lexicographically sorted
+    ``edges i32[Ec, 2]`` are less than ``(lo, hi)`` (``lo <= hi``), i.e. where the pair sits or
+    would be inserted. A branch-free binary search (``ceil(log2 Ec) + 1`` steps), vectorised
+    over any shape of ``lo, hi``; jittable."""
     ec = edges.shape[0]
-    lo = jnp.minimum(u, v)
-    hi = jnp.maximum(u, v)
     steps = max(1, int(ec).bit_length() + 1)
     left = jnp.zeros(lo.shape, jnp.int32)
     right = jnp.broadcast_to(n_edges.astype(jnp.int32), lo.shape)   # search [left, right)
@@ -262,9 +251,68 @@ def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array)
         return left, right
 
     left, _ = jax.lax.fori_loop(0, steps, body, (left, right))
+    return left
+
+
+def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array) -> jax.Array:
+    """Index of edge ``(u, v)`` (either order) in the sorted ``edges``, or ``-1`` if absent.
+
+    Jittable and vectorised over any shape of ``u, v``: a branch-free binary search over the
+    lexicographically sorted real edges (:func:`lower_bound_pairs`), so it can be used inside
+    flip checks ("does the new diagonal already exist?").
+
+    Args:
+      edges: ``i32[Ec, 2]`` sorted as produced by :func:`compute_topology`.
+      n_edges: ``i32[]`` number of real edges.
+      u, v: ``i32[...]`` query endpoints.
+    Returns:
+      ``i32[...]`` edge index or -1.
+    """
+    ec = edges.shape[0]
+    lo = jnp.minimum(u, v)
+    hi = jnp.maximum(u, v)
+    left = lower_bound_pairs(edges, n_edges, lo, hi)
     idx = jnp.clip(left, 0, ec - 1)
     found = (left < n_edges) & (edges[idx, 0] == lo) & (edges[idx, 1] == hi)
     return jnp.where(found, idx, -1).astype(jnp.int32)
+
+
+def topology_from_face_edges(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Array,
+                             face_edges: jax.Array) -> MeshTopology:
+    """The :class:`MeshTopology` of ``mesh`` given its sorted ``edges`` (``n_edges`` real) and
+    ``face_edges``, without the half-edge sort (jittable): what :func:`compute_topology` returns
+    when no edge has more than two faces or two faces running it the same way (each interior
+    edge then has its ``lo -> hi`` face in slot 0, a boundary edge its one face). Callers check
+    that condition (:func:`prs_jax.remesh.flip.after_flips` keeps to it)."""
+    vc, fc, ec = mesh.vert_capacity, mesh.face_capacity, edges.shape[0]
+    src, dst, face_id, corner, valid = _half_edges(mesh)
+    eid = jnp.where(valid, face_edges.reshape(-1), ec)
+    eid = jnp.where(eid < ec, eid, ec)
+    count = jnp.zeros((ec,), jnp.int32).at[eid].add(1, mode="drop")
+    count_pad = jnp.concatenate([count, jnp.zeros((1,), jnp.int32)])
+    forward = src < dst                                       # the half-edge runs lo -> hi
+    slot = jnp.where(forward | (count_pad[eid] == 1), 0, 1)
+    edge_faces = jnp.full((ec, 2), fc, jnp.int32).at[eid, slot].set(face_id, mode="drop")
+    edge_corner = jnp.zeros((ec, 2), jnp.int32).at[eid, slot].set(corner, mode="drop")
+    fwd = jnp.zeros((ec, 2), bool).at[eid, slot].set(forward, mode="drop")
+    same_direction = (count >= 2) & (fwd[:, 0] == fwd[:, 1])
+    faces_fill = jnp.concatenate([mesh.faces, jnp.full((1, 3), vc, jnp.int32)], 0)
+    face_edges_fill = jnp.concatenate([face_edges, jnp.full((1, 3), ec, jnp.int32)], 0)
+    has_face = edge_faces < fc
+    edge_opposite = jnp.where(has_face, faces_fill[edge_faces, (edge_corner + 2) % 3], vc)
+    n1 = jnp.where(has_face, face_edges_fill[edge_faces, (edge_corner + 1) % 3], ec)
+    n2 = jnp.where(has_face, face_edges_fill[edge_faces, (edge_corner + 2) % 3], ec)
+    edge_neighbors = jnp.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1)
+    emask = jnp.arange(ec) < n_edges
+    valence = (jnp.zeros((vc,), jnp.int32)
+               .at[edges[:, 0]].add(emask.astype(jnp.int32), mode="drop")
+               .at[edges[:, 1]].add(emask.astype(jnp.int32), mode="drop"))
+    error = mesh.error | jnp.where(jnp.any(emask & (count > 2)), ERROR_NONMANIFOLD_EDGE, 0)
+    return MeshTopology(edges=edges, n_edges=n_edges.astype(jnp.int32), edge_faces=edge_faces,
+                        edge_corner=edge_corner, edge_opposite=edge_opposite, face_edges=face_edges,
+                        edge_neighbors=edge_neighbors, edge_face_count=count,
+                        edge_same_direction=same_direction, valence=valence,
+                        error=error.astype(jnp.int32))
 
 
 def edge_exists(topology: MeshTopology, u: jax.Array, v: jax.Array) -> jax.Array:

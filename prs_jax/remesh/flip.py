@@ -28,8 +28,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from prs_jax.mesh.geometry import padded_verts
-from prs_jax.mesh.padded import PaddedMesh
-from prs_jax.mesh.topology import MeshTopology, compute_topology, compute_topology_jit, find_edges
+from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh
+from prs_jax.mesh.topology import (
+    MeshTopology,
+    compute_topology,
+    compute_topology_jit,
+    find_edges,
+    lexsort_pairs,
+    lower_bound_pairs,
+    topology_from_face_edges,
+)
 from prs_jax.remesh.invariants import (
     Reason,
     RemeshLimits,
@@ -350,15 +358,85 @@ def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, f
                      jnp.asarray(fill, values.dtype))
 
 
+def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array) -> MeshTopology:
+    """The topology of ``new_mesh`` = :func:`flip_edges` of ``sel`` on the mesh of ``topology``,
+    updated instead of recomputed, for a few flips (at most :func:`compact_size`) on a mesh whose
+    edges all have at most two faces, run consistently (jittable; :func:`after_flips` checks
+    those conditions and otherwise calls :func:`compute_topology`).
+
+    The flips replace each edge ``(a, b)`` by its diagonal ``(c, d)``, so the sorted edge list
+    changes by a merge, not a sort: a kept edge moves down by the flipped edges before it and up
+    by the new diagonals before it (an insertion count: a histogram of the diagonals' insertion
+    points and a cumulative sum); each diagonal lands at its rank among the diagonals plus the
+    kept edges before it (a binary search over the old edges). Faces keep their slots, so
+    ``face_edges`` is the old one renumbered, with the two faces of each flip rewritten (their
+    corners are known: ``f0 <- (c, d, b)``, ``f1 <- (d, c, a)``), and the rest follows from
+    ``face_edges`` by scatters (:func:`~prs_jax.mesh.topology.topology_from_face_edges`). At 100k
+    faces this is 3 sorts of 4e5 half-edges fewer per flip iteration. A diagonal that equals a
+    kept edge or another diagonal (flips that :func:`flip_validity` and
+    :func:`resolve_simultaneous_flips` refuse) falls back to :func:`compute_topology`."""
+    ec, vc = topology.edge_capacity, new_mesh.vert_capacity
+    k = compact_size(ec)
+    n = topology.n_edges
+    ids = jnp.nonzero(sel, size=k, fill_value=ec)[0].astype(jnp.int32)     # ascending old ids
+    real = ids < ec
+    idc = jnp.clip(ids, 0, ec - 1)
+    c, d = topology.edge_opposite[idc, 0], topology.edge_opposite[idc, 1]
+    dlo = jnp.where(real, jnp.minimum(c, d), vc)
+    dhi = jnp.where(real, jnp.maximum(c, d), vc)
+    order = lexsort_pairs(dlo, dhi, vc)                                     # diagonals sorted
+    rank = jnp.zeros((k,), jnp.int32).at[order].set(jnp.arange(k, dtype=jnp.int32))
+    slo, shi = dlo[order], dhi[order]
+    q = lower_bound_pairs(topology.edges, n, dlo, dhi)                      # old edges before each
+    qc = jnp.clip(q, 0, ec - 1)
+    removed = sel.astype(jnp.int32)
+    removed_before = jnp.concatenate([jnp.zeros((1,), jnp.int32), jnp.cumsum(removed)])   # [Ec + 1]
+    hits_kept = real & (q < n) & (topology.edges[qc, 0] == dlo) & (topology.edges[qc, 1] == dhi) & ~sel[qc]
+    twins = jnp.any((slo[1:] < vc) & (slo[1:] == slo[:-1]) & (shi[1:] == shi[:-1]))
+
+    def merge(_):
+        e = jnp.arange(ec, dtype=jnp.int32)
+        # diagonals before each old position: those inserted at or before it
+        inserted = jnp.zeros((ec + 1,), jnp.int32).at[jnp.where(real, q, ec)].add(1)
+        before = jnp.cumsum(inserted)[:ec]
+        new_id = jnp.where(e < n, e - removed_before[:ec] + before, e)
+        diag_id = rank + q - removed_before[jnp.clip(q, 0, ec)]
+        new_id = new_id.at[ids].set(diag_id, mode="drop")
+        key = topology.edges.at[ids].set(jnp.stack([dlo, dhi], -1), mode="drop")
+        edges = jnp.full((ec, 2), vc, jnp.int32).at[new_id].set(key)
+        id_map = jnp.concatenate([new_id, jnp.full((1,), ec, jnp.int32)])
+        face_edges = id_map[topology.face_edges]
+        nb = id_map[topology.edge_neighbors[idc]]          # sides (b c), (c a), (a d), (d b)
+        dg = id_map[ids]
+        fc = new_mesh.face_capacity
+        f0 = jnp.where(real, topology.edge_faces[idc, 0], fc)
+        f1 = jnp.where(real, topology.edge_faces[idc, 1], fc)
+        face_edges = face_edges.at[f0].set(jnp.stack([dg, nb[:, 3], nb[:, 0]], -1), mode="drop")
+        face_edges = face_edges.at[f1].set(jnp.stack([dg, nb[:, 1], nb[:, 2]], -1), mode="drop")
+        return topology_from_face_edges(new_mesh, edges, n, face_edges)
+
+    return jax.lax.cond(jnp.any(hits_kept) | twins, lambda _: compute_topology(new_mesh), merge, None)
+
+
 def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array,
                 values: jax.Array, fill):
     """``(topology of new_mesh, values carried to it by vertex pair)`` after the flips ``flipped``
     made ``new_mesh`` from the mesh of ``topology`` (jittable). When nothing was flipped (the last iteration of
     every loop), the topology is ``topology`` itself and the values stay where they are, so the
     topology sort and the carry's binary searches are skipped (``lax.cond``): the same result
-    as recomputing both."""
+    as recomputing both. When a few edges were flipped (at most :func:`compact_size`, as in
+    every postprocess iteration and the later iterations of a flip set) on a mesh without
+    non-manifold or inconsistently oriented edges, the topology is updated by
+    :func:`_flipped_topology` (the same arrays as :func:`compute_topology`, without its sort)."""
+    sel = flipped & topology.interior_edge_mask & ~topology.edge_same_direction  # what flip_edges flips
+    bad_edges = jnp.any(topology.edge_mask & ((topology.edge_face_count > 2) | topology.edge_same_direction))
+    bad_error = (topology.error & (ERROR_EDGE_OVERFLOW | ERROR_NONMANIFOLD_EDGE)) != 0
+    few = jnp.sum(sel.astype(jnp.int32)) <= compact_size(topology.edge_capacity)
+    incremental = few & ~bad_edges & ~bad_error
+
     def recompute(_):
-        new_topology = compute_topology(new_mesh)
+        new_topology = jax.lax.cond(incremental, lambda _: _flipped_topology(topology, new_mesh, sel),
+                                    lambda _: compute_topology(new_mesh), None)
         return new_topology, carry_edge_values(topology, new_topology, values, fill)
 
     def unchanged(_):
