@@ -231,6 +231,63 @@ def test_independent_edge_set_compact_path_is_the_greedy(ring):
     assert 10 < compact.sum() < 300       # some candidates blocked, some picked
 
 
+def _same_topology(a, b):
+    return [k for k in a.__dataclass_fields__
+            if not np.array_equal(np.asarray(getattr(a, k)), np.asarray(getattr(b, k)))]
+
+
+@pytest.mark.parametrize("which", ["icosphere", "grid"])
+def test_topology_updated_after_flips_equals_the_sorted_one(which):
+    """A few flips at a time (the incremental path of after_flips, closed and open meshes):
+    every topology array equals compute_topology's on the flipped mesh, over several rounds."""
+    from prs_jax.remesh.flip import _flipped_topology, after_flips, compact_size
+    v, f = meshes.icosphere(5) if which == "icosphere" else meshes.grid(60, 50)
+    if which == "grid":
+        v = np.asarray(v, np.float64)
+        v[:, 2] = 0.05 * np.sin(v[:, 0] * 3.0) * np.cos(v[:, 1] * 2.0)
+    mesh = M.allocate(v, f)
+    t = topo(mesh)
+    rng = np.random.default_rng(3)
+
+    @jax.jit
+    def one_round(mesh, t, score):
+        ok, _ = R.flip_validity(mesh, t, limits=LIMITS)
+        picked = R.independent_edge_set(score, ok & t.edge_mask & (score > 0.9), t)
+        sel = R.resolve_simultaneous_flips(mesh, t, picked, score, limits=LIMITS)
+        new_mesh = R.flip_edges(mesh, t, sel)
+        carried, _ = after_flips(t, new_mesh, sel, score, -1.0)
+        direct = _flipped_topology(t, new_mesh, sel & t.interior_edge_mask)
+        return sel, new_mesh, carried, direct
+
+    total = 0
+    for _ in range(3):
+        score = jnp.asarray(rng.uniform(size=t.edge_capacity).astype(np.float32))
+        sel, mesh, carried, direct = one_round(mesh, t, score)
+        n = int(sel.sum())
+        assert 0 < n <= compact_size(t.edge_capacity)
+        total += n
+        ref = topo(mesh)
+        assert _same_topology(direct, ref) == []
+        assert _same_topology(carried, ref) == []
+        t = ref
+    assert_valid(mesh, strict=False)
+    assert total > 100
+
+
+def test_topology_update_falls_back_when_a_diagonal_exists():
+    """On a tetrahedron every flip's diagonal is already an edge: the update must give what
+    the sort gives on the (non-manifold) result, through its fallback."""
+    from prs_jax.remesh.flip import _flipped_topology
+    v, f = meshes.tetrahedron()
+    mesh = M.allocate(v, f, **CAPS)
+    t = topo(mesh)
+    sel = np.zeros(t.edge_capacity, bool)
+    sel[0] = True
+    new_mesh = flip_edges(mesh, t, jnp.asarray(sel))
+    direct = jax.jit(_flipped_topology)(t, new_mesh, jnp.asarray(sel))
+    assert _same_topology(direct, topo(new_mesh)) == []
+
+
 # ------------------------------------------------------------------------------------- snaps
 def line_fields(mesh, x0, voxel):
     """Distance (in λ) and direction to the line x = x0 in the plane; padded rows get 0."""

@@ -89,31 +89,40 @@ def face_normal_consistency(verts, faces, gt_verts, gt_faces, *, k: int = 3):
     return triangle_normal_consistency(v[f], GTQuery(gt_verts, gt_faces), k=k)
 
 
-def edge_flip_quads(verts, faces):
+def edge_flip_quads(verts, faces, *, topology=None):
     """Unique edges and, for each, the flip configuration (host side, via the jitted core).
 
     Returns a dict of numpy arrays over the ``E`` real edges: ``edges i64[E,2]`` (lo, hi),
     ``faces i64[E,2]`` (f0 where the edge runs lo->hi, f1; -1 if missing), ``opposite i64[E,2]``
-    (c in f0, d in f1; -1 if missing), ``interior bool[E]`` and ``valid bool[E]``: interior edge
-    whose flipped diagonal (c, d) does not exist yet and with ``c != d``.
+    (c in f0, d in f1; -1 if missing), ``interior bool[E]``, ``valid bool[E]``: interior edge
+    whose flipped diagonal (c, d) does not exist yet and with ``c != d``, and ``sides i64[E, 4]``:
+    the edges (b c), (c a) of f0 and (a d), (d b) of f1 (-1 if missing).
+
+    ``topology`` (optional): the :class:`~prs_jax.mesh.MeshTopology` of a padded mesh whose
+    first rows are exactly ``verts`` and ``faces`` (the remeshing loop has it on the device), so
+    it is not computed again.
     """
-
-
-    mesh = allocate(verts, faces)
-    topo = compute_topology_jit(mesh)
-    ne = int(topo.n_edges)
-    fc, vc = mesh.face_capacity, mesh.vert_capacity
+    if topology is None:
+        mesh = allocate(verts, faces)
+        topology = compute_topology_jit(mesh)
+        fc, vc = mesh.face_capacity, mesh.vert_capacity
+    else:
+        fc, vc = topology.face_edges.shape[0], topology.valence.shape[0]
+    ec = topology.edge_capacity
+    ne = int(topology.n_edges)
     # everything on the host from here: eager slices of device arrays compile a program each
-    edges = np.asarray(topo.edges)[:ne].astype(np.int64)
-    ef = np.asarray(topo.edge_faces)[:ne].astype(np.int64)
-    opp = np.asarray(topo.edge_opposite)[:ne].astype(np.int64)
-    interior = (np.asarray(topo.edge_face_count)[:ne] == 2) & ~np.asarray(topo.edge_same_direction)[:ne]
+    edges = np.asarray(topology.edges)[:ne].astype(np.int64)
+    ef = np.asarray(topology.edge_faces)[:ne].astype(np.int64)
+    opp = np.asarray(topology.edge_opposite)[:ne].astype(np.int64)
+    sides = np.asarray(topology.edge_neighbors)[:ne].astype(np.int64)
+    interior = (np.asarray(topology.edge_face_count)[:ne] == 2) & ~np.asarray(topology.edge_same_direction)[:ne]
     ef = np.where(ef == fc, -1, ef)
     opp = np.where(opp == vc, -1, opp)
+    sides = np.where(sides >= min(ec, ne), -1, sides)
     c, d = opp[:, 0], opp[:, 1]
     exists = edge_lookup(edges, np.stack([np.maximum(c, 0), np.maximum(d, 0)], 1)) >= 0
     valid = interior & (c >= 0) & (d >= 0) & (c != d) & ~exists
-    return dict(edges=edges, faces=ef, opposite=opp, interior=interior, valid=valid)
+    return dict(edges=edges, faces=ef, opposite=opp, interior=interior, valid=valid, sides=sides)
 
 
 def flipped_triangles(verts, edges, opposite) -> np.ndarray:

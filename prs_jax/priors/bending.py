@@ -28,7 +28,8 @@ def _angle(n1, n2):
     return np.arccos(np.clip(np.einsum("...d,...d->...", n1, n2), -1.0, 1.0))
 
 
-def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float = 1e-3, quads=None):
+def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float = 1e-3, quads=None,
+                        topology=None):
     """The drop in total absolute bending of every interior edge's isolated flip.
 
     Args:
@@ -36,13 +37,15 @@ def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float 
       min_area_rel: a flip that makes a face smaller than this times the mean face area, or
         folds one against the old faces, is invalid.
       quads: optional precomputed :func:`prs_jax.fields.edge_flip_quads`.
+      topology: optional :class:`~prs_jax.mesh.MeshTopology` of the padded mesh (passed to
+        :func:`~prs_jax.fields.edge_flip_quads` when ``quads`` is not given).
     Returns:
       ``edges i64[E, 2]`` and ``improvement f64[E]`` (λ · rad; positive: the flip lowers the
       bending; -inf where the flip is invalid).
     """
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
-    q = edge_flip_quads(v, f) if quads is None else quads
+    q = edge_flip_quads(v, f, topology=topology) if quads is None else quads
     edges, ef, opp = q["edges"], q["faces"], q["opposite"]
     score = np.full(len(edges), -np.inf)
     idx = np.nonzero(q["valid"])[0]
@@ -50,30 +53,38 @@ def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float 
         return edges, score
     fn, fa = triangle_normals_areas(v[f])
 
-    def other_face(x, y, face):
-        """The face across edge (x, y) from ``face`` (-1: boundary or unknown)."""
-        pos = edge_lookup(edges, np.stack([x, y], 1))
-        f0, f1 = ef[np.maximum(pos, 0), 0], ef[np.maximum(pos, 0), 1]
-        return np.where(pos >= 0, np.where(f0 == face, f1, f0), -1)
-
-    def bend(nf, g, x, y):
-        """|xy| * angle between the normal ``nf`` and face ``g``'s (0 across a boundary)."""
-        length = np.linalg.norm(v[x] - v[y], axis=1)
-        return np.where(g >= 0, length * _angle(nf, fn[np.maximum(g, 0)]), 0.0)
-
     a, b = edges[idx, 0], edges[idx, 1]
     c, d = opp[idx, 0], opp[idx, 1]
     f0, f1 = ef[idx, 0], ef[idx, 1]        # f0 = (a, b, c), f1 = (b, a, d)
-    g_bc, g_ca = other_face(b, c, f0), other_face(c, a, f0)
-    g_ad, g_db = other_face(a, d, f1), other_face(d, b, f1)
+    sides = q.get("sides")
+    if sides is not None:
+        side_edges = sides[idx].T          # (b c), (c a) of f0; (a d), (d b) of f1
+    else:
+        side_edges = [edge_lookup(edges, np.stack([x, y], 1)) for x, y in ((b, c), (c, a), (a, d), (d, b))]
+
+    def other_face(pos, face):
+        """The face across side edge ``pos`` from ``face`` (-1: boundary or unknown)."""
+        g0, g1 = ef[np.maximum(pos, 0), 0], ef[np.maximum(pos, 0), 1]
+        return np.where(pos >= 0, np.where(g0 == face, g1, g0), -1)
+
+    def length(x, y):
+        return np.linalg.norm(v[x] - v[y], axis=1)
+
+    def bend(nf, g, side_length):
+        """|side| * angle between the normal ``nf`` and face ``g``'s (0 across a boundary)."""
+        return np.where(g >= 0, side_length * _angle(nf, fn[np.maximum(g, 0)]), 0.0)
+
+    g_bc, g_ca = other_face(side_edges[0], f0), other_face(side_edges[1], f0)
+    g_ad, g_db = other_face(side_edges[2], f1), other_face(side_edges[3], f1)
+    l_bc, l_ca, l_ad, l_db = length(b, c), length(c, a), length(a, d), length(d, b)
     n0, n1 = fn[f0], fn[f1]
-    before = (np.linalg.norm(v[a] - v[b], axis=1) * _angle(n0, n1)
-              + bend(n0, g_bc, b, c) + bend(n0, g_ca, c, a) + bend(n1, g_ad, a, d) + bend(n1, g_db, d, b))
+    before = (length(a, b) * _angle(n0, n1)
+              + bend(n0, g_bc, l_bc) + bend(n0, g_ca, l_ca) + bend(n1, g_ad, l_ad) + bend(n1, g_db, l_db))
     tris = flipped_triangles(v, edges[idx], opp[idx])        # t0 = (a, d, c), t1 = (d, b, c)
     nt, at = triangle_normals_areas(tris)
     t0, t1 = nt[:, 0], nt[:, 1]
-    after = (np.linalg.norm(v[c] - v[d], axis=1) * _angle(t0, t1)
-             + bend(t0, g_ad, a, d) + bend(t0, g_ca, c, a) + bend(t1, g_db, d, b) + bend(t1, g_bc, b, c))
+    after = (length(c, d) * _angle(t0, t1)
+             + bend(t0, g_ad, l_ad) + bend(t0, g_ca, l_ca) + bend(t1, g_db, l_db) + bend(t1, g_bc, l_bc))
     # geometric validity, as for the GT improvement: no tiny face, no fold against the old faces
     invalid = flip_folds_or_shrinks(nt, at, np.stack([n0, n1], 1), fa.mean(), min_area_rel)
     score[idx] = np.where(invalid, -np.inf, (before - after) / float(voxel_size))

@@ -216,9 +216,9 @@ class LearnedProvider(FieldProvider):
                              distance_spread=spread, refined=ok, learned_distance=d,
                              learned_direction=r, band_probability=band_probability, stats=out)
 
-    def improvement(self, verts, faces, lam):
+    def improvement(self, verts, faces, lam, *, topology=None):
         if self.flip_scores != "learned":
-            b_edges, bend = bending_improvement(verts, faces, lam)
+            b_edges, bend = bending_improvement(verts, faces, lam, topology=topology)
             bend = bend - self.bending_threshold
             if self.flip_scores == "bending":
                 return b_edges, bend

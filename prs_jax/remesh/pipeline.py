@@ -11,6 +11,7 @@ Units: fields are in λ (the voxel size); meshes in world units.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import time
 from typing import Callable
 
@@ -146,7 +147,11 @@ class FeatureFields:
 
 class FieldProvider:
     """Interface: ``fields(verts, faces, lam) -> FeatureFields`` and
-    ``improvement(verts, faces, lam) -> (edges i64[E, 2], scores f32[E])``."""
+    ``improvement(verts, faces, lam) -> (edges i64[E, 2], scores f32[E])``.
+
+    An ``improvement`` that takes a keyword ``topology`` is also given the
+    :class:`~prs_jax.mesh.MeshTopology` of the padded mesh (on the device) whose first rows are
+    ``verts`` and ``faces``, so it need not compute the edges again (the bending scores use it)."""
 
     flip_threshold: float = PAPER.flip_stop
     name = "provider"
@@ -154,7 +159,7 @@ class FieldProvider:
     def fields(self, verts, faces, lam) -> FeatureFields:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def improvement(self, verts, faces, lam) -> tuple[np.ndarray, np.ndarray]:
+    def improvement(self, verts, faces, lam, *, topology=None) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover
 
     def corners(self, verts, faces, lam) -> np.ndarray | None:
@@ -174,6 +179,9 @@ def aligned_scores(edges, scores, topology) -> np.ndarray:
     te = np.asarray(topology.edges)[:ne].astype(np.int64)
     out = np.full(topology.edge_capacity, -np.inf, np.float32)
     if len(edges) == 0:           # a provider that scores no edge: nothing is flipped
+        return out
+    if len(edges) == ne and np.array_equal(edges, te):    # scored on this topology's edges
+        out[:ne] = np.asarray(scores)
         return out
     pos = edge_lookup(edges, te)
     out[:ne] = np.where(pos >= 0, np.asarray(scores)[np.maximum(pos, 0)], -np.inf)
@@ -454,6 +462,10 @@ def _cached_improvement(provider, lam, first: list):
     very first estimate (for --save-fields)."""
     cache: list = []      # ŝ per flip set of the first run: (edges, scores)
     calls = [0]
+    try:
+        takes_topology = "topology" in inspect.signature(provider.improvement).parameters
+    except (TypeError, ValueError):
+        takes_topology = False
 
     def improvement_fn(m, topology):
         i = calls[0]
@@ -462,7 +474,8 @@ def _cached_improvement(provider, lam, first: list):
             edges, scores = cache[i]
         else:
             mv, mf = m.to_numpy()
-            edges, scores = provider.improvement(mv, mf, lam)
+            edges, scores = (provider.improvement(mv, mf, lam, topology=topology) if takes_topology
+                             else provider.improvement(mv, mf, lam))
             cache.append((edges, scores))
             if not first:
                 first.append((mv, mf, edges, scores))
