@@ -56,6 +56,26 @@ def test_scores_scale_with_the_voxel_size_and_invalid_flips_are_minus_inf():
     assert len(boundary) > 0 and np.all(boundary >= 0) and np.all(np.isneginf(s1[boundary]))
 
 
+def test_scores_from_a_given_topology_or_looked_up_sides_are_the_same():
+    """The remeshing loop passes its padded topology (larger capacities than a fresh one);
+    quads without the side edges fall back to looking them up: all three give the same bits."""
+    from prs_jax.fields.improvement import edge_flip_quads
+    from prs_jax.mesh.padded import allocate
+    from prs_jax.mesh.topology import compute_topology_jit
+
+    verts, faces, _ = _roof(8)
+    verts = verts + np.random.default_rng(0).normal(scale=0.05, size=verts.shape)
+    e0, s0 = bending_improvement(verts, faces, 1.0)
+    topo = compute_topology_jit(allocate(verts, faces, vert_capacity=128, face_capacity=256,
+                                         edge_capacity=512))
+    e1, s1 = bending_improvement(verts, faces, 1.0, topology=topo)
+    quads = {k: v for k, v in edge_flip_quads(verts, faces).items() if k != "sides"}
+    e2, s2 = bending_improvement(verts, faces, 1.0, quads=quads)
+    assert np.isfinite(s0).sum() > 50 and (s0 > 0).sum() > 3
+    for e, s in ((e1, s1), (e2, s2)):
+        assert np.array_equal(e0, e) and np.array_equal(s0, s)
+
+
 class _BendingOracle(OracleProvider):
     """Exact snap targets (the oracle's) with the bending drop as flip scores."""
 
