@@ -108,7 +108,6 @@ def edge_flip_quads(verts, faces, *, topology=None):
         fc, vc = mesh.face_capacity, mesh.vert_capacity
     else:
         fc, vc = topology.face_edges.shape[0], topology.valence.shape[0]
-    ec = topology.edge_capacity
     ne = int(topology.n_edges)
     # everything on the host from here: eager slices of device arrays compile a program each
     edges = np.asarray(topology.edges)[:ne].astype(np.int64)
@@ -118,7 +117,7 @@ def edge_flip_quads(verts, faces, *, topology=None):
     interior = (np.asarray(topology.edge_face_count)[:ne] == 2) & ~np.asarray(topology.edge_same_direction)[:ne]
     ef = np.where(ef == fc, -1, ef)
     opp = np.where(opp == vc, -1, opp)
-    sides = np.where(sides >= min(ec, ne), -1, sides)
+    sides = np.where(sides >= ne, -1, sides)          # Ec marks a missing side
     c, d = opp[:, 0], opp[:, 1]
     exists = edge_lookup(edges, np.stack([np.maximum(c, 0), np.maximum(d, 0)], 1)) >= 0
     valid = interior & (c >= 0) & (d >= 0) & (c != d) & ~exists

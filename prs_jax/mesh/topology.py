@@ -148,6 +148,36 @@ def lexsort_pairs(lo: jax.Array, hi: jax.Array, max_value: int) -> jax.Array:
     return order
 
 
+def _finish_topology(mesh: PaddedMesh, edges, n_edges_total, edge_faces, edge_corner, face_edges, count,
+                     same_direction) -> MeshTopology:
+    """The arrays that follow from the edges, their faces and ``face_edges`` (opposite vertices,
+    MeshCNN neighbours, valence, error bits): shared by :func:`compute_topology` and
+    :func:`topology_from_face_edges`. ``n_edges_total`` may exceed the capacity (overflow)."""
+    vc, fc, ec = mesh.vert_capacity, mesh.face_capacity, edges.shape[0]
+    faces_fill = jnp.concatenate([mesh.faces, jnp.full((1, 3), vc, jnp.int32)], 0)
+    face_edges_fill = jnp.concatenate([face_edges, jnp.full((1, 3), ec, jnp.int32)], 0)
+    has_face = edge_faces < fc
+    edge_opposite = jnp.where(has_face, faces_fill[edge_faces, (edge_corner + 2) % 3], vc)
+    n1 = jnp.where(has_face, face_edges_fill[edge_faces, (edge_corner + 1) % 3], ec)   # [Ec, 2]
+    n2 = jnp.where(has_face, face_edges_fill[edge_faces, (edge_corner + 2) % 3], ec)
+    edge_neighbors = jnp.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1)
+
+    emask = jnp.arange(ec) < n_edges_total
+    valence = (jnp.zeros((vc,), jnp.int32)
+               .at[edges[:, 0]].add(emask.astype(jnp.int32), mode="drop")
+               .at[edges[:, 1]].add(emask.astype(jnp.int32), mode="drop"))
+
+    error = mesh.error
+    error = error | jnp.where(n_edges_total > ec, ERROR_EDGE_OVERFLOW, 0)
+    error = error | jnp.where(jnp.any(emask & (count > 2)), ERROR_NONMANIFOLD_EDGE, 0)
+    return MeshTopology(edges=edges, n_edges=jnp.minimum(n_edges_total, ec).astype(jnp.int32),
+                        edge_faces=edge_faces, edge_corner=edge_corner,
+                        edge_opposite=edge_opposite, face_edges=face_edges,
+                        edge_neighbors=edge_neighbors, edge_face_count=count,
+                        edge_same_direction=same_direction, valence=valence,
+                        error=error.astype(jnp.int32))
+
+
 def compute_topology(mesh: PaddedMesh) -> MeshTopology:
     """Unique edges, edge->faces, face->edges, MeshCNN neighbourhoods and valence (jittable).
 
@@ -196,31 +226,8 @@ def compute_topology(mesh: PaddedMesh) -> MeshTopology:
     face_edges = jnp.full((fc, 3), ec, jnp.int32)
     face_edges = face_edges.at[sface, scorner].set(jnp.where(svalid, sedge, ec), mode="drop")
 
-    faces_fill = jnp.concatenate([mesh.faces, jnp.full((1, 3), vc, jnp.int32)], 0)
-    face_edges_fill = jnp.concatenate([face_edges, jnp.full((1, 3), ec, jnp.int32)], 0)
-    has_face = edge_faces < fc
-    opp = faces_fill[edge_faces, (edge_corner + 2) % 3]
-    edge_opposite = jnp.where(has_face, opp, vc)
-    n1 = face_edges_fill[edge_faces, (edge_corner + 1) % 3]   # [Ec, 2]
-    n2 = face_edges_fill[edge_faces, (edge_corner + 2) % 3]
-    n1 = jnp.where(has_face, n1, ec)
-    n2 = jnp.where(has_face, n2, ec)
-    edge_neighbors = jnp.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1)
-
-    emask = jnp.arange(ec) < n_edges_total
-    valence = (jnp.zeros((vc,), jnp.int32)
-               .at[edges[:, 0]].add(emask.astype(jnp.int32), mode="drop")
-               .at[edges[:, 1]].add(emask.astype(jnp.int32), mode="drop"))
-
-    error = mesh.error
-    error = error | jnp.where(n_edges_total > ec, ERROR_EDGE_OVERFLOW, 0)
-    error = error | jnp.where(jnp.any(emask & (count > 2)), ERROR_NONMANIFOLD_EDGE, 0)
-    return MeshTopology(edges=edges, n_edges=jnp.minimum(n_edges_total, ec).astype(jnp.int32),
-                        edge_faces=edge_faces, edge_corner=edge_corner,
-                        edge_opposite=edge_opposite, face_edges=face_edges,
-                        edge_neighbors=edge_neighbors, edge_face_count=count,
-                        edge_same_direction=same_direction, valence=valence,
-                        error=error.astype(jnp.int32))
+    return _finish_topology(mesh, edges, n_edges_total, edge_faces, edge_corner, face_edges, count,
+                            same_direction)
 
 
 compute_topology_jit = exported_jit(compute_topology)
@@ -284,10 +291,9 @@ def topology_from_face_edges(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Ar
     when no edge has more than two faces or two faces running it the same way (each interior
     edge then has its ``lo -> hi`` face in slot 0, a boundary edge its one face). Callers check
     that condition (:func:`prs_jax.remesh.flip.after_flips` keeps to it)."""
-    vc, fc, ec = mesh.vert_capacity, mesh.face_capacity, edges.shape[0]
+    fc, ec = mesh.face_capacity, edges.shape[0]
     src, dst, face_id, corner, valid = _half_edges(mesh)
-    eid = jnp.where(valid, face_edges.reshape(-1), ec)
-    eid = jnp.where(eid < ec, eid, ec)
+    eid = jnp.where(valid, face_edges.reshape(-1), ec)        # face_edges holds Ec where none
     count = jnp.zeros((ec,), jnp.int32).at[eid].add(1, mode="drop")
     count_pad = jnp.concatenate([count, jnp.zeros((1,), jnp.int32)])
     forward = src < dst                                       # the half-edge runs lo -> hi
@@ -296,23 +302,7 @@ def topology_from_face_edges(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Ar
     edge_corner = jnp.zeros((ec, 2), jnp.int32).at[eid, slot].set(corner, mode="drop")
     fwd = jnp.zeros((ec, 2), bool).at[eid, slot].set(forward, mode="drop")
     same_direction = (count >= 2) & (fwd[:, 0] == fwd[:, 1])
-    faces_fill = jnp.concatenate([mesh.faces, jnp.full((1, 3), vc, jnp.int32)], 0)
-    face_edges_fill = jnp.concatenate([face_edges, jnp.full((1, 3), ec, jnp.int32)], 0)
-    has_face = edge_faces < fc
-    edge_opposite = jnp.where(has_face, faces_fill[edge_faces, (edge_corner + 2) % 3], vc)
-    n1 = jnp.where(has_face, face_edges_fill[edge_faces, (edge_corner + 1) % 3], ec)
-    n2 = jnp.where(has_face, face_edges_fill[edge_faces, (edge_corner + 2) % 3], ec)
-    edge_neighbors = jnp.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1)
-    emask = jnp.arange(ec) < n_edges
-    valence = (jnp.zeros((vc,), jnp.int32)
-               .at[edges[:, 0]].add(emask.astype(jnp.int32), mode="drop")
-               .at[edges[:, 1]].add(emask.astype(jnp.int32), mode="drop"))
-    error = mesh.error | jnp.where(jnp.any(emask & (count > 2)), ERROR_NONMANIFOLD_EDGE, 0)
-    return MeshTopology(edges=edges, n_edges=n_edges.astype(jnp.int32), edge_faces=edge_faces,
-                        edge_corner=edge_corner, edge_opposite=edge_opposite, face_edges=face_edges,
-                        edge_neighbors=edge_neighbors, edge_face_count=count,
-                        edge_same_direction=same_direction, valence=valence,
-                        error=error.astype(jnp.int32))
+    return _finish_topology(mesh, edges, n_edges, edge_faces, edge_corner, face_edges, count, same_direction)
 
 
 def edge_exists(topology: MeshTopology, u: jax.Array, v: jax.Array) -> jax.Array:

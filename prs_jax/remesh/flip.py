@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from prs_jax.mesh.geometry import padded_verts
-from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh
+from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, PaddedMesh
 from prs_jax.mesh.topology import (
     MeshTopology,
     compute_topology,
@@ -221,8 +221,8 @@ def independent_edge_set(score: jax.Array, candidates: jax.Array, topology: Mesh
     rounds run on the candidates gathered into a compact array, with their conflict lists
     restricted to candidates; otherwise on all edges. Both give the same set (non-candidates
     are never live, so they neither block nor get picked); the compact one costs the
-    candidates' count instead of ``Ec x K`` gathers per round (48 -> ~2 ms for the 2-ring at
-    100k faces).
+    candidates' count instead of ``Ec x K`` gathers per round (48 -> 10 ms for the 2-ring at
+    100k faces, most of it the gather itself).
 
     Args:
       score: ``f32[Ec]`` priority (non-finite counts as ``-inf``).
@@ -400,7 +400,7 @@ def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Arr
         inserted = jnp.zeros((ec + 1,), jnp.int32).at[jnp.where(real, q, ec)].add(1)
         before = jnp.cumsum(inserted)[:ec]
         new_id = jnp.where(e < n, e - removed_before[:ec] + before, e)
-        diag_id = rank + q - removed_before[jnp.clip(q, 0, ec)]
+        diag_id = rank + q - removed_before[q]              # q <= n <= Ec
         new_id = new_id.at[ids].set(diag_id, mode="drop")
         key = topology.edges.at[ids].set(jnp.stack([dlo, dhi], -1), mode="drop")
         edges = jnp.full((ec, 2), vc, jnp.int32).at[new_id].set(key)
@@ -430,9 +430,9 @@ def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array
     :func:`_flipped_topology` (the same arrays as :func:`compute_topology`, without its sort)."""
     sel = flipped & topology.interior_edge_mask & ~topology.edge_same_direction  # what flip_edges flips
     bad_edges = jnp.any(topology.edge_mask & ((topology.edge_face_count > 2) | topology.edge_same_direction))
-    bad_error = (topology.error & (ERROR_EDGE_OVERFLOW | ERROR_NONMANIFOLD_EDGE)) != 0
+    overflow = (topology.error & ERROR_EDGE_OVERFLOW) != 0        # edges were dropped
     few = jnp.sum(sel.astype(jnp.int32)) <= compact_size(topology.edge_capacity)
-    incremental = few & ~bad_edges & ~bad_error
+    incremental = few & ~bad_edges & ~overflow
 
     def recompute(_):
         new_topology = jax.lax.cond(incremental, lambda _: _flipped_topology(topology, new_mesh, sel),

@@ -71,7 +71,7 @@ def misaligned_faces(mesh: PaddedMesh, topology: MeshTopology, dot_threshold=0.9
     other = _other_face(topology, topology.face_edges, jnp.arange(fc)[:, None])   # [Fc, 3]
     has = other < fc
     # one coordinate at a time: XLA's CPU code for the [Fc, 3, 3] gather and its reduction
-    # over the minor axis of 3 took 36 ms at 100k faces; three [Fc, 3] gathers take 6 ms
+    # over the minor axis of 3 took 33-36 ms at 100k faces; three [Fc, 3] gathers take 9 ms
     nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
     dot = nx[:fc, None] * nx[other] + ny[:fc, None] * ny[other] + nz[:fc, None] * nz[other]
     dots = jnp.where(has, dot, -jnp.inf)
