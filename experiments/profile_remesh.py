@@ -40,7 +40,7 @@ TARGETS = [
     ("prs_jax.remesh.flip", "flip_iterations", "flip iterations (jitted)", True),
     ("prs_jax.remesh.pipeline", "aligned_scores", "flip: scores aligned to edges (host)", False),
     ("prs_jax.remesh.pipeline", "postprocess", "postprocess (jitted)", True),
-    ("prs_jax.remesh.pipeline", "measure_harm", "guard: measure harm (igl)", False),
+    ("prs_jax.remesh.guard", "_deviation", "guard: measure harm (igl)", False),
     ("prs_jax.remesh.pipeline", "harm_region", "guard: harm region (host)", False),
     ("prs_jax.remesh.pipeline", "check_invariants", "invariants check of the output", True),
 ]

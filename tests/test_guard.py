@@ -126,3 +126,75 @@ def test_bad_collapse_fraction_is_refused_in_one_line():
             remesh(c.mc_verts, c.mc_faces, PushOutProvider(),
                    RemeshConfig(voxel_size=c.voxel_size, collapse_fraction=bad), log=quiet)
         assert "\n" not in str(exc.value)
+
+
+def test_every_postprocess_call_of_a_rerun_protects_the_quads_of_frozen_vertices(monkeypatch):
+    """The re-run's postprocess runs twice (after the flips, and after the resnap that follows
+    it); each call's protected edges must be the frozen quads of *its* topology, not of the
+    topology before the first call's flips."""
+    import prs_jax.remesh.pipeline as pipeline
+
+    calls, rounds = [], []
+    real_post, real_edit = pipeline.postprocess, pipeline._edit
+
+    def recording(mesh, **kw):
+        calls.append((mesh, kw, rounds[-1]))
+        return real_post(mesh, **kw)
+
+    def edit(*a, **kw):
+        rounds.append(a[6])            # this round's frozen vertices
+        return real_edit(*a, **kw)
+
+    monkeypatch.setattr(pipeline, "postprocess", recording)
+    monkeypatch.setattr(pipeline, "_edit", edit)
+    c = _box()
+    v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
+    out = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, flip_threshold=-1.0), log=quiet)
+    assert out["frozen"] is not None and out["frozen"].any()
+    checked = 0
+    for mesh, kw, frozen in calls:
+        if frozen is None:                       # the first round: nothing frozen
+            assert kw["protected_edges"] is None
+            continue
+        topo = compute_topology(mesh)
+        for name in ("edges", "edge_opposite", "n_edges"):   # the topology it was given is the mesh's
+            np.testing.assert_array_equal(np.asarray(getattr(kw["topology"], name)), np.asarray(getattr(topo, name)))
+        pad = np.zeros(mesh.vert_capacity, bool)
+        pad[: len(frozen)] = frozen
+        np.testing.assert_array_equal(np.asarray(kw["protected_edges"]), np.asarray(frozen_edge_mask(topo, pad)))
+        checked += 1
+    assert checked >= 2
+
+
+def test_harm_meter_queries_moved_points_and_matches_the_full_distances(monkeypatch):
+    """Only points whose same-index vertex moved are queried; every deviation equals the full
+    AABB query's within guard.STAY λ, and the bad masks are the same."""
+    import prs_jax.remesh.guard as guard
+    from prs_jax.mesh.host import surface_distance
+
+    c = _box()
+    v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
+    out = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, guard=None), log=quiet)
+    ov, of = out["verts"], out["faces"]
+    asked = []
+    real = guard.surface_distance_to
+
+    def counting(verts, faces):
+        query = real(verts, faces)
+        return lambda pts: (asked.append(len(pts)), query(pts))[1]
+
+    monkeypatch.setattr(guard, "surface_distance_to", counting)
+    meter = guard.HarmMeter(v, f)
+    harm = meter(ov, of, lam)
+    moved = np.linalg.norm(ov - v, axis=1) > guard.STAY * lam
+    assert 0 < moved.sum() < len(v) and asked == [moved.sum(), moved.sum()]
+    ds = surface_distance(v, ov, of) / lam
+    dv = surface_distance(ov, v, f) / lam
+    np.testing.assert_allclose(harm.sample_deviation, ds, atol=guard.STAY)
+    np.testing.assert_allclose(harm.vertex_deviation, dv, atol=guard.STAY)
+    np.testing.assert_array_equal(harm.bad_samples, ds > 0.25)
+    np.testing.assert_array_equal(harm.bad_vertices, dv > 0.75)
+    assert harm.bad_samples.sum() > 0
+    # a second output against the same meter builds no new input tree
+    meter(v, f, lam)
+    assert meter._tree is not None and len(asked) == 2

@@ -726,3 +726,22 @@ def test_flip_iterations_equal_a_host_loop_of_flip_steps():
         applied, proposed, iterations, stale)
     np.testing.assert_array_equal(np.asarray(rep.rejected), rejected)
     assert set(rep.extra) == {"stale", "deferred", "sets"}
+
+
+def test_flip_sets_and_postprocess_return_the_topology_of_their_output():
+    """``return_topology=True``: the topology the loops end with is compute_topology of the
+    mesh they return, array for array (the pipeline carries it to the next stage instead of
+    sorting the edges again), and asking for it changes nothing else."""
+    v, f = meshes.icosphere(2)
+    v = v + np.random.default_rng(4).normal(scale=0.03, size=v.shape)
+    mesh = M.allocate(v, f, **CAPS)
+    out, t_out, rep = R.flip_sets(mesh, random_improvement(2), n_sets=2, limits=LIMITS, return_topology=True)
+    assert int(rep.applied) > 0
+    assert _same_topology(t_out, topo(out)) == []
+    plain, _ = R.flip_sets(mesh, random_improvement(2), n_sets=2, limits=LIMITS, topology=topo(mesh))
+    assert faces_of(plain).tolist() == faces_of(out).tolist()
+    post, t_post, prep = R.postprocess(out, limits=LIMITS, topology=t_out, return_topology=True)
+    assert int(prep.applied) > 0
+    assert _same_topology(t_post, topo(post)) == []
+    post_plain, _ = R.postprocess(out, limits=LIMITS)
+    assert faces_of(post_plain).tolist() == faces_of(post).tolist()

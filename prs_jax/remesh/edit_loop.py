@@ -128,7 +128,10 @@ def edit_loop(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, protec
     that applies nothing (at least one runs) or after ``max_iters``. Returns ``(mesh,
     StageReport)`` with the counts summed over the iterations and the ``extra`` keys of both
     reports (:data:`FLIP_EXTRA`, :data:`POST_EXTRA`); :func:`~prs_jax.remesh.flip.flip_iterations`
-    and :func:`~prs_jax.remesh.postprocess.postprocess_loop` keep their own.
+    and :func:`~prs_jax.remesh.postprocess.postprocess_loop` keep their own. Also returns the
+    loop's last topology, which is :func:`~prs_jax.mesh.compute_topology` of the returned mesh
+    (array for array: the loop updates it after every iteration's flips), so the stage after the
+    loop need not sort the edges again (about 70 ms at 100k faces): ``(mesh, topology, report)``.
     """
     carried0 = jnp.where(is_post, protected_edges.astype(jnp.float32), score.astype(jnp.float32))
 
@@ -157,8 +160,8 @@ def edit_loop(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, protec
                              min_gain=jnp.float32(jnp.inf),
                              rejected_first=jnp.zeros((N_REASONS,), jnp.int32))
     state0 = (mesh, topology, carried0, jnp.zeros((mesh.face_capacity,), bool), rep0, jnp.int32(0))
-    mesh, _, _, _, report, _ = jax.lax.while_loop(cond, body, state0)
-    return mesh, report
+    mesh, topology, _, _, report, _ = jax.lax.while_loop(cond, body, state0)
+    return mesh, topology, report
 
 
 def keep_extra(report: StageReport, keys) -> StageReport:

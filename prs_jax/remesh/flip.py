@@ -508,48 +508,61 @@ def _score(improvement_fn, mesh, topology):
 
 
 def flip_iterations(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array, threshold, max_iters, *,
-                    limits: RemeshLimits = RemeshLimits()):
+                    limits: RemeshLimits = RemeshLimits(), return_topology: bool = False):
     """The iterations of one flip set as one ``lax.while_loop`` (no host round trips).
 
     Runs :func:`flip_step` until an iteration applies nothing or ``max_iters`` iterations ran
-    (at least one). Returns ``(mesh, StageReport)``: the counts summed over the iterations.
+    (at least one). Returns ``(mesh, StageReport)``: the counts summed over the iterations;
+    with ``return_topology``, ``(mesh, topology, StageReport)``, the topology being
+    :func:`~prs_jax.mesh.compute_topology` of the returned mesh (the loop's own, no sort).
     The loop is :func:`~prs_jax.remesh.edit_loop.edit_loop`, the program the postprocess runs
     too (compiled once for both).
     """
     from prs_jax.remesh.edit_loop import FLIP_EXTRA, edit_loop, keep_extra  # lazy: edit_loop imports this module
 
-    mesh, report = edit_loop(mesh, topology, score, np.zeros((topology.edge_capacity,), bool),
-                             np.zeros((mesh.vert_capacity,), bool), threshold, max_iters,
-                             np.bool_(False), limits=limits, protected_fn=None)   # as the postprocess
-    return mesh, keep_extra(report, FLIP_EXTRA)
+    mesh, topology, report = edit_loop(mesh, topology, score, np.zeros((topology.edge_capacity,), bool),
+                                       np.zeros((mesh.vert_capacity,), bool), threshold, max_iters,
+                                       np.bool_(False), limits=limits, protected_fn=None)   # as the postprocess
+    report = keep_extra(report, FLIP_EXTRA)
+    return (mesh, topology, report) if return_topology else (mesh, report)
 
 
 def flip_set(mesh: PaddedMesh, improvement_fn: ImprovementFn, *, threshold: float = 0.01,
-             max_iters: int = 10, limits: RemeshLimits = RemeshLimits()):
+             max_iters: int = 10, limits: RemeshLimits = RemeshLimits(),
+             topology: MeshTopology | None = None, return_topology: bool = False):
     """One set of flips: ŝ from ``improvement_fn`` once, then :func:`flip_iterations`.
 
     ``improvement_fn(mesh, topology) -> f32[Ec]`` (ŝ aligned to ``topology.edges``) is a host
     function (the priors run on the host), evaluated once, at the start; iterations flip
     independent sets of fresh candidates until none is left or ``max_iters``.
-    Returns ``(mesh, StageReport)`` with ``extra["sets"] == 1``.
+    ``topology``: the mesh's :func:`~prs_jax.mesh.compute_topology` when the caller has it
+    (computed otherwise). Returns ``(mesh, StageReport)`` with ``extra["sets"] == 1``; with
+    ``return_topology``, ``(mesh, topology, StageReport)`` (the returned mesh's topology).
     """
-    topology = _topology(mesh)
+    topology = _topology(mesh) if topology is None else topology
     score = _score(improvement_fn, mesh, topology)
-    mesh, report = flip_iterations(mesh, topology, score, np.float32(threshold), np.int32(max_iters),
-                                   limits=limits)
-    return mesh, dataclasses.replace(report, extra={**report.extra, "sets": np.int32(1)})
+    mesh, topology, report = flip_iterations(mesh, topology, score, np.float32(threshold), np.int32(max_iters),
+                                             limits=limits, return_topology=True)
+    report = dataclasses.replace(report, extra={**report.extra, "sets": np.int32(1)})
+    return (mesh, topology, report) if return_topology else (mesh, report)
 
 
 def flip_sets(mesh: PaddedMesh, improvement_fn: ImprovementFn, n_sets: int = 2, *,
               threshold: float = 0.01, max_iters: int = 10,
-              limits: RemeshLimits = RemeshLimits()):
+              limits: RemeshLimits = RemeshLimits(), topology: MeshTopology | None = None,
+              return_topology: bool = False):
     """``n_sets`` flip sets (the paper does 2), re-estimating ŝ at the start of each (host loop:
-    the estimate runs the priors). Returns ``(mesh, StageReport)`` summed over the sets."""
+    the estimate runs the priors). Each set starts from the topology the previous set's loop
+    ended with (no sort in between). ``topology`` / ``return_topology`` as in
+    :func:`flip_set`. Returns ``(mesh, StageReport)`` summed over the sets, or ``(mesh,
+    topology, StageReport)``."""
     report = StageReport.zeros(stale=0, deferred=0, sets=0)
     for _ in range(n_sets):
-        mesh, rep = flip_set(mesh, improvement_fn, threshold=threshold, max_iters=max_iters,
-                             limits=limits)
+        mesh, topology, rep = flip_set(mesh, improvement_fn, threshold=threshold, max_iters=max_iters,
+                                       limits=limits, topology=topology, return_topology=True)
         report = report.merge(rep)
+    if return_topology:
+        return mesh, (_topology(mesh) if topology is None else topology), report
     return mesh, report
 
 

@@ -19,8 +19,9 @@ them; the remaining regions keep their edits. The loop runs ``rounds`` times at 
 pipeline, :func:`prs_jax.remesh.pipeline.remesh`, drives it); the report says how many vertices
 were frozen and how many harms are left.
 
-Host side (numpy, libigl's AABB tree, scipy's k-d tree): a few tenths of a second per round on
-100k-vertex meshes.
+Host side (numpy, libigl's AABB tree, scipy's k-d tree). Only the vertices that moved are
+queried, and the input's tree is built once (:class:`HarmMeter`): about 0.1 s per round on a
+100k-face mesh (0.3 s when every vertex was queried against two new trees).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import surface_distance
+from prs_jax.mesh.host import surface_distance_to
 from prs_jax.mesh.topology import MeshTopology
 
 
@@ -92,12 +93,60 @@ class Harm:
                     max_vertex_deviation=float(self.vertex_deviation.max(initial=0.0)))
 
 
+STAY = 1e-3
+"""λ: a point whose same-index vertex of the other mesh lies within this distance of it is not
+queried (:class:`HarmMeter`)."""
+
+
+def _deviation(points, other_verts, other_faces, distance_to, lam: float) -> np.ndarray:
+    """``f64[P]`` distance (in λ) from ``points`` to the mesh ``(other_verts, other_faces)``.
+    A point whose same-index vertex of the other mesh is used by a face and lies within
+    :data:`STAY` λ of it is not queried: that vertex is a point of the other surface, so the
+    gap to it bounds the distance from above and is taken instead (exact to 1e-3λ, far below
+    any tolerance; it is the f32 rounding of an unmoved vertex). Most vertices of a remesh
+    did not move, so the AABB tree answers a few thousand queries instead of every vertex.
+    ``distance_to()`` returns the tree's query function (built only when something is left)."""
+    p = np.asarray(points, np.float64)
+    q = np.asarray(other_verts, np.float64)
+    n = min(len(p), len(q))
+    gap = np.full(len(p), np.inf)
+    used = np.zeros(len(q), bool)
+    used[np.asarray(other_faces, np.int64).ravel()] = True
+    gap[:n] = np.where(used[:n], np.linalg.norm(p[:n] - q[:n], axis=1), np.inf)
+    out = gap / lam
+    ask = ~(out <= STAY)
+    if ask.any():
+        out[ask] = distance_to()(p[ask]) / lam
+    return out
+
+
+class HarmMeter:
+    """:func:`measure_harm` against one input mesh, its AABB tree built once: the guard measures
+    every round's output against the same input. ``meter(out_verts, out_faces, lam, config)``."""
+
+    def __init__(self, input_verts, input_faces):
+        self.verts = np.asarray(input_verts, np.float64)
+        self.faces = np.asarray(input_faces, np.int64)
+        self._tree = None
+
+    def _to_input(self):
+        if self._tree is None:
+            self._tree = surface_distance_to(self.verts, self.faces)
+        return self._tree
+
+    def __call__(self, out_verts, out_faces, lam: float, config: GuardConfig = GuardConfig()) -> Harm:
+        ov = np.asarray(out_verts, np.float64)
+        of = np.asarray(out_faces, np.int64)
+        ds = _deviation(self.verts, ov, of, lambda: surface_distance_to(ov, of), lam)
+        dv = _deviation(ov, self.verts, self.faces, self._to_input, lam)
+        return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
+
+
 def measure_harm(input_verts, input_faces, out_verts, out_faces, lam: float,
                  config: GuardConfig = GuardConfig()) -> Harm:
-    """Both deviations of an output against its input mesh, and which exceed the bounds."""
-    ds = surface_distance(input_verts, out_verts, out_faces) / lam
-    dv = surface_distance(out_verts, input_verts, input_faces) / lam
-    return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
+    """Both deviations of an output against its input mesh, and which exceed the bounds
+    (one-off; :class:`HarmMeter` keeps the input's tree for several outputs)."""
+    return HarmMeter(input_verts, input_faces)(out_verts, out_faces, lam, config)
 
 
 def harm_region(harm: Harm, input_verts, prepared_verts, out_verts, lam: float,
@@ -131,4 +180,4 @@ def frozen_edge_mask(topology: MeshTopology, frozen_padded) -> jnp.ndarray:
     return jnp.any(pv[quad], axis=1)
 
 
-__all__ = ["GuardConfig", "Harm", "measure_harm", "harm_region", "frozen_edge_mask"]
+__all__ = ["GuardConfig", "Harm", "HarmMeter", "STAY", "measure_harm", "harm_region", "frozen_edge_mask"]

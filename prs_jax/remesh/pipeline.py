@@ -26,7 +26,7 @@ from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.remesh.flip import flip_sets
-from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm
+from prs_jax.remesh.guard import GuardConfig, HarmMeter, frozen_edge_mask, harm_region
 from prs_jax.remesh.invariants import RemeshLimits
 from prs_jax.remesh.postprocess import postprocess
 from prs_jax.remesh.report import StageReport
@@ -264,11 +264,12 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
 _topology = compute_topology_jit
 
 
-def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries: int = 4):
+def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries: int = 4, topology=None):
     """Move a vertex within ``config.corner_radius`` λ of each corner onto it, through
     :func:`snap_vertices` (so its invariants decide): the nearest first; where the invariants
     refuse, the next nearest, up to ``tries`` candidates. Returns ``(mesh, report, moved bool[Vc])``
-    (the report is the first round's, with ``applied`` counting corners that got a vertex)."""
+    (the report is the first round's, with ``applied`` counting corners that got a vertex).
+    ``topology``: the mesh's, when the caller has it (a snap keeps it)."""
     corners = np.asarray(corners, np.float64)
     vc = mesh.vert_capacity
     sure = None if frozen_pad is None else jax.device_put((~np.asarray(frozen_pad)).astype(np.float32))
@@ -293,7 +294,8 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
         r = np.zeros((vc, 3), np.float32)
         d[ids[order]] = gap[order] / lam
         r[ids[order]] = (cs[order] - pv[ids[order]]) / np.maximum(gap[order], 1e-30)[:, None]
-        mesh, rep = snap_vertices(mesh, _topology(mesh), *jax.device_put((d, r)),
+        topology = _topology(mesh) if topology is None else topology
+        mesh, rep = snap_vertices(mesh, topology, *jax.device_put((d, r)),
                                   voxel_size=float(lam), threshold=config.corner_radius,
                                   limits=config.limits, confidence=sure)
         now = np.asarray(rep.extra["moved"])
@@ -306,15 +308,21 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
 
 
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
-          frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix="", ready=None):
+          frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix="", ready=None,
+          topology=None):
     """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``; vertices marked
     ``frozen`` keep their position and every face around them (the guard's re-runs).
     ``corners f[K, 3]`` (optional) are snapped to after the snap. ``suffix`` names the stages
     of a later pass (``snap2``...). ``ready(stage)`` (a :class:`~prs_jax.remesh.warmup.StageWarmup`'s)
-    is called before each stage. Returns ``(mesh, snapped bool[V], report)``."""
+    is called before each stage. ``topology``: that of ``allocate(v, f)`` when the caller has it
+    (the guard's re-runs start from the same mesh). The topology is carried from stage to stage:
+    a snap moves vertices only, and the flip loops return the topology they end with (the same
+    arrays as :func:`compute_topology`), so no stage sorts the edges again (about 70 ms per
+    stage at 100k faces). Returns ``(mesh, snapped bool[V], report)``."""
     ready = ready or (lambda stage: None)
     report: dict = {}
     mesh = allocate(v, f)
+    topo = topology
     vc = mesh.vert_capacity
     # host arrays go to the device with jax.device_put: jnp.asarray, eager jnp ops and slices of
     # device arrays each compile a small program in every new process (seconds per CLI call)
@@ -325,7 +333,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     if fields is not None:
         t0 = time.perf_counter()
         ready("snap")
-        topo = _topology(mesh)
+        topo = _topology(mesh) if topo is None else topo
         dist = np.asarray(fields.distance, np.float32)
         d, r = jax.device_put((pad_rows(dist, vc, TRUNCATION), pad_rows(fields.direction, vc, 0.0)))
         # frozen vertices are skipped through the snap's own confidence mask; without frozen
@@ -347,7 +355,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             f"vertices moved ({report['snap']['seconds']:.1f} s)")
         if corners is not None and len(corners):
             t0 = time.perf_counter()
-            mesh, crep, moved = _snap_corners(mesh, corners, lam, config, frozen_pad)
+            mesh, crep, moved = _snap_corners(mesh, corners, lam, config, frozen_pad, topology=topo)
             snapped |= moved[: len(v)]
             report["corners"] = crep.timed_since(t0).to_dict()
             log(f"corners{suffix}: {report['corners'].get('applied', 0)} of {len(corners)} corners got "
@@ -366,8 +374,9 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
                              np.asarray(s)).astype(np.float32)
             return s
 
-        mesh, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
-                               max_iters=config.flip_max_iters, limits=config.limits)
+        mesh, topo, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
+                                     max_iters=config.flip_max_iters, limits=config.limits,
+                                     topology=topo, return_topology=True)
         report["flip"] = frep.timed_since(t0).to_dict()
         log(f"flip{suffix}: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
             f"({report['flip']['seconds']:.1f} s)")
@@ -375,27 +384,29 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             stage_callback("flip" + suffix, *mesh.to_numpy())
         if fields is not None and config.resnap:
             t0 = time.perf_counter()
-            mesh, rrep, moved = _resnap(mesh, targets, lam, config, sure)
+            mesh, rrep, moved = _resnap(mesh, topo, targets, lam, config, sure)
             snapped |= moved
             resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0))
     if config.post:
         t0 = time.perf_counter()
         ready("post")
-        protected = None
-        if frozen_pad is not None:
-            protected = frozen_edge_mask(_topology(mesh), frozen_pad)
+        topo = _topology(mesh) if topo is None else topo
 
-        def post(m):
+        def post(m, t):
             # edges between two snapped vertices (on the feature) are never flipped; re-evaluated
-            # every iteration, so edges created on the feature are kept too
+            # every iteration, so edges created on the feature are kept too. The flips around
+            # frozen vertices are forbidden by a mask aligned to this call's topology (the
+            # loop carries it by vertex pair; a mask of an earlier topology would protect
+            # the wrong edges after the flips in between)
+            protected = None if frozen_pad is None else frozen_edge_mask(t, frozen_pad)
             on_feature = None
             if config.protect_features and snapped.any():
                 on_feature = jax.device_put(pad_rows(snapped, m.vert_capacity, False))
             return postprocess(m, dot_threshold=config.post_dot, protected_edges=protected,
                                protected_vertices=on_feature, max_iters=config.post_max_iters,
-                               limits=config.limits)
+                               limits=config.limits, topology=t, return_topology=True)
 
-        mesh, prep = post(mesh)
+        mesh, topo, prep = post(mesh, topo)
         report["post"] = prep.timed_since(t0).to_dict()
         log(f"postprocess{suffix}: {report['post']['applied']} edges flipped "
             f"({report['post']['seconds']:.1f} s)")
@@ -405,11 +416,11 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
             # the postprocess flips change the faces again: one more try, and a postprocess
             # around what moved (its edges on the feature now protected)
             t0 = time.perf_counter()
-            mesh, rrep, moved = _resnap(mesh, targets, lam, config, sure)
+            mesh, rrep, moved = _resnap(mesh, topo, targets, lam, config, sure)
             snapped |= moved
             post_applied = 0
             if moved.any():
-                mesh, prep2 = post(mesh)
+                mesh, topo, prep2 = post(mesh, topo)
                 post_applied = int(prep2.to_dict().get("applied", 0))
             resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0,
                                       post_applied=post_applied))
@@ -434,8 +445,9 @@ def _snap_targets(v, fields: FeatureFields, lam, config: RemeshConfig):
     return np.asarray(v, np.float64) + (np.where(near, dist, 0.0) * lam)[:, None] * direction, near
 
 
-def _resnap(mesh, targets, lam, config: RemeshConfig, sure):
-    """After the flips, snap again the vertices that have not reached their target
+def _resnap(mesh, topology, targets, lam, config: RemeshConfig, sure):
+    """After the flips, snap again the vertices of ``mesh`` (whose topology is ``topology``)
+    that have not reached their target
     (``targets = (f64[V, 3], bool[V])`` from :func:`_snap_targets`): the snap's invariants
     refused them against the faces they had then, and the flips have changed those faces. Same
     targets, same invariants, no new priors; the same compiled snap (the confidence mask ``sure``
@@ -448,7 +460,7 @@ def _resnap(mesh, targets, lam, config: RemeshConfig, sure):
     d2 = np.where(todo, left, TRUNCATION).astype(np.float32)
     r2 = np.where(todo[:, None], gap / np.maximum(left * lam, 1e-30)[:, None], 0.0).astype(np.float32)
     vc = mesh.vert_capacity
-    new_mesh, rep = snap_vertices(mesh, _topology(mesh),
+    new_mesh, rep = snap_vertices(mesh, topology,
                                   *jax.device_put((pad_rows(d2, vc, TRUNCATION), pad_rows(r2, vc, 0.0))),
                                   voxel_size=float(lam),
                                   threshold=config.snap_threshold, limits=config.limits, confidence=sure)
@@ -492,16 +504,23 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
     frozen = None
     guard_log = []
     rounds = config.guard.rounds if config.guard is not None else 0
+    topology = None       # of allocate(v, f): every round starts from it
+    meter = None          # the input's distance tree, built once for every round
     for round_ in range(rounds + 1):
         if improvement_fn is not None:
             improvement_fn.restart()
+        if topology is None and (fields is not None or improvement_fn is not None or config.post):
+            if ready is not None:
+                ready("topology")
+            topology = _topology(allocate(v, f))
         mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
                                       stage_callback=stage_callback if round_ == 0 else None,
-                                      corners=corners, suffix=suffix, ready=ready)
+                                      corners=corners, suffix=suffix, ready=ready, topology=topology)
         if config.guard is None:
             break
         out_v, out_f = mesh.to_numpy()
-        harm = measure_harm(verts, faces, out_v, out_f, lam, config.guard)
+        meter = HarmMeter(verts, faces) if meter is None else meter
+        harm = meter(out_v, out_f, lam, config.guard)
         entry = dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary())
         guard_log.append(entry)
         if harm.count == 0 or round_ == rounds:

@@ -166,7 +166,8 @@ def _vertex_protection(topology: MeshTopology, protected_vertices: jax.Array) ->
 
 def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: jax.Array,
                      protected_vertices: jax.Array, dot_threshold, max_iters, *,
-                     protected_fn: ProtectedFn | None = None, limits: RemeshLimits = RemeshLimits()):
+                     protected_fn: ProtectedFn | None = None, limits: RemeshLimits = RemeshLimits(),
+                     return_topology: bool = False):
     """All postprocess iterations as one ``lax.while_loop`` (no host round trips).
 
     An edge is protected when ``protected_edges`` marks it (carried to later topologies by
@@ -174,9 +175,11 @@ def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: 
     iteration, so edges created on the feature are protected too), or when the static
     ``protected_fn(mesh, topology)`` marks it. Stops at the first iteration that applies
     nothing (at least one runs) or after ``max_iters``. Returns ``(mesh, StageReport)``, the
-    counts summed over the iterations; ``extra`` adds ``misaligned_first`` / ``misaligned_last``
-    (faces before the first / the last iteration), ``min_gain`` (smallest summed gain of an
-    iteration that applied flips; +inf when none did) and ``rejected_first``.
+    counts summed over the iterations (with ``return_topology``, ``(mesh, topology,
+    StageReport)``: the returned mesh's topology, the loop's own); ``extra`` adds
+    ``misaligned_first`` / ``misaligned_last`` (faces before the first / the last iteration),
+    ``min_gain`` (smallest summed gain of an iteration that applied flips; +inf when none did)
+    and ``rejected_first``.
 
     Each iteration makes the flips of :func:`postprocess_step`; the loop is
     :func:`~prs_jax.remesh.edit_loop.edit_loop`, the program the flip sets run too (compiled
@@ -184,16 +187,18 @@ def postprocess_loop(mesh: PaddedMesh, topology: MeshTopology, protected_edges: 
     """
     from prs_jax.remesh.edit_loop import POST_EXTRA, edit_loop, keep_extra  # lazy: edit_loop imports this module
 
-    mesh, report = edit_loop(mesh, topology, np.zeros((topology.edge_capacity,), np.float32),
-                             protected_edges, protected_vertices, dot_threshold, max_iters,
-                             np.bool_(True), limits=limits, protected_fn=protected_fn)
-    return mesh, keep_extra(report, POST_EXTRA)
+    mesh, topology, report = edit_loop(mesh, topology, np.zeros((topology.edge_capacity,), np.float32),
+                                       protected_edges, protected_vertices, dot_threshold, max_iters,
+                                       np.bool_(True), limits=limits, protected_fn=protected_fn)
+    report = keep_extra(report, POST_EXTRA)
+    return (mesh, topology, report) if return_topology else (mesh, report)
 
 
 def postprocess(mesh: PaddedMesh, *, dot_threshold: float = 0.95,
                 protected_edges: jax.Array | ProtectedFn | None = None,
                 protected_vertices: jax.Array | None = None, max_iters: int = 20,
-                limits: RemeshLimits = RemeshLimits()):
+                limits: RemeshLimits = RemeshLimits(), topology: MeshTopology | None = None,
+                return_topology: bool = False):
     """Flip edges of misaligned faces while the summed neighbour alignment rises.
 
     Args:
@@ -206,16 +211,19 @@ def postprocess(mesh: PaddedMesh, *, dot_threshold: float = 0.95,
       protected_vertices: ``bool[Vc]``: edges between two of them are never flipped
         (re-evaluated every iteration; what the pipeline passes: the snapped vertices).
       max_iters: iteration cap.  limits: :class:`RemeshLimits`.
+      topology: the mesh's :func:`~prs_jax.mesh.compute_topology` when the caller has it
+        (computed otherwise).
     Returns:
-      ``(mesh, StageReport)``; see :func:`postprocess_loop`.
+      ``(mesh, StageReport)``; see :func:`postprocess_loop`. With ``return_topology``, ``(mesh,
+      topology, StageReport)``, the topology being that of the returned mesh (no sort).
     """
-    topology = _topology(mesh)
+    topology = _topology(mesh) if topology is None else topology
     protected_fn = protected_edges if callable(protected_edges) else None
     carried = _bool_mask(None if protected_fn is not None else protected_edges,
                          topology.edge_capacity, "protected_edges")
     pv = _bool_mask(protected_vertices, mesh.vert_capacity, "protected_vertices")
     return postprocess_loop(mesh, topology, carried, pv, np.float32(dot_threshold), np.int32(max_iters),
-                            protected_fn=protected_fn, limits=limits)
+                            protected_fn=protected_fn, limits=limits, return_topology=return_topology)
 
 
 def _bool_mask(values, size: int, name: str):
