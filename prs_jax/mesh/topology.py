@@ -148,11 +148,14 @@ def lexsort_pairs(lo: jax.Array, hi: jax.Array, max_value: int) -> jax.Array:
     return order
 
 
-def _finish_topology(mesh: PaddedMesh, edges, n_edges_total, edge_faces, edge_corner, face_edges, count,
-                     same_direction) -> MeshTopology:
-    """The arrays that follow from the edges, their faces and ``face_edges`` (opposite vertices,
-    MeshCNN neighbours, valence, error bits): shared by :func:`compute_topology` and
-    :func:`topology_from_face_edges`. ``n_edges_total`` may exceed the capacity (overflow)."""
+def finish_topology(mesh: PaddedMesh, core: tuple) -> MeshTopology:
+    """The :class:`MeshTopology` from its core arrays ``core = (edges, n_edges_total,
+    edge_faces, edge_corner, face_edges, count, same_direction)`` (:func:`sorted_topology_core`
+    or :func:`face_edges_topology_core`): the arrays that follow from them (opposite vertices,
+    MeshCNN neighbours, valence, error bits). ``n_edges_total`` may exceed the capacity
+    (overflow). A caller that picks one of two cores with ``lax.cond`` calls this once after it,
+    so its program holds one copy of these gathers and scatters."""
+    edges, n_edges_total, edge_faces, edge_corner, face_edges, count, same_direction = core
     vc, fc, ec = mesh.vert_capacity, mesh.face_capacity, edges.shape[0]
     faces_fill = jnp.concatenate([mesh.faces, jnp.full((1, 3), vc, jnp.int32)], 0)
     face_edges_fill = jnp.concatenate([face_edges, jnp.full((1, 3), ec, jnp.int32)], 0)
@@ -183,6 +186,13 @@ def compute_topology(mesh: PaddedMesh) -> MeshTopology:
 
     Cost: one sort of ``3 Fc`` half-edges plus scatters; no Python loops.
     """
+    return finish_topology(mesh, sorted_topology_core(mesh))
+
+
+def sorted_topology_core(mesh: PaddedMesh) -> tuple:
+    """The core arrays of :func:`compute_topology` (what :func:`finish_topology` completes):
+    ``(edges, n_edges_total, edge_faces, edge_corner, face_edges, count, same_direction)``, from
+    the sort of the half-edges. Jittable."""
     vc, fc, ec = mesh.vert_capacity, mesh.face_capacity, mesh.edge_capacity
     if ec <= 0:
         raise ValueError("PaddedMesh.edge_capacity must be positive; build meshes with allocate()")
@@ -225,9 +235,7 @@ def compute_topology(mesh: PaddedMesh) -> MeshTopology:
     # face_edges: scatter each half-edge's edge id back to its (face, corner).
     face_edges = jnp.full((fc, 3), ec, jnp.int32)
     face_edges = face_edges.at[sface, scorner].set(jnp.where(svalid, sedge, ec), mode="drop")
-
-    return _finish_topology(mesh, edges, n_edges_total, edge_faces, edge_corner, face_edges, count,
-                            same_direction)
+    return edges, n_edges_total, edge_faces, edge_corner, face_edges, count, same_direction
 
 
 compute_topology_jit = exported_jit(compute_topology)
@@ -286,8 +294,15 @@ def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array)
 
 def topology_from_face_edges(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Array,
                              face_edges: jax.Array) -> MeshTopology:
-    """The :class:`MeshTopology` of ``mesh`` given its sorted ``edges`` (``n_edges`` real) and
-    ``face_edges``, without the half-edge sort (jittable): what :func:`compute_topology` returns
+    """:func:`finish_topology` of :func:`face_edges_topology_core`."""
+    return finish_topology(mesh, face_edges_topology_core(mesh, edges, n_edges, face_edges))
+
+
+def face_edges_topology_core(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Array,
+                             face_edges: jax.Array) -> tuple:
+    """The core arrays (:func:`finish_topology`) of ``mesh`` given its sorted ``edges``
+    (``n_edges`` real) and ``face_edges``, without the half-edge sort (jittable): what
+    :func:`sorted_topology_core` returns
     when no edge has more than two faces or two faces running it the same way (each interior
     edge then has its ``lo -> hi`` face in slot 0, a boundary edge its one face). Callers check
     that condition (:func:`prs_jax.remesh.flip.after_flips` keeps to it)."""
@@ -302,7 +317,7 @@ def topology_from_face_edges(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Ar
     edge_corner = jnp.zeros((ec, 2), jnp.int32).at[eid, slot].set(corner, mode="drop")
     fwd = jnp.zeros((ec, 2), bool).at[eid, slot].set(forward, mode="drop")
     same_direction = (count >= 2) & (fwd[:, 0] == fwd[:, 1])
-    return _finish_topology(mesh, edges, n_edges, edge_faces, edge_corner, face_edges, count, same_direction)
+    return edges, n_edges, edge_faces, edge_corner, face_edges, count, same_direction
 
 
 def edge_exists(topology: MeshTopology, u: jax.Array, v: jax.Array) -> jax.Array:

@@ -31,12 +31,13 @@ from prs_jax.mesh.geometry import padded_verts
 from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, PaddedMesh
 from prs_jax.mesh.topology import (
     MeshTopology,
-    compute_topology,
     compute_topology_jit,
+    face_edges_topology_core,
     find_edges,
+    finish_topology,
     lexsort_pairs,
     lower_bound_pairs,
-    topology_from_face_edges,
+    sorted_topology_core,
 )
 from prs_jax.remesh.invariants import (
     Reason,
@@ -359,7 +360,21 @@ def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, f
 
 
 def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array) -> MeshTopology:
-    """The topology of ``new_mesh`` = :func:`flip_edges` of ``sel`` on the mesh of ``topology``,
+    """:func:`_merged_core` where it applies, the sort where it does not."""
+    merged, ok = _merged_core(topology, new_mesh, sel)
+    core = jax.lax.cond(ok, lambda _: merged, lambda _: sorted_topology_core(new_mesh), None)
+    return finish_topology(new_mesh, core)
+
+
+def _core_of(topology: MeshTopology) -> tuple:
+    """The core arrays of ``topology`` (:func:`~prs_jax.mesh.topology.finish_topology`)."""
+    return (topology.edges, topology.n_edges, topology.edge_faces, topology.edge_corner, topology.face_edges,
+            topology.edge_face_count, topology.edge_same_direction)
+
+
+def _merged_core(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array):
+    """``(core, ok)``: the core arrays (:func:`~prs_jax.mesh.topology.finish_topology`) of the
+    topology of ``new_mesh`` = :func:`flip_edges` of ``sel`` on the mesh of ``topology``,
     updated instead of recomputed, for a few flips (at most :func:`compact_size`) on a mesh whose
     edges all have at most two faces, run consistently (jittable; :func:`after_flips` checks
     those conditions and otherwise calls :func:`compute_topology`).
@@ -374,7 +389,11 @@ def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Arr
     ``face_edges`` by scatters (:func:`~prs_jax.mesh.topology.topology_from_face_edges`). At 100k
     faces this is 3 sorts of 4e5 half-edges fewer per flip iteration. A diagonal that equals a
     kept edge or another diagonal (flips that :func:`flip_validity` and
-    :func:`resolve_simultaneous_flips` refuse) falls back to :func:`compute_topology`."""
+    :func:`resolve_simultaneous_flips` refuse) gives ``ok`` False, and the caller sorts
+    (:func:`~prs_jax.mesh.topology.sorted_topology_core`); the merge is then garbage. The
+    caller picks a core with ``lax.cond`` and finishes it once, so the loop's program holds one
+    copy of the sort and one of the finish: XLA's CPU compile of the edit loop grows by about a
+    second per copy."""
     ec, vc = topology.edge_capacity, new_mesh.vert_capacity
     k = compact_size(ec)
     n = topology.n_edges
@@ -394,7 +413,7 @@ def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Arr
     hits_kept = real & (q < n) & (topology.edges[qc, 0] == dlo) & (topology.edges[qc, 1] == dhi) & ~sel[qc]
     twins = jnp.any((slo[1:] < vc) & (slo[1:] == slo[:-1]) & (shi[1:] == shi[:-1]))
 
-    def merge(_):
+    def merge():
         e = jnp.arange(ec, dtype=jnp.int32)
         # diagonals before each old position: those inserted at or before it
         inserted = jnp.zeros((ec + 1,), jnp.int32).at[jnp.where(real, q, ec)].add(1)
@@ -413,9 +432,9 @@ def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Arr
         f1 = jnp.where(real, topology.edge_faces[idc, 1], fc)
         face_edges = face_edges.at[f0].set(jnp.stack([dg, nb[:, 3], nb[:, 0]], -1), mode="drop")
         face_edges = face_edges.at[f1].set(jnp.stack([dg, nb[:, 1], nb[:, 2]], -1), mode="drop")
-        return topology_from_face_edges(new_mesh, edges, n, face_edges)
+        return face_edges_topology_core(new_mesh, edges, n, face_edges)
 
-    return jax.lax.cond(jnp.any(hits_kept) | twins, lambda _: compute_topology(new_mesh), merge, None)
+    return merge(), ~(jnp.any(hits_kept) | twins)
 
 
 def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array,
@@ -435,8 +454,11 @@ def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array
     incremental = few & ~bad_edges & ~overflow
 
     def recompute(_):
-        new_topology = jax.lax.cond(incremental, lambda _: _flipped_topology(topology, new_mesh, sel),
-                                    lambda _: compute_topology(new_mesh), None)
+        # one copy of the sort: the merge (only where it can apply) says whether it is needed
+        merged, ok = jax.lax.cond(incremental, lambda _: _merged_core(topology, new_mesh, sel),
+                                  lambda _: (_core_of(topology), jnp.bool_(False)), None)
+        core = jax.lax.cond(ok, lambda _: merged, lambda _: sorted_topology_core(new_mesh), None)
+        new_topology = finish_topology(new_mesh, core)
         return new_topology, carry_edge_values(topology, new_topology, values, fill)
 
     def unchanged(_):
