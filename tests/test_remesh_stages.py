@@ -255,20 +255,23 @@ def test_topology_updated_after_flips_equals_the_sorted_one(which):
         picked = R.independent_edge_set(score, ok & t.edge_mask & (score > 0.9), t)
         sel = R.resolve_simultaneous_flips(mesh, t, picked, score, limits=LIMITS)
         new_mesh = R.flip_edges(mesh, t, sel)
-        carried, _ = after_flips(t, new_mesh, sel, score, -1.0)
+        carried, values = after_flips(t, new_mesh, sel, score, -1.0)
         direct = _flipped_topology(t, new_mesh, sel & t.interior_edge_mask)
-        return sel, new_mesh, carried, direct
+        return sel, new_mesh, carried, direct, values
 
     total = 0
     for _ in range(3):
         score = jnp.asarray(rng.uniform(size=t.edge_capacity).astype(np.float32))
-        sel, mesh, carried, direct = one_round(mesh, t, score)
+        sel, mesh, carried, direct, values = one_round(mesh, t, score)
         n = int(sel.sum())
         assert 0 < n <= compact_size(t.edge_capacity)
         total += n
         ref = topo(mesh)
         assert _same_topology(direct, ref) == []
         assert _same_topology(carried, ref) == []
+        # the values moved by the merge's id map are those a search by vertex pair finds
+        np.testing.assert_array_equal(np.asarray(values), np.asarray(R.carry_edge_values(t, ref, score, -1.0)))
+        assert (np.asarray(values) == -1.0).sum() >= n      # the diagonals are new
         t = ref
     assert_valid(mesh, strict=False)
     assert total > 100

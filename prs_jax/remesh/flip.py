@@ -361,7 +361,7 @@ def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, f
 
 def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array) -> MeshTopology:
     """:func:`_merged_core` where it applies, the sort where it does not."""
-    merged, ok = _merged_core(topology, new_mesh, sel)
+    merged, ok, _ = _merged_core(topology, new_mesh, sel)
     core = jax.lax.cond(ok, lambda _: merged, lambda _: sorted_topology_core(new_mesh), None)
     return finish_topology(new_mesh, core)
 
@@ -373,7 +373,7 @@ def _core_of(topology: MeshTopology) -> tuple:
 
 
 def _merged_core(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array):
-    """``(core, ok)``: the core arrays (:func:`~prs_jax.mesh.topology.finish_topology`) of the
+    """``(core, ok, new_id)``: the core arrays (:func:`~prs_jax.mesh.topology.finish_topology`) of the
     topology of ``new_mesh`` = :func:`flip_edges` of ``sel`` on the mesh of ``topology``,
     updated instead of recomputed, for a few flips (at most :func:`compact_size`) on a mesh whose
     edges all have at most two faces, run consistently (jittable; :func:`after_flips` checks
@@ -392,8 +392,9 @@ def _merged_core(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array):
     :func:`resolve_simultaneous_flips` refuse) gives ``ok`` False, and the caller sorts
     (:func:`~prs_jax.mesh.topology.sorted_topology_core`); the merge is then garbage. The
     caller picks a core with ``lax.cond`` and finishes it once, so the loop's program holds one
-    copy of the sort and one of the finish: XLA's CPU compile of the edit loop grows by about a
-    second per copy."""
+    copy of the sort and one of the finish. ``new_id i32[Ec]``: where each old edge went (a
+    flipped edge: to its diagonal), which carries per-edge values without a search
+    (:func:`_carry_by_id`)."""
     ec, vc = topology.edge_capacity, new_mesh.vert_capacity
     k = compact_size(ec)
     n = topology.n_edges
@@ -432,9 +433,21 @@ def _merged_core(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array):
         f1 = jnp.where(real, topology.edge_faces[idc, 1], fc)
         face_edges = face_edges.at[f0].set(jnp.stack([dg, nb[:, 3], nb[:, 0]], -1), mode="drop")
         face_edges = face_edges.at[f1].set(jnp.stack([dg, nb[:, 1], nb[:, 2]], -1), mode="drop")
-        return face_edges_topology_core(new_mesh, edges, n, face_edges)
+        return face_edges_topology_core(new_mesh, edges, n, face_edges), new_id
 
-    return merge(), ~(jnp.any(hits_kept) | twins)
+    core, new_id = merge()
+    return core, ~(jnp.any(hits_kept) | twins), new_id
+
+
+def _carry_by_id(topology: MeshTopology, sel: jax.Array, new_id: jax.Array, values: jax.Array, fill):
+    """:func:`carry_edge_values` after a merge (:func:`_merged_core` with ``ok``): every kept
+    edge keeps its vertex pair and goes to ``new_id``, every diagonal is a pair that did not
+    exist (fill), so the values move by one scatter instead of a binary search per edge (24 ->
+    about 1 ms at 100k faces)."""
+    ec = values.shape[0]
+    kept = topology.edge_mask & ~sel
+    out = jnp.full(values.shape, jnp.asarray(fill, values.dtype), values.dtype)
+    return out.at[jnp.where(kept, new_id, ec)].set(values, mode="drop")
 
 
 def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array,
@@ -455,11 +468,14 @@ def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array
 
     def recompute(_):
         # one copy of the sort: the merge (only where it can apply) says whether it is needed
-        merged, ok = jax.lax.cond(incremental, lambda _: _merged_core(topology, new_mesh, sel),
-                                  lambda _: (_core_of(topology), jnp.bool_(False)), None)
+        merged, ok, new_id = jax.lax.cond(
+            incremental, lambda _: _merged_core(topology, new_mesh, sel),
+            lambda _: (_core_of(topology), jnp.bool_(False), jnp.zeros((topology.edge_capacity,), jnp.int32)), None)
         core = jax.lax.cond(ok, lambda _: merged, lambda _: sorted_topology_core(new_mesh), None)
         new_topology = finish_topology(new_mesh, core)
-        return new_topology, carry_edge_values(topology, new_topology, values, fill)
+        carried = jax.lax.cond(ok, lambda _: _carry_by_id(topology, sel, new_id, values, fill),
+                               lambda _: carry_edge_values(topology, new_topology, values, fill), None)
+        return new_topology, carried
 
     def unchanged(_):
         keep = topology.edge_mask.reshape(topology.edge_mask.shape + (1,) * (values.ndim - 1))
