@@ -360,7 +360,9 @@ def carry_edge_values(old: MeshTopology, new: MeshTopology, values: jax.Array, f
 
 
 def _flipped_topology(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array) -> MeshTopology:
-    """:func:`_merged_core` where it applies, the sort where it does not."""
+    """The topology of ``new_mesh`` after the flips ``sel``: :func:`_merged_core` where it
+    applies, the sort where it does not (what :func:`after_flips` computes, on its own: tests
+    and ``experiments/bench_edit_step.py`` call it)."""
     merged, ok, _ = _merged_core(topology, new_mesh, sel)
     core = jax.lax.cond(ok, lambda _: merged, lambda _: sorted_topology_core(new_mesh), None)
     return finish_topology(new_mesh, core)
@@ -377,7 +379,7 @@ def _merged_core(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array):
     topology of ``new_mesh`` = :func:`flip_edges` of ``sel`` on the mesh of ``topology``,
     updated instead of recomputed, for a few flips (at most :func:`compact_size`) on a mesh whose
     edges all have at most two faces, run consistently (jittable; :func:`after_flips` checks
-    those conditions and otherwise calls :func:`compute_topology`).
+    those conditions and otherwise sorts).
 
     The flips replace each edge ``(a, b)`` by its diagonal ``(c, d)``, so the sorted edge list
     changes by a merge, not a sort: a kept edge moves down by the flipped edges before it and up
@@ -386,7 +388,7 @@ def _merged_core(topology: MeshTopology, new_mesh: PaddedMesh, sel: jax.Array):
     kept edges before it (a binary search over the old edges). Faces keep their slots, so
     ``face_edges`` is the old one renumbered, with the two faces of each flip rewritten (their
     corners are known: ``f0 <- (c, d, b)``, ``f1 <- (d, c, a)``), and the rest follows from
-    ``face_edges`` by scatters (:func:`~prs_jax.mesh.topology.topology_from_face_edges`). At 100k
+    ``face_edges`` by scatters (:func:`~prs_jax.mesh.topology.face_edges_topology_core`). At 100k
     faces this is 3 sorts of 4e5 half-edges fewer per flip iteration. A diagonal that equals a
     kept edge or another diagonal (flips that :func:`flip_validity` and
     :func:`resolve_simultaneous_flips` refuse) gives ``ok`` False, and the caller sorts
@@ -458,8 +460,10 @@ def after_flips(topology: MeshTopology, new_mesh: PaddedMesh, flipped: jax.Array
     topology sort and the carry's binary searches are skipped (``lax.cond``): the same result
     as recomputing both. When a few edges were flipped (at most :func:`compact_size`, as in
     every postprocess iteration and the later iterations of a flip set) on a mesh without
-    non-manifold or inconsistently oriented edges, the topology is updated by
-    :func:`_flipped_topology` (the same arrays as :func:`compute_topology`, without its sort)."""
+    non-manifold or inconsistently oriented edges, the topology is updated by the merge of
+    :func:`_merged_core` (the same arrays as :func:`compute_topology`, without its sort) and the
+    values move by its id map (:func:`_carry_by_id`); otherwise the half-edges are sorted and
+    the values found by vertex pair (:func:`carry_edge_values`)."""
     sel = flipped & topology.interior_edge_mask & ~topology.edge_same_direction  # what flip_edges flips
     bad_edges = jnp.any(topology.edge_mask & ((topology.edge_face_count > 2) | topology.edge_same_direction))
     overflow = (topology.error & ERROR_EDGE_OVERFLOW) != 0        # edges were dropped
