@@ -132,6 +132,8 @@ def test_every_postprocess_call_of_a_rerun_protects_the_quads_of_frozen_vertices
     """The re-run's postprocess runs twice (after the flips, and after the resnap that follows
     it); each call's protected edges must be the frozen quads of *its* topology, not of the
     topology before the first call's flips."""
+    import inspect
+
     import prs_jax.remesh.pipeline as pipeline
 
     calls, rounds = [], []
@@ -142,7 +144,8 @@ def test_every_postprocess_call_of_a_rerun_protects_the_quads_of_frozen_vertices
         return real_post(mesh, **kw)
 
     def edit(*a, **kw):
-        rounds.append(a[6])            # this round's frozen vertices
+        # this round's frozen vertices, by name (not by position)
+        rounds.append(inspect.signature(real_edit).bind(*a, **kw).arguments["frozen"])
         return real_edit(*a, **kw)
 
     monkeypatch.setattr(pipeline, "postprocess", recording)

@@ -292,12 +292,6 @@ def find_edges(edges: jax.Array, n_edges: jax.Array, u: jax.Array, v: jax.Array)
     return jnp.where(found, idx, -1).astype(jnp.int32)
 
 
-def topology_from_face_edges(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Array,
-                             face_edges: jax.Array) -> MeshTopology:
-    """:func:`finish_topology` of :func:`face_edges_topology_core`."""
-    return finish_topology(mesh, face_edges_topology_core(mesh, edges, n_edges, face_edges))
-
-
 def face_edges_topology_core(mesh: PaddedMesh, edges: jax.Array, n_edges: jax.Array,
                              face_edges: jax.Array) -> tuple:
     """The core arrays (:func:`finish_topology`) of ``mesh`` given its sorted ``edges``

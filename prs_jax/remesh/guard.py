@@ -98,9 +98,17 @@ STAY = 1e-3
 queried (:class:`HarmMeter`)."""
 
 
-def _deviation(points, other_verts, other_faces, distance_to, lam: float) -> np.ndarray:
+def _used(n: int, faces) -> np.ndarray:
+    """``bool[n]``: the vertices some face uses."""
+    used = np.zeros(n, bool)
+    used[np.asarray(faces, np.int64).ravel()] = True
+    return used
+
+
+def _deviation(points, other_verts, other_used, distance_to, lam: float) -> np.ndarray:
     """``f64[P]`` distance (in λ) from ``points`` to the mesh ``(other_verts, other_faces)``.
-    A point whose same-index vertex of the other mesh is used by a face and lies within
+    A point whose same-index vertex of the other mesh is used by a face (``other_used``) and
+    lies within
     :data:`STAY` λ of it is not queried: that vertex is a point of the other surface, so the
     gap to it bounds the distance from above and is taken instead (exact to 1e-3λ, far below
     any tolerance; it is the f32 rounding of an unmoved vertex). Most vertices of a remesh
@@ -110,9 +118,7 @@ def _deviation(points, other_verts, other_faces, distance_to, lam: float) -> np.
     q = np.asarray(other_verts, np.float64)
     n = min(len(p), len(q))
     gap = np.full(len(p), np.inf)
-    used = np.zeros(len(q), bool)
-    used[np.asarray(other_faces, np.int64).ravel()] = True
-    gap[:n] = np.where(used[:n], np.linalg.norm(p[:n] - q[:n], axis=1), np.inf)
+    gap[:n] = np.where(other_used[:n], np.linalg.norm(p[:n] - q[:n], axis=1), np.inf)
     out = gap / lam
     ask = ~(out <= STAY)
     if ask.any():
@@ -127,6 +133,7 @@ class HarmMeter:
     def __init__(self, input_verts, input_faces):
         self.verts = np.asarray(input_verts, np.float64)
         self.faces = np.asarray(input_faces, np.int64)
+        self._used = _used(len(self.verts), self.faces)
         self._tree = None
 
     def _to_input(self):
@@ -137,8 +144,8 @@ class HarmMeter:
     def __call__(self, out_verts, out_faces, lam: float, config: GuardConfig = GuardConfig()) -> Harm:
         ov = np.asarray(out_verts, np.float64)
         of = np.asarray(out_faces, np.int64)
-        ds = _deviation(self.verts, ov, of, lambda: surface_distance_to(ov, of), lam)
-        dv = _deviation(ov, self.verts, self.faces, self._to_input, lam)
+        ds = _deviation(self.verts, ov, _used(len(ov), of), lambda: surface_distance_to(ov, of), lam)
+        dv = _deviation(ov, self.verts, self._used, self._to_input, lam)
         return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
 
 
