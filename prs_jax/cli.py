@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--angle", type=float, default=30.0,
                    help="dihedral angle threshold for sharp edges, degrees (default 30)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.set_defaults(func=_cmd_info)
+    p.set_defaults(func=_cmd_info, uses_jax=False)   # numpy only: answers in about a second
 
     for register in _EXTRA_COMMANDS:
         register(sub)
@@ -76,7 +76,7 @@ def _user_errors() -> tuple:
     """Exception types that mean bad input (one line, exit 2), imported lazily."""
     import sys as _sys
 
-    from prs_jax.mesh.padded import MeshError
+    from prs_jax.mesh.host import MeshError
 
     types = [MeshError, CLIError, FileNotFoundError, PermissionError, IsADirectoryError]
     if "prs_jax.priors" in _sys.modules:
@@ -92,9 +92,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        from prs_jax.runtime import enable_compilation_cache
+        if getattr(args, "uses_jax", True):   # importing jax costs ~1.4 s; `info` never needs it
+            from prs_jax.runtime import enable_compilation_cache
 
-        enable_compilation_cache()
+            enable_compilation_cache()
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("prs: interrupted", file=sys.stderr)

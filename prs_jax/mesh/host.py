@@ -1,4 +1,6 @@
-"""Host-side (numpy, not jittable) mesh helpers, and the check that an input is the kind of mesh
+"""Host-side (numpy, not jittable) mesh helpers: :class:`MeshError` and the raw-array checks
+(:func:`validate_arrays`; here, not in ``padded.py``, so that reading a mesh and ``prs info`` never
+import jax), edge tables, and the check that an input is the kind of mesh
 PRS is made for.
 
 PRS repairs the aliasing of marching-cubes-like meshes: near-isotropic triangles of about one
@@ -17,6 +19,43 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
+
+class MeshError(ValueError):
+    """Bad mesh input. The message is one line: what is wrong and what to do."""
+
+
+def validate_arrays(verts, faces) -> tuple[np.ndarray, np.ndarray]:
+    """Check raw arrays and return ``(f64[V,3], i64[F,3])`` copies; raise :class:`MeshError`.
+
+    Host side, not jittable. Checks: shapes, emptiness, finiteness, index range.
+    """
+    v = np.asarray(verts)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[-1] != 3:
+        raise MeshError(f"vertices must have shape [V, 3], got {v.shape}")
+    if f.ndim != 2 or (f.size and f.shape[-1] != 3):
+        raise MeshError(f"faces must be triangles of shape [F, 3], got {f.shape}; "
+                        "triangulate the mesh first")
+    if len(v) == 0 or len(f) == 0:
+        raise MeshError(f"empty mesh ({len(v)} vertices, {len(f)} faces); "
+                        "check that the file holds a surface")
+    if not np.issubdtype(v.dtype, np.number):
+        raise MeshError("vertex coordinates are not numeric")
+    v = v.astype(np.float64)
+    if not np.all(np.isfinite(v)):
+        bad = int((~np.isfinite(v)).any(axis=1).sum())
+        raise MeshError(f"{bad} vertices have NaN or infinite coordinates; repair or remove them")
+    if np.abs(v).max() > 1e15:
+        raise MeshError("vertex coordinates exceed 1e15; rescale the mesh")
+    if not np.issubdtype(f.dtype, np.integer):
+        if not np.all(np.equal(np.mod(f, 1), 0)):
+            raise MeshError("face indices are not integers")
+    f = f.astype(np.int64)
+    if f.min() < 0 or f.max() >= len(v):
+        raise MeshError(f"face indices out of range [0, {len(v)}): min {f.min()}, max {f.max()}")
+    return v, f
+
 
 # Upper bound on (99th-percentile edge length) / (median edge length) of a marching-cubes mesh.
 # MC vertices lie on the edges of one voxel per triangle, so no triangle edge exceeds a voxel's

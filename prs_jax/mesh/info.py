@@ -1,52 +1,106 @@
-"""``mesh_info``: the statistics printed by ``prs info`` (host side; uses the jitted core)."""
+"""``mesh_info``: the statistics printed by ``prs info`` (host side, numpy only).
+
+``prs info`` is the first thing a user runs on a mesh, so it must answer in about a second: this
+module imports neither jax nor the padded-array core (importing jax alone takes ~1.4 s here, and
+a jitted analysis compiles for every new mesh size). The counts follow the jitted invariant check
+(:func:`prs_jax.mesh.invariants.check_invariants`, which the remeshing pipeline runs) definition
+for definition, in the same float32 arithmetic where a count depends on rounding (degenerate
+faces); ``tests/test_cli.py`` checks the two agree on open, non-manifold, inconsistently oriented,
+degenerate and duplicate-face meshes.
+"""
 
 from __future__ import annotations
 
-import jax
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
-from prs_jax.mesh import geometry
-from prs_jax.mesh.invariants import check_invariants
-from prs_jax.mesh.padded import allocate
-from prs_jax.mesh.topology import compute_topology, connected_components
+from prs_jax.mesh.host import unique_edges, validate_arrays
+
+# |cross|² at or below this counts as a zero-area face (geometry.TINY_SQ; repeated here so that
+# this module stays free of jax; tests/test_cli.py checks the two are equal)
+TINY_SQ = 1e-35
 
 
-@jax.jit
-def _analyse(mesh):
-    topo = compute_topology(mesh)
-    report = check_invariants(mesh, topo)
-    lengths = geometry.edge_lengths(mesh, topo)
-    dihedral = geometry.dihedral_angles(mesh, topo)
-    labels, n_comp = connected_components(mesh, topo)
-    area = geometry.face_areas(mesh).sum()
-    return topo, report, lengths, dihedral, n_comp, area
+def _components(n_verts: int, edges: np.ndarray) -> int:
+    """Number of edge-connected vertex components (an isolated vertex is its own component)."""
+    ones = np.ones(len(edges), np.int8)
+    graph = coo_matrix((ones, (edges[:, 0], edges[:, 1])), shape=(n_verts, n_verts))
+    return int(connected_components(graph, directed=False)[0])
+
+
+def _angle(cross_a: np.ndarray, cross_b: np.ndarray) -> np.ndarray:
+    """Angle (radians) between unit vectors, 0 where either is zero (degenerate faces)."""
+    cosv = np.sum(cross_a * cross_b, -1)
+    sinv = np.linalg.norm(np.cross(cross_a, cross_b), axis=-1)
+    return np.arctan2(sinv, cosv)
 
 
 def mesh_info(verts: np.ndarray, faces: np.ndarray, *, angle_deg: float = 30.0) -> dict:
-    """Counts, bounding box, components, boundary / non-manifold edges, degenerate faces,
-    watertightness, orientation consistency, median edge length and sharp edges (dihedral angle
-    above ``angle_deg``). Host side: validates, allocates, runs the jitted core once."""
-    mesh = allocate(verts, faces)
-    topo, report, lengths, dihedral, n_comp, area = _analyse(mesh)
-    s = report.summary()
-    ne = int(topo.n_edges)
-    lengths = np.asarray(lengths[:ne])
-    dihedral = np.asarray(dihedral[:ne])
-    interior = np.asarray(topo.interior_edge_mask[:ne])
-    sharp = interior & (dihedral > np.deg2rad(angle_deg))
-    v = np.asarray(verts)
+    """Counts, bounding box, components, boundary / non-manifold edges, degenerate and duplicate
+    faces, watertightness, orientation consistency, Euler characteristic, area, median edge
+    length and sharp edges (interior edges whose dihedral angle exceeds ``angle_deg``).
+
+    Definitions (those of ``check_invariants``): a boundary edge has one face, a non-manifold
+    edge more than two; an edge of two faces is inconsistently oriented when both traverse it in
+    the same direction; a face is degenerate when it repeats a vertex or its float32 area or a
+    float32 corner angle is zero; duplicate faces share their vertex set (every copy counts);
+    the Euler characteristic is V - E + F over the vertices that faces use.
+    Raises :class:`~prs_jax.mesh.host.MeshError` on bad arrays (empty, NaN, bad indices).
+    """
+    v, f = validate_arrays(verts, faces)
+    edges, edge_of_half, counts = unique_edges(f)
+    ne = len(edges)
+    half_src = f.reshape(-1)
+    half_dst = np.roll(f, -1, axis=1).reshape(-1)
+    forward = np.bincount(edge_of_half, weights=(half_src < half_dst), minlength=ne)
+    inconsistent = (counts == 2) & (forward != 1)                   # both faces run it one way
+
+    p32 = v.astype(np.float32)[f]                                   # [F, 3, 3]
+    cross32 = np.cross(p32[:, 1] - p32[:, 0], p32[:, 2] - p32[:, 0])
+    zero_area = np.sum(cross32 * cross32, -1) <= TINY_SQ
+    u = np.roll(p32, -1, axis=1) - p32
+    w = np.roll(p32, -2, axis=1) - p32
+    corner_sin = np.linalg.norm(np.cross(u, w), axis=-1)
+    corner_cos = np.sum(u * w, -1)
+    zero_corner = np.any(np.arctan2(corner_sin, corner_cos) <= 0.0, axis=1)
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    degenerate = repeated | zero_area | zero_corner
+
+    _, dup_inverse, dup_counts = np.unique(np.sort(f, axis=1), axis=0, return_inverse=True,
+                                           return_counts=True)
+    duplicate = dup_counts[dup_inverse.reshape(-1)] > 1
+
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    double_area = np.linalg.norm(cross, axis=1)
+    normals = np.where(double_area[:, None] > 0, cross / np.maximum(double_area, 1e-300)[:, None], 0.0)
+    order = np.argsort(edge_of_half, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    interior = counts == 2
+    face_of_half = np.repeat(np.arange(len(f)), 3)
+    f0 = face_of_half[order[starts[interior]]]
+    f1 = face_of_half[order[starts[interior] + 1]]
+    sharp = int(np.sum(_angle(normals[f0], normals[f1]) > np.deg2rad(angle_deg)))
+
+    lengths = np.linalg.norm(v[edges[:, 1]] - v[edges[:, 0]], axis=1)
+    used = np.zeros(len(v), bool)
+    used[f.reshape(-1)] = True
+    boundary = int(np.sum(counts == 1))
+    nonmanifold = int(np.sum(counts > 2))
+    n_inconsistent = int(inconsistent.sum())
     return dict(
-        vertices=int(len(v)), faces=int(len(faces)), edges=ne,
+        vertices=int(len(v)), faces=int(len(f)), edges=int(ne),
         bbox_min=v.min(0).tolist(), bbox_max=v.max(0).tolist(),
-        components=int(n_comp), boundary_edges=s["boundary_edges"],
-        nonmanifold_edges=s["nonmanifold_edges"], degenerate_faces=s["degenerate_faces"],
-        duplicate_faces=s["duplicate_faces"],
-        watertight=bool(s["boundary_edges"] == 0 and s["nonmanifold_edges"] == 0),
-        orientation_consistent=bool(s["inconsistent_edges"] == 0),
-        inconsistent_edges=s["inconsistent_edges"],
-        euler_characteristic=s["euler_characteristic"],
-        area=float(area), median_edge_length=float(np.median(lengths)) if ne else 0.0,
-        sharp_angle_deg=float(angle_deg), sharp_edges=int(sharp.sum()),
+        components=_components(len(v), edges),
+        boundary_edges=boundary, nonmanifold_edges=nonmanifold,
+        degenerate_faces=int(degenerate.sum()), duplicate_faces=int(duplicate.sum()),
+        watertight=bool(boundary == 0 and nonmanifold == 0),
+        orientation_consistent=bool(n_inconsistent == 0),
+        inconsistent_edges=n_inconsistent,
+        euler_characteristic=int(used.sum()) - int(ne) + int(len(f)),
+        area=float(0.5 * double_area.sum()),
+        median_edge_length=float(np.median(lengths)) if ne else 0.0,
+        sharp_angle_deg=float(angle_deg), sharp_edges=sharp,
     )
 
 

@@ -115,7 +115,9 @@ def check_invariants(mesh: PaddedMesh, topology: MeshTopology | None = None, *,
     euler = nv - topo.n_edges + mesh.n_faces
     return InvariantReport(
         nonmanifold_edge=emask & (topo.edge_face_count > 2),
-        inconsistent_edge=emask & topo.edge_same_direction,
+        # two-face edges only: an edge of three or more faces is non-manifold (counted above), and
+        # two of its faces always agree in direction, so it says nothing more about orientation
+        inconsistent_edge=topo.interior_edge_mask & topo.edge_same_direction,
         boundary_edge=topo.boundary_edge_mask,
         degenerate_face=degenerate_faces(mesh, min_area=min_area, min_angle_deg=min_angle_deg),
         duplicate_face=duplicate_faces(mesh),

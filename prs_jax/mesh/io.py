@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from prs_jax.mesh.padded import MeshError, validate_arrays
+from prs_jax.mesh.host import MeshError, validate_arrays
 
 SUPPORTED_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import trimesh
 
+from prs_jax.mesh.host import MeshError, validate_arrays  # noqa: F401 - re-exported (numpy-only home)
 from prs_jax.runtime import register_pytree_class
 
 # Error bits shared by the mesh core and the remeshing stages.
@@ -39,10 +40,6 @@ ERROR_NAMES = {
     ERROR_NONMANIFOLD_EDGE: "edge shared by more than two faces",
 }
 OVERFLOW_BITS = ERROR_VERT_OVERFLOW | ERROR_FACE_OVERFLOW | ERROR_EDGE_OVERFLOW
-
-
-class MeshError(ValueError):
-    """Bad mesh input. The message is one line: what is wrong and what to do."""
 
 
 def decode_error(code: int) -> list[str]:
@@ -148,38 +145,6 @@ def default_edge_capacity(face_capacity: int) -> int:
     """Edge capacity for ``face_capacity`` faces: ``E = (3F + B) / 2`` for a manifold mesh with
     ``B`` boundary edges; 1.5F covers closed meshes and the slack covers boundaries of patches."""
     return int(np.ceil(1.5 * face_capacity)) + max(64, face_capacity // 4)
-
-
-def validate_arrays(verts, faces) -> tuple[np.ndarray, np.ndarray]:
-    """Check raw arrays and return ``(f64[V,3], i64[F,3])`` copies; raise :class:`MeshError`.
-
-    Host side, not jittable. Checks: shapes, emptiness, finiteness, index range.
-    """
-    v = np.asarray(verts)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[-1] != 3:
-        raise MeshError(f"vertices must have shape [V, 3], got {v.shape}")
-    if f.ndim != 2 or (f.size and f.shape[-1] != 3):
-        raise MeshError(f"faces must be triangles of shape [F, 3], got {f.shape}; "
-                        "triangulate the mesh first")
-    if len(v) == 0 or len(f) == 0:
-        raise MeshError(f"empty mesh ({len(v)} vertices, {len(f)} faces); "
-                        "check that the file holds a surface")
-    if not np.issubdtype(v.dtype, np.number):
-        raise MeshError("vertex coordinates are not numeric")
-    v = v.astype(np.float64)
-    if not np.all(np.isfinite(v)):
-        bad = int((~np.isfinite(v)).any(axis=1).sum())
-        raise MeshError(f"{bad} vertices have NaN or infinite coordinates; repair or remove them")
-    if np.abs(v).max() > 1e15:
-        raise MeshError("vertex coordinates exceed 1e15; rescale the mesh")
-    if not np.issubdtype(f.dtype, np.integer):
-        if not np.all(np.equal(np.mod(f, 1), 0)):
-            raise MeshError("face indices are not integers")
-    f = f.astype(np.int64)
-    if f.min() < 0 or f.max() >= len(v):
-        raise MeshError(f"face indices out of range [0, {len(v)}): min {f.min()}, max {f.max()}")
-    return v, f
 
 
 def pad_rows(values, capacity: int, fill) -> np.ndarray:
