@@ -31,11 +31,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run(root: Path, args: list[str], cache: Path) -> tuple[float, str]:
+    """(wall seconds, stdout) of ``prs ARGS`` with prs_jax imported from root. The child runs in
+    the cache's parent folder: ``python -c`` puts its working directory first on sys.path, so a
+    child started in the repository would import the checkout, not ``root``."""
     env = dict(os.environ, PYTHONPATH=str(root), PRS_JAX_CACHE_DIR=str(cache))
     cmd = [sys.executable, "-c", "import sys; from prs_jax.cli import main; sys.argv[0] = 'prs'; "
            "sys.exit(main())", *args]
     t = time.perf_counter()
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    out = subprocess.run(cmd, env=env, cwd=cache.parent, capture_output=True, text=True, check=True)
     return time.perf_counter() - t, out.stdout
 
 
@@ -68,6 +71,11 @@ def main(argv=None):
         for label, n_faces, cli_args in jobs:
             times = {name: ([], []) for name, _, _ in versions}
             texts = {}
+            for name, root, _ in versions:              # each version imports its own tree
+                probe = subprocess.run([sys.executable, "-c", "import prs_jax; print(prs_jax.__file__)"],
+                                       env=dict(os.environ, PYTHONPATH=str(root)), cwd=work,
+                                       capture_output=True, text=True, check=True).stdout
+                assert probe.startswith(str(root)), (name, probe)
             for rep in range(args.repeats):
                 for name, root, _ in versions:          # interleaved: drift hits both alike
                     cache = work / f"cache_{name.replace(' ', '_')}_{n_faces}_{rep}"
