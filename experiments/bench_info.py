@@ -67,7 +67,7 @@ def main(argv=None):
         jobs = [("--help", None, ["--help"])]
         for target in args.faces:
             path, n_faces, _ = make_input(work, target, args.shape)
-            jobs.append(("info", n_faces, ["info", str(path)]))
+            jobs.append(("info", n_faces, ["info", str(path), "--json"]))
         for label, n_faces, cli_args in jobs:
             times = {name: ([], []) for name, _, _ in versions}
             texts = {}
@@ -104,13 +104,20 @@ def main(argv=None):
     write_markdown(args.out, "`prs info` and `prs --help` from the command line",
                    f"Shape test:{args.shape}; this machine (2 CPU cores); medians of {args.repeats} "
                    "runs per version, interleaved; first call = empty JAX cache, second = the cache "
-                   "the first filled.", "\n".join(lines), argv=argv, prog="experiments/bench_info.py")
+                   "the first filled. Same statistics: every count equal, every float equal to 5 "
+                   "significant digits (float64 here against float32 in the jitted version).", "\n".join(lines),
+                   argv=argv, prog="experiments/bench_info.py")
     print("\n".join(lines))
 
 
-def _stats(text: str) -> list[str]:
-    """The printed statistics without the mesh path line (each version reads its own temp copy)."""
-    return [ln for ln in text.splitlines() if not ln.startswith("mesh:")]
+def _stats(text: str) -> dict:
+    """The statistics, floats rounded to 5 significant digits: the numpy ``info`` measures area
+    and edge lengths in float64, the jitted one in float32 (they differ in the 6th digit)."""
+    import json
+
+    return {k: (float(f"{v:.5g}") if isinstance(v, float) else v) for k, v in json.loads(text).items()
+            if not isinstance(v, list)} | {k: [float(f"{x:.5g}") for x in v]
+                                           for k, v in json.loads(text).items() if isinstance(v, list)}
 
 
 if __name__ == "__main__":

@@ -528,3 +528,28 @@ def test_edge_face_pairs_gives_each_interior_edge_its_two_faces_and_marks_the_re
     # the dropped face's edges are the ones without a pair
     dropped = {tuple(sorted(e)) for e in [(f[0, 0], f[0, 1]), (f[0, 1], f[0, 2]), (f[0, 2], f[0, 0])]}
     assert {tuple(e) for e in edges[~two]} == dropped
+
+
+def test_unique_rows_is_numpys_row_unique():
+    """Same rows, order, inverse and counts as np.unique(axis=0), which merge_vertices used."""
+    from prs_jax.mesh.host import unique_rows
+
+    rng = np.random.default_rng(3)
+    cases = [rng.integers(0, 4, (500, 3)).astype(np.float64),      # many repeats
+             np.array([[0.0, 1.0, 2.0], [-0.0, 1.0, 2.0], [1.0, 1.0, 1.0]]),   # -0.0 equals 0.0
+             rng.normal(size=(2000, 3)), rng.integers(0, 30, (4000, 2)), np.zeros((0, 3))]
+    for rows in cases:
+        u, inv, cnt = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+        u2, inv2, cnt2 = unique_rows(rows)
+        assert np.array_equal(u, u2) and np.array_equal(inv.reshape(-1), inv2)
+        assert np.array_equal(cnt, cnt2)
+    assert len(unique_rows(cases[1])[0]) == 2
+
+
+def test_obj_polygon_scan_counts_face_lines_with_a_fourth_vertex(tmp_path):
+    from prs_jax.mesh.io import _polygon_faces_in_text
+
+    p = tmp_path / "m.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 \nf 1/1 2/2 3/3 4/4\r\n"
+                 "f 1 2 3\nf  1 2 3\t4\nf 1 2\n3 4\n")
+    assert _polygon_faces_in_text(p) == 2

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from prs_jax.mesh.host import unique_edges, validate_arrays
+from prs_jax.mesh.host import unique_edges, unique_rows, validate_arrays
 
 # |cross|² at or below this counts as a zero-area face (geometry.TINY_SQ; repeated here so that
 # this module stays free of jax; tests/test_cli.py checks the two are equal)
@@ -67,9 +67,8 @@ def mesh_info(verts: np.ndarray, faces: np.ndarray, *, angle_deg: float = 30.0) 
     repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
     degenerate = repeated | zero_area | zero_corner
 
-    _, dup_inverse, dup_counts = np.unique(np.sort(f, axis=1), axis=0, return_inverse=True,
-                                           return_counts=True)
-    duplicate = dup_counts[dup_inverse.reshape(-1)] > 1
+    _, dup_inverse, dup_counts = unique_rows(np.sort(f, axis=1))
+    duplicate = dup_counts[dup_inverse] > 1
 
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     double_area = np.linalg.norm(cross, axis=1)

@@ -10,15 +10,21 @@ overwritten output.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from prs_jax.mesh.host import MeshError, validate_arrays
+from prs_jax.mesh.host import MeshError, unique_rows, validate_arrays
 
 SUPPORTED_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+
+
+# an OBJ face line with a fourth vertex token ("f a b c d ..."); separators are whitespace other
+# than a newline, so a match never runs into the next line
+_OBJ_POLYGON = re.compile(r"^f [^\S\n]*\S+[^\S\n]+\S+[^\S\n]+\S+[^\S\n]+\S", re.MULTILINE)
 
 
 def _polygon_faces_in_text(path: Path) -> int:
@@ -27,8 +33,8 @@ def _polygon_faces_in_text(path: Path) -> int:
     suffix = path.suffix.lower()
     try:
         with open(path, "r", errors="ignore") as fh:
-            if suffix == ".obj":
-                return sum(1 for line in fh if line.startswith("f ") and len(line.split()) > 4)
+            if suffix == ".obj":   # one C-level scan: a Python loop over lines took 1 s at 1M faces
+                return len(_OBJ_POLYGON.findall(fh.read()))
             if suffix == ".off":
                 header = fh.readline().strip()
                 if header.upper().startswith("OFF") and len(header.split()) == 1:
@@ -65,8 +71,7 @@ def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None =
     verts = np.asarray(verts)
     faces = np.asarray(faces, np.int64)
     key = verts if digits is None else np.round(verts, digits)
-    _, group = np.unique(key, axis=0, return_inverse=True)
-    group = group.reshape(-1).astype(np.int64)
+    _, group, _ = unique_rows(key)
     if keep_manifold and len(faces):
         use = np.bincount(faces.reshape(-1), minlength=len(verts))
         for _ in range(4):      # splitting a group can only remove non-manifold edges; 1-2 rounds
@@ -76,7 +81,7 @@ def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None =
                 break
             g = group[faces]
             e = np.sort(np.concatenate([g[:, [0, 1]], g[:, [1, 2]], g[:, [2, 0]]]), axis=1)
-            ue, count = np.unique(e, axis=0, return_counts=True)
+            ue, _, count = unique_rows(e)
             bad_groups = np.unique(ue[count > 2])
             if len(bad_groups) == 0:
                 break
