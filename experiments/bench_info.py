@@ -92,8 +92,8 @@ def main(argv=None):
             for name, _, short in versions:
                 m = med[name]
                 ratio = "" if name == "baseline" else f"{base[0] / m[0]:.2f}x / {base[1] / m[1]:.2f}x"
-                same = "" if name == "baseline" or label == "--help" else (
-                    "yes" if _stats(texts[name]) == _stats(texts["baseline"]) else "**no**")
+                same = "" if name == "baseline" or label == "--help" else _compare(
+                    _stats(texts["baseline"]), _stats(texts[name]))
                 lines.append(f"| `prs {label}` | {n_faces or ''} | {name} | `{short}` | {m[0]:.2f} | "
                              f"{m[1]:.2f} | {ratio} | {same} |")
     finally:
@@ -105,9 +105,18 @@ def main(argv=None):
                    f"Shape test:{args.shape}; this machine (2 CPU cores); medians of {args.repeats} "
                    "runs per version, interleaved; first call = empty JAX cache, second = the cache "
                    "the first filled. Same statistics: every count equal, every float equal to 5 "
-                   "significant digits (float64 here against float32 in the jitted version).", "\n".join(lines),
+                   "significant digits (float64 here against float32 in the jitted version; a "
+                   "sharp-edge count can differ by the edges whose dihedral angle is within rounding "
+                   "of the threshold).", "\n".join(lines),
                    argv=argv, prog="experiments/bench_info.py")
     print("\n".join(lines))
+
+
+def _compare(base: dict, new: dict) -> str:
+    """"yes", or the entries that differ (baseline -> this commit)."""
+    diff = [f"{k} {base.get(k)} -> {new.get(k)}" for k in sorted(set(base) | set(new))
+            if base.get(k) != new.get(k)]
+    return "yes" if not diff else "no: " + "; ".join(diff)
 
 
 def _stats(text: str) -> dict:
