@@ -100,6 +100,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("prs: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:   # `prs info MESH | head`: the reader left; not an error of ours
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())   # so that flushing stdout at exit stays quiet
+        return 128 + 13                         # what a shell reports for SIGPIPE
     except Exception as exc:  # noqa: BLE001 - every failure becomes one line unless --debug
         user_error = isinstance(exc, _user_errors())
         if args.debug and not user_error:
@@ -114,4 +118,8 @@ def main(argv=None) -> int:
         return EXIT_INTERNAL
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m prs_jax.cli`: run the imported module's main, not this __main__ copy's, since the
+    # subcommand modules register into prs_jax.cli._EXTRA_COMMANDS (this copy's list stays empty)
+    from prs_jax.cli import main as _imported_main
+
+    sys.exit(_imported_main())

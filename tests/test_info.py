@@ -92,3 +92,28 @@ def test_prs_info_does_not_import_jax(tmp_path):
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert "8 / 12" in out.stdout and out.stdout.strip().endswith("NO_JAX")
+
+
+@pytest.mark.parametrize("module", ["prs_jax", "prs_jax.cli"])
+def test_python_dash_m_runs_the_whole_command(module):
+    """`python -m prs_jax` and `python -m prs_jax.cli` know every subcommand, not only `info`."""
+    out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "remesh" in out.stdout and "bench" in out.stdout
+
+
+def test_a_reader_that_leaves_early_is_not_an_internal_error(tmp_path):
+    """`prs info MESH | head -1`: no 'internal error' line, exit 141 as for SIGPIPE."""
+    v, f = meshes.icosphere(3)
+    p = tmp_path / "s.obj"
+    p.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
+                 + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+    code = ("import sys; from prs_jax.cli import main; sys.stdout.reconfigure(write_through=True); "
+            "sys.exit(main(['info', sys.argv[1], '--json']))")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(p)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()                      # the reader is gone before the first line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "internal error" not in err and "Traceback" not in err
