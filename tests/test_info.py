@@ -117,3 +117,17 @@ def test_a_reader_that_leaves_early_is_not_an_internal_error(tmp_path):
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141, err
     assert "internal error" not in err and "Traceback" not in err
+
+
+def test_every_lazy_name_of_the_mesh_package_resolves_to_its_module_object():
+    import importlib
+
+    import prs_jax.mesh as mesh_pkg
+
+    for module, names in mesh_pkg._EXPORTS.items():
+        mod = importlib.import_module(f"prs_jax.mesh.{module}")
+        for name in names:
+            assert getattr(mesh_pkg, name) is getattr(mod, name), name
+    assert set(mesh_pkg.__all__) <= set(dir(mesh_pkg))
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        mesh_pkg.not_a_name  # noqa: B018
