@@ -83,6 +83,8 @@ def _user_errors() -> tuple:
         types.append(_sys.modules["prs_jax.priors"].PriorsError)
     if "prs_jax.train.trainer" in _sys.modules:
         types.append(_sys.modules["prs_jax.train.trainer"].CheckpointError)
+    if "prs_jax.train.data" in _sys.modules:
+        types.append(_sys.modules["prs_jax.train.data"].DataError)
     return tuple(types)
 
 

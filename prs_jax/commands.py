@@ -27,7 +27,7 @@ def _cmd_data_make(args) -> int:
         raise cli.CLIError("--resolution takes one value or LO HI with 8 <= LO <= HI")
     cfg = DataConfig(patch_size=args.patch_size, stages=args.stages, seed=args.seed,
                      resolution_range=(lo, hi), collapse_fraction=args.collapse,
-                     max_seeds=args.max_patches, families=args.families)
+                     max_seeds=args.max_patches, families=args.families, labels=args.labels)
     res = make_dataset(args.out, split=args.split, n_shapes=args.shapes, config=cfg,
                        start=args.start, workers=args.workers)
     print(f"data: made {res['made']} shapes ({res['patches']} patches), skipped {res['skipped']}"
@@ -587,6 +587,10 @@ def register(sub) -> None:
     m.add_argument("--families", choices=["v1", "all", "extra"], default="v1",
                    help="shape families: v1 (the original 13), all (adds thin shells, filleted "
                         "blocks, knurls, near-threshold facets, blades) or extra (only those five)")
+    m.add_argument("--labels", choices=["all", "fields"], default="all",
+                   help="labels to compute: all, or fields (distance and direction only, for a "
+                        "fields prior: about 2.5x faster, no surface improvement, so the flip "
+                        "prior cannot train on it)")
     m.add_argument("--workers", type=int, default=1)
     m.set_defaults(func=_cmd_data_make)
     s = dsub.add_parser("show", help="summarise a dataset, optionally draw a patch")

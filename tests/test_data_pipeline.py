@@ -241,3 +241,36 @@ def test_make_dataset_resumes_and_logs_failures(tmp_path, monkeypatch):
     assert res["failed"] == 1
     lines = (tmp_path / "errors.jsonl").read_text().strip().splitlines()
     assert "synthetic failure" in json.loads(lines[-1])["error"]
+
+
+def test_fields_labels_make_the_same_shards_without_the_surface_improvement():
+    """--labels fields: every array equal to the full run's except improvement (0) and its mask
+    (False); the config records it, and the default config's JSON stays what it was."""
+    full = make_shape_record("train", 4, DataConfig(patch_size=500, resolution_range=(40, 48)))["data"]
+    bare = make_shape_record("train", 4, DataConfig(patch_size=500, resolution_range=(40, 48),
+                                                    labels="fields"))["data"]
+    assert full.keys() == bare.keys()
+    for k in full:
+        if k in ("improvement", "improvement_mask"):
+            continue
+        np.testing.assert_array_equal(full[k], bare[k], err_msg=k)
+    assert full["improvement_mask"].any() and not bare["improvement_mask"].any()
+    assert not bare["improvement"].any()
+    assert "labels" not in DataConfig().to_json()
+    assert DataConfig(labels="fields").to_json()["labels"] == "fields"
+    with pytest.raises(ValueError, match="labels must be one of"):
+        DataConfig(labels="flip")
+
+
+def test_the_flip_trainer_refuses_a_fields_only_folder(tmp_path, capsys):
+    from prs_jax.cli import main
+
+    out = tmp_path / "bare"
+    res = make_dataset(out, split="train", n_shapes=2, progress=None,
+                       config=DataConfig(patch_size=500, resolution_range=(40, 40), labels="fields"))
+    assert res["made"] == 2
+    code = main(["train", "--config", "experiments/configs/flip_small.py", "--data", str(out),
+                 "--workdir", str(tmp_path / "run"), "--steps", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "made with --labels fields" in err, err
+    assert "internal error" not in err

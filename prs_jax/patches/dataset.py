@@ -19,7 +19,9 @@ distance                f32[P, Nv]          d^ε in λ, truncated at ε = 4, aga
                                             restricted to the patch (interior GT features)
 direction               f32[P, Nv, 3]       r^ε (unit where d < ε, else 0)
 improvement             f32[P, Ne]          s(e) = nc(e) - nc(e') (positive = flip improves)
-improvement_mask        bool[P, Ne]         valid flips (interior in the patch and in the mesh)
+improvement_mask        bool[P, Ne]         valid flips (interior in the patch and in the mesh);
+                                            all False (and improvement 0) in a folder made
+                                            with labels="fields"
 voxel_size              f32[P]              λ of the source coarse mesh (world units)
 shape_id                i32[P]              source shape seed
 stage                   i32[P]              0 raw coarse mesh, 1 after GT snap (augmentation)
@@ -45,7 +47,7 @@ import numpy as np
 from prs_jax.coarse import make_coarse
 from prs_jax.fields.feature_fields import distance_direction_to_feature
 from prs_jax.fields.improvement import GTQuery, barycentric_pattern, edge_flip_quads, surface_improvement
-from prs_jax.mesh import allocate, check_invariants, compute_topology, pad_rows
+from prs_jax.mesh import allocate, compute_topology, mesh_info, pad_rows
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.patches import extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import edge_keys, patch_inputs
@@ -53,6 +55,9 @@ from prs_jax.remesh.snap import snap_vertices
 from prs_jax.shapes import ALL_FAMILIES, EXTRA_FAMILIES, FAMILIES, generate_shape, split_seed
 
 SPLITS = ("train", "val", "test")
+
+
+LABELS = ("all", "fields")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,12 +86,25 @@ class DataConfig:
     # (prs_jax.shapes.EXTRA_FAMILIES); "extra" draws only those five (a folder to add to a v1
     # dataset, e.g. for fine-tuning the shipped priors on what they have not seen).
     families: str = "v1"
+    # Which labels to compute: "all", or "fields" (distance and direction only) for data that
+    # only a fields prior trains on. The surface improvement (closest-point queries for nine
+    # samples of every flipped triangle) is most of a shape's time (8 of 13 s at 48-192 voxels
+    # here), and the fields labels do not depend on it: a "fields" folder's shards equal an
+    # "all" folder's except improvement 0 and improvement_mask False. The flip trainer refuses
+    # such a folder.
+    labels: str = "all"
+
+    def __post_init__(self):
+        if self.labels not in LABELS:
+            raise ValueError(f"labels must be one of {LABELS}, not {self.labels!r}")
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
         d["resolution_range"] = list(self.resolution_range)
         if d["families"] == "v1":  # folders made before the option existed stay resumable
             del d["families"]
+        if d["labels"] == "all":   # likewise
+            del d["labels"]
         return d
 
     def family_names(self) -> tuple[str, ...]:
@@ -139,14 +157,16 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
         return {}
     # Surface improvement (each interior edge's isolated flip), evaluated only on the edges the
     # kept patches hold (identical values; most of a large mesh is in no patch).
-    quads = edge_flip_quads(v, f)
-    full_keys = edge_keys(quads["edges"])
-    held = np.unique(edge_keys(inp["edge_global"][inp["edge_interior"]]))
-    pos = np.clip(np.searchsorted(full_keys, held), 0, len(full_keys) - 1)
-    subset = np.zeros(len(full_keys), bool)
-    subset[pos[full_keys[pos] == held]] = True
-    si = surface_improvement(v, f, gt_verts, gt_faces, k=config.samples_k, quads=quads,
-                             edge_subset=subset)
+    with_improvement = config.labels == "all"
+    if with_improvement:
+        quads = edge_flip_quads(v, f)
+        full_keys = edge_keys(quads["edges"])
+        held = np.unique(edge_keys(inp["edge_global"][inp["edge_interior"]]))
+        pos = np.clip(np.searchsorted(full_keys, held), 0, len(full_keys) - 1)
+        subset = np.zeros(len(full_keys), bool)
+        subset[pos[full_keys[pos] == held]] = True
+        si = surface_improvement(v, f, gt_verts, gt_faces, k=config.samples_k, quads=quads,
+                                 edge_subset=subset)
     nv_cap = inp["verts"].shape[1]
     P, ne_cap = inp["edges"].shape[:2]
     dist = np.full((P, nv_cap), config.epsilon, np.float32)
@@ -164,6 +184,8 @@ def build_patches(verts, faces, gt_verts, gt_faces, gt_feature_edges, voxel_size
                                                 epsilon=config.epsilon)
         dist[row, :n] = d
         dirs[row, :n] = r
+        if not with_improvement:
+            continue
         ne = int(inp["n_edges"][row])
         gkeys = edge_keys(inp["edge_global"][row, :ne])
         pos = np.clip(np.searchsorted(full_keys, gkeys), 0, len(full_keys) - 1)
@@ -208,7 +230,9 @@ def make_shape_record(split: str, index: int, config: DataConfig) -> dict:
     coarse = make_coarse(shape, seed=seed, resolution=res,
                          collapse_fraction=config.collapse_fraction)
 
-    check = check_invariants(allocate(coarse.verts, coarse.faces)).summary()
+    # numpy (mesh_info: check_invariants' definitions): the jitted check compiled once per
+    # new mesh size in every worker process, ~1.7 s a shape here
+    check = mesh_info(coarse.verts, coarse.faces)
     # Zero-area faces are what uncollapsed MC33 meshes have and what `prs remesh` keeps as they
     # are, so the priors must see them; everything else the pipeline would refuse is refused.
     broken = {k: check[k] for k in ("nonmanifold_edges", "inconsistent_edges", "boundary_edges",

@@ -13,6 +13,7 @@ which the trainer checkpoints, so a resumed run sees exactly the batches it woul
 from __future__ import annotations
 
 import glob
+import json
 import os
 from collections import OrderedDict
 
@@ -23,6 +24,19 @@ from prs_jax.nn.registry import add_masks  # noqa: F401 - re-exported for old ca
 KEYS = ("verts", "normals", "n_verts", "n_faces", "n_edges", "faces", "edges", "edge_quads",
         "edge_neighbors", "distance", "direction", "improvement", "improvement_mask", "cot_weights",
         "voxel_size", "shape_id")
+
+
+class DataError(ValueError):
+    """Training data that cannot serve the run (one line: what is wrong and what to do)."""
+
+
+def _folder_labels(folder: str) -> str:
+    """The labels a data folder was made with (its config.json; "all" before the option)."""
+    path = os.path.join(folder, "config.json")
+    if not os.path.exists(path):
+        return "all"
+    with open(path) as fh:
+        return json.load(fh).get("labels", "all")
 
 
 class ShardDataset:
@@ -37,11 +51,13 @@ class ShardDataset:
                  cache_shards: int = 2):
         folders = [d for d in str(data_dir).split(os.pathsep) if d]
         self.paths = []
+        self.labels: dict[str, str] = {}     # folder -> "all" or "fields" (DataConfig.labels)
         for d in folders:
             found = sorted(glob.glob(os.path.join(d, "shard_*.npz")))
             if not found:
                 raise FileNotFoundError(f"no shard_*.npz in {d!r}: make the data first (prs data make --out {d})")
             self.paths += found
+            self.labels[d] = _folder_labels(d)
         if not self.paths:
             raise FileNotFoundError(f"no shard_*.npz in {data_dir!r}")
         shape_ids = []

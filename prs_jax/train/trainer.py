@@ -48,7 +48,7 @@ from jax.sharding import PartitionSpec as P
 from prs_jax.nn import losses
 from prs_jax.nn.config import TrainConfig
 from prs_jax.nn.registry import TASKS, apply_model, build_model, device_batch, knn_k, uses_pipeline_knn  # noqa: F401
-from prs_jax.train.data import BatchIterator, ShardDataset, add_masks, iterate_once
+from prs_jax.train.data import BatchIterator, DataError, ShardDataset, add_masks, iterate_once
 
 
 class CheckpointError(RuntimeError):
@@ -164,6 +164,11 @@ class Trainer:
         self.train_set = ShardDataset(config.data_dir, split="train", val_fraction=config.val_fraction,
                                       seed=config.seed)
         self.val_set = ShardDataset(config.data_dir, split="val", val_fraction=config.val_fraction, seed=config.seed)
+        if config.task == "flip":
+            bare = [d for d, labels in self.train_set.labels.items() if labels == "fields"]
+            if bare:
+                raise DataError(f"{bare[0]} was made with --labels fields (no surface improvement "
+                                 "labels); the flip prior needs data made with --labels all")
         self.iterator = BatchIterator(self.train_set, config.batch_size, seed=config.seed, knn_k=knn_k(config))
         self.state = self.init_state()
         self.best_val, self.bad_evals, self.records = float("inf"), 0, []
