@@ -7,7 +7,8 @@ real ones (a fresh process per version, so JAX compilations are paid as a data w
 Versions: the baseline commit (``--labels all``, through ``git worktree``), this commit with
 ``--labels all`` and this commit with ``--labels fields``. Each makes the same shapes (train
 split, dataset seed 0, v1 families, 48-192 voxels, at most 48 patches: fields_v1 of
-experiments/train_priors.sh) one after the other in one process; the table gives the median
+experiments/train_priors.sh) one after the other in one process (a shape the pipeline refuses is skipped, by every
+version alike); the table gives the median
 seconds per shape and the ratio to the baseline, and checks that the three versions' shards are
 equal (the fields-only ones except improvement and its mask).
 """
@@ -39,7 +40,10 @@ cfg = DataConfig(patch_size=500, stages="raw", seed=0, resolution_range=(48, 192
 times = []
 for i in range(start, start + n):
     t = time.perf_counter()
-    rec = make_shape_record("train", i, cfg)
+    try:                        # a shape the pipeline refuses is skipped, as `prs data make` does
+        rec = make_shape_record("train", i, cfg)
+    except ValueError:
+        continue
     times.append(time.perf_counter() - t)
     np.savez(f"{out}/shape_{i}.npz", **rec["data"])
 print(json.dumps(times))
@@ -57,6 +61,8 @@ def run_version(root: Path, labels: str, out: Path, start: int, n: int, cwd: Pat
 
 
 def same_shards(a: Path, b: Path, skip=()) -> bool:
+    if sorted(p.name for p in a.glob("*.npz")) != sorted(p.name for p in b.glob("*.npz")):
+        return False
     for fa in sorted(a.glob("*.npz")):
         with np.load(fa) as za, np.load(b / fa.name) as zb:
             for k in za.files:

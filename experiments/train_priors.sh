@@ -9,8 +9,9 @@
 # shape), the five families added for real parts (seed 1, 131 shapes, 48 patches) and all 18
 # families (seed 2, 613 shapes, 16 patches: fewer patches from more shapes buy variety). All
 # are uncollapsed MC33 meshes (what `prs remesh` feeds the priors) at 48-192 voxels per shape,
-# uniform random rotations. The fields model is the joint DGCNN with the near-band head
-# (experiments/configs/fields_band.py); finish_priors.py picks the band threshold on held-out
+# uniform random rotations, distance and direction labels only (--labels fields: the surface
+# improvement is the flip data's, and most of a shape's time). The fields model is the joint
+# DGCNN with the near-band head (experiments/configs/fields_band.py); finish_priors.py picks the band threshold on held-out
 # shapes of the training folders and writes the cards; the calibration steps at the end refit
 # the card's distance map, band threshold and band probability map on held-out shapes.
 # Wall time on 2 CPU cores: data ~2 h (WORKERS=2), fields model ~35 min, flip data + model ~1 h.
@@ -23,7 +24,7 @@ WORKERS=${WORKERS:-2}
 FLIP_SHAPES=${FLIP_SHAPES:-140}
 FIELD_STEPS=${FIELD_STEPS:-7500}
 FLIP_STEPS=${FLIP_STEPS:-4000}
-RAW=(--stages raw --resolution 48 192 --workers "$WORKERS")
+RAW=(--stages raw --resolution 48 192 --labels fields --workers "$WORKERS")
 
 $PRS data make --split train --shapes 300 --seed 0 --families v1 --max-patches 48 --out "$DATA/fields_v1" "${RAW[@]}"
 $PRS data make --split train --shapes 131 --seed 1 --families extra --max-patches 48 --out "$DATA/fields_extra" "${RAW[@]}"
