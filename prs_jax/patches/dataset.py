@@ -88,10 +88,10 @@ class DataConfig:
     families: str = "v1"
     # Which labels to compute: "all", or "fields" (distance and direction only) for data that
     # only a fields prior trains on. The surface improvement (closest-point queries for nine
-    # samples of every flipped triangle) is most of a shape's time (8 of 13 s at 48-192 voxels
-    # here), and the fields labels do not depend on it: a "fields" folder's shards equal an
-    # "all" folder's except improvement 0 and improvement_mask False. The flip trainer refuses
-    # such a folder.
+    # samples of every flipped triangle) is most of a shape's time (a median shape at 48-192
+    # voxels: 6.66 s with it, 1.83 s without; experiments/results/bench_data.md), and the
+    # fields labels do not depend on it: a "fields" folder's shards equal an "all" folder's
+    # except improvement 0 and improvement_mask False. The flip trainer refuses such a folder.
     labels: str = "all"
 
     def __post_init__(self):
