@@ -201,6 +201,14 @@ def make_provider(args, log):
                            progress=log, show_progress=not getattr(args, "quiet", False))
 
 
+def _enable_jax() -> None:
+    """The persistent compilation cache, set before the first compilation (``prs remesh`` is
+    registered with ``uses_jax=False`` so that its input check runs before jax is imported)."""
+    from prs_jax.runtime import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
 def _remesh_one(args, input_path, output_path, *, provider=None, report=None, save_fields=None) -> dict:
     """Remesh one file (what `prs remesh IN -o OUT` does); returns a summary row. A batch passes
     one ``provider`` for all its files: the priors load (and their jitted apply compiles) once."""
@@ -208,15 +216,19 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
 
     import numpy as np
 
-    from prs_jax.mesh import load_mesh, save_mesh
-    from prs_jax.mesh.io import atomic_write_bytes
-    from prs_jax.remesh.guard import GuardConfig
-    from prs_jax.remesh.pipeline import RemeshConfig, remesh
+    from prs_jax.mesh.info import check_remesh_input
+    from prs_jax.mesh.io import atomic_write_bytes, load_mesh, save_mesh
 
     t0 = time.perf_counter()
     log = (lambda *a, **k: None) if args.quiet else \
         (lambda msg: print(msg, file=sys.stderr, flush=True))
     verts, faces = load_mesh(input_path)
+    # refuse a bad input before importing jax and loading the priors (~1 s instead of ~4 s)
+    checked = check_remesh_input(verts, faces, require_mc_like=not args.force)
+    _enable_jax()
+    from prs_jax.remesh.guard import GuardConfig
+    from prs_jax.remesh.pipeline import RemeshConfig, remesh
+
     provider = make_provider(args, log) if provider is None else provider
     cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
                        post=not args.no_post, flip_sets=args.flip_sets,
@@ -225,7 +237,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
                        guard=None if args.no_guard else GuardConfig(),
                        passes=args.passes, snap_corners=args.snap_corners,
                        resnap=not args.no_resnap, warmup=not args.no_warmup)
-    out = remesh(verts, faces, provider, cfg, log=log)
+    out = remesh(verts, faces, provider, cfg, log=log, checked=checked)
     save_mesh(output_path, out["verts"], out["faces"], protect=[input_path])
     rep = out["report"]
     if report:
@@ -427,6 +439,7 @@ def _remesh_batch(args, inputs, out) -> int:
         raise cli.CLIError(f"inputs share the name(s) {', '.join(clash)}: their outputs would collide; "
                            "remesh them in separate batches")
     # bad priors (missing, corrupt, --priors oracle without --gt) stop the batch before any work
+    _enable_jax()
     _WORKER_PROVIDER[:] = [make_provider(args, lambda *a, **k: None)]
     outputs = [out / f"{p.stem}{suffix}" for p in inputs]
     for p, o in zip(inputs, outputs):
@@ -528,7 +541,7 @@ def register(sub) -> None:
                    help="remesh even an input that does not look like marching-cubes output "
                         "(a CAD tessellation, a decimated or remeshed mesh), which PRS may damage")
     r.add_argument("-q", "--quiet", action="store_true")
-    r.set_defaults(func=_cmd_remesh)
+    r.set_defaults(func=_cmd_remesh, uses_jax=False)   # jax after the input check (_remesh_one)
 
     d = sub.add_parser("demo", help="generate a CAD shape, remesh its MC33 mesh, score, draw")
     d.add_argument("--out", default="demo_out", help="output folder (default demo_out)")

@@ -74,10 +74,48 @@ def test_the_awkward_meshes_break_what_they_are_meant_to():
     assert m["open+tet"]["boundary_edges"] > 0 and m["cube"]["sharp_edges"] == 12
 
 
-def test_the_zero_area_threshold_is_the_geometry_modules():
-    from prs_jax.mesh import geometry
+@pytest.mark.parametrize("name", list(_awkward_meshes()))
+def test_host_invariant_summary_is_the_jitted_summary(name):
+    """What the remeshing pipeline now checks its input (and the collapse) with, dict for dict."""
+    from prs_jax.mesh.invariants import check_invariants
+    from prs_jax.mesh.padded import allocate
+
+    v, f = _awkward_meshes()[name]
+    assert info_mod.invariant_summary(v, f) == check_invariants(allocate(v, f)).summary()
+
+
+def test_the_zero_area_threshold_and_error_bit_are_the_jax_modules():
+    from prs_jax.mesh import geometry, padded
 
     assert info_mod.TINY_SQ == geometry.TINY_SQ
+    assert info_mod.ERROR_NONMANIFOLD_EDGE == padded.ERROR_NONMANIFOLD_EDGE
+
+
+def test_remesh_refuses_a_bad_input_before_importing_jax(tmp_path):
+    """A CAD-like tessellation (long thin triangles) and a non-manifold fin: one line, exit 2,
+    no output, and jax never imported (the refusal takes about a second, not four)."""
+    import trimesh
+
+    from tests.meshes import cube
+
+    v, f = cube()
+    a, b = f[0][:2]
+    cad = trimesh.creation.cylinder(radius=1.0, height=3.0, sections=64)   # fans of long slivers
+    cases = {"cad.obj": (np.asarray(cad.vertices), np.asarray(cad.faces)),
+             "fin.obj": (np.concatenate([v, [[5.0, 5.0, 5.0]]]), np.concatenate([f, [[a, b, 8]]]))}
+    expect = {"cad.obj": "does not look like a marching-cubes mesh", "fin.obj": "non-manifold"}
+    code = ("import sys; from prs_jax.cli import main; rc = main(['remesh', sys.argv[1], '-o', "
+            "sys.argv[2]]); print('JAX_LOADED' if 'jax' in sys.modules else 'NO_JAX'); sys.exit(rc)")
+    for name, (cv, cf) in cases.items():
+        p = tmp_path / name
+        p.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in cv)
+                     + "".join(f"f {i + 1} {j + 1} {k + 1}\n" for i, j, k in cf))
+        out_path = tmp_path / f"out_{name}"
+        out = subprocess.run([sys.executable, "-c", code, str(p), str(out_path)], capture_output=True,
+                             text=True, timeout=120)
+        assert out.returncode == 2, (name, out.stderr)
+        assert expect[name] in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+        assert out.stdout.strip().endswith("NO_JAX") and not out_path.exists()
 
 
 def test_prs_info_does_not_import_jax(tmp_path):

@@ -15,11 +15,13 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from prs_jax.mesh.host import unique_edges, unique_rows, validate_arrays
+from prs_jax.mesh.host import MeshError, input_profile, unique_edges, unique_rows, validate_arrays
 
 # |cross|² at or below this counts as a zero-area face (geometry.TINY_SQ; repeated here so that
 # this module stays free of jax; tests/test_cli.py checks the two are equal)
 TINY_SQ = 1e-35
+# padded.ERROR_NONMANIFOLD_EDGE, the topology error bit of a non-manifold edge (test checks equality)
+ERROR_NONMANIFOLD_EDGE = 1 << 3
 
 
 def _components(n_verts: int, edges: np.ndarray) -> int:
@@ -36,19 +38,9 @@ def _angle(cross_a: np.ndarray, cross_b: np.ndarray) -> np.ndarray:
     return np.arctan2(sinv, cosv)
 
 
-def mesh_info(verts: np.ndarray, faces: np.ndarray, *, angle_deg: float = 30.0) -> dict:
-    """Counts, bounding box, components, boundary / non-manifold edges, degenerate and duplicate
-    faces, watertightness, orientation consistency, Euler characteristic, area, median edge
-    length and sharp edges (interior edges whose dihedral angle exceeds ``angle_deg``).
-
-    Definitions (those of ``check_invariants``): a boundary edge has one face, a non-manifold
-    edge more than two; an edge of two faces is inconsistently oriented when both traverse it in
-    the same direction; a face is degenerate when it repeats a vertex or its float32 area or a
-    float32 corner angle is zero; duplicate faces share their vertex set (every copy counts);
-    the Euler characteristic is V - E + F over the vertices that faces use.
-    Raises :class:`~prs_jax.mesh.host.MeshError` on bad arrays (empty, NaN, bad indices).
-    """
-    v, f = validate_arrays(verts, faces)
+def _element_flags(v: np.ndarray, f: np.ndarray):
+    """Edges and the per-element violations, with check_invariants' definitions (module docstring):
+    ``(edges, edge_of_half, counts, inconsistent[E], degenerate[F], duplicate[F])``."""
     edges, edge_of_half, counts = unique_edges(f)
     ne = len(edges)
     half_src = f.reshape(-1)
@@ -69,6 +61,68 @@ def mesh_info(verts: np.ndarray, faces: np.ndarray, *, angle_deg: float = 30.0) 
 
     _, dup_inverse, dup_counts = unique_rows(np.sort(f, axis=1))
     duplicate = dup_counts[dup_inverse] > 1
+    return edges, edge_of_half, counts, inconsistent, degenerate, duplicate
+
+
+def invariant_summary(verts: np.ndarray, faces: np.ndarray) -> dict:
+    """The dict of ``check_invariants(allocate(verts, faces)).summary()``, computed with numpy:
+    the same keys and counts (tests/test_cli.py checks them on broken meshes), no compilation.
+    ``error`` carries the non-manifold bit the padded topology sets (no capacity can overflow
+    here). The remeshing pipeline checks its input with this, before jax is imported."""
+    v, f = validate_arrays(verts, faces)
+    edges, _, counts, inconsistent, degenerate, duplicate = _element_flags(v, f)
+    used = np.zeros(len(v), bool)
+    used[f.reshape(-1)] = True
+    nv, ne = int(used.sum()), int(len(edges))
+    out = dict(nonmanifold_edges=int(np.sum(counts > 2)), inconsistent_edges=int(inconsistent.sum()),
+               boundary_edges=int(np.sum(counts == 1)), degenerate_faces=int(degenerate.sum()),
+               duplicate_faces=int(duplicate.sum()))
+    error = ERROR_NONMANIFOLD_EDGE if out["nonmanifold_edges"] else 0
+    valid = not (out["nonmanifold_edges"] or out["inconsistent_edges"] or out["degenerate_faces"]
+                 or out["duplicate_faces"] or error)
+    return dict(valid=valid, **out, euler_characteristic=nv - ne + int(len(f)),
+                n_verts=nv, n_edges=ne, n_faces=int(len(f)), error=error)
+
+
+def check_remesh_input(verts: np.ndarray, faces: np.ndarray, *, require_mc_like: bool = True):
+    """What the remeshing pipeline refuses, checked on the host: returns
+    ``(invariant_summary, InputProfile)`` or raises :class:`~prs_jax.mesh.host.MeshError` (one
+    line) on non-manifold, inconsistently oriented or duplicate-face input, and, with
+    ``require_mc_like``, on input that does not look like marching-cubes output
+    (:func:`~prs_jax.mesh.host.input_profile`). Numpy only, so that ``prs remesh`` refuses a bad
+    mesh in about a second, before it imports jax or loads the priors."""
+    rep = invariant_summary(verts, faces)
+    if rep["nonmanifold_edges"]:
+        raise MeshError(f"input has {rep['nonmanifold_edges']} non-manifold edges (shared by "
+                        "more than two faces); repair it first (e.g. split those edges)")
+    if rep["inconsistent_edges"]:
+        raise MeshError(f"input orientation is inconsistent on {rep['inconsistent_edges']} "
+                        "edges; reorient the faces consistently first")
+    if rep["duplicate_faces"]:
+        raise MeshError(f"input has {rep['duplicate_faces']} duplicate faces; remove them first")
+    profile = input_profile(np.asarray(verts, np.float64), np.asarray(faces, np.int64))
+    if require_mc_like and not profile.looks_like_marching_cubes:
+        raise MeshError(f"input does not look like a marching-cubes mesh: {profile.reason}; "
+                        "PRS would damage it. Pass --force (RemeshConfig(require_mc_like=False)) "
+                        "to remesh it anyway")
+    return rep, profile
+
+
+def mesh_info(verts: np.ndarray, faces: np.ndarray, *, angle_deg: float = 30.0) -> dict:
+    """Counts, bounding box, components, boundary / non-manifold edges, degenerate and duplicate
+    faces, watertightness, orientation consistency, Euler characteristic, area, median edge
+    length and sharp edges (interior edges whose dihedral angle exceeds ``angle_deg``).
+
+    Definitions (those of ``check_invariants``): a boundary edge has one face, a non-manifold
+    edge more than two; an edge of two faces is inconsistently oriented when both traverse it in
+    the same direction; a face is degenerate when it repeats a vertex or its float32 area or a
+    float32 corner angle is zero; duplicate faces share their vertex set (every copy counts);
+    the Euler characteristic is V - E + F over the vertices that faces use.
+    Raises :class:`~prs_jax.mesh.host.MeshError` on bad arrays (empty, NaN, bad indices).
+    """
+    v, f = validate_arrays(verts, faces)
+    edges, edge_of_half, counts, inconsistent, degenerate, duplicate = _element_flags(v, f)
+    ne = len(edges)
 
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     double_area = np.linalg.norm(cross, axis=1)

@@ -21,7 +21,8 @@ from scipy.spatial import cKDTree
 
 from prs_jax.coarse import collapse_short_edges
 from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
-from prs_jax.mesh.host import edge_lookup, input_profile, surface_distance, unique_edges
+from prs_jax.mesh.host import edge_lookup, surface_distance, unique_edges
+from prs_jax.mesh.info import check_remesh_input, invariant_summary
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.params import PAPER, TRUNCATION
@@ -188,27 +189,20 @@ def aligned_scores(edges, scores, topology) -> np.ndarray:
     return out
 
 
-def prepare(verts, faces, config: RemeshConfig, *, log=print):
+def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
     """Validate, check invariants, estimate λ, collapse short edges. Returns
     ``(verts, faces, lam, report)``; raises :class:`MeshError` (one line) on input the
-    pipeline cannot handle."""
-    mesh = allocate(verts, faces)
-    rep = check_invariants(mesh).summary()
-    if rep["nonmanifold_edges"]:
-        raise MeshError(f"input has {rep['nonmanifold_edges']} non-manifold edges (shared by "
-                        "more than two faces); repair it first (e.g. split those edges)")
-    if rep["inconsistent_edges"]:
-        raise MeshError(f"input orientation is inconsistent on {rep['inconsistent_edges']} "
-                        "edges; reorient the faces consistently first")
-    if rep["duplicate_faces"]:
-        raise MeshError(f"input has {rep['duplicate_faces']} duplicate faces; remove them first")
-    v = np.asarray(verts, np.float64)
-    f = np.asarray(faces, np.int64)
-    profile = input_profile(v, f)
+    pipeline cannot handle. The checks are host numpy (:func:`~prs_jax.mesh.info.check_remesh_input`,
+    the jitted invariant check's definitions without its compilation); ``checked`` is that
+    function's result on these arrays when the caller already has it (the CLI checks before it
+    imports jax, so that a bad input is refused in about a second)."""
+    rep, profile = checked if checked is not None else check_remesh_input(
+        verts, faces, require_mc_like=config.require_mc_like)
     if config.require_mc_like and not profile.looks_like_marching_cubes:
         raise MeshError(f"input does not look like a marching-cubes mesh: {profile.reason}; "
-                        "PRS would damage it. Pass --force (RemeshConfig(require_mc_like=False)) "
-                        "to remesh it anyway")
+                        "pass --force (RemeshConfig(require_mc_like=False)) to remesh it anyway")
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64)
     if not profile.looks_like_marching_cubes:
         log(f"prepare: WARNING, input does not look like a marching-cubes mesh "
             f"({profile.reason}); remeshing anyway (forced)")
@@ -235,7 +229,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print):
     if cf is not None and cf < 1:
         if closed:
             v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
-            check = check_invariants(allocate(v2, f2)).summary()
+            check = invariant_summary(v2, f2)
             tol = (config.guard or GuardConfig()).tolerance
             collapse_harm = float(np.mean(surface_distance(v, v2, f2) > tol * lam))
             if not (check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]):
@@ -538,7 +532,7 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
 
 
 def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshConfig(), *,
-           log: Callable = print, stage_callback: Callable | None = None) -> dict:
+           log: Callable = print, stage_callback: Callable | None = None, checked=None) -> dict:
     """Run the whole pipeline. Returns a dict with ``verts``, ``faces``, ``fields`` (the fused
     fields used for the snap, on the prepared mesh), ``prepared`` ``(verts, faces)``,
     ``report`` (per stage: proposed / rejected by reason / applied, seconds; ``guard``: what
@@ -556,13 +550,15 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     ``config.snap_corners`` adds the corner snap of :meth:`FieldProvider.corners` after each snap.
 
     ``stage_callback(name, verts, faces)`` is called after each stage (for notebooks).
+    ``checked``: :func:`~prs_jax.mesh.info.check_remesh_input`'s result on ``(verts, faces)``
+    when the caller ran it already (see :func:`prepare`).
     """
     t_all = time.perf_counter()
     provider = provider.for_config(config)
     if int(config.passes) < 1:
         raise ValueError(f"passes must be at least 1, not {config.passes}")
     t0 = time.perf_counter()
-    v, f, lam, prep_report = prepare(verts, faces, config, log=log)
+    v, f, lam, prep_report = prepare(verts, faces, config, log=log, checked=checked)
     prep_report["seconds"] = time.perf_counter() - t0
     if stage_callback:
         stage_callback("prepare", v, f)
