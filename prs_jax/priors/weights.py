@@ -118,10 +118,13 @@ def _abstract_params(model, config: TrainConfig):
         fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), edge_quads=jnp.zeros((b, e, 4), jnp.int32),
                                 edge_neighbors=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
     else:
-        extra = (dict(edge_quads=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
-                 if config.model.get("dihedral_stats") else {})
-        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
-                                normals=jnp.zeros((b, n, 3)), **extra)
+        dihedral = bool(config.model.get("dihedral_stats"))
+
+        def fn():   # every array made inside: eval_shape traces them (eager jnp ops would compile)
+            extra = (dict(edge_quads=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
+                     if dihedral else {})
+            return model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
+                              normals=jnp.zeros((b, n, 3)), **extra)
     return jax.eval_shape(fn)["params"]
 
 
