@@ -102,11 +102,17 @@ def check_remesh_input(verts: np.ndarray, faces: np.ndarray, *, require_mc_like:
     if rep["duplicate_faces"]:
         raise MeshError(f"input has {rep['duplicate_faces']} duplicate faces; remove them first")
     profile = input_profile(np.asarray(verts, np.float64), np.asarray(faces, np.int64))
-    if require_mc_like and not profile.looks_like_marching_cubes:
+    if require_mc_like:
+        refuse_unless_mc_like(profile)
+    return rep, profile
+
+
+def refuse_unless_mc_like(profile) -> None:
+    """The one refusal of input that does not look like marching-cubes output (one line)."""
+    if not profile.looks_like_marching_cubes:
         raise MeshError(f"input does not look like a marching-cubes mesh: {profile.reason}; "
                         "PRS would damage it. Pass --force (RemeshConfig(require_mc_like=False)) "
                         "to remesh it anyway")
-    return rep, profile
 
 
 def mesh_info(verts: np.ndarray, faces: np.ndarray, *, angle_deg: float = 30.0) -> dict:

@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 from prs_jax.coarse import collapse_short_edges
 from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
 from prs_jax.mesh.host import edge_lookup, surface_distance, unique_edges
-from prs_jax.mesh.info import check_remesh_input, invariant_summary
+from prs_jax.mesh.info import check_remesh_input, invariant_summary, refuse_unless_mc_like
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import compute_topology_jit
 from prs_jax.params import PAPER, TRUNCATION
@@ -198,9 +198,8 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
     imports jax, so that a bad input is refused in about a second)."""
     rep, profile = checked if checked is not None else check_remesh_input(
         verts, faces, require_mc_like=config.require_mc_like)
-    if config.require_mc_like and not profile.looks_like_marching_cubes:
-        raise MeshError(f"input does not look like a marching-cubes mesh: {profile.reason}; "
-                        "pass --force (RemeshConfig(require_mc_like=False)) to remesh it anyway")
+    if config.require_mc_like:      # a caller's ``checked`` may have been made without the refusal
+        refuse_unless_mc_like(profile)
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     if not profile.looks_like_marching_cubes:
