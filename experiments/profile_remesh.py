@@ -42,7 +42,7 @@ TARGETS = [
     ("prs_jax.remesh.pipeline", "postprocess", "postprocess (jitted)", True),
     ("prs_jax.remesh.guard", "_deviation", "guard: measure harm (igl)", False),
     ("prs_jax.remesh.pipeline", "harm_region", "guard: harm region (host)", False),
-    ("prs_jax.remesh.pipeline", "check_invariants", "invariants check of the output", True),
+    ("prs_jax.remesh.pipeline", "invariant_summary", "invariants check of the output (host)", False),
 ]
 
 

@@ -17,7 +17,8 @@ from tests.jax_logs import remesh_logged, write_test_mesh
 
 # Every jitted program of a remesh (priors included); a new stage belongs here by name.
 STAGE_PROGRAMS = {
-    "check_invariants", "compute_topology", "snap_vertices", "edit_loop",
+    # (no compute_topology or check_invariants: the host's numpy builds and checks the meshes)
+    "snap_vertices", "edit_loop",
     "frozen_edge_mask",
     "fn",          # the patch inputs' topology (patches.inputs)
     "<lambda>",    # the priors' network apply (priors.inference)

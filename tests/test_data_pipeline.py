@@ -274,3 +274,44 @@ def test_the_flip_trainer_refuses_a_fields_only_folder(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "made with --labels fields" in err, err
     assert "internal error" not in err
+
+
+def test_numpy_patch_geometry_equals_the_jitted_mesh_core():
+    """patches.inputs computes each patch's topology, cotangent weights and normals in numpy
+    (no compiled program); they must be the mesh core's definitions."""
+    import jax
+
+    from prs_jax.mesh import PaddedMesh, compute_topology, cotangent_weights, vertex_normals
+    from prs_jax.patches import capacities_for
+    from prs_jax.patches.inputs import patch_geometry
+
+    c = make_coarse(generate_shape(2), seed=2, resolution=48)
+    seeds = poisson_disk_seeds(c.verts, 16 * c.voxel_size, seed=0)
+    patches = extract_patches(c.verts, c.faces, seeds[:6], radius=32 * c.voxel_size, max_verts=500)
+    nv_cap, nf_cap, ne_cap = capacities_for(500)
+
+    @jax.jit
+    def core(verts, faces, n_verts, n_faces):
+        mesh = PaddedMesh(verts=verts, faces=faces, n_verts=n_verts, n_faces=n_faces,
+                          error=jax.numpy.int32(0), edge_capacity=ne_cap)
+        topo = compute_topology(mesh)
+        return (topo.edges, topo.n_edges, topo.edge_opposite, topo.edge_neighbors,
+                topo.edge_face_count, cotangent_weights(mesh, topo), vertex_normals(mesh), topo.error)
+
+    open_patches = 0
+    for p in patches:
+        n, m = len(p.vert_ids), len(p.faces)
+        pv = np.zeros((nv_cap, 3), np.float32)
+        pv[:n] = (c.verts[p.vert_ids] - c.verts[p.seed_vertex]) / c.voxel_size
+        pf = np.full((nf_cap, 3), nv_cap, np.int32)
+        pf[:m] = p.faces
+        want = [np.asarray(x) for x in core(pv, pf, np.int32(n), np.int32(m))]
+        got = patch_geometry(pv, pf, n, m, ne_cap)
+        for name, a, b in zip(("edges", "n_edges", "opposite", "neighbors", "count"), want[:5], got[:5]):
+            np.testing.assert_array_equal(b, a, err_msg=name)
+        np.testing.assert_allclose(got[5], want[5], rtol=1e-4, atol=1e-5, err_msg="cot weights")
+        np.testing.assert_allclose(got[6], want[6], rtol=1e-5, atol=1e-6, err_msg="normals")
+        assert int(got[7]) == int(want[7])
+        assert got[5].dtype == np.float32 and got[6].dtype == np.float32
+        open_patches += int(np.sum(want[4][: int(want[1])] == 1) > 0)
+    assert open_patches > 0      # patches have a boundary: the one-face edges are exercised

@@ -13,7 +13,7 @@ from prs_jax import runtime
 from prs_jax.remesh.invariants import RemeshLimits
 from tests.jax_logs import remesh_logged, write_test_mesh
 
-STAGES = ("snap_vertices", "edit_loop", "check_invariants", "compute_topology")
+STAGES = ("snap_vertices", "edit_loop")
 
 def _remesh(tmp_path, cache, out_name):
     result = remesh_logged(tmp_path / "in.obj", tmp_path / out_name, cache)

@@ -1,5 +1,6 @@
 """Mesh core: PaddedMesh, topology, geometry, invariants, against known answers and references."""
 
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -553,3 +554,53 @@ def test_obj_polygon_scan_counts_face_lines_with_a_fourth_vertex(tmp_path):
     p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 \nf 1/1 2/2 3/3 4/4\r\n"
                  "f 1 2 3\nf  1 2 3\t4\nf 1 2\n3 4\n")
     assert _polygon_faces_in_text(p) == 2
+
+
+# ----------------------------------------------------------------------- host topology
+def _bad_meshes():
+    """Meshes that exercise every branch of the topology: closed, open, padded capacities,
+    edge overflow, a fin (three faces on one edge), inconsistent orientation, a collapsed face."""
+    v, f = meshes.icosphere(2)
+    yield "closed", M.allocate(v, f)
+    yield "padded", M.allocate(v, f, vert_capacity=400, face_capacity=700, edge_capacity=1200)
+    yield "overflow", M.allocate(v, f, edge_capacity=100)
+    gv, gf = meshes.grid(7, 6)
+    yield "open", M.allocate(gv, gf)
+    cv, cf = meshes.cube()
+    fin_v = np.concatenate([cv, [[0.5, 0.5, 3.0]]])
+    fin_f = np.concatenate([cf, [[cf[0, 0], cf[0, 1], len(cv)]]])       # a third face on an edge
+    yield "fin", M.allocate(fin_v, fin_f)
+    flipped = cf.copy()
+    flipped[3] = flipped[3, ::-1]                                          # one face reversed
+    yield "inconsistent", M.allocate(cv, flipped)
+    collapsed = cf.copy()
+    collapsed[5] = [collapsed[5, 0], collapsed[5, 0], collapsed[5, 2]]     # a repeated vertex
+    yield "collapsed face", M.allocate(cv, collapsed)
+    yield "one face", M.allocate(cv, cf[:1])
+
+
+def test_host_topology_equals_the_jitted_one_array_for_array():
+    from prs_jax.mesh.topology import compute_topology_jit, host_topology
+
+    for name, mesh in _bad_meshes():
+        want = compute_topology_jit(mesh)
+        got = host_topology(mesh)
+        for field in dataclasses.fields(want):
+            a, b = np.asarray(getattr(want, field.name)), np.asarray(getattr(got, field.name))
+            assert a.dtype == b.dtype and a.shape == b.shape, (name, field.name, a.dtype, b.dtype)
+            np.testing.assert_array_equal(b, a, err_msg=f"{name}: {field.name}")
+        # the same avals, so a stage compiled for one takes the other without a new program
+        assert jax.tree.map(lambda x: jax.typeof(x), want) == jax.tree.map(lambda x: jax.typeof(x), got)
+
+
+def test_host_topology_of_a_marching_cubes_mesh_matches_after_the_radix_sort():
+    # above RADIX_MIN_SIZE half-edges the jitted sort is the radix path: same order required
+    from prs_jax.mesh.topology import RADIX_MIN_SIZE, compute_topology_jit, host_topology
+
+    v, f = meshes.grid(150, 150)
+    assert 3 * len(f) >= RADIX_MIN_SIZE
+    mesh = M.allocate(v, f)
+    want, got = compute_topology_jit(mesh), host_topology(mesh)
+    for field in dataclasses.fields(want):
+        np.testing.assert_array_equal(np.asarray(getattr(got, field.name)),
+                                      np.asarray(getattr(want, field.name)), err_msg=field.name)

@@ -20,7 +20,7 @@ import numpy as np
 
 from prs_jax.mesh import allocate
 from prs_jax.mesh.host import edge_lookup
-from prs_jax.mesh.topology import compute_topology_jit
+from prs_jax.mesh.topology import host_topology
 from prs_jax.metrics.sampling import closest_points, sample_surface
 
 
@@ -104,7 +104,7 @@ def edge_flip_quads(verts, faces, *, topology=None):
     """
     if topology is None:
         mesh = allocate(verts, faces)
-        topology = compute_topology_jit(mesh)
+        topology = host_topology(mesh)
         fc, vc = mesh.face_capacity, mesh.vert_capacity
     else:
         fc, vc = topology.face_edges.shape[0], topology.valence.shape[0]

@@ -244,6 +244,95 @@ compilation per mesh capacity for the whole process (a ``jax.jit(...)`` per call
 call, traces again)."""
 
 
+def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, error=0) -> tuple:
+    """:func:`compute_topology` in numpy: the :class:`MeshTopology` fields, in order, as host
+    arrays, of padded ``faces i32[Fc, 3]`` (the first ``n_faces`` real, the sentinel
+    ``vert_capacity`` in the rest) with the mesh's ``error`` bits. :func:`host_topology` puts
+    them on the device; the patch inputs (:mod:`prs_jax.patches.inputs`) use them as they are."""
+    import numpy as np  # local: the module's namespace is jnp throughout
+
+    faces = np.asarray(faces, np.int32)
+    fc, ec = faces.shape[0], int(edge_capacity)
+    vc, n_faces, mesh_error = int(vert_capacity), int(n_faces), int(error)
+    if ec <= 0:
+        raise ValueError("PaddedMesh.edge_capacity must be positive; build meshes with allocate()")
+    i32 = np.int32
+    src = faces.reshape(-1)
+    dst = np.roll(faces, -1, axis=1).reshape(-1)
+    face_id = np.repeat(np.arange(fc, dtype=i32), 3)
+    corner = np.tile(np.arange(3, dtype=i32), fc)
+    valid = np.repeat(np.arange(fc) < n_faces, 3) & (src != dst)
+    lo = np.where(valid, np.minimum(src, dst), vc).astype(i32)
+    hi = np.where(valid, np.maximum(src, dst), vc).astype(i32)
+    order = np.lexsort((hi, lo))                           # stable, as lexsort_pairs
+    slo, shi, svalid = lo[order], hi[order], valid[order]
+    new_group = np.concatenate([[True], (slo[1:] != slo[:-1]) | (shi[1:] != shi[:-1])])
+    is_start = new_group & svalid
+    sedge = np.cumsum(is_start, dtype=i32) - 1
+    n_edges_total = int(is_start.sum())
+    pos = np.arange(3 * fc, dtype=i32)
+    rank = pos - np.maximum.accumulate(np.where(new_group, pos, 0))
+    keep = svalid & (sedge < ec)                           # the rest is dropped (overflow, padding)
+
+    edges = np.full((ec, 2), vc, i32)
+    edges[sedge[keep]] = np.stack([slo[keep], shi[keep]], -1)
+    count = np.bincount(sedge[keep], minlength=ec).astype(i32)
+
+    sface, scorner, ssrc = face_id[order], corner[order], src[order]
+    forward = ssrc == slo
+    slot = keep & (rank < 2)
+    e_s, r_s = sedge[slot], rank[slot]
+    raw_faces = np.full((ec, 2), fc, i32)
+    raw_faces[e_s, r_s] = sface[slot]
+    raw_corner = np.zeros((ec, 2), i32)
+    raw_corner[e_s, r_s] = scorner[slot]
+    raw_fwd = np.zeros((ec, 2), bool)
+    raw_fwd[e_s, r_s] = forward[slot]
+    swap = (~raw_fwd[:, 0]) & (raw_faces[:, 1] < fc) & raw_fwd[:, 1]
+    edge_faces = np.where(swap[:, None], raw_faces[:, ::-1], raw_faces)
+    edge_corner = np.where(swap[:, None], raw_corner[:, ::-1], raw_corner)
+    fwd = np.where(swap[:, None], raw_fwd[:, ::-1], raw_fwd)
+    same_direction = (count >= 2) & (fwd[:, 0] == fwd[:, 1])
+
+    face_edges = np.full((fc, 3), ec, i32)
+    face_edges[sface, scorner] = np.where(keep, sedge, ec)
+
+    # finish_topology
+    faces_fill = np.concatenate([faces, np.full((1, 3), vc, i32)], 0)
+    face_edges_fill = np.concatenate([face_edges, np.full((1, 3), ec, i32)], 0)
+    has_face = edge_faces < fc
+    edge_opposite = np.where(has_face, faces_fill[edge_faces, (edge_corner + 2) % 3], vc).astype(i32)
+    n1 = np.where(has_face, face_edges_fill[edge_faces, (edge_corner + 1) % 3], ec)
+    n2 = np.where(has_face, face_edges_fill[edge_faces, (edge_corner + 2) % 3], ec)
+    edge_neighbors = np.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1).astype(i32)
+    emask = np.arange(ec) < n_edges_total
+    real = edges[emask]
+    valence = (np.bincount(real[:, 0][real[:, 0] < vc], minlength=vc)[:vc]
+               + np.bincount(real[:, 1][real[:, 1] < vc], minlength=vc)[:vc]).astype(i32)
+    error = mesh_error
+    if n_edges_total > ec:
+        error |= ERROR_EDGE_OVERFLOW
+    if np.any(emask & (count > 2)):
+        error |= ERROR_NONMANIFOLD_EDGE
+    return (edges, i32(min(n_edges_total, ec)), edge_faces.astype(i32), edge_corner.astype(i32),
+            edge_opposite, face_edges, edge_neighbors, count, same_direction, valence, i32(error))
+
+
+def host_topology(mesh: PaddedMesh) -> MeshTopology:
+    """:func:`compute_topology` of a concrete ``mesh``, computed with numpy on the host: array for
+    array the same result (tests/test_mesh_core.py compares them, overflow and non-manifold
+    input included), placed on the device with ``jax.device_put``.
+
+    Host code (the pipeline's stages, the warm-up) calls this instead of
+    :data:`compute_topology_jit`: the half-edge sort and its scatters are ~0.1 s of numpy at 100k
+    faces, while the jitted program cost 1.5 s of XLA compilation on a first call and its trace,
+    lowering and cache load on every later process (experiments/results/bench_remesh_cli_s23.md).
+    Not jittable (it reads the arrays); inside a jitted function use :func:`compute_topology`."""
+    arrays = topology_arrays(mesh.faces, mesh.n_faces, mesh.vert_capacity, mesh.edge_capacity, mesh.error)
+    # one device_put of the tuple (jnp.asarray would compile a small program per array)
+    return MeshTopology(*jax.device_put(arrays))
+
+
 def lower_bound_pairs(edges: jax.Array, n_edges: jax.Array, lo: jax.Array, hi: jax.Array) -> jax.Array:
     """``i32[...]``: how many of the first ``n_edges`` rows of the lexicographically sorted
     ``edges i32[Ec, 2]`` are less than ``(lo, hi)`` (``lo <= hi``), i.e. where the pair sits or

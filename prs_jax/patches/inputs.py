@@ -1,34 +1,58 @@
 """Padded network inputs for a list of patches (shared by the data pipeline and inference).
 
-Host side: the per-patch topology is computed by the jitted mesh core at one fixed capacity
-``(Nv, Nf, Ne)``, so all patches of a size share one compilation.
+Host side, numpy: each patch's topology (:func:`~prs_jax.mesh.topology.topology_arrays`, the
+jitted ``compute_topology``'s arrays), cotangent weights and vertex normals at one fixed capacity
+``(Nv, Nf, Ne)``. They were one jitted program per capacity; its compilation was 1.9 s of a
+first ``prs remesh`` call (on the main thread, before the priors could run) and its trace and
+cache load ~0.2 s of every later one, for ~1 ms of work per patch.
 """
 
 from __future__ import annotations
 
-import jax
 import numpy as np
 
-from prs_jax.mesh import PaddedMesh, compute_topology, cotangent_weights, vertex_normals
+from prs_jax.mesh.geometry import TINY_SQ
 from prs_jax.mesh.host import edge_keys  # noqa: F401 - re-exported for old callers
+from prs_jax.mesh.topology import topology_arrays
 from prs_jax.patches import Patch, capacities_for
 
-_TOPO_CACHE: dict = {}
+
+def _safe_norm(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """``mesh.geometry.safe_norm`` in numpy (f32): 0 where ``|x|² <= TINY_SQ``."""
+    sq = np.sum(x * x, axis=-1, keepdims=keepdims)
+    return np.where(sq > TINY_SQ, np.sqrt(np.where(sq > TINY_SQ, sq, 1.0)), 0.0).astype(np.float32)
 
 
-def _patch_topology_fn(nv: int, nf: int, ne: int):
-
-
-    @jax.jit
-    def fn(verts, faces, n_verts, n_faces):
-        mesh = PaddedMesh(verts=verts, faces=faces, n_verts=n_verts, n_faces=n_faces,
-                          error=jax.numpy.int32(0), edge_capacity=ne)
-        topo = compute_topology(mesh)
-        return (topo.edges, topo.n_edges, topo.edge_opposite, topo.edge_neighbors,
-                topo.edge_face_count, cotangent_weights(mesh, topo), vertex_normals(mesh),
-                topo.error)
-
-    return fn
+def patch_geometry(pv: np.ndarray, pf: np.ndarray, n_verts: int, n_faces: int, edge_capacity: int):
+    """Topology, cotangent weights and vertex normals of one padded patch (``pv f32[Nv, 3]``,
+    ``pf i32[Nf, 3]`` with sentinel ``Nv``), as the jitted mesh core defines them
+    (``compute_topology``, ``cotangent_weights``, ``vertex_normals``; tests/test_data_pipeline.py
+    compares them). Returns ``(edges, n_edges, edge_opposite, edge_neighbors, edge_face_count,
+    cot_weights, normals, error)``."""
+    nv_cap, nf_cap = pv.shape[0], pf.shape[0]
+    (edges, n_edges, edge_faces, _, opp, _, nbr, count, _, _, error) = topology_arrays(
+        pf, n_faces, nv_cap, edge_capacity)
+    pvp = np.concatenate([pv, np.zeros((1, 3), np.float32)], 0)   # sentinel row
+    # cotangent weights: 0.5 (cot α + cot β) over the edge's (one or two) faces
+    a, b, o = pvp[edges[:, 0]][:, None, :], pvp[edges[:, 1]][:, None, :], pvp[opp]
+    u, w = a - o, b - o
+    cos_num = np.sum(u * w, -1)
+    sin_num = _safe_norm(np.cross(u, w))
+    ok = (edge_faces < nf_cap) & (sin_num > 0)
+    cot = np.where(ok, cos_num / np.where(ok, sin_num, 1.0), 0.0)
+    cot = (0.5 * np.sum(cot, -1) * (np.arange(edge_capacity) < n_edges)).astype(np.float32)
+    # area-weighted vertex normals of the real faces
+    corners = pvp[pf]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    cross = cross * (np.arange(nf_cap) < n_faces)[:, None]
+    acc = np.zeros((nv_cap + 1, 3), np.float32)
+    for i in range(3):
+        np.add.at(acc, pf[:, i], cross)
+    acc = acc[:nv_cap]
+    norm = _safe_norm(acc, keepdims=True)
+    normals = np.where(norm > 0, acc / np.where(norm > 0, norm, 1.0), 0.0)
+    normals = (normals * (np.arange(nv_cap) < n_verts)[:, None]).astype(np.float32)
+    return edges, n_edges, opp, nbr, count, cot, normals, error
 
 
 def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: int) -> dict:
@@ -45,10 +69,6 @@ def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: 
     v = np.asarray(verts, np.float64)
     lam = float(voxel_size)
     nv_cap, nf_cap, ne_cap = capacities_for(patch_size)
-    key = (nv_cap, nf_cap, ne_cap)
-    if key not in _TOPO_CACHE:
-        _TOPO_CACHE[key] = _patch_topology_fn(*key)
-    topo_fn = _TOPO_CACHE[key]
     rows, kept = [], []
     for pi, p in enumerate(patches):
         n, m = len(p.vert_ids), len(p.faces)
@@ -59,10 +79,7 @@ def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: 
         pv[:n] = (v[p.vert_ids] - centre) / lam
         pf = np.full((nf_cap, 3), nv_cap, np.int32)
         pf[:m] = p.faces
-        # to numpy at once: slicing a device array by a per-patch length compiles a new
-        # gather for every distinct length (seconds per CLI call)
-        edges, n_edges, opp, nbr, count, cot, normals, err = (
-            np.asarray(x) for x in topo_fn(pv, pf, np.int32(n), np.int32(m)))
+        edges, n_edges, opp, nbr, count, cot, normals, err = patch_geometry(pv, pf, n, m, ne_cap)
         if int(err) != 0:
             continue
         ne = int(n_edges)

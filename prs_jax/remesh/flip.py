@@ -31,10 +31,10 @@ from prs_jax.mesh.geometry import padded_verts
 from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, PaddedMesh
 from prs_jax.mesh.topology import (
     MeshTopology,
-    compute_topology_jit,
     face_edges_topology_core,
     find_edges,
     finish_topology,
+    host_topology,
     lexsort_pairs,
     lower_bound_pairs,
     sorted_topology_core,
@@ -535,7 +535,7 @@ def flip_step(mesh: PaddedMesh, topology: MeshTopology, score: jax.Array,
             _modified_faces(modified_faces, topology, final), stats)
 
 
-_topology = compute_topology_jit
+_topology = host_topology   # numpy: no compiled program for the sort (mesh.topology.host_topology)
 
 
 def _score(improvement_fn, mesh, topology):

@@ -20,11 +20,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.coarse import collapse_short_edges
-from prs_jax.mesh import MeshError, allocate, check_invariants, pad_rows
+from prs_jax.mesh import MeshError, allocate, pad_rows
 from prs_jax.mesh.host import edge_lookup, surface_distance, unique_edges
 from prs_jax.mesh.info import check_remesh_input, invariant_summary, refuse_unless_mc_like
 from prs_jax.mesh.invariants import output_violations
-from prs_jax.mesh.topology import compute_topology_jit
+from prs_jax.mesh.topology import host_topology
 from prs_jax.params import PAPER, TRUNCATION
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.guard import GuardConfig, HarmMeter, frozen_edge_mask, harm_region
@@ -254,7 +254,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
     return v, f, lam, report
 
 
-_topology = compute_topology_jit
+_topology = host_topology   # numpy: no compiled program for the sort (mesh.topology.host_topology)
 
 
 def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries: int = 4, topology=None):
@@ -611,8 +611,9 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             log(f"guard: {last['frozen']} of {len(v)} vertices left as prepared; "
                 f"{last['bad_samples'] + last['bad_vertices']} deviations remain")
     out_v, out_f = mesh.to_numpy()
-    warmup.ready("invariants")
-    final = check_invariants(allocate(out_v, out_f)).summary()
+    # the output is checked like the input, on the host (mesh.info.invariant_summary: the jitted
+    # check's counts, tests/test_info.py): its program cost 1.7 s of a first call's compilation
+    final = invariant_summary(out_v, out_f)
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all
     broken = output_violations(final, report["prepare"]["invariants"])

@@ -33,7 +33,7 @@ import numpy as np
 
 from prs_jax.mesh import geometry
 from prs_jax.mesh.padded import PaddedMesh
-from prs_jax.mesh.topology import MeshTopology, compute_topology_jit
+from prs_jax.mesh.topology import MeshTopology, host_topology
 from prs_jax.remesh.flip import (
     after_flips,
     evaluate_where,
@@ -155,7 +155,7 @@ def postprocess_step(mesh: PaddedMesh, topology: MeshTopology, protected: jax.Ar
     return new_mesh, new_topology, new_protected, stats
 
 
-_topology = compute_topology_jit
+_topology = host_topology   # numpy: no compiled program for the sort (mesh.topology.host_topology)
 
 
 def _vertex_protection(topology: MeshTopology, protected_vertices: jax.Array) -> jax.Array:

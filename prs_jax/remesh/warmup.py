@@ -1,7 +1,7 @@
 """Compile the edit stages in the background while the priors run.
 
 A new process (every ``prs remesh`` call) traces, lowers and compiles the jitted edit stages
-(topology, snap, flip sets, postprocess, the final invariant check) on first use: about 12 s of
+(snap, flip sets, postprocess; the topology and the final invariant check are numpy) on first use: about 12 s of
 XLA compilation at 100k faces with an empty compilation cache, and 2-3 s of tracing, lowering
 and cache loading with a warm one. All of it depends only on the mesh's padded capacities and
 the run's static settings, which are known as soon as the input is prepared, so
@@ -23,15 +23,14 @@ import threading
 import jax
 import numpy as np
 
-from prs_jax.mesh.invariants import check_invariants
 from prs_jax.mesh.padded import PaddedMesh, allocate
-from prs_jax.mesh.topology import compute_topology_jit
+from prs_jax.mesh.topology import host_topology
 from prs_jax.params import TRUNCATION
 from prs_jax.remesh.flip import flip_iterations
 from prs_jax.remesh.postprocess import postprocess_loop
 from prs_jax.remesh.snap import snap_vertices
 
-STAGES = ("topology", "snap", "flip", "post", "invariants")
+STAGES = ("topology", "snap", "flip", "post")
 """The stages :meth:`StageWarmup.ready` knows. "flip" and "post" run one program
 (:func:`~prs_jax.remesh.edit_loop.edit_loop`): whichever is compiled first serves both."""
 
@@ -89,7 +88,7 @@ class StageWarmup:
     def _compile(self) -> None:
         cfg, mesh = self._config, self._mesh
         vc = mesh.vert_capacity
-        topology = jax.block_until_ready(compute_topology_jit(mesh))
+        topology = jax.block_until_ready(host_topology(mesh))
         self._done["topology"].set()
         ec = topology.edge_capacity
         if cfg.snap:
@@ -111,8 +110,6 @@ class StageWarmup:
                                                    np.float32(cfg.post_dot), np.int32(0),
                                                    protected_fn=None, limits=cfg.limits))
         self._done["post"].set()
-        jax.block_until_ready(check_invariants(mesh))
-        self._done["invariants"].set()
 
 
 __all__ = ["StageWarmup", "STAGES", "empty_like"]
