@@ -604,3 +604,91 @@ def test_host_topology_of_a_marching_cubes_mesh_matches_after_the_radix_sort():
     for field in dataclasses.fields(want):
         np.testing.assert_array_equal(np.asarray(getattr(got, field.name)),
                                       np.asarray(getattr(want, field.name)), err_msg=field.name)
+
+
+# ----------------------------------------------------------------------- numpy OBJ / PLY paths
+def _trimesh_load(path):
+    from prs_jax.mesh import io
+
+    v, f = io._load_with_trimesh(path)
+    return io.merge_vertices(*io.validate_arrays(v, f))
+
+
+@pytest.mark.parametrize("name, text, plain", [
+    ("crlf.obj", "# made by hand\r\nv 0 0 0\r\nv 1 0 0\r\nv 0 1 0\r\nv 0 0 1\r\n\r\n"
+                 "f 1 3 2\r\nf 1 2 4\r\nf 2 3 4\r\nf 1 4 3\r\n", True),
+    ("spaces.obj", "v 0 0 0\nv 1  0 0\nv 0 1 0  \nv 0 0 1.0e0\nf 1 3 2\nf 1 2 4\nf 2 3 4 \nf 1 4 3\n", True),
+    ("normals.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvn 0 0 1\n"
+                    "f 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
+    ("negative.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -2 -3\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
+    ("slashes.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1//1 3//1 2//1\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
+    ("group.obj", "o part\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
+])
+def test_the_plain_obj_reader_takes_only_plain_files_and_agrees_with_trimesh(tmp_path, name, text, plain):
+    from prs_jax.mesh import io
+
+    path = tmp_path / name
+    path.write_bytes(text.encode())
+    assert (io._read_plain_obj(path) is not None) == plain
+    v, f = io.load_mesh(path)
+    tv, tf = _trimesh_load(path)
+    np.testing.assert_array_equal(v, tv)
+    np.testing.assert_array_equal(f, tf)
+
+
+def test_the_plain_obj_reader_takes_tabs_which_trimesh_refuses(tmp_path):
+    from prs_jax.mesh import io
+
+    path = tmp_path / "tabs.obj"
+    path.write_text("v\t0 0 0\nv 1\t0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf\t1 4 3\n")
+    v, f = io.load_mesh(path)
+    want_v, want_f = io.merge_vertices(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+                                       np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]))
+    np.testing.assert_array_equal(v, want_v)
+    np.testing.assert_array_equal(f, want_f)
+
+
+def test_the_plain_obj_reader_agrees_with_trimesh_on_a_marching_cubes_mesh(tmp_path):
+    from prs_jax.coarse import make_coarse
+    from prs_jax.mesh import io
+    from prs_jax.shapes import generate_shape
+
+    c = make_coarse(generate_shape(3), seed=3, resolution=40)
+    io.save_mesh(tmp_path / "mc.obj", c.mc_verts, c.mc_faces)           # trimesh's OBJ writer
+    assert io._read_plain_obj(tmp_path / "mc.obj") is not None
+    v, f = io.load_mesh(tmp_path / "mc.obj")
+    tv, tf = _trimesh_load(tmp_path / "mc.obj")
+    np.testing.assert_array_equal(v, tv)
+    np.testing.assert_array_equal(f, tf)
+    # the numpy PLY writer: trimesh's layout byte for byte after the header's comment line,
+    # and trimesh reads back the same arrays
+    import trimesh
+
+    io.save_mesh(tmp_path / "mc.ply", v, f)
+    ours = (tmp_path / "mc.ply").read_bytes()
+    theirs = trimesh.Trimesh(vertices=v, faces=f, process=False).export(file_type="ply")
+    assert ours.split(b"end_header\n", 1)[1] == theirs.split(b"end_header\n", 1)[1]
+    drop_comment = lambda h: [line for line in h.split(b"\n") if not line.startswith(b"comment")]  # noqa: E731
+    assert drop_comment(ours.split(b"end_header\n")[0]) == drop_comment(theirs.split(b"end_header\n")[0])
+    back = trimesh.load(str(tmp_path / "mc.ply"), process=False, force="mesh")
+    np.testing.assert_array_equal(np.asarray(back.vertices), v.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(np.asarray(back.faces), f)
+
+
+def test_remeshing_an_obj_into_a_ply_never_imports_trimesh(tmp_path):
+    import subprocess
+    import sys
+
+    from prs_jax.coarse import make_coarse
+    from prs_jax.mesh import io
+    from prs_jax.shapes import generate_shape
+
+    c = make_coarse(generate_shape(1), seed=1, resolution=32)
+    io.save_mesh(tmp_path / "in.obj", c.mc_verts, c.mc_faces)
+    code = ("import sys; from prs_jax.cli import main; rc = main(['remesh', sys.argv[1], '-o', sys.argv[2], '-q']); "
+            "print('TRIMESH' if 'trimesh' in sys.modules else 'NO-TRIMESH'); sys.exit(rc)")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "in.obj"), str(tmp_path / "out.ply")],
+                         capture_output=True, text=True, env={**__import__("os").environ, "PRS_JAX_CACHE_DIR": "off"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "NO-TRIMESH" in out.stdout, out.stdout
+    assert (tmp_path / "out.ply").stat().st_size > 0

@@ -5,6 +5,15 @@ GLB), concatenates scenes, merges duplicate vertices and validates the result, r
 :class:`MeshError` with a one-line message. ``save_mesh`` writes atomically (temporary file in the
 target folder, then ``os.replace``), so an interrupted or failed write never leaves a partial or
 overwritten output.
+
+Two formats have a numpy path of their own, so that ``prs remesh`` of an OBJ to a PLY never
+imports trimesh (0.35-0.6 s of a warm call's start-up, with networkx) and reads 100k faces in
+0.1 s instead of 0.3 s: an OBJ made only of ``v x y z`` and ``f a b c`` lines (comments and blank
+lines allowed; what marching cubes writers, ours included, produce) is parsed directly, and a
+PLY is written directly as binary little-endian float32 vertices and ``uchar int`` triangle lists,
+the layout trimesh wrote. Anything else (normals, texture coordinates, groups, negative or
+slashed indices, any other format) goes through trimesh, imported then. tests/test_mesh_core.py
+checks that both paths give the same arrays.
 """
 
 from __future__ import annotations
@@ -15,7 +24,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from prs_jax.mesh.host import MeshError, unique_rows, validate_arrays
 
@@ -55,6 +63,47 @@ def _polygon_faces_in_text(path: Path) -> int:
     except (UnicodeDecodeError, ValueError, OSError):
         return 0
     return 0
+
+
+# A whole OBJ file that the numpy reader takes: every line is "v" with three plain numbers, "f"
+# with three positive indices (no slashes), a comment or blank. One C-level scan finds the first
+# line that is none of these (then trimesh reads the file).
+_OBJ_OTHER_LINE = re.compile(
+    rb"^(?!(?:v[ \t]+[^\s/]+[ \t]+[^\s/]+[ \t]+[^\s/]+|f[ \t]+[^\s/-]+[ \t]+[^\s/-]+[ \t]+[^\s/-]+"
+    rb"|#[^\n]*|)[ \t\r]*$)[^\n]*", re.MULTILINE)
+
+
+def _read_plain_obj(path: Path):
+    """``(verts f64[V, 3], faces i64[F, 3])`` of an OBJ holding only vertex and triangle lines,
+    or None when the file has anything else (or a number does not parse): trimesh reads it."""
+    data = path.read_bytes()
+    if _OBJ_OTHER_LINE.search(data):
+        return None
+    lines = data.split(b"\n")
+    vtext = b" ".join([line[1:] for line in lines if line.startswith(b"v")])
+    ftext = b" ".join([line[1:] for line in lines if line.startswith(b"f")])
+    n_v = sum(1 for line in lines if line.startswith(b"v"))
+    n_f = sum(1 for line in lines if line.startswith(b"f"))
+    try:
+        verts = np.array(vtext.split(), dtype=np.float64)
+        faces = np.array(ftext.split(), dtype=np.int64)
+    except ValueError:           # a token that is not a number: trimesh's message
+        return None
+    if n_f == 0 or verts.size != 3 * n_v or faces.size != 3 * n_f:
+        return None              # (no faces: trimesh's message says what the file holds)
+    return verts.reshape(-1, 3), faces.reshape(-1, 3) - 1
+
+
+def _ply_bytes(verts: np.ndarray, faces: np.ndarray) -> bytes:
+    """Binary little-endian PLY of a triangle mesh: float32 ``x y z``, ``uchar int`` lists."""
+    v = np.ascontiguousarray(verts, dtype="<f4")
+    packed = np.empty(len(faces), dtype=[("count", "<u1"), ("index", "<i4", (3,))])
+    packed["count"] = 3
+    packed["index"] = faces
+    header = ("ply\nformat binary_little_endian 1.0\ncomment written by prs_jax\n"
+              f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
+              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+    return header.encode("ascii") + v.tobytes() + packed.tobytes()
 
 
 def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None = None,
@@ -123,6 +172,25 @@ def load_mesh(path, *, merge: bool = True) -> tuple[np.ndarray, np.ndarray]:
     if path.suffix.lower() not in SUPPORTED_SUFFIXES:
         raise MeshError(f"{path}: unsupported format '{path.suffix}'; "
                         f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
+    plain = _read_plain_obj(path) if path.suffix.lower() == ".obj" else None
+    if plain is not None:
+        verts, faces = plain
+    else:
+        verts, faces = _load_with_trimesh(path)
+    if faces.size == 0 or verts.size == 0:
+        raise MeshError(f"{path}: empty mesh (no faces); check that the file holds a surface")
+    try:
+        verts, faces = validate_arrays(verts, faces.reshape(-1, faces.shape[-1]))
+    except MeshError as exc:
+        raise MeshError(f"{path}: {exc}") from None
+    if merge:
+        verts, faces = merge_vertices(verts, faces)
+    return verts, faces.astype(np.int64)
+
+
+def _load_with_trimesh(path: Path):
+    import trimesh  # lazy: the plain-OBJ path and `prs --help` do without it
+
     polys = _polygon_faces_in_text(path)
     if polys:
         raise MeshError(f"{path}: {polys} faces are not triangles; triangulate the mesh first")
@@ -133,17 +201,7 @@ def load_mesh(path, *, merge: bool = True) -> tuple[np.ndarray, np.ndarray]:
         raise MeshError(f"{path}: cannot be read as a mesh ({msg})") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise MeshError(f"{path}: holds no triangle surface (got {type(loaded).__name__})")
-    verts = np.asarray(loaded.vertices, dtype=np.float64)
-    faces = np.asarray(loaded.faces)
-    if faces.size == 0 or verts.size == 0:
-        raise MeshError(f"{path}: empty mesh (no faces); check that the file holds a surface")
-    try:
-        verts, faces = validate_arrays(verts, faces.reshape(-1, faces.shape[-1]))
-    except MeshError as exc:
-        raise MeshError(f"{path}: {exc}") from None
-    if merge:
-        verts, faces = merge_vertices(verts, faces)
-    return verts, faces.astype(np.int64)
+    return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces)
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
@@ -183,8 +241,13 @@ def save_mesh(path, verts, faces, *, protect=()) -> None:
     if suffix not in SUPPORTED_SUFFIXES:
         raise MeshError(f"{path}: unsupported output format '{path.suffix}'; "
                         f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
-    mesh = trimesh.Trimesh(vertices=np.asarray(verts), faces=np.asarray(faces), process=False)
-    data = mesh.export(file_type=suffix.lstrip("."))
-    if isinstance(data, str):
-        data = data.encode()
+    if suffix == ".ply":
+        data = _ply_bytes(np.asarray(verts), np.asarray(faces))
+    else:
+        import trimesh  # lazy: see the module docstring
+
+        mesh = trimesh.Trimesh(vertices=np.asarray(verts), faces=np.asarray(faces), process=False)
+        data = mesh.export(file_type=suffix.lstrip("."))
+        if isinstance(data, str):
+            data = data.encode()
     atomic_write_bytes(path, data)

@@ -22,7 +22,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-import trimesh
 
 from prs_jax.mesh.host import MeshError, validate_arrays  # noqa: F401 - re-exported (numpy-only home)
 from prs_jax.runtime import register_pytree_class
@@ -109,6 +108,7 @@ class PaddedMesh:
 
     def to_trimesh(self):
         """A ``trimesh.Trimesh`` of the real elements (host side, no processing)."""
+        import trimesh  # lazy: the remeshing path never needs it (mesh.io)
 
         v, f = self.to_numpy()
         return trimesh.Trimesh(vertices=v, faces=f, process=False)

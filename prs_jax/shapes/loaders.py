@@ -19,7 +19,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from prs_jax.shapes.cad_shape import (
     CADShape,
@@ -227,6 +226,8 @@ def load_mesh_with_dihedral_features(
         raise ValueError(f"mesh file {path} does not exist; check the path")
     if path.stat().st_size == 0:
         raise ValueError(f"mesh file {path} is empty (0 bytes); pass a non-empty mesh file")
+    import trimesh  # lazy: `prs remesh` imports this package and never loads a GT mesh
+
     try:
         mesh = trimesh.load(str(path), force="mesh", process=False)
     except Exception as err:
