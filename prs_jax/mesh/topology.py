@@ -25,6 +25,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh
 from prs_jax.runtime import exported_jit, register_pytree_class
@@ -249,8 +250,6 @@ def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, erro
     arrays, of padded ``faces i32[Fc, 3]`` (the first ``n_faces`` real, the sentinel
     ``vert_capacity`` in the rest) with the mesh's ``error`` bits. :func:`host_topology` puts
     them on the device; the patch inputs (:mod:`prs_jax.patches.inputs`) use them as they are."""
-    import numpy as np  # local: the module's namespace is jnp throughout
-
     faces = np.asarray(faces, np.int32)
     fc, ec = faces.shape[0], int(edge_capacity)
     vc, n_faces, mesh_error = int(vert_capacity), int(n_faces), int(error)
