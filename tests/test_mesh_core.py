@@ -654,16 +654,19 @@ def test_the_plain_obj_reader_agrees_with_trimesh_on_a_marching_cubes_mesh(tmp_p
     from prs_jax.shapes import generate_shape
 
     c = make_coarse(generate_shape(3), seed=3, resolution=40)
-    io.save_mesh(tmp_path / "mc.obj", c.mc_verts, c.mc_faces)           # trimesh's OBJ writer
+    io.save_mesh(tmp_path / "mc.obj", c.mc_verts, c.mc_faces)           # the numpy OBJ writer
     assert io._read_plain_obj(tmp_path / "mc.obj") is not None
+    import trimesh
+
+    theirs = trimesh.Trimesh(vertices=c.mc_verts, faces=c.mc_faces, process=False).export(file_type="obj")
+    ours = (tmp_path / "mc.obj").read_text()
+    assert ours.startswith("#") and ours.split("\n", 1)[1] == theirs.split("\n", 1)[1]   # same after the comment
     v, f = io.load_mesh(tmp_path / "mc.obj")
     tv, tf = _trimesh_load(tmp_path / "mc.obj")
     np.testing.assert_array_equal(v, tv)
     np.testing.assert_array_equal(f, tf)
     # the numpy PLY writer: trimesh's layout byte for byte after the header's comment line,
     # and trimesh reads back the same arrays
-    import trimesh
-
     io.save_mesh(tmp_path / "mc.ply", v, f)
     ours = (tmp_path / "mc.ply").read_bytes()
     theirs = trimesh.Trimesh(vertices=v, faces=f, process=False).export(file_type="ply")
@@ -675,7 +678,7 @@ def test_the_plain_obj_reader_agrees_with_trimesh_on_a_marching_cubes_mesh(tmp_p
     np.testing.assert_array_equal(np.asarray(back.faces), f)
 
 
-def test_remeshing_an_obj_into_a_ply_never_imports_trimesh(tmp_path):
+def test_remeshing_an_obj_into_a_ply_or_an_obj_never_imports_trimesh(tmp_path):
     import subprocess
     import sys
 
@@ -692,3 +695,6 @@ def test_remeshing_an_obj_into_a_ply_never_imports_trimesh(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "NO-TRIMESH" in out.stdout, out.stdout
     assert (tmp_path / "out.ply").stat().st_size > 0
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "in.obj"), str(tmp_path / "out.obj")],
+                         capture_output=True, text=True, env={**__import__("os").environ, "PRS_JAX_CACHE_DIR": "off"})
+    assert out.returncode == 0 and "NO-TRIMESH" in out.stdout, (out.stdout, out.stderr[-2000:])

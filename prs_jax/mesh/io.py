@@ -6,14 +6,15 @@ GLB), concatenates scenes, merges duplicate vertices and validates the result, r
 target folder, then ``os.replace``), so an interrupted or failed write never leaves a partial or
 overwritten output.
 
-Two formats have a numpy path of their own, so that ``prs remesh`` of an OBJ to a PLY never
-imports trimesh (0.35-0.6 s of a warm call's start-up, with networkx) and reads 100k faces in
-0.1 s instead of 0.3 s: an OBJ made only of ``v x y z`` and ``f a b c`` lines (comments and blank
-lines allowed; what marching cubes writers, ours included, produce) is parsed directly, and a
-PLY is written directly as binary little-endian float32 vertices and ``uchar int`` triangle lists,
-the layout trimesh wrote. Anything else (normals, texture coordinates, groups, negative or
-slashed indices, any other format) goes through trimesh, imported then. tests/test_mesh_core.py
-checks that both paths give the same arrays.
+OBJ and PLY have a numpy path of their own, so that ``prs remesh`` of an OBJ into an OBJ or a
+PLY never imports trimesh (0.35-0.6 s of a warm call's start-up, with networkx): an OBJ made
+only of ``v x y z`` and ``f a b c`` lines (comments and blank lines allowed; what marching cubes
+writers, ours included, produce) is parsed directly (0.1 s for 100k faces instead of 0.3 s); a
+PLY is written as binary little-endian float32 vertices and ``uchar int`` triangle lists and an
+OBJ as 8-decimal ``v`` and 1-based ``f`` lines, the layouts trimesh wrote (only the header
+comment differs; an OBJ of 100k faces in 0.08 s instead of 0.23 s). Anything else (normals,
+texture coordinates, groups, negative or slashed indices, other formats) goes through trimesh,
+imported then. tests/test_mesh_core.py checks that both paths give the same arrays.
 """
 
 from __future__ import annotations
@@ -104,6 +105,16 @@ def _ply_bytes(verts: np.ndarray, faces: np.ndarray) -> bytes:
               f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
               f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
     return header.encode("ascii") + v.tobytes() + packed.tobytes()
+
+
+def _obj_bytes(verts: np.ndarray, faces: np.ndarray) -> bytes:
+    """OBJ text of a triangle mesh: ``v`` lines with 8 decimals, 1-based ``f`` lines (trimesh's
+    layout, one C-level format of the whole array instead of its per-row Python)."""
+    v = np.asarray(verts, np.float64)
+    f = np.asarray(faces, np.int64) + 1
+    text = ("# written by prs_jax\n" + ("v %.8f %.8f %.8f\n" * len(v)) % tuple(v.ravel())
+            + ("f %d %d %d\n" * len(f)) % tuple(f.ravel()) + "\n")
+    return text.encode("ascii")
 
 
 def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None = None,
@@ -243,6 +254,8 @@ def save_mesh(path, verts, faces, *, protect=()) -> None:
                         f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
     if suffix == ".ply":
         data = _ply_bytes(np.asarray(verts), np.asarray(faces))
+    elif suffix == ".obj":
+        data = _obj_bytes(verts, faces)
     else:
         import trimesh  # lazy: see the module docstring
 
