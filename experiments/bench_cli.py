@@ -65,7 +65,14 @@ def run_cli(root: Path, args: list[str], cache: Path, cwd: Path) -> tuple[float,
 
 
 def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    """sha256 of the written mesh's arrays (float64 vertices, int64 faces, as read back without
+    merging), not of the file: a writer's header comment (trimesh's, then prs_jax's own since
+    session 23) does not make two equal meshes differ."""
+    from prs_jax.mesh.io import load_mesh
+
+    v, f = load_mesh(path, merge=False)
+    return hashlib.sha256(np.ascontiguousarray(v, np.float64).tobytes()
+                          + np.ascontiguousarray(f, np.int64).tobytes()).hexdigest()[:12]
 
 
 def main(argv=None):
@@ -141,7 +148,7 @@ def main(argv=None):
                            capture_output=True)
         shutil.rmtree(work, ignore_errors=True)
     lines = ["| MC33 faces | res | version | commit | cold call (s) | warm call (s) | peak RSS (GiB) "
-             "| speed-up cold / warm | output sha256 |", "|" + " --- |" * 9]
+             "| speed-up cold / warm | output sha256 (arrays) |", "|" + " --- |" * 9]
     base_name = "baseline" if args.baseline else "this commit"
     base_rows = {r["faces"]: r for r in rows if r["version"] == base_name}
     for r in rows:
