@@ -34,12 +34,13 @@ MEASURES = [("band_head_fpr_at_target", "band FPR @ recall 0.95", True),
             ("snap_target_error_median", "snap-target err (λ)", True)]
 
 
-def evaluate(priors: str, data: str, cache: Path | None, name: str) -> dict:
+def evaluate(priors: str, data: str, cache: Path | None, name: str, tta: int = 1) -> dict:
     path = cache / f"{name}_{Path(data).name}.json" if cache else None
     if path is not None and path.exists():
         return json.loads(path.read_text())
     prs = Path(sys.executable).with_name("prs")
-    out = subprocess.run([str(prs), "eval-priors", "--data", data, "--priors", priors, "--raw-distance"],
+    extra = ["--tta", str(tta)] if tta > 1 else []
+    out = subprocess.run([str(prs), "eval-priors", "--data", data, "--priors", priors, "--raw-distance", *extra],
                          capture_output=True, text=True, check=False)
     if out.returncode != 0:
         raise SystemExit(f"eval-priors failed on {data} with {priors}: {out.stderr.strip().splitlines()[-1:]}")
@@ -55,11 +56,17 @@ def main(argv=None):
     ap.add_argument("--priors", nargs="+", required=True, help="one exported .msgpack per name")
     ap.add_argument("--data", nargs="+", required=True, help="validation shard folders")
     ap.add_argument("--cache", type=Path, help="folder for the eval JSONs (reused when present)")
+    ap.add_argument("--tta", type=int, nargs="+", help="per name: test-time rotations (`prs eval-priors "
+                    "--tta`; default 1, none), so one prior can be compared with itself augmented")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     if len(args.names) != len(args.priors):
         ap.error("one --priors file per --names entry")
-    res = {(n, d): evaluate(p, d, args.cache, n) for n, p in zip(args.names, args.priors) for d in args.data}
+    tta = args.tta or [1] * len(args.names)
+    if len(tta) != len(args.names):
+        ap.error("one --tta value per --names entry")
+    res = {(n, d): evaluate(p, d, args.cache, n, t) for n, p, t in zip(args.names, args.priors, tta)
+           for d in args.data}
     head = "| folder | prior | " + " | ".join(col + (" ↓" if low else " ↑") for _, col, low in MEASURES) + " |"
     lines = [head, "| --- | --- |" + " ---: |" * len(MEASURES)]
     wins = {n: 0 for n in args.names}
@@ -77,8 +84,10 @@ def main(argv=None):
     body = "\n".join(lines) + f"\n\nBest value per (folder, measure), counted: {tally} of " \
         f"{len(args.data) * len(MEASURES)}.\n"
     text = write_markdown(args.out, "Fields priors by threshold-free measures",
-                          "Priors: " + ", ".join(f"{n} = `{p}`" for n, p in zip(args.names, args.priors))
-                          + ". Each cell is `prs eval-priors --data FOLDER --priors P --raw-distance`.",
+                          "Priors: " + ", ".join(f"{n} = `{p}`" + (f" with `--tta {t}`" if t > 1 else "")
+                                                 for n, p, t in zip(args.names, args.priors, tta))
+                          + ". Each cell is `prs eval-priors --data FOLDER --priors P --raw-distance`"
+                          " (plus the prior's `--tta`).",
                           body, argv=argv)
     print(text)
 

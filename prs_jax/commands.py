@@ -126,6 +126,8 @@ def _cmd_eval_priors(args) -> int:
 
     if args.by_family and args.by_resolution:
         raise cli.CLIError("choose one of --by-family and --by-resolution")
+    if args.tta < 1:
+        raise cli.CLIError(f"--tta must be at least 1 (1 = no augmentation), not {args.tta}")
     priors = []
     for p in args.priors:
         try:
@@ -147,10 +149,11 @@ def _cmd_eval_priors(args) -> int:
             except ValueError as exc:
                 raise cli.CLIError(str(exc)) from None
             res = evaluate_by_family(priors, ds, groups, max_batches=args.max_batches,
-                                     band_threshold=band_threshold, calibrate=not args.raw_distance)
+                                     band_threshold=band_threshold, calibrate=not args.raw_distance,
+                                     tta=args.tta)
         else:
             res = evaluate(priors, ds, max_batches=args.max_batches, band_threshold=band_threshold,
-                           calibrate=not args.raw_distance)
+                           calibrate=not args.raw_distance, tta=args.tta)
     except FileNotFoundError as exc:
         raise cli.CLIError(str(exc)) from None
     print(json.dumps(res, indent=2, default=float))
@@ -573,6 +576,9 @@ def register(sub) -> None:
     e.add_argument("--raw-distance", action="store_true",
                    help="score the distance head's own d̂, not d̂ through the card's distance_calibration "
                         "(the distances the remeshing uses)")
+    e.add_argument("--tta", type=int, default=1, metavar="N",
+                   help="test-time augmentation: every patch also in N-1 random rotations (seed 0), "
+                        "distances and band probabilities averaged, directions rotated back and averaged")
     e.set_defaults(func=_cmd_eval_priors)
 
     p = sub.add_parser("data", help="make or inspect training datasets")

@@ -331,3 +331,46 @@ def test_band_head_gates_the_learned_provider(data_dir, tmp_path):
     every = LearnedProvider([prior], None, band_threshold=0.0).fields(c.mc_verts, c.mc_faces, lam)
     assert every.stats["band_fraction"] == 1.0
     assert LearnedProvider([prior], None).band_threshold == 0.5     # no card value: 0.5
+
+
+def test_tta_rotations_and_their_average_undo_the_rotation():
+    from prs_jax.train.evaluate import average_rotated, tta_rotations
+
+    rots = tta_rotations(5, seed=3)
+    np.testing.assert_array_equal(rots[0], np.eye(3))
+    for r in rots:
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) > 0
+    np.testing.assert_array_equal(tta_rotations(5, seed=3), rots)        # seeded
+    assert not np.allclose(tta_rotations(5, seed=4)[1], rots[1])
+    with pytest.raises(ValueError):
+        tta_rotations(0)
+    # an equivariant model: each rotated pass sees the direction rotated, the same distance;
+    # the average must give back the unrotated direction, distance and band
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(2, 7, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    dist = rng.uniform(0, 3, size=(2, 7)).astype(np.float32)
+    logit = rng.normal(size=(2, 7)).astype(np.float32)
+    passes = [dict(distance=dist, band_logit=logit, direction=(d @ r.T).astype(np.float32)) for r in rots]
+    out = average_rotated(passes, rots)
+    np.testing.assert_allclose(out["direction"], d, atol=1e-5)
+    np.testing.assert_allclose(out["distance"], dist, rtol=1e-6)
+    np.testing.assert_allclose(out["band_logit"], logit, atol=1e-4)
+    # without rotating back, the directions would not average to the original
+    wrong = average_rotated(passes, np.stack([np.eye(3)] * len(rots)))
+    assert np.abs(wrong["direction"] - d).max() > 0.1
+
+
+def test_evaluate_with_tta_runs_every_rotation_and_keeps_the_measures_finite(data_dir, tmp_path):
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=2, eval_every=0, log_every=1)
+    tr = Trainer(cfg, str(tmp_path / "run"), **QUIET)
+    tr.train()
+    export_weights(str(tmp_path / "run"), str(tmp_path / "j.msgpack"))
+    prior = load_priors(str(tmp_path / "j.msgpack"))
+    plain = evaluate([prior], tr.val_set, batch_size=4, max_batches=2)
+    aug = evaluate([prior], tr.val_set, batch_size=4, max_batches=2, tta=3)
+    for k in ("distance_recall", "distance_rmse", "direction_recall", "snap_target_error_median"):
+        assert np.isfinite(aug[k]), (k, aug)
+    # an untrained network is not rotation invariant: the augmented estimate differs
+    assert aug["distance_rmse"] != plain["distance_rmse"]

@@ -35,25 +35,67 @@ from prs_jax.train.data import ShardDataset, iterate_once
 from prs_jax.train.trainer import Trainer
 
 
+def tta_rotations(n: int, seed: int = 0) -> np.ndarray:
+    """``f64[n, 3, 3]``: the identity, then ``n - 1`` uniformly random rotations (seeded)."""
+    from scipy.spatial.transform import Rotation  # lazy: only test-time augmentation needs it
+
+    if n < 1:
+        raise ValueError(f"test-time augmentation needs at least 1 rotation, not {n}")
+    rest = Rotation.random(n - 1, random_state=seed).as_matrix() if n > 1 else np.zeros((0, 3, 3))
+    return np.concatenate([np.eye(3)[None], rest.reshape(-1, 3, 3)], 0)
+
+
+def average_rotated(preds_list: list, rotations: np.ndarray) -> dict:
+    """Merge the predictions of one batch seen in several rotations (``preds_list[j]`` from the
+    inputs rotated by ``rotations[j]``): distances and band probabilities averaged (the band is
+    returned as the logit of the mean probability), directions rotated back to the input frame,
+    averaged and normalised. Other outputs are those of the first (unrotated) pass."""
+    out = dict(preds_list[0])
+    if "distance" in out:
+        out["distance"] = np.mean([p["distance"] for p in preds_list], 0).astype(np.float32)
+    if "band_logit" in out:
+        prob = np.mean([expit(np.asarray(p["band_logit"], np.float64)) for p in preds_list], 0)
+        prob = np.clip(prob, 1e-7, 1 - 1e-7)
+        out["band_logit"] = np.log(prob / (1 - prob)).astype(np.float32)
+    if "direction" in out:
+        # a rotated patch's direction r' = R r: back in the input frame r = R^T r' (rows: r' R)
+        back = [np.asarray(p["direction"], np.float64) @ rotations[j] for j, p in enumerate(preds_list)]
+        mean = np.mean(back, 0)
+        norm = np.linalg.norm(mean, axis=-1, keepdims=True)
+        out["direction"] = np.where(norm > 1e-9, mean / np.where(norm > 0, norm, 1.0), 0.0).astype(np.float32)
+    return out
+
+
 def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0,
-                  calibrate: bool = True):
+                  calibrate: bool = True, tta: int = 1, tta_seed: int = 0):
     """Run each (model, params, config) over a split; yields (host batch, merged predictions).
 
     With ``calibrate`` the distances go through the card's ``distance_calibration`` (as
     :func:`prs_jax.priors.inference.predict_fields` does), so the measures are those of the
-    distances the remeshing uses; ``calibrate=False`` gives the head's own."""
+    distances the remeshing uses; ``calibrate=False`` gives the head's own. ``tta`` > 1 runs every
+    patch also in ``tta - 1`` random rotations (:func:`tta_rotations`; positions and normals
+    rotated about the seed vertex, which the k-NN graph, the mesh connectivity and the dihedral
+    statistics do not see) and averages them (:func:`average_rotated`)."""
     cal = card_map(priors, "distance_calibration") if calibrate else None
     fns = [(jax.jit(lambda p, b, m=m, c=c: apply_model(m, p, c, b)), p, c) for m, p, c in priors]
     k = max((knn_k(c) or 0) for _, _, c in priors) or None
+    rotations = tta_rotations(int(tta), tta_seed)
     for i, batch in enumerate(iterate_once(dataset, batch_size, knn_k=k)):
         if max_batches and i >= max_batches:
             break
-        preds = {}
-        for fn, p, c in fns:
-            b = device_batch(c, batch)
-            if "neighbors" in b and knn_k(c) is not None:
-                b["neighbors"] = b["neighbors"][..., : knn_k(c)]
-            preds.update(jax.device_get(fn(p, b)))
+        passes = []
+        for rot in rotations:
+            rb = batch if len(passes) == 0 else dict(
+                batch, verts=(np.asarray(batch["verts"], np.float64) @ rot.T).astype(np.float32),
+                normals=(np.asarray(batch["normals"], np.float64) @ rot.T).astype(np.float32))
+            preds = {}
+            for fn, p, c in fns:
+                b = device_batch(c, rb)
+                if "neighbors" in b and knn_k(c) is not None:
+                    b["neighbors"] = b["neighbors"][..., : knn_k(c)]
+                preds.update(jax.device_get(fn(p, b)))
+            passes.append(preds)
+        preds = passes[0] if len(passes) == 1 else average_rotated(passes, rotations)
         if cal is not None and "distance" in preds:
             preds["distance"] = apply_map(preds["distance"], cal).astype(np.float32)   # as predict_fields
         yield batch, preds
@@ -237,10 +279,10 @@ def shape_resolutions(data_dirs, *, max_exact: int = 6) -> dict:
 
 
 def evaluate_by_family(priors, dataset: ShardDataset, families: dict, *, batch_size: int = 8,
-                       max_batches: int = 0, calibrate: bool = True, **kw) -> dict:
+                       max_batches: int = 0, calibrate: bool = True, tta: int = 1, **kw) -> dict:
     """:func:`evaluate` over the whole split (``"all"``) and per shape family (``families``:
     shape_id -> name, from :func:`shape_families`; unknown ids count as ``"?"``)."""
-    pairs = list(predict_split(priors, dataset, batch_size, max_batches, calibrate=calibrate))
+    pairs = list(predict_split(priors, dataset, batch_size, max_batches, calibrate=calibrate, tta=tta))
     fam = [np.array([families.get(int(s), "?") for s in b["shape_id"]]) for b, _ in pairs]
     out = {"all": field_measures(pairs, **kw)}
     for name in sorted(set(np.concatenate(fam)) if fam else ()):
@@ -250,11 +292,12 @@ def evaluate_by_family(priors, dataset: ShardDataset, families: dict, *, batch_s
 
 
 def evaluate(priors, dataset: ShardDataset, *, batch_size: int = 8, max_batches: int = 0, calibrate: bool = True,
-             **kw) -> dict:
+             tta: int = 1, **kw) -> dict:
     """Field measures of one or more priors [(model, params, config)] on a split (predictions of
     separately trained distance and direction models are merged for the snap-target error;
     ``calibrate``: see :func:`predict_split`)."""
-    return field_measures(predict_split(priors, dataset, batch_size, max_batches, calibrate=calibrate), **kw)
+    return field_measures(predict_split(priors, dataset, batch_size, max_batches, calibrate=calibrate, tta=tta),
+                          **kw)
 
 
 # ----------------------------------------------------------------------------- export / load
