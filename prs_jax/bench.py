@@ -96,6 +96,9 @@ PRS_VARIANTS = {
        for n in (1, 3, 4)},
     **{f"PRS both-flips-{t:g}": ("learned", {}, dict(flip_scores="both", bending_threshold=t))
        for t in (0.02, 0.05, 0.1, 0.2)},
+    # test-time augmentation of the fields priors (each patch also in 3 / 7 random rotations)
+    "PRS tta4": ("learned", {}, dict(tta=4)),
+    "PRS tta8": ("learned", {}, dict(tta=8)),
     "PRS band-0.2": ("learned", {}, dict(band_threshold=0.2)),
     "PRS band-0.45": ("learned", {}, dict(band_threshold=0.45)),
     "PRS hint-0.75": ("learned", {}, dict(refine_tolerance=0.75)),

@@ -185,6 +185,8 @@ def make_provider(args, log):
     from prs_jax.priors import PriorsError, load_priors_dir
     from prs_jax.priors.providers import LearnedProvider, OracleProvider
 
+    if getattr(args, "tta", 1) < 1:
+        raise cli.CLIError(f"--tta must be at least 1 (1 = no test-time augmentation), not {args.tta}")
     if args.priors == "oracle":
         if not args.gt:
             raise cli.CLIError("--priors oracle needs --gt GT_MESH (features by dihedral angle)")
@@ -201,7 +203,7 @@ def make_provider(args, log):
     except PriorsError as exc:
         raise cli.CLIError(str(exc)) from None
     return LearnedProvider(fields, flip, refine=not args.no_refine, flip_scores=args.flip_scores,
-                           progress=log, show_progress=not getattr(args, "quiet", False))
+                           tta=getattr(args, "tta", 1), progress=log, show_progress=not getattr(args, "quiet", False))
 
 
 def _enable_jax() -> None:
@@ -535,6 +537,9 @@ def register(sub) -> None:
                    help="which edges the flip stage flips: where the flip lowers the mesh's total "
                         "absolute bending (default, no flip prior needed), where the flip prior says "
                         "so (the paper's configuration), or where either does")
+    r.add_argument("--tta", type=int, default=1, metavar="N",
+                   help="test-time augmentation: the fields priors also see every patch in N-1 random "
+                        "rotations, averaged (default 1: off; costs N times the networks' time)")
     r.add_argument("--report", help="write the stage report (JSON) here")
     r.add_argument("--save-fields", help="write the fused fields and their mesh (npz) here")
     r.add_argument("--seed", type=int, default=0,

@@ -330,3 +330,15 @@ def test_batch_workers_are_pinned_to_disjoint_cores():
     a, b = seen.values()
     assert a and b and not set(a) & set(b)
     assert set(a) | set(b) <= set(os.sched_getaffinity(0))
+
+
+def test_remesh_refuses_a_tta_below_one_in_one_line(tmp_path, capsys):
+    from prs_jax.coarse import make_coarse
+    from prs_jax.mesh.io import save_mesh
+    from prs_jax.shapes import generate_shape
+
+    c = make_coarse(generate_shape(1), seed=1, resolution=28)
+    save_mesh(tmp_path / "in.obj", c.mc_verts, c.mc_faces)
+    code, _, err = run_cli(["remesh", tmp_path / "in.obj", "-o", tmp_path / "out.ply", "--tta", "0", "-q"], capsys)
+    assert_one_line_error(code, err, "--tta")
+    assert not (tmp_path / "out.ply").exists()

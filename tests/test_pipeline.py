@@ -451,3 +451,35 @@ def test_the_parameter_structure_check_is_cached_and_still_refuses_mismatched_we
     with pytest.raises(ValueError, match="do not match the model"):
         weights.load_priors(str(dst))
     assert prior.card["task"] == "joint"
+
+
+def test_test_time_augmentation_of_the_fields_priors():
+    """InferenceConfig.tta runs every patch in more rotations and averages: tta=1 is the plain
+    call bit for bit, tta=3 gives unit directions and finite distances that differ from it (the
+    network is not exactly rotation invariant), the same for the same seed; tta < 1 is refused."""
+    import dataclasses
+
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, predict_fields
+    from prs_jax.priors.providers import LearnedProvider
+
+    fields, flip = load_priors_dir("default")
+    c = make_coarse(generate_shape(split_seed("val", 1)), seed=0, resolution=36, collapse_fraction=None)
+    cfg = InferenceConfig.from_cards(fields)
+    plain = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, cfg)
+    one = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, dataclasses.replace(cfg, tta=1))
+    three = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, dataclasses.replace(cfg, tta=3))
+    again = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, dataclasses.replace(cfg, tta=3))
+    np.testing.assert_array_equal(one["distance"], plain["distance"])
+    hit = three["count"] > 0
+    assert np.all(np.isfinite(three["distance"]))
+    np.testing.assert_allclose(np.linalg.norm(three["direction"][hit], axis=1), 1.0, atol=1e-5)
+    assert np.abs(three["distance"] - plain["distance"])[hit].max() > 1e-3
+    # averaged directions stay close to the plain ones where the network is sure (near features)
+    near = hit & (plain["distance"] < 1.0)
+    cos = np.sum(three["direction"][near] * plain["direction"][near], axis=1)
+    assert near.sum() > 10 and np.median(cos) > 0.9
+    np.testing.assert_array_equal(again["distance"], three["distance"])
+    assert LearnedProvider(fields, flip, tta=3).inference.tta == 3
+    with pytest.raises(ValueError, match="tta"):
+        LearnedProvider(fields, flip, tta=0)

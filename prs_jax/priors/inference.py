@@ -66,6 +66,11 @@ class InferenceConfig:
     # predict. Such patches are a growing share at high resolution (18-57% of the patches of
     # test:0/1 at 320 voxels). None runs the flip prior on every patch.
     flip_skip_flat_deg: float | None = 1.0
+    # Test-time augmentation of the fields priors: every patch also in tta - 1 random rotations
+    # about its seed vertex (tta_rotations, seeded by tta_seed), averaged (average_rotated).
+    # 1 = off (the default: it multiplies the networks' time by tta).
+    tta: int = 1
+    tta_seed: int = 0
 
     @classmethod
     def from_cards(cls, priors, **overrides) -> "InferenceConfig":
@@ -160,6 +165,37 @@ def inference_threads() -> int:
     return max(1, min(cores, 8))
 
 
+def tta_rotations(n: int, seed: int = 0) -> np.ndarray:
+    """``f64[n, 3, 3]``: the identity, then ``n - 1`` uniformly random rotations (seeded)."""
+    from scipy.spatial.transform import Rotation  # lazy: only test-time augmentation needs it
+
+    if n < 1:
+        raise ValueError(f"test-time augmentation needs at least 1 rotation, not {n}")
+    rest = Rotation.random(n - 1, random_state=seed).as_matrix() if n > 1 else np.zeros((0, 3, 3))
+    return np.concatenate([np.eye(3)[None], rest.reshape(-1, 3, 3)], 0)
+
+
+def average_rotated(preds_list: list, rotations: np.ndarray) -> dict:
+    """Merge the predictions of one batch seen in several rotations (``preds_list[j]`` from the
+    inputs rotated by ``rotations[j]``): distances and band probabilities averaged (the band is
+    returned as the logit of the mean probability), directions rotated back to the input frame,
+    averaged and normalised. Other outputs are those of the first (unrotated) pass."""
+    out = dict(preds_list[0])
+    if "distance" in out:
+        out["distance"] = np.mean([p["distance"] for p in preds_list], 0).astype(np.float32)
+    if "band_logit" in out:
+        prob = np.mean([expit(np.asarray(p["band_logit"], np.float64)) for p in preds_list], 0)
+        prob = np.clip(prob, 1e-7, 1 - 1e-7)
+        out["band_logit"] = np.log(prob / (1 - prob)).astype(np.float32)
+    if "direction" in out:
+        # a rotated patch's direction r' = R r: back in the input frame r = R^T r' (rows: r' R)
+        back = [np.asarray(p["direction"], np.float64) @ rotations[j] for j, p in enumerate(preds_list)]
+        mean = np.mean(back, 0)
+        norm = np.linalg.norm(mean, axis=-1, keepdims=True)
+        out["direction"] = np.where(norm > 1e-9, mean / np.where(norm > 0, norm, 1.0), 0.0).astype(np.float32)
+    return out
+
+
 def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
               threads: int | None = None) -> dict:
     """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs
@@ -251,6 +287,17 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     out: dict = {}
     for prior in priors:
         out.update(run_model(prior, inp, cfg.batch_size, show_progress=show_progress))
+    if cfg.tta > 1:
+        rotations = tta_rotations(int(cfg.tta), cfg.tta_seed)
+        passes = [out]
+        for rot in rotations[1:]:
+            rotated = dict(inp, verts=(inp["verts"].astype(np.float64) @ rot.T).astype(np.float32),
+                           normals=(inp["normals"].astype(np.float64) @ rot.T).astype(np.float32))
+            extra: dict = {}
+            for prior in priors:
+                extra.update(run_model(prior, rotated, cfg.batch_size, show_progress=False))
+            passes.append(extra)
+        out = average_rotated(passes, rotations)
     if "distance" not in out or "direction" not in out:
         raise ValueError("the priors must predict both distance and direction")
     nvs = inp["n_verts"]

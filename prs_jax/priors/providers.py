@@ -107,12 +107,17 @@ class LearnedProvider(FieldProvider):
                  band_threshold: float | None = None,
                  refine_max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST,
                  flip_scores: str = "bending", bending_threshold: float = 0.0,
-                 progress=None, show_progress: bool = False):
+                 tta: int = 1, progress=None, show_progress: bool = False):
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
         # the patch settings the weights were trained with (their model cards), unless given
         self.inference = inference or InferenceConfig.from_cards(
             self.field_priors + ([flip_prior] if flip_prior is not None else []))
+        if int(tta) < 1:
+            raise ValueError(f"tta must be at least 1 (1 = no test-time augmentation), not {tta}")
+        if int(tta) != 1:
+            # the fields priors also see every patch in tta - 1 random rotations (InferenceConfig.tta)
+            self.inference = dataclasses.replace(self.inference, tta=int(tta))
         self.refine = refine
         # a refined target farther than this (λ) from the learned hint v + d̂ r̂ is rejected. 1.5
         # since the card's distance map (v4.2): on val:0-3 1.5, 2 and 3 gave +0.2 / +0.3 F^2λ /

@@ -25,6 +25,7 @@ from scipy.special import expit
 
 from prs_jax.nn.registry import apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
+from prs_jax.priors.inference import average_rotated, tta_rotations
 from prs_jax.priors.weights import (
     apply_map,
     card_map,
@@ -33,37 +34,6 @@ from prs_jax.priors.weights import (
 from prs_jax.train.config import TrainConfig
 from prs_jax.train.data import ShardDataset, iterate_once
 from prs_jax.train.trainer import Trainer
-
-
-def tta_rotations(n: int, seed: int = 0) -> np.ndarray:
-    """``f64[n, 3, 3]``: the identity, then ``n - 1`` uniformly random rotations (seeded)."""
-    from scipy.spatial.transform import Rotation  # lazy: only test-time augmentation needs it
-
-    if n < 1:
-        raise ValueError(f"test-time augmentation needs at least 1 rotation, not {n}")
-    rest = Rotation.random(n - 1, random_state=seed).as_matrix() if n > 1 else np.zeros((0, 3, 3))
-    return np.concatenate([np.eye(3)[None], rest.reshape(-1, 3, 3)], 0)
-
-
-def average_rotated(preds_list: list, rotations: np.ndarray) -> dict:
-    """Merge the predictions of one batch seen in several rotations (``preds_list[j]`` from the
-    inputs rotated by ``rotations[j]``): distances and band probabilities averaged (the band is
-    returned as the logit of the mean probability), directions rotated back to the input frame,
-    averaged and normalised. Other outputs are those of the first (unrotated) pass."""
-    out = dict(preds_list[0])
-    if "distance" in out:
-        out["distance"] = np.mean([p["distance"] for p in preds_list], 0).astype(np.float32)
-    if "band_logit" in out:
-        prob = np.mean([expit(np.asarray(p["band_logit"], np.float64)) for p in preds_list], 0)
-        prob = np.clip(prob, 1e-7, 1 - 1e-7)
-        out["band_logit"] = np.log(prob / (1 - prob)).astype(np.float32)
-    if "direction" in out:
-        # a rotated patch's direction r' = R r: back in the input frame r = R^T r' (rows: r' R)
-        back = [np.asarray(p["direction"], np.float64) @ rotations[j] for j, p in enumerate(preds_list)]
-        mean = np.mean(back, 0)
-        norm = np.linalg.norm(mean, axis=-1, keepdims=True)
-        out["direction"] = np.where(norm > 1e-9, mean / np.where(norm > 0, norm, 1.0), 0.0).astype(np.float32)
-    return out
 
 
 def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batches: int = 0,
