@@ -295,7 +295,8 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
                            normals=(inp["normals"].astype(np.float64) @ rot.T).astype(np.float32))
             extra: dict = {}
             for prior in priors:
-                extra.update(run_model(prior, rotated, cfg.batch_size, show_progress=False))
+                # a bar per rotation: --tta N is N times the networks' time, shown as it goes
+                extra.update(run_model(prior, rotated, cfg.batch_size, show_progress=show_progress))
             passes.append(extra)
         out = average_rotated(passes, rotations)
     if "distance" not in out or "direction" not in out:
