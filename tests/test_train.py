@@ -201,16 +201,21 @@ def test_fine_tune_may_add_the_dihedral_inputs_and_starts_from_the_same_outputs(
         Trainer(wide.replace(model={**wide.model, "width": 24}), str(tmp_path / "other"), **QUIET)
 
 
+def _two_step_prior(data_dir, tmp_path):
+    """A joint prior trained for two steps, exported and loaded back: ``(trainer, prior)``."""
+    cfg = tiny.get_config("joint", data_dir).replace(num_steps=2, eval_every=0, log_every=1)
+    tr = Trainer(cfg, str(tmp_path / "run"), **QUIET)
+    tr.train()
+    export_weights(str(tmp_path / "run"), str(tmp_path / "w.msgpack"))
+    return tr, load_priors(str(tmp_path / "w.msgpack"))
+
+
 def test_measures_per_shape_family(data_dir, tmp_path):
     import json
 
     from prs_jax.train.evaluate import evaluate_by_family, shape_families
 
-    cfg = tiny.get_config("joint", data_dir).replace(num_steps=2, eval_every=0, log_every=1)
-    tr = Trainer(cfg, str(tmp_path / "run"), **QUIET)
-    tr.train()
-    export_weights(str(tmp_path / "run"), str(tmp_path / "w.msgpack"))
-    prior = load_priors(str(tmp_path / "w.msgpack"))
+    tr, prior = _two_step_prior(data_dir, tmp_path)
     ds = ShardDataset(data_dir, split="all")
     ids = sorted({int(s) for s in ds.gather(ds.items)["shape_id"]})
     with pytest.raises(FileNotFoundError, match="shapes.jsonl"):
@@ -363,11 +368,7 @@ def test_tta_rotations_and_their_average_undo_the_rotation():
 
 
 def test_evaluate_with_tta_runs_every_rotation_and_keeps_the_measures_finite(data_dir, tmp_path):
-    cfg = tiny.get_config("joint", data_dir).replace(num_steps=2, eval_every=0, log_every=1)
-    tr = Trainer(cfg, str(tmp_path / "run"), **QUIET)
-    tr.train()
-    export_weights(str(tmp_path / "run"), str(tmp_path / "j.msgpack"))
-    prior = load_priors(str(tmp_path / "j.msgpack"))
+    tr, prior = _two_step_prior(data_dir, tmp_path)
     plain = evaluate([prior], tr.val_set, batch_size=4, max_batches=2)
     aug = evaluate([prior], tr.val_set, batch_size=4, max_batches=2, tta=3)
     for k in ("distance_recall", "distance_rmse", "direction_recall", "snap_target_error_median"):

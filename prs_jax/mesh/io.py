@@ -81,16 +81,14 @@ def _read_plain_obj(path: Path):
     if _OBJ_OTHER_LINE.search(data):
         return None
     lines = data.split(b"\n")
-    vtext = b" ".join([line[1:] for line in lines if line.startswith(b"v")])
-    ftext = b" ".join([line[1:] for line in lines if line.startswith(b"f")])
-    n_v = sum(1 for line in lines if line.startswith(b"v"))
-    n_f = sum(1 for line in lines if line.startswith(b"f"))
+    vlines = [line[1:] for line in lines if line.startswith(b"v")]
+    flines = [line[1:] for line in lines if line.startswith(b"f")]
     try:
-        verts = np.array(vtext.split(), dtype=np.float64)
-        faces = np.array(ftext.split(), dtype=np.int64)
+        verts = np.array(b" ".join(vlines).split(), dtype=np.float64)
+        faces = np.array(b" ".join(flines).split(), dtype=np.int64)
     except ValueError:           # a token that is not a number: trimesh's message
         return None
-    if n_f == 0 or verts.size != 3 * n_v or faces.size != 3 * n_f:
+    if not flines or verts.size != 3 * len(vlines) or faces.size != 3 * len(flines):
         return None              # (no faces: trimesh's message says what the file holds)
     return verts.reshape(-1, 3), faces.reshape(-1, 3) - 1
 

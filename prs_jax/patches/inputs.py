@@ -12,7 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from prs_jax.mesh.geometry import TINY_SQ
-from prs_jax.mesh.host import edge_keys  # noqa: F401 - re-exported for old callers
+from prs_jax.mesh.host import (
+    edge_keys,  # noqa: F401 - re-exported for old callers
+    vertex_normals,
+)
 from prs_jax.mesh.topology import topology_arrays
 from prs_jax.patches import Patch, capacities_for
 
@@ -25,10 +28,11 @@ def _safe_norm(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
 
 def patch_geometry(pv: np.ndarray, pf: np.ndarray, n_verts: int, n_faces: int, edge_capacity: int):
     """Topology, cotangent weights and vertex normals of one padded patch (``pv f32[Nv, 3]``,
-    ``pf i32[Nf, 3]`` with sentinel ``Nv``), as the jitted mesh core defines them
-    (``compute_topology``, ``cotangent_weights``, ``vertex_normals``; tests/test_data_pipeline.py
-    compares them). Returns ``(edges, n_edges, edge_opposite, edge_neighbors, edge_face_count,
-    cot_weights, normals, error)``."""
+    ``pf i32[Nf, 3]`` with sentinel ``Nv``): the jitted mesh core's ``compute_topology`` and
+    ``cotangent_weights`` in numpy, and the host's ``mesh.host.vertex_normals`` (float64, stored
+    as float32); tests/test_data_pipeline.py compares them with the jitted core. Returns
+    ``(edges, n_edges, edge_opposite, edge_neighbors, edge_face_count, cot_weights, normals,
+    error)``."""
     nv_cap, nf_cap = pv.shape[0], pf.shape[0]
     (edges, n_edges, edge_faces, _, opp, _, nbr, count, _, _, error) = topology_arrays(
         pf, n_faces, nv_cap, edge_capacity)
@@ -41,17 +45,9 @@ def patch_geometry(pv: np.ndarray, pf: np.ndarray, n_verts: int, n_faces: int, e
     ok = (edge_faces < nf_cap) & (sin_num > 0)
     cot = np.where(ok, cos_num / np.where(ok, sin_num, 1.0), 0.0)
     cot = (0.5 * np.sum(cot, -1) * (np.arange(edge_capacity) < n_edges)).astype(np.float32)
-    # area-weighted vertex normals of the real faces
-    corners = pvp[pf]
-    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    cross = cross * (np.arange(nf_cap) < n_faces)[:, None]
-    acc = np.zeros((nv_cap + 1, 3), np.float32)
-    for i in range(3):
-        np.add.at(acc, pf[:, i], cross)
-    acc = acc[:nv_cap]
-    norm = _safe_norm(acc, keepdims=True)
-    normals = np.where(norm > 0, acc / np.where(norm > 0, norm, 1.0), 0.0)
-    normals = (normals * (np.arange(nv_cap) < n_verts)[:, None]).astype(np.float32)
+    # area-weighted unit normals of the real faces (the host definition, mesh.host.vertex_normals)
+    normals = np.zeros((nv_cap, 3), np.float32)
+    normals[:n_verts] = vertex_normals(pv[:n_verts], pf[:n_faces])
     return edges, n_edges, opp, nbr, count, cot, normals, error
 
 

@@ -175,6 +175,14 @@ def tta_rotations(n: int, seed: int = 0) -> np.ndarray:
     return np.concatenate([np.eye(3)[None], rest.reshape(-1, 3, 3)], 0)
 
 
+def rotate_patches(inputs: dict, rotation: np.ndarray) -> dict:
+    """``inputs`` (padded patch arrays, positions centred on each seed vertex) with positions and
+    normals rotated by ``rotation f[3, 3]``; everything else (connectivity, padding) shared."""
+    rot = np.asarray(rotation, np.float64)
+    return dict(inputs, verts=(np.asarray(inputs["verts"], np.float64) @ rot.T).astype(np.float32),
+                normals=(np.asarray(inputs["normals"], np.float64) @ rot.T).astype(np.float32))
+
+
 def average_rotated(preds_list: list, rotations: np.ndarray) -> dict:
     """Merge the predictions of one batch seen in several rotations (``preds_list[j]`` from the
     inputs rotated by ``rotations[j]``): distances and band probabilities averaged (the band is
@@ -291,12 +299,11 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
         rotations = tta_rotations(int(cfg.tta), cfg.tta_seed)
         passes = [out]
         for rot in rotations[1:]:
-            rotated = dict(inp, verts=(inp["verts"].astype(np.float64) @ rot.T).astype(np.float32),
-                           normals=(inp["normals"].astype(np.float64) @ rot.T).astype(np.float32))
             extra: dict = {}
             for prior in priors:
                 # a bar per rotation: --tta N is N times the networks' time, shown as it goes
-                extra.update(run_model(prior, rotated, cfg.batch_size, show_progress=show_progress))
+                extra.update(run_model(prior, rotate_patches(inp, rot), cfg.batch_size,
+                                       show_progress=show_progress))
             passes.append(extra)
         out = average_rotated(passes, rotations)
     if "distance" not in out or "direction" not in out:

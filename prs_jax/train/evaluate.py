@@ -25,7 +25,7 @@ from scipy.special import expit
 
 from prs_jax.nn.registry import apply_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
-from prs_jax.priors.inference import average_rotated, tta_rotations
+from prs_jax.priors.inference import average_rotated, rotate_patches, tta_rotations
 from prs_jax.priors.weights import (
     apply_map,
     card_map,
@@ -54,10 +54,8 @@ def predict_split(priors, dataset: ShardDataset, batch_size: int = 8, max_batche
         if max_batches and i >= max_batches:
             break
         passes = []
-        for rot in rotations:
-            rb = batch if len(passes) == 0 else dict(
-                batch, verts=(np.asarray(batch["verts"], np.float64) @ rot.T).astype(np.float32),
-                normals=(np.asarray(batch["normals"], np.float64) @ rot.T).astype(np.float32))
+        for j, rot in enumerate(rotations):
+            rb = batch if j == 0 else rotate_patches(batch, rot)     # rotations[0] is the identity
             preds = {}
             for fn, p, c in fns:
                 b = device_batch(c, rb)
