@@ -185,8 +185,6 @@ def make_provider(args, log):
     from prs_jax.priors import PriorsError, load_priors_dir
     from prs_jax.priors.providers import LearnedProvider, OracleProvider
 
-    if getattr(args, "tta", 1) < 1:
-        raise cli.CLIError(f"--tta must be at least 1 (1 = no test-time augmentation), not {args.tta}")
     if args.priors == "oracle":
         if not args.gt:
             raise cli.CLIError("--priors oracle needs --gt GT_MESH (features by dihedral angle)")
@@ -203,7 +201,7 @@ def make_provider(args, log):
     except PriorsError as exc:
         raise cli.CLIError(str(exc)) from None
     return LearnedProvider(fields, flip, refine=not args.no_refine, flip_scores=args.flip_scores,
-                           tta=getattr(args, "tta", 1), progress=log, show_progress=not getattr(args, "quiet", False))
+                           tta=args.tta, progress=log, show_progress=not getattr(args, "quiet", False))
 
 
 def _enable_jax() -> None:
@@ -408,6 +406,8 @@ def _cmd_remesh(args) -> int:
         raise cli.CLIError("--flip-sets must be >= 0")
     if args.jobs < 1:
         raise cli.CLIError("--jobs must be >= 1")
+    if args.tta < 1:
+        raise cli.CLIError(f"--tta must be at least 1 (1 = no test-time augmentation), not {args.tta}")
     inputs = _expand_inputs(args.input)
     out = Path(args.output)
     single = len(args.input) == 1 and not Path(args.input[0]).is_dir() and out.suffix != ""
