@@ -9,6 +9,18 @@ import sys
 from prs_jax import cli
 
 
+def _families_arg(value: str) -> str:
+    """``--families``: a named set or family names joined by commas, checked when parsed."""
+    import argparse
+
+    from prs_jax.patches.dataset import DataConfig
+    try:
+        DataConfig(families=value).family_names()
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return value
+
+
 def _cmd_data_make(args) -> int:
     from prs_jax.patches.dataset import DataConfig, make_dataset
 
@@ -608,9 +620,10 @@ def register(sub) -> None:
     m.add_argument("--max-patches", type=int, default=1000,
                    help="patches per shape at most (a random, spatially spread subset of the "
                         "Poisson-disk seeds; fewer patches from more shapes buy variety)")
-    m.add_argument("--families", choices=["v1", "all", "extra"], default="v1",
+    m.add_argument("--families", default="v1", type=_families_arg,
                    help="shape families: v1 (the original 13), all (adds thin shells, filleted "
-                        "blocks, knurls, near-threshold facets, blades) or extra (only those five)")
+                        "blocks, knurls, near-threshold facets, blades), extra (only those five), "
+                        "or family names joined by commas (e.g. shell,knurl)")
     m.add_argument("--labels", choices=["all", "fields"], default="all",
                    help="labels to compute: all, or fields (distance and direction only, for a "
                         "fields prior: about 2.5x faster, no surface improvement, so the flip "

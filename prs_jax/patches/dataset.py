@@ -84,7 +84,8 @@ class DataConfig:
     # Shape families a seed draws from: "v1" the original 13 (what the shipped priors saw),
     # "all" adds thin shells, filleted blocks, knurls, near-threshold facets and blades
     # (prs_jax.shapes.EXTRA_FAMILIES); "extra" draws only those five (a folder to add to a v1
-    # dataset, e.g. for fine-tuning the shipped priors on what they have not seen).
+    # dataset, e.g. for fine-tuning the shipped priors on what they have not seen); or
+    # family names joined by commas ("shell,knurl": a folder of what a prior gets wrong).
     families: str = "v1"
     # Which labels to compute: "all", or "fields" (distance and direction only) for data that
     # only a fields prior trains on. The surface improvement (closest-point queries for nine
@@ -109,9 +110,14 @@ class DataConfig:
 
     def family_names(self) -> tuple[str, ...]:
         choices = {"v1": FAMILIES, "all": ALL_FAMILIES, "extra": EXTRA_FAMILIES}
-        if self.families not in choices:
-            raise ValueError(f"families must be one of {sorted(choices)}, not {self.families!r}")
-        return choices[self.families]
+        if self.families in choices:
+            return choices[self.families]
+        names = tuple(n.strip() for n in str(self.families).split(","))
+        unknown = [n for n in names if n not in ALL_FAMILIES]
+        if unknown or len(set(names)) != len(names):
+            raise ValueError(f"families must be one of {sorted(choices)} or family names joined by commas "
+                             f"(each once; names: {', '.join(ALL_FAMILIES)}), not {self.families!r}")
+        return names
 
 
 def gt_feature_faces(gt_verts, gt_faces, gt_feature_edges) -> np.ndarray:
