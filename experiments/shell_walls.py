@@ -1,0 +1,86 @@
+"""The fused band on thin shells, per shape, against the wall thickness in voxels.
+
+    .venv/bin/python experiments/shell_walls.py --shapes 14 --resolutions 64 96 \
+        --priors default /work/runs/cand_thin --names v5 thin-ft \
+        [--split train --first 9500000] [--out experiments/results/shell_walls.md]
+
+Shape ``i`` is ``generate_shape(split_seed(split, first + i), family="shell")`` (the defaults:
+train-split indices of dataset seed 9 from 500,000, which no prior trained on and no calibration
+used), rotated with its seed as ``prs bench`` and the validation folders do. The wall thickness
+is the generator's own draw (``_family_shell``'s first random number, over the solid's longest
+side, which ``generate_shape`` scales to 1), divided by λ. Per shape and prior: the fused band's
+FPR where its recall is 0.95 and at the card's threshold (what ``prs remesh`` decides).
+Diagnostic: nothing is fitted here.
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from prs_jax.coarse import make_coarse
+from prs_jax.fields import distance_direction_to_feature, feature_segments
+from prs_jax.priors import load_priors_dir
+from prs_jax.priors.inference import predict_fields
+from prs_jax.priors.weights import card_band_threshold
+from prs_jax.results import write_markdown
+from prs_jax.shapes import ALL_FAMILIES, generate_shape, procedural, split_seed
+
+BAND = 2.0
+
+
+def wall_fraction(seed: int) -> float:
+    """The shell's wall thickness over its longest side (attempt 0 of the generator)."""
+    fam = ALL_FAMILIES.index("shell")
+    wall = np.random.default_rng([seed, fam, 0]).uniform(0.012, 0.05)
+    box = np.asarray(procedural._family_shell(np.random.default_rng([seed, fam, 0])).bounding_box())
+    return float(wall / (box[3:] - box[:3]).max())
+
+
+def fpr_at_recall(p, d, target: float = 0.95) -> float:
+    desc = np.sort(p[d <= BAND])[::-1]
+    t = desc[max(int(np.ceil(target * len(desc))) - 1, 0)]
+    return float((p[d > BAND] >= t).mean())
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shapes", type=int, default=14)
+    ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 96])
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--first", type=int, default=9_500_000)
+    ap.add_argument("--priors", nargs="+", default=["default"])
+    ap.add_argument("--names", nargs="+", default=None)
+    ap.add_argument("--out", default="experiments/results/shell_walls.md")
+    args = ap.parse_args(argv)
+    names = args.names or args.priors
+    if len(names) != len(args.priors):
+        raise SystemExit("--names needs one name per --priors entry")
+    priors = [load_priors_dir(p, need_flip=False)[0] for p in args.priors]
+    head = ["shape", "resolution", "wall (λ)"] + [f"{n} FPR at recall 0.95" for n in names] + [
+        f"{n} recall / FPR at card t" for n in names]
+    lines = ["| " + " | ".join(head) + " |", "| --- | ---: | " + " | ".join("---:" for _ in head[2:]) + " |"]
+    for i in range(args.shapes):
+        seed = split_seed(args.split, args.first + i)
+        shape = generate_shape(seed, family="shell")
+        frac = wall_fraction(seed)
+        for res in args.resolutions:
+            c = make_coarse(shape, seed=seed, resolution=res)
+            d = np.asarray(distance_direction_to_feature(
+                c.mc_verts, feature_segments(c.gt_verts, c.gt_feature_edges), c.voxel_size)[0], np.float64)
+            at95, card = [], []
+            for fields in priors:
+                p = np.asarray(predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size)["band"], np.float64)
+                t = card_band_threshold(fields)
+                at95.append(f"{fpr_at_recall(p, d):.3f}")
+                card.append(f"{(p[d <= BAND] >= t).mean():.3f} / {(p[d > BAND] >= t).mean():.3f}")
+            lines.append(f"| {shape.name} | {res} | {frac / c.voxel_size:.2f} | " + " | ".join(at95 + card) + " |")
+            print(lines[-1], flush=True)
+    print(write_markdown(args.out, "Fused band on thin shells, by wall thickness",
+                         f"Priors {', '.join(f'{n} = `{p}`' for n, p in zip(names, args.priors))}. Shells "
+                         f"{args.split}:{args.first}..{args.first + args.shapes - 1}; band = true d ≤ 2λ.",
+                         "\n".join(lines), argv=argv))
+
+
+if __name__ == "__main__":
+    main()
