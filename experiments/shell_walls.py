@@ -2,9 +2,10 @@
 
     .venv/bin/python experiments/shell_walls.py --shapes 14 --resolutions 64 96 \
         --priors default /work/runs/cand_thin --names v5 thin-ft \
-        [--split train --first 9500000] [--out experiments/results/shell_walls.md]
+        [--split train --first 9500000 | --split val --indices 4 7 9] [--out experiments/results/shell_walls.md]
 
-Shape ``i`` is ``generate_shape(split_seed(split, first + i), family="shell")`` (the defaults:
+Shape ``i`` is ``generate_shape(split_seed(split, i), family="shell")`` for ``i`` in
+``first .. first + shapes - 1`` or ``--indices`` (the defaults:
 train-split indices of dataset seed 9 from 500,000, which no prior trained on and no calibration
 used), rotated with its seed as ``prs bench`` and the validation folders do. The wall thickness
 is the generator's own draw (``_family_shell``'s first random number, over the solid's longest
@@ -49,6 +50,8 @@ def main(argv=None):
     ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 96])
     ap.add_argument("--split", default="train")
     ap.add_argument("--first", type=int, default=9_500_000)
+    ap.add_argument("--indices", type=int, nargs="+", default=None,
+                    help="split indices instead of --first/--shapes (e.g. the val folders' shells: 4 7 9)")
     ap.add_argument("--priors", nargs="+", default=["default"])
     ap.add_argument("--names", nargs="+", default=None)
     ap.add_argument("--out", default="experiments/results/shell_walls.md")
@@ -60,8 +63,9 @@ def main(argv=None):
     head = ["shape", "resolution", "wall (λ)"] + [f"{n} FPR at recall 0.95" for n in names] + [
         f"{n} recall / FPR at card t" for n in names]
     lines = ["| " + " | ".join(head) + " |", "| --- | ---: | " + " | ".join("---:" for _ in head[2:]) + " |"]
-    for i in range(args.shapes):
-        seed = split_seed(args.split, args.first + i)
+    indices = args.indices or [args.first + i for i in range(args.shapes)]
+    for index in indices:
+        seed = split_seed(args.split, index)
         shape = generate_shape(seed, family="shell")
         frac = wall_fraction(seed)
         for res in args.resolutions:
@@ -78,7 +82,7 @@ def main(argv=None):
             print(lines[-1], flush=True)
     print(write_markdown(args.out, "Fused band on thin shells, by wall thickness",
                          f"Priors {', '.join(f'{n} = `{p}`' for n, p in zip(names, args.priors))}. Shells "
-                         f"{args.split}:{args.first}..{args.first + args.shapes - 1}; band = true d ≤ 2λ.",
+                         f"{args.split}:{','.join(map(str, indices))}; band = true d ≤ 2λ.",
                          "\n".join(lines), argv=argv))
 
 
