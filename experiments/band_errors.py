@@ -26,7 +26,7 @@ from prs_jax.params import TRUNCATION
 from prs_jax.priors.weights import load_priors
 from prs_jax.results import write_markdown
 from prs_jax.train.data import ShardDataset
-from prs_jax.train.evaluate import predict_split, shape_families
+from prs_jax.train.evaluate import predict_split, shape_families, threshold_at_recall
 
 BAND = 2.0
 
@@ -42,11 +42,6 @@ def collect(priors, folder: str):
         d.append(batch["distance"][valid])
         f.append(np.broadcast_to(fam[:, None], valid.shape)[valid])
     return np.concatenate(p), np.concatenate(d), np.concatenate(f)
-
-
-def threshold_at_recall(p, d, target: float = 0.95) -> float:
-    desc = np.sort(p[d <= BAND])[::-1]
-    return float(desc[max(int(np.ceil(target * len(desc))) - 1, 0)])
 
 
 def row(p, d, t: float, margin: float) -> list[float]:
@@ -79,7 +74,7 @@ def main(argv=None):
     lines = ["| " + " | ".join(head) + " |", "| --- | --- | " + " | ".join("---:" for _ in head[2:]) + " |"]
     for folder in args.data:
         p, d, f = collect(priors, folder)
-        t = threshold_at_recall(p, d)
+        t = threshold_at_recall(p, d <= BAND)
         name = os.path.basename(folder.rstrip("/"))
         groups = [("all", np.ones(len(p), bool))] + [(fam, f == fam) for fam in sorted(set(f))]
         for fam, sel in groups:

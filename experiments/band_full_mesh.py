@@ -32,24 +32,23 @@ from prs_jax.priors.weights import card_band_threshold
 from prs_jax.progress import Progress
 from prs_jax.results import write_markdown
 from prs_jax.shapes import EXTRA_FAMILIES, FAMILIES
+from prs_jax.train.evaluate import threshold_at_recall
 
 BAND = 2.0
 GROUPS = {"v1": FAMILIES, "extra": EXTRA_FAMILIES}
 
 
-def fpr_at_recall(p, d, target: float = 0.95) -> tuple[float, float]:
-    """(threshold, FPR) at the largest threshold whose recall on ``d <= 2`` reaches ``target``."""
-    desc = np.sort(p[d <= BAND])[::-1]
-    if not len(desc) or not (d > BAND).any():
-        return float("nan"), float("nan")
-    t = float(desc[max(int(np.ceil(target * len(desc))) - 1, 0)])
-    return t, float((p[d > BAND] >= t).mean())
+def fpr_at_recall(p, d, target: float = 0.95) -> float:
+    """The FPR at the largest threshold whose recall on the band ``d <= 2`` reaches ``target``."""
+    if not (d <= BAND).any() or not (d > BAND).any():
+        return float("nan")
+    return float((p[d > BAND] >= threshold_at_recall(p, d <= BAND, target)).mean())
 
 
 def cells(p, d, t_card: float) -> list[str]:
     pos, neg = d <= BAND, d > BAND
     hit = p >= t_card
-    _, fpr95 = fpr_at_recall(p, d)
+    fpr95 = fpr_at_recall(p, d)
     fp = hit & neg
     n_fp = max(int(fp.sum()), 1)
     vals = [hit[pos].mean() if pos.any() else np.nan, hit[neg].mean() if neg.any() else np.nan, fpr95,

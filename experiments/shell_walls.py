@@ -26,6 +26,7 @@ from prs_jax.priors.inference import predict_fields
 from prs_jax.priors.weights import card_band_threshold
 from prs_jax.results import write_markdown
 from prs_jax.shapes import ALL_FAMILIES, generate_shape, procedural, split_seed
+from prs_jax.train.evaluate import threshold_at_recall
 
 BAND = 2.0
 
@@ -36,12 +37,6 @@ def wall_fraction(seed: int) -> float:
     wall = np.random.default_rng([seed, fam, 0]).uniform(0.012, 0.05)
     box = np.asarray(procedural._family_shell(np.random.default_rng([seed, fam, 0])).bounding_box())
     return float(wall / (box[3:] - box[:3]).max())
-
-
-def fpr_at_recall(p, d, target: float = 0.95) -> float:
-    desc = np.sort(p[d <= BAND])[::-1]
-    t = desc[max(int(np.ceil(target * len(desc))) - 1, 0)]
-    return float((p[d > BAND] >= t).mean())
 
 
 def main(argv=None):
@@ -76,7 +71,7 @@ def main(argv=None):
             for fields in priors:
                 p = np.asarray(predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size)["band"], np.float64)
                 t = card_band_threshold(fields)
-                at95.append(f"{fpr_at_recall(p, d):.3f}")
+                at95.append(f"{(p[d > BAND] >= threshold_at_recall(p, d <= BAND)).mean():.3f}")
                 card.append(f"{(p[d <= BAND] >= t).mean():.3f} / {(p[d > BAND] >= t).mean():.3f}")
             lines.append(f"| {shape.name} | {res} | {frac / c.voxel_size:.2f} | " + " | ".join(at95 + card) + " |")
             print(lines[-1], flush=True)

@@ -317,6 +317,20 @@ def test_band_measures_of_known_probabilities():
     assert band_measures(np.array([0.0, 1.0]), np.array([False, True]))["band_head_ece"] == 0.0
 
 
+def test_threshold_at_recall_is_the_largest_that_reaches_it():
+    from prs_jax.train.evaluate import threshold_at_recall
+
+    label = np.array([1, 1, 1, 1, 0, 0], bool)
+    prob = np.array([0.9, 0.8, 0.7, 0.3, 0.6, 0.2])
+    assert threshold_at_recall(prob, label, 0.75) == pytest.approx(0.7)   # 3 of 4 positives
+    assert threshold_at_recall(prob, label, 0.76) == pytest.approx(0.3)   # needs the fourth
+    assert threshold_at_recall(prob, label, 0.95) == pytest.approx(0.3)
+    for target in (0.25, 0.5, 0.75, 1.0):
+        t = threshold_at_recall(prob, label, target)
+        assert np.mean(prob[label] >= t) >= target
+        assert np.mean(prob[label] > t) < target   # any larger threshold misses the target
+
+
 def test_band_head_gates_the_learned_provider(data_dir, tmp_path):
     """With a band head, the provider calls a vertex near by P >= band_threshold: a threshold
     above 1 leaves no vertex that would snap, 0 makes every vertex near (refinement candidates)."""

@@ -182,14 +182,19 @@ def band_measures(prob, label, *, threshold: float = 0.5, recall_target: float =
                band_head_threshold=float(threshold))
     if label.any() and (~label).any():
         out["band_head_auroc"] = auroc(prob, label)
-        # the largest threshold whose recall reaches the target
-        desc = np.sort(prob[label])[::-1]
-        t = float(desc[max(int(np.ceil(recall_target * len(desc))) - 1, 0)])
+        t = threshold_at_recall(prob, label, recall_target)
         out.update(band_head_threshold_at_target=t, band_head_fpr_at_target=_frac((prob >= t)[~label]),
                    band_head_recall_at_target=_frac((prob >= t)[label]))
     table, ece = reliability(prob, label, bins=bins)
     out.update(band_head_ece=float(ece), band_head_reliability=table)
     return out
+
+
+def threshold_at_recall(prob, label, target: float = 0.95) -> float:
+    """The largest threshold t whose recall ``P(prob >= t | label)`` reaches ``target``
+    (``label`` must hold a positive)."""
+    desc = np.sort(np.asarray(prob, np.float64)[np.asarray(label, bool)])[::-1]
+    return float(desc[max(int(np.ceil(target * len(desc))) - 1, 0)])
 
 
 def _frac(x) -> float:
