@@ -39,6 +39,30 @@ def wall_fraction(seed: int) -> float:
     return float(wall / (box[3:] - box[:3]).max())
 
 
+def draw(points, names, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for j, name in enumerate(names):
+        for res, marker in ((64, "o"), (96, "s"), (128, "^")):
+            pts = [(w, f[j]) for r, w, f in points if r == res]
+            if pts:
+                ax.scatter(*zip(*pts), marker=marker, s=28, alpha=0.75, color=f"C{j}", label=f"{name}, {res} voxels")
+    ax.axhline(0.03, color="k", lw=0.8, ls="--", label="target FPR 0.03")
+    ax.set_xlabel("wall thickness (λ, voxels)")
+    ax.set_ylabel("band FPR at recall 0.95 (full mesh)")
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", type=int, default=14)
@@ -50,6 +74,7 @@ def main(argv=None):
     ap.add_argument("--priors", nargs="+", default=["default"])
     ap.add_argument("--names", nargs="+", default=None)
     ap.add_argument("--out", default="experiments/results/shell_walls.md")
+    ap.add_argument("--figure", default=None, help="also draw FPR against wall thickness (PNG)")
     args = ap.parse_args(argv)
     names = args.names or args.priors
     if len(names) != len(args.priors):
@@ -58,6 +83,7 @@ def main(argv=None):
     head = ["shape", "resolution", "wall (λ)"] + [f"{n} FPR at recall 0.95" for n in names] + [
         f"{n} recall / FPR at card t" for n in names]
     lines = ["| " + " | ".join(head) + " |", "| --- | ---: | " + " | ".join("---:" for _ in head[2:]) + " |"]
+    points = []   # (resolution, wall in λ, FPR at recall 0.95 per prior)
     indices = args.indices or [args.first + i for i in range(args.shapes)]
     for index in indices:
         seed = split_seed(args.split, index)
@@ -73,8 +99,11 @@ def main(argv=None):
                 t = card_band_threshold(fields)
                 at95.append(f"{(p[d > BAND] >= threshold_at_recall(p, d <= BAND)).mean():.3f}")
                 card.append(f"{(p[d <= BAND] >= t).mean():.3f} / {(p[d > BAND] >= t).mean():.3f}")
+            points.append((res, frac / c.voxel_size, [float(a) for a in at95]))
             lines.append(f"| {shape.name} | {res} | {frac / c.voxel_size:.2f} | " + " | ".join(at95 + card) + " |")
             print(lines[-1], flush=True)
+    if args.figure:
+        draw(points, names, args.figure)
     print(write_markdown(args.out, "Fused band on thin shells, by wall thickness",
                          f"Priors {', '.join(f'{n} = `{p}`' for n, p in zip(names, args.priors))}. Shells "
                          f"{args.split}:{','.join(map(str, indices))}; band = true d ≤ 2λ.",
