@@ -22,11 +22,10 @@ import os
 import numpy as np
 from scipy.special import expit
 
-from prs_jax.params import TRUNCATION
 from prs_jax.priors.weights import load_priors
 from prs_jax.results import write_markdown
 from prs_jax.train.data import ShardDataset
-from prs_jax.train.evaluate import predict_split, shape_families, threshold_at_recall
+from prs_jax.train.evaluate import false_positive_shares, predict_split, shape_families, threshold_at_recall
 
 BAND = 2.0
 
@@ -47,14 +46,10 @@ def collect(priors, folder: str):
 def row(p, d, t: float, margin: float) -> list[float]:
     pos, neg = d <= BAND, d > BAND
     hit = p >= t
-    fp = hit & neg
-    nfp = max(int(fp.sum()), 1)
     outer = neg & (d > BAND + margin)
     return [float(hit[pos].mean()) if pos.any() else np.nan,
-            float(fp.sum() / max(neg.sum(), 1)),
-            float((fp & (d <= BAND + 1)).sum() / nfp),
-            float((fp & (d > BAND + 1) & (d < TRUNCATION)).sum() / nfp),
-            float((fp & (d >= TRUNCATION)).sum() / nfp),
+            float(hit[neg].sum() / max(neg.sum(), 1)),
+            *false_positive_shares(p, d, t, band=BAND),
             float(hit[outer].sum() / max(outer.sum(), 1)),
             float(hit[d <= 1.0].mean()) if (d <= 1.0).any() else np.nan,
             int(pos.sum()), int(neg.sum())]

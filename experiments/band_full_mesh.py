@@ -25,36 +25,23 @@ import numpy as np
 
 from prs_jax.coarse import split_cases
 from prs_jax.fields import distance_direction_to_feature, feature_segments
-from prs_jax.params import TRUNCATION
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.inference import predict_fields
 from prs_jax.priors.weights import card_band_threshold
 from prs_jax.progress import Progress
 from prs_jax.results import write_markdown
 from prs_jax.shapes import EXTRA_FAMILIES, FAMILIES
-from prs_jax.train.evaluate import threshold_at_recall
+from prs_jax.train.evaluate import band_measures, false_positive_shares
 
 BAND = 2.0
 GROUPS = {"v1": FAMILIES, "extra": EXTRA_FAMILIES}
 
 
-def fpr_at_recall(p, d, target: float = 0.95) -> float:
-    """The FPR at the largest threshold whose recall on the band ``d <= 2`` reaches ``target``."""
-    if not (d <= BAND).any() or not (d > BAND).any():
-        return float("nan")
-    return float((p[d > BAND] >= threshold_at_recall(p, d <= BAND, target)).mean())
-
-
 def cells(p, d, t_card: float) -> list[str]:
-    pos, neg = d <= BAND, d > BAND
-    hit = p >= t_card
-    fpr95 = fpr_at_recall(p, d)
-    fp = hit & neg
-    n_fp = max(int(fp.sum()), 1)
-    vals = [hit[pos].mean() if pos.any() else np.nan, hit[neg].mean() if neg.any() else np.nan, fpr95,
-            (fp & (d <= BAND + 1)).sum() / n_fp, (fp & (d > BAND + 1) & (d < TRUNCATION)).sum() / n_fp,
-            (fp & (d >= TRUNCATION)).sum() / n_fp]
-    return [f"{v:.3f}" for v in vals] + [str(int(pos.sum())), str(int(neg.sum()))]
+    m = band_measures(p, d <= BAND, threshold=t_card)
+    vals = [m["band_head_recall"], m["band_head_fpr"], m.get("band_head_fpr_at_target", np.nan),
+            *false_positive_shares(p, d, t_card, band=BAND)]
+    return [f"{v:.3f}" for v in vals] + [str(int((d <= BAND).sum())), str(int((d > BAND).sum()))]
 
 
 def main(argv=None):

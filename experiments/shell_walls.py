@@ -26,17 +26,21 @@ from prs_jax.priors.inference import predict_fields
 from prs_jax.priors.weights import card_band_threshold
 from prs_jax.results import write_markdown
 from prs_jax.shapes import ALL_FAMILIES, generate_shape, procedural, split_seed
-from prs_jax.train.evaluate import threshold_at_recall
+from prs_jax.train.evaluate import band_measures
 
 BAND = 2.0
 
 
-def wall_fraction(seed: int) -> float:
-    """The shell's wall thickness over its longest side (attempt 0 of the generator)."""
+def wall_fraction(shape) -> float:
+    """The shell's wall thickness over its longest side: the generator's first draw, from the
+    attempt that made ``shape`` (checked: that attempt's solid has the shape's proportions)."""
     fam = ALL_FAMILIES.index("shell")
-    wall = np.random.default_rng([seed, fam, 0]).uniform(0.012, 0.05)
-    box = np.asarray(procedural._family_shell(np.random.default_rng([seed, fam, 0])).bounding_box())
-    return float(wall / (box[3:] - box[:3]).max())
+    wall = np.random.default_rng([shape.seed, fam, 0]).uniform(0.012, 0.05)
+    box = np.asarray(procedural._family_shell(np.random.default_rng([shape.seed, fam, 0])).bounding_box())
+    extent = box[3:] - box[:3]
+    if not np.allclose(extent / extent.max(), np.ptp(shape.verts, axis=0), atol=1e-6):
+        raise ValueError(f"{shape.name} was not made on the generator's first attempt: its wall is unknown")
+    return float(wall / extent.max())
 
 
 def draw(points, names, path: str) -> None:
@@ -88,7 +92,7 @@ def main(argv=None):
     for index in indices:
         seed = split_seed(args.split, index)
         shape = generate_shape(seed, family="shell")
-        frac = wall_fraction(seed)
+        frac = wall_fraction(shape)
         for res in args.resolutions:
             c = make_coarse(shape, seed=seed, resolution=res)
             d = np.asarray(distance_direction_to_feature(
@@ -96,9 +100,9 @@ def main(argv=None):
             at95, card = [], []
             for fields in priors:
                 p = np.asarray(predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size)["band"], np.float64)
-                t = card_band_threshold(fields)
-                at95.append(f"{(p[d > BAND] >= threshold_at_recall(p, d <= BAND)).mean():.3f}")
-                card.append(f"{(p[d <= BAND] >= t).mean():.3f} / {(p[d > BAND] >= t).mean():.3f}")
+                m = band_measures(p, d <= BAND, threshold=card_band_threshold(fields))
+                at95.append(f"{m['band_head_fpr_at_target']:.3f}")
+                card.append(f"{m['band_head_recall']:.3f} / {m['band_head_fpr']:.3f}")
             points.append((res, frac / c.voxel_size, [float(a) for a in at95]))
             lines.append(f"| {shape.name} | {res} | {frac / c.voxel_size:.2f} | " + " | ".join(at95 + card) + " |")
             print(lines[-1], flush=True)

@@ -9,18 +9,6 @@ import sys
 from prs_jax import cli
 
 
-def _families_arg(value: str) -> str:
-    """``--families``: a named set or family names joined by commas, checked when parsed."""
-    import argparse
-
-    from prs_jax.patches.dataset import DataConfig
-    try:
-        DataConfig(families=value).family_names()
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-    return value
-
-
 def _cmd_data_make(args) -> int:
     from prs_jax.patches.dataset import DataConfig, make_dataset
 
@@ -37,9 +25,12 @@ def _cmd_data_make(args) -> int:
     lo, hi = args.resolution[0], args.resolution[-1]
     if len(args.resolution) > 2 or not 8 <= lo <= hi:
         raise cli.CLIError("--resolution takes one value or LO HI with 8 <= LO <= HI")
-    cfg = DataConfig(patch_size=args.patch_size, stages=args.stages, seed=args.seed,
-                     resolution_range=(lo, hi), collapse_fraction=args.collapse,
-                     max_seeds=args.max_patches, families=args.families, labels=args.labels)
+    try:
+        cfg = DataConfig(patch_size=args.patch_size, stages=args.stages, seed=args.seed,
+                         resolution_range=(lo, hi), collapse_fraction=args.collapse,
+                         max_seeds=args.max_patches, families=args.families, labels=args.labels)
+    except ValueError as err:   # --families (checked by DataConfig, before anything is written)
+        raise cli.CLIError(str(err)) from None
     res = make_dataset(args.out, split=args.split, n_shapes=args.shapes, config=cfg,
                        start=args.start, workers=args.workers)
     print(f"data: made {res['made']} shapes ({res['patches']} patches), skipped {res['skipped']}"
@@ -620,7 +611,7 @@ def register(sub) -> None:
     m.add_argument("--max-patches", type=int, default=1000,
                    help="patches per shape at most (a random, spatially spread subset of the "
                         "Poisson-disk seeds; fewer patches from more shapes buy variety)")
-    m.add_argument("--families", default="v1", type=_families_arg,
+    m.add_argument("--families", default="v1",
                    help="shape families: v1 (the original 13), all (adds thin shells, filleted "
                         "blocks, knurls, near-threshold facets, blades), extra (only those five), "
                         "or family names joined by commas (e.g. shell,knurl)")

@@ -82,25 +82,24 @@ def test_extra_families_leave_existing_seeds_alone():
     assert DataConfig(families="extra").family_names() == EXTRA_FAMILIES
     assert DataConfig(families="all").to_json()["families"] == "all"  # a folder records its families
     with pytest.raises(ValueError, match="families must be one of"):
-        DataConfig(families="v2").family_names()
+        DataConfig(families="v2")
     # family names joined by commas: a folder of only what a prior gets wrong
     assert DataConfig(families="shell, knurl").family_names() == ("shell", "knurl")
     assert {generate_shape(s, families=DataConfig(families="shell").family_names()).name.split("_")[0]
             for s in range(3)} == {"shell"}
     for bad in ("shell,teapot", "shell,shell", ""):
         with pytest.raises(ValueError, match="family names joined by commas"):
-            DataConfig(families=bad).family_names()
+            DataConfig(families=bad)
 
 
 def test_data_make_refuses_unknown_family_names_before_writing(tmp_path, capsys):
     from prs_jax.cli import main
 
-    with pytest.raises(SystemExit) as exc:
-        main(["data", "make", "--split", "train", "--shapes", "1", "--out", str(tmp_path / "d"),
-              "--families", "shell,teapot"])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "--families" in err and "teapot" in err
+    code = main(["data", "make", "--split", "train", "--shapes", "1", "--out", str(tmp_path / "d"),
+                 "--families", "shell,teapot"])
+    assert code == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln.startswith("prs: error")]
+    assert len(err) == 1 and "families" in err[0] and "teapot" in err[0]
     assert not (tmp_path / "d").exists()
 
 

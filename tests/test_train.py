@@ -317,6 +317,15 @@ def test_band_measures_of_known_probabilities():
     assert band_measures(np.array([0.0, 1.0]), np.array([False, True]))["band_head_ece"] == 0.0
 
 
+def test_false_positive_shares_split_by_true_distance():
+    from prs_jax.train.evaluate import false_positive_shares
+
+    d = np.array([0.5, 2.5, 2.9, 3.5, 4.0, 9.0, 2.2])
+    prob = np.array([0.9, 0.8, 0.7, 0.6, 0.9, 0.9, 0.1])   # the last far vertex is not marked
+    assert false_positive_shares(prob, d, 0.5) == pytest.approx((2 / 5, 1 / 5, 2 / 5))
+    assert false_positive_shares(prob, d, 0.95) == (0.0, 0.0, 0.0)   # no false positive
+
+
 def test_threshold_at_recall_is_the_largest_that_reaches_it():
     from prs_jax.train.evaluate import threshold_at_recall
 

@@ -98,6 +98,7 @@ class DataConfig:
     def __post_init__(self):
         if self.labels not in LABELS:
             raise ValueError(f"labels must be one of {LABELS}, not {self.labels!r}")
+        self.family_names()   # an unknown family fails here, before a folder is made
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)

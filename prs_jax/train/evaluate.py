@@ -197,6 +197,17 @@ def threshold_at_recall(prob, label, target: float = 0.95) -> float:
     return float(desc[max(int(np.ceil(target * len(desc))) - 1, 0)])
 
 
+def false_positive_shares(prob, distance, threshold: float, *, band: float = 2.0) -> tuple[float, float, float]:
+    """Where the false positives of ``{prob >= threshold}`` against ``{distance <= band}`` lie:
+    the shares of them at ``band < d <= band + 1``, ``band + 1 < d < ε`` (the truncation) and
+    ``d >= ε`` (each 0 when there is no false positive)."""
+    d = np.asarray(distance)
+    fp = (np.asarray(prob) >= threshold) & (d > band)
+    n = max(int(fp.sum()), 1)
+    return (float((fp & (d <= band + 1)).sum() / n), float((fp & (d > band + 1) & (d < TRUNCATION)).sum() / n),
+            float((fp & (d >= TRUNCATION)).sum() / n))
+
+
 def _frac(x) -> float:
     return float(np.mean(x)) if len(x) else float("nan")
 
