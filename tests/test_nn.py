@@ -186,6 +186,74 @@ def test_dgcnn_with_dihedral_stats_uses_them_and_needs_the_quads(keys):
         model.apply({"params": params}, verts, mask=mask, normals=normals)
 
 
+def _slab_patch(parts):
+    """Boxes ``(extents, centre)``, each side split into 64 triangles, as one padded patch (λ = 1)."""
+    import trimesh
+
+    from prs_jax.patches import Patch
+    from prs_jax.patches.inputs import patch_inputs
+
+    vs, fs, off = [], [], 0
+    for extents, centre in parts:
+        box = trimesh.creation.box(extents=extents).subdivide().subdivide().subdivide()
+        vs.append(np.asarray(box.vertices) + np.asarray(centre))
+        fs.append(np.asarray(box.faces) + off)
+        off += len(box.vertices)
+    v, f = np.concatenate(vs), np.concatenate(fs)
+    inp = patch_inputs(v, [Patch(seed_vertex=0, vert_ids=np.arange(len(v)), face_ids=np.arange(len(f)), faces=f)],
+                       1.0, patch_size=2000)
+    mask = np.arange(inp["verts"].shape[1])[None] < inp["n_verts"][:, None]
+    return v, inp, mask
+
+
+@JIT
+def test_vertex_wall_thickness_of_a_slab_and_a_slot(jit):
+    """A 1.5λ slab: the vertices inside its two big faces see a wall of 1.5λ behind them and no gap
+    in front; two slabs 1λ apart: the facing sides see a 1λ gap. Flipping the normals swaps the
+    channels; rigid motions and padding change nothing."""
+    f = maybe_jit(ops.vertex_wall_thickness, jit)
+    v, inp, mask = _slab_patch([((6.0, 1.5, 6.0), (0.0, 0.0, 0.0))])
+    verts, normals, m = jnp.asarray(inp["verts"]), jnp.asarray(inp["normals"]), jnp.asarray(mask)
+    t = np.asarray(f(verts, normals=normals, mask=m))[0]
+    n = len(v)
+    big_face = (np.abs(v[:, 1]) > 0.7) & (np.abs(v[:, 0]) < 2.0) & (np.abs(v[:, 2]) < 2.0)
+    assert big_face.sum() > 20
+    np.testing.assert_allclose(t[:n][big_face, 0], 1.5, atol=1e-4)
+    np.testing.assert_allclose(t[:n][big_face, 1], ops.MAX_WALL_THICKNESS, atol=1e-4)
+    side = (np.abs(v[:, 0]) > 2.99) & (np.abs(v[:, 1]) < 0.5) & (np.abs(v[:, 2]) < 2.0)   # 6λ apart: none
+    np.testing.assert_allclose(t[:n][side], ops.MAX_WALL_THICKNESS, atol=1e-4)
+    assert (t[n:] == 0).all()
+    flipped = np.asarray(f(verts, normals=-normals, mask=m))[0]
+    np.testing.assert_allclose(flipped, t[:, ::-1], atol=1e-5)
+    q, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+    rot = jnp.asarray(q * np.sign(np.linalg.det(q)), jnp.float32)
+    moved = np.asarray(f(verts @ rot.T + 0.25, normals=normals @ rot.T, mask=m))[0]
+    np.testing.assert_allclose(moved[:n], t[:n], atol=1e-3)
+
+    v, inp, mask = _slab_patch([((6.0, 1.5, 6.0), (0.0, -1.25, 0.0)), ((6.0, 1.5, 6.0), (0.0, 1.25, 0.0))])
+    t = np.asarray(f(jnp.asarray(inp["verts"]), normals=jnp.asarray(inp["normals"]), mask=jnp.asarray(mask)))[0]
+    facing = (np.abs(v[:, 1]) < 0.51) & (np.abs(v[:, 0]) < 2.0) & (np.abs(v[:, 2]) < 2.0)
+    outer = (np.abs(v[:, 1]) > 1.99) & (np.abs(v[:, 0]) < 2.0) & (np.abs(v[:, 2]) < 2.0)
+    assert facing.sum() > 20 and outer.sum() > 20
+    np.testing.assert_allclose(t[:len(v)][facing], np.broadcast_to([1.5, 1.0], (facing.sum(), 2)), atol=1e-4)
+    np.testing.assert_allclose(t[:len(v)][outer], np.broadcast_to([1.5, ops.MAX_WALL_THICKNESS], (outer.sum(), 2)), atol=1e-4)
+
+
+def test_dgcnn_with_wall_thickness_uses_it_and_needs_normals(keys):
+    _, inp, mask = _slab_patch([((6.0, 1.5, 6.0), (0.0, 0.0, 0.0))])
+    verts, normals, m = jnp.asarray(inp["verts"]), jnp.asarray(inp["normals"]), jnp.asarray(mask)
+    model = DGCNN(depth=2, width=8, k=6, heads=("band",), use_normals=True, wall_thickness=True, head_width=16)
+    params = model.init(keys[0], verts, mask=m, normals=normals)["params"]
+    assert params["edge_conv_0"]["weight_self"].shape == (8, 8)     # xyz, normal, wall, gap
+    out = model.apply({"params": params}, verts, mask=m, normals=normals)["band_logit"]
+    # thicken the slab to 3λ (outside the k-NN of a face vertex, so only the input differs there)
+    thick = verts * jnp.asarray([1.0, 2.0, 1.0])
+    other = model.apply({"params": params}, thick, mask=m, normals=normals)["band_logit"]
+    assert np.abs(np.asarray(out) - np.asarray(other)).max() > 1e-4
+    with pytest.raises(ValueError, match=r"wall_thickness=True\) needs normals"):
+        DGCNN(depth=2, width=8, k=6, heads=("band",), wall_thickness=True).init(keys[0], verts, mask=m)
+
+
 def test_mesh_edge_features_zero_length_edge_is_bounded():
     """Uncollapsed MC33 meshes have coincident vertices: a zero-length edge must give finite,
     capped ratios (they used to be height / 1e-12 and made flip training diverge)."""

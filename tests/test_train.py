@@ -282,19 +282,21 @@ def test_band_head_trains_exports_and_is_measured(data_dir, tmp_path):
     assert "band_out" not in plain.state["params"]
 
 
-def test_dihedral_stats_prior_trains_exports_and_runs_in_the_remesh_providers(data_dir, tmp_path):
-    """A prior with the dihedral-statistics inputs goes the whole way: training, export, the
-    abstract init of load_priors, evaluation, and full-mesh inference through the provider."""
+@pytest.mark.parametrize("inputs,width", [(("dihedral_stats",), 9), (("dihedral_stats", "wall_thickness"), 11)])
+def test_extra_input_prior_trains_exports_and_runs_in_the_remesh_providers(data_dir, tmp_path, inputs, width):
+    """A prior with the dihedral-statistics (and thin-wall) inputs goes the whole way: training,
+    export, the abstract init of load_priors, evaluation, and full-mesh inference through the
+    provider."""
     from prs_jax.coarse import make_coarse
     from prs_jax.priors.providers import LearnedProvider
     from prs_jax.shapes import generate_shape, split_seed
 
     cfg = tiny.get_config("joint", data_dir).replace(band_weight=1.0, num_steps=3, eval_every=0)
-    cfg = cfg.replace(model={**cfg.model, "use_normals": True, "dihedral_stats": True})
+    cfg = cfg.replace(model={**cfg.model, "use_normals": True, **dict.fromkeys(inputs, True)})
     Trainer(cfg, str(tmp_path / "run"), **QUIET).train()
     export_weights(str(tmp_path / "run"), str(tmp_path / "w.msgpack"))
     prior = load_priors(str(tmp_path / "w.msgpack"))
-    assert prior[2].model["dihedral_stats"] and prior[1]["edge_conv_0"]["weight_self"].shape[0] == 9
+    assert all(prior[2].model[k] for k in inputs) and prior[1]["edge_conv_0"]["weight_self"].shape[0] == width
     m = evaluate([prior], ShardDataset(data_dir, split="all"), batch_size=4)
     assert np.isfinite(m["band_head_auroc"]) and np.isfinite(m["distance_rmse"])
     c = make_coarse(generate_shape(split_seed("val", 0)), seed=0, resolution=32, collapse_fraction=None)

@@ -53,6 +53,9 @@ class DGCNN(nn.Module):
     # three more inputs per vertex: max / mean / signed mean turning angle of its mesh edges
     # (ops.vertex_dihedral_stats); needs normals, edge_quads and edge_mask
     dihedral_stats: bool = False
+    # two more: the distance to the opposite surface behind / in front of the vertex, in λ
+    # (ops.vertex_wall_thickness: thin shells and narrow slots); needs normals only
+    wall_thickness: bool = False
 
     @nn.compact
     def __call__(self, verts, *, mask, normals=None, neighbors=None, edge_quads=None, edge_mask=None):
@@ -70,6 +73,10 @@ class DGCNN(nn.Module):
                 raise ValueError("DGCNN(dihedral_stats=True) needs normals, edge_quads and edge_mask")
             stats = ops.vertex_dihedral_stats(verts, normals=normals, edge_quads=edge_quads, edge_mask=edge_mask)
             x = jnp.concatenate([x, jnp.where(mask[..., None], stats, 0.0)], axis=-1)
+        if self.wall_thickness:
+            if normals is None:
+                raise ValueError("DGCNN(wall_thickness=True) needs normals")
+            x = jnp.concatenate([x, ops.vertex_wall_thickness(verts, normals=normals, mask=mask)], axis=-1)
         if neighbors is None:
             neighbors = ops.knn(verts, mask=mask, k=self.k)  # [B, N, k]
         m = mask[..., None]

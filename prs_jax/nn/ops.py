@@ -208,6 +208,42 @@ def vertex_dihedral_stats(verts: jax.Array, *, normals: jax.Array, edge_quads: j
     return out[:, :n_verts]
 
 
+# A wall or gap wider than this (in λ) reads as "none": the distance field is truncated at 4λ too.
+MAX_WALL_THICKNESS = 4.0
+
+
+def vertex_wall_thickness(verts: jax.Array, *, normals: jax.Array, mask: jax.Array,
+                          max_thickness: float = MAX_WALL_THICKNESS, cone_cos: float = 0.5,
+                          facing_cos: float = -0.5) -> jax.Array:
+    """Per-vertex distance to the opposite surface inside the patch (issue 13's thin-wall input):
+    f[B, N, 2] = [wall, gap] in the units of ``verts`` (λ for network inputs), each clipped to
+    ``max_thickness``. ``wall`` is the distance to the nearest vertex that faces the other way
+    (n_i.n_j < ``facing_cos``) and lies behind the vertex, within a cone of half-angle
+    arccos(``cone_cos``) around -n_i: the thickness of the material under a thin shell; ``gap`` is
+    the same in front of it (+n_i): the width of a narrow slot. A wedge's two faces give a
+    thickness that grows away from the edge, a shell's a constant one.
+
+    verts, normals: f[B, N, 3] (outward unit normals); mask: bool[B, N]. Padded rows are 0 and never
+    counted. Dense O(B N^2) like :func:`knn` (einsums only, no [B, N, N, 3] array). Invariant to
+    rigid motions; flipping every normal swaps the two channels.
+    """
+    sq = jnp.sum(verts * verts, -1)                                    # [B, N]
+    pp = jnp.einsum("bic,bjc->bij", verts, verts)
+    d2 = jnp.maximum(sq[:, :, None] + sq[:, None, :] - 2.0 * pp, 0.0)  # |p_j - p_i|^2
+    along = (jnp.einsum("bic,bjc->bij", normals, verts)
+             - jnp.sum(normals * verts, -1)[:, :, None])               # (p_j - p_i).n_i
+    facing = jnp.einsum("bic,bjc->bij", normals, normals) < facing_cos
+    in_cone = along * along >= (cone_cos * cone_cos) * d2
+    ok = facing & in_cone & mask[:, None, :] & (d2 > 0)
+    cap = max_thickness * max_thickness
+
+    def nearest(side):
+        return jnp.sqrt(jnp.min(jnp.where(ok & side, jnp.minimum(d2, cap), cap), axis=-1))
+
+    out = jnp.stack([nearest(along < 0), nearest(along > 0)], -1)
+    return jnp.where(mask[..., None], out, 0.0)
+
+
 def mesh_conv(x: jax.Array, *, edge_neighbors: jax.Array, weight: jax.Array, bias: jax.Array) -> jax.Array:
     """Symmetric MeshCNN convolution.
 
