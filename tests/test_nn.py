@@ -236,7 +236,8 @@ def test_vertex_wall_thickness_of_a_slab_and_a_slot(jit):
     outer = (np.abs(v[:, 1]) > 1.99) & (np.abs(v[:, 0]) < 2.0) & (np.abs(v[:, 2]) < 2.0)
     assert facing.sum() > 20 and outer.sum() > 20
     np.testing.assert_allclose(t[:len(v)][facing], np.broadcast_to([1.5, 1.0], (facing.sum(), 2)), atol=1e-4)
-    np.testing.assert_allclose(t[:len(v)][outer], np.broadcast_to([1.5, ops.MAX_WALL_THICKNESS], (outer.sum(), 2)), atol=1e-4)
+    want_outer = np.broadcast_to([1.5, ops.MAX_WALL_THICKNESS], (outer.sum(), 2))
+    np.testing.assert_allclose(t[:len(v)][outer], want_outer, atol=1e-4)
 
 
 def test_dgcnn_with_wall_thickness_uses_it_and_needs_normals(keys):
