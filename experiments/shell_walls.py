@@ -32,15 +32,22 @@ BAND = 2.0
 
 
 def wall_fraction(shape) -> float:
-    """The shell's wall thickness over its longest side: the generator's first draw, from the
-    attempt that made ``shape`` (checked: that attempt's solid has the shape's proportions)."""
+    """The shell's wall thickness over its longest side: the first draw of the generator's attempt
+    that made ``shape`` (``generate_shape`` retries with a new rng when an attempt's solid is
+    invalid; the attempt is the first whose solid has the shape's proportions)."""
     fam = ALL_FAMILIES.index("shell")
-    wall = np.random.default_rng([shape.seed, fam, 0]).uniform(0.012, 0.05)
-    box = np.asarray(procedural._family_shell(np.random.default_rng([shape.seed, fam, 0])).bounding_box())
-    extent = box[3:] - box[:3]
-    if not np.allclose(extent / extent.max(), np.ptp(shape.verts, axis=0), atol=1e-6):
-        raise ValueError(f"{shape.name} was not made on the generator's first attempt: its wall is unknown")
-    return float(wall / extent.max())
+    target = np.ptp(shape.verts, axis=0)
+    for attempt in range(procedural.MAX_ATTEMPTS):
+        wall = np.random.default_rng([shape.seed, fam, attempt]).uniform(0.012, 0.05)
+        try:
+            solid = procedural._family_shell(np.random.default_rng([shape.seed, fam, attempt]))
+        except (ValueError, RuntimeError):
+            continue
+        box = np.asarray(solid.bounding_box())
+        extent = box[3:] - box[:3]
+        if np.allclose(extent / extent.max(), target, atol=1e-6):
+            return float(wall / extent.max())
+    raise ValueError(f"no attempt of the shell generator reproduces {shape.name}: its wall is unknown")
 
 
 def draw(points, names, path: str) -> None:
@@ -67,6 +74,37 @@ def draw(points, names, path: str) -> None:
     plt.close(fig)
 
 
+def rewall(path: str, figure: str | None) -> None:
+    """Rewrite the wall column of a table this script wrote (session 24's tables read the wall of
+    the generator's first attempt, wrong for shapes made on a later one). λ = the old value times
+    the ratio of the walls, since the voxel size does not change."""
+    fam = ALL_FAMILIES.index("shell")
+    lines, points, walls = open(path).read().splitlines(), [], {}
+    for i, line in enumerate(lines):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if not (cells[0].startswith("shell_") and cells[1].isdigit()):
+            continue
+        shape = generate_shape(int(cells[0].split("_")[1]), family="shell")
+        if shape.name not in walls:
+            seed = shape.seed
+            first = np.random.default_rng([seed, fam, 0]).uniform(0.012, 0.05)
+            box = np.asarray(procedural._family_shell(np.random.default_rng([seed, fam, 0])).bounding_box())
+            walls[shape.name] = wall_fraction(shape) / (first / (box[3:] - box[:3]).max())
+        cells[2] = f"{float(cells[2]) * walls[shape.name]:.2f}"
+        lines[i] = "| " + " | ".join(cells) + " |"
+        n_priors = (len(cells) - 3) // 2
+        points.append((int(cells[1]), float(cells[2]), [float(c) for c in cells[3:3 + n_priors]]))
+    head = next(i for i, line in enumerate(lines) if line.startswith("| shape"))
+    lines.insert(head, f"Wall column recomputed for the generator's attempt that made each shape by "
+                       f"`python experiments/shell_walls.py --rewall {path}` (session 25); the other "
+                       f"columns are the original run's.\n")
+    open(path, "w").write("\n".join(lines) + "\n")
+    if figure:
+        names = [c.strip()[:-len(" FPR at recall 0.95")] for c in lines[head + 1].strip("|").split("|")
+                 if c.strip().endswith("FPR at recall 0.95")]
+        draw(points, names, figure)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", type=int, default=14)
@@ -79,7 +117,12 @@ def main(argv=None):
     ap.add_argument("--names", nargs="+", default=None)
     ap.add_argument("--out", default="experiments/results/shell_walls.md")
     ap.add_argument("--figure", default=None, help="also draw FPR against wall thickness (PNG)")
+    ap.add_argument("--rewall", default=None,
+                    help="recompute only the wall column of this existing table (in place; the FPR "
+                         "columns do not depend on it) and redraw --figure from it")
     args = ap.parse_args(argv)
+    if args.rewall:
+        return rewall(args.rewall, args.figure)
     names = args.names or args.priors
     if len(names) != len(args.priors):
         raise SystemExit("--names needs one name per --priors entry")
