@@ -304,3 +304,15 @@ def test_load_mesh_errors_are_one_line_value_errors(tmp_path, name, content, mes
 def test_load_mesh_missing_file(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         load_mesh_with_dihedral_features(tmp_path / "nope.stl")
+
+
+@pytest.mark.parametrize("split,index", [("val", 7), ("val", 9), ("train", 9_500_005)])
+def test_shell_walls_reads_the_wall_of_the_attempt_that_made_the_shape(split, index):
+    """These three shells were made on a later attempt of the generator (session 24 read the first
+    attempt's wall: 1.5-2.3x off). The wall it reads must match the solid: for a thin shell the
+    volume is about half the area times the wall."""
+    from experiments.shell_walls import wall_fraction
+
+    shape = generate_shape(split_seed(split, index), family="shell")
+    mesh = trimesh.Trimesh(shape.verts, shape.faces, process=False)
+    assert wall_fraction(shape) == pytest.approx(mesh.volume / (mesh.area / 2), rel=0.1)
