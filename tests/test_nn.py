@@ -126,15 +126,7 @@ def test_mesh_edge_features_known_values():
 
 def _box_patch():
     """A closed box (each side split into 16 triangles) as one padded patch, λ = 1."""
-    import trimesh
-
-    from prs_jax.patches import Patch
-    from prs_jax.patches.inputs import patch_inputs
-
-    box = trimesh.creation.box(extents=(4, 4, 4)).subdivide().subdivide()
-    v, f = np.asarray(box.vertices), np.asarray(box.faces)
-    inp = patch_inputs(v, [Patch(seed_vertex=0, vert_ids=np.arange(len(v)), face_ids=np.arange(len(f)), faces=f)],
-                       1.0, patch_size=500)
+    v, inp, _ = _boxes_patch([((4.0, 4.0, 4.0), (0.0, 0.0, 0.0))], subdivisions=2, patch_size=500)
     emask = np.arange(inp["edges"].shape[1])[None] < inp["n_edges"][:, None]
     return v, inp, emask
 
@@ -186,8 +178,9 @@ def test_dgcnn_with_dihedral_stats_uses_them_and_needs_the_quads(keys):
         model.apply({"params": params}, verts, mask=mask, normals=normals)
 
 
-def _slab_patch(parts):
-    """Boxes ``(extents, centre)``, each side split into 64 triangles, as one padded patch (λ = 1)."""
+def _boxes_patch(parts, *, subdivisions: int = 3, patch_size: int = 2000):
+    """Boxes ``(extents, centre)``, each side split into 2·4^subdivisions triangles, as one padded
+    patch (λ = 1). Returns (vertices, patch inputs, vertex mask)."""
     import trimesh
 
     from prs_jax.patches import Patch
@@ -195,13 +188,15 @@ def _slab_patch(parts):
 
     vs, fs, off = [], [], 0
     for extents, centre in parts:
-        box = trimesh.creation.box(extents=extents).subdivide().subdivide().subdivide()
+        box = trimesh.creation.box(extents=extents)
+        for _ in range(subdivisions):
+            box = box.subdivide()
         vs.append(np.asarray(box.vertices) + np.asarray(centre))
         fs.append(np.asarray(box.faces) + off)
         off += len(box.vertices)
     v, f = np.concatenate(vs), np.concatenate(fs)
     inp = patch_inputs(v, [Patch(seed_vertex=0, vert_ids=np.arange(len(v)), face_ids=np.arange(len(f)), faces=f)],
-                       1.0, patch_size=2000)
+                       1.0, patch_size=patch_size)
     mask = np.arange(inp["verts"].shape[1])[None] < inp["n_verts"][:, None]
     return v, inp, mask
 
@@ -212,7 +207,7 @@ def test_vertex_wall_thickness_of_a_slab_and_a_slot(jit):
     in front; two slabs 1λ apart: the facing sides see a 1λ gap. Flipping the normals swaps the
     channels; rigid motions and padding change nothing."""
     f = maybe_jit(ops.vertex_wall_thickness, jit)
-    v, inp, mask = _slab_patch([((6.0, 1.5, 6.0), (0.0, 0.0, 0.0))])
+    v, inp, mask = _boxes_patch([((6.0, 1.5, 6.0), (0.0, 0.0, 0.0))])
     verts, normals, m = jnp.asarray(inp["verts"]), jnp.asarray(inp["normals"]), jnp.asarray(mask)
     t = np.asarray(f(verts, normals=normals, mask=m))[0]
     n = len(v)
@@ -230,7 +225,7 @@ def test_vertex_wall_thickness_of_a_slab_and_a_slot(jit):
     moved = np.asarray(f(verts @ rot.T + 0.25, normals=normals @ rot.T, mask=m))[0]
     np.testing.assert_allclose(moved[:n], t[:n], atol=1e-3)
 
-    v, inp, mask = _slab_patch([((6.0, 1.5, 6.0), (0.0, -1.25, 0.0)), ((6.0, 1.5, 6.0), (0.0, 1.25, 0.0))])
+    v, inp, mask = _boxes_patch([((6.0, 1.5, 6.0), (0.0, -1.25, 0.0)), ((6.0, 1.5, 6.0), (0.0, 1.25, 0.0))])
     t = np.asarray(f(jnp.asarray(inp["verts"]), normals=jnp.asarray(inp["normals"]), mask=jnp.asarray(mask)))[0]
     facing = (np.abs(v[:, 1]) < 0.51) & (np.abs(v[:, 0]) < 2.0) & (np.abs(v[:, 2]) < 2.0)
     outer = (np.abs(v[:, 1]) > 1.99) & (np.abs(v[:, 0]) < 2.0) & (np.abs(v[:, 2]) < 2.0)
@@ -241,7 +236,7 @@ def test_vertex_wall_thickness_of_a_slab_and_a_slot(jit):
 
 
 def test_dgcnn_with_wall_thickness_uses_it_and_needs_normals(keys):
-    _, inp, mask = _slab_patch([((6.0, 1.5, 6.0), (0.0, 0.0, 0.0))])
+    _, inp, mask = _boxes_patch([((6.0, 1.5, 6.0), (0.0, 0.0, 0.0))])
     verts, normals, m = jnp.asarray(inp["verts"]), jnp.asarray(inp["normals"]), jnp.asarray(mask)
     model = DGCNN(depth=2, width=8, k=6, heads=("band",), use_normals=True, wall_thickness=True, head_width=16)
     params = model.init(keys[0], verts, mask=m, normals=normals)["params"]
