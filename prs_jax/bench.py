@@ -38,10 +38,10 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are and the flip prior's flips, the paper's
 # configuration.
-# Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are no collapse and
+# Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are the feature-aware collapse and
 # the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
 # 33% short-edge collapse (unbounded), no guard.
-_PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, guard=None, resnap=False)
+_PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, collapse=None, guard=None, resnap=False)
 PRS_VARIANTS = {
     "PRS": ("learned", {}),
     "PRS (paper)": ("paper", _PAPER_PIPELINE, dict(flip_scores="learned")),
@@ -53,7 +53,10 @@ PRS_VARIANTS = {
     "PRS oracle-flips": ("learned-oracle-flips", {}),
     "PRS no-guard": ("learned", dict(guard=None)),
     "PRS collapse": ("learned", _PAPER_PIPELINE),
-    "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33)),
+    "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33, collapse=None)),
+    # the feature-aware collapse (remesh.collapse, the default) off: every edit keeps the input's vertices
+    "PRS no-collapse": ("learned", dict(collapse=None)),
+    "PRS-oracle no-collapse": ("oracle", dict(collapse=None)),
     "PRS-oracle no-guard": ("oracle", dict(guard=None)),
     # beyond the paper: a second snap/flip pass (priors rerun on pass 1's output), and corners
     "PRS 2-pass": ("learned", dict(passes=2)),

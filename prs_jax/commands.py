@@ -74,6 +74,30 @@ def load_config_module(spec: str):
     return module, fn
 
 
+def _collapse_fraction(text: str):
+    """argparse type of ``--collapse``: ``none`` or a fraction of the faces in (0, 1]."""
+    import argparse
+
+    if text.strip().lower() == "none":
+        return "none"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'none' or a fraction of the faces in (0, 1], got {text!r}") from None
+    if not (0.0 < value <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected 'none' or a fraction of the faces in (0, 1], got {text!r}")
+    return value
+
+
+def _remesh_collapse(args):
+    """``RemeshConfig.collapse`` from ``--collapse`` / ``--no-collapse``."""
+    from prs_jax.remesh.collapse import CollapseConfig
+
+    if args.no_collapse or args.collapse == "none":
+        return None
+    return CollapseConfig() if args.collapse is None else CollapseConfig(face_fraction=float(args.collapse))
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (one-line usage error otherwise)."""
     import argparse
@@ -238,7 +262,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
     provider = make_provider(args, log) if provider is None else provider
     cfg = RemeshConfig(voxel_size=args.voxel_size, snap=not args.no_snap, flip=not args.no_flip,
                        post=not args.no_post, flip_sets=args.flip_sets,
-                       collapse_fraction=None if args.no_collapse else args.collapse,
+                       collapse=_remesh_collapse(args), collapse_fraction=args.uniform_collapse,
                        seed=args.seed, require_mc_like=not args.force,
                        guard=None if args.no_guard else GuardConfig(),
                        passes=args.passes, snap_corners=args.snap_corners,
@@ -512,10 +536,15 @@ def register(sub) -> None:
     r.add_argument("--gt-angle", type=float, default=30.0,
                    help="dihedral angle of GT sharp edges, degrees (default 30)")
     r.add_argument("--flip-sets", type=int, default=2)
-    r.add_argument("--collapse", type=float, default=None,
-                   help="keep this fraction of the faces by the paper's short-edge collapse (the paper: "
-                        "0.33; default: no collapse); skipped where it would move the surface off the input")
-    r.add_argument("--no-collapse", action="store_true", help="no collapse (the default; kept for scripts)")
+    r.add_argument("--collapse", type=_collapse_fraction, default=None, metavar="FRACTION|none",
+                   help="the feature-aware edge collapse: stop once this fraction of the faces is left "
+                        "(default 0.33; each collapse is checked on its own, so thin walls and curved "
+                        "parts stay denser); 'none': keep every input vertex")
+    r.add_argument("--no-collapse", action="store_true", help="the same as --collapse none")
+    r.add_argument("--uniform-collapse", type=float, default=None, metavar="FRACTION",
+                   help="the paper's uniform short-edge collapse before the priors, to this fraction "
+                        "of the faces (the paper: 0.33); skipped where it would move the surface off "
+                        "the input")
     r.add_argument("--no-guard", action="store_true",
                    help="switch off the do-no-harm guard (regions where the output leaves the input "
                         "are otherwise redone with their vertices frozen)")

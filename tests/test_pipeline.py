@@ -44,7 +44,7 @@ class RandomProvider(FieldProvider):
 def assert_valid_output(out, v_in, f_in):
     s = check_invariants(allocate(out["verts"], out["faces"])).summary()
     s_in = check_invariants(allocate(*out["prepared"])).summary()
-    assert output_violations(s, s_in) == []
+    assert output_violations(s, s_in, same_vertices=out.get("collapsed") is None) == []
 
 
 def test_voxel_size_estimate_is_close_on_mc_meshes():

@@ -127,13 +127,14 @@ def check_invariants(mesh: PaddedMesh, topology: MeshTopology | None = None, *,
     )
 
 
-def output_violations(out: dict, reference: dict) -> list[str]:
+def output_violations(out: dict, reference: dict, *, same_vertices: bool = True) -> list[str]:
     """What an edited mesh broke, from two :meth:`InvariantReport.summary` dicts (host side).
 
     The one output-validity rule of the remeshing pipeline, its benchmark and its tests: no
     non-manifold, inconsistently oriented or duplicate faces, no error bit, no more degenerate
     faces than ``reference`` (the mesh the edits started from), and the same vertex count,
-    Euler characteristic and number of boundary edges. Returns ``[]`` when the output is valid.
+    Euler characteristic and number of boundary edges (``same_vertices=False``: the vertex count
+    may change, as the collapse changes it). Returns ``[]`` when the output is valid.
     """
     problems = []
     for key in ("nonmanifold_edges", "inconsistent_edges", "duplicate_faces", "error"):
@@ -142,6 +143,6 @@ def output_violations(out: dict, reference: dict) -> list[str]:
     if out["degenerate_faces"] > reference["degenerate_faces"]:
         problems.append(f"degenerate_faces {reference['degenerate_faces']} -> {out['degenerate_faces']}")
     for key in ("n_verts", "euler_characteristic", "boundary_edges"):
-        if out[key] != reference[key]:
+        if out[key] != reference[key] and (same_vertices or key != "n_verts"):
             problems.append(f"{key} {reference[key]} -> {out[key]}")
     return problems

@@ -157,22 +157,29 @@ def measure_harm(input_verts, input_faces, out_verts, out_faces, lam: float,
 
 
 def harm_region(harm: Harm, input_verts, prepared_verts, out_verts, lam: float,
-                config: GuardConfig = GuardConfig()) -> np.ndarray:
+                config: GuardConfig = GuardConfig(), *, owner=None) -> np.ndarray:
     """``bool[V]``: prepared-mesh vertices within ``radius`` λ of a harm, by where they were
-    (``prepared_verts``) or where the edits put them (``out_verts``, same indexing)."""
+    (``prepared_verts``) or where the edits put them (``out_verts``).
+
+    ``owner``: ``i64[V]``, the output vertex each prepared vertex became, when the edits
+    changed the vertex set (the collapse merges vertices); None: the same indexing."""
     n = len(prepared_verts)
     frozen = np.zeros(n, bool)
+    out_verts = np.asarray(out_verts)
+    owner = np.arange(n) if owner is None else np.asarray(owner, np.int64)
+    bad_prepared = harm.bad_vertices[owner]          # prepared vertices that became a bad vertex
+    went = out_verts[owner]
     points = np.concatenate([np.asarray(input_verts)[harm.bad_samples],
-                             np.asarray(prepared_verts)[harm.bad_vertices],
-                             np.asarray(out_verts)[harm.bad_vertices]], 0)
+                             np.asarray(prepared_verts)[bad_prepared],
+                             out_verts[harm.bad_vertices]], 0)
     if len(points) == 0:
         return frozen
     r = config.radius * lam
-    for positions in (prepared_verts, out_verts):
+    for positions in (prepared_verts, went):
         hits = cKDTree(np.asarray(positions)).query_ball_point(points, r)
         ids = np.fromiter((i for h in hits for i in h), np.int64)
         frozen[ids] = True
-    frozen[np.flatnonzero(harm.bad_vertices)] = True
+    frozen[bad_prepared] = True
     return frozen
 
 

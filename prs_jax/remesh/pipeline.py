@@ -26,6 +26,7 @@ from prs_jax.mesh.info import check_remesh_input, invariant_summary, refuse_unle
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import host_topology
 from prs_jax.params import PAPER, TRUNCATION
+from prs_jax.remesh.collapse import CollapseConfig, CollapseResult, collapse_edges
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.guard import GuardConfig, HarmMeter, frozen_edge_mask, harm_region
 from prs_jax.remesh.invariants import RemeshLimits
@@ -52,6 +53,10 @@ class RemeshConfig:
     # collapse_max_harm of the input vertices end farther than the guard tolerance from it.
     collapse_fraction: float | None = None
     collapse_max_harm: float = 0.01
+    # The feature-aware collapse (remesh.collapse): after the priors, on the dense mesh they saw,
+    # each collapse checked on its own; the snap, flips and guard then work on the collapsed
+    # mesh (remaining harm: collapsed again once, around it). None: off (the input's vertices).
+    collapse: CollapseConfig | None = CollapseConfig()
     snap: bool = True
     flip: bool = True
     post: bool = True
@@ -460,34 +465,43 @@ def _resnap(mesh, topology, targets, lam, config: RemeshConfig, sure):
     return new_mesh, rep, np.asarray(rep.extra["moved"])[:n]
 
 
-def _cached_improvement(provider, lam, first: list):
+class _CachedImprovement:
     """The flip scores of one pass: ``provider.improvement`` per flip set, cached, so the guard's
     re-runs of the pass reuse the first run's estimates (keyed by vertex pair: outside the frozen
     regions the mesh is the same) instead of running the priors again. ``first`` receives the
-    very first estimate (for --save-fields)."""
-    cache: list = []      # ŝ per flip set of the first run: (edges, scores)
-    calls = [0]
-    try:
-        takes_topology = "topology" in inspect.signature(provider.improvement).parameters
-    except (TypeError, ValueError):
-        takes_topology = False
+    very first estimate (for --save-fields). :meth:`restart` starts a re-run (the cache is
+    kept); :meth:`forget` drops the cache, for re-runs whose vertex numbering changed (the
+    collapse renumbers the vertices every round)."""
 
-    def improvement_fn(m, topology):
-        i = calls[0]
-        calls[0] += 1
-        if i < len(cache):           # a guard re-run: the first run's estimate of this set
-            edges, scores = cache[i]
+    def __init__(self, provider, lam, first: list):
+        self.provider, self.lam, self.first = provider, lam, first
+        self.cache: list = []      # ŝ per flip set of the first run: (edges, scores)
+        self.calls = 0
+        try:
+            self.takes_topology = "topology" in inspect.signature(provider.improvement).parameters
+        except (TypeError, ValueError):
+            self.takes_topology = False
+
+    def restart(self):
+        self.calls = 0
+
+    def forget(self):
+        self.calls = 0
+        self.cache.clear()
+
+    def __call__(self, m, topology):
+        i = self.calls
+        self.calls += 1
+        if i < len(self.cache):           # a guard re-run: the first run's estimate of this set
+            edges, scores = self.cache[i]
         else:
             mv, mf = m.to_numpy()
-            edges, scores = (provider.improvement(mv, mf, lam, topology=topology) if takes_topology
-                             else provider.improvement(mv, mf, lam))
-            cache.append((edges, scores))
-            if not first:
-                first.append((mv, mf, edges, scores))
+            edges, scores = (self.provider.improvement(mv, mf, self.lam, topology=topology)
+                             if self.takes_topology else self.provider.improvement(mv, mf, self.lam))
+            self.cache.append((edges, scores))
+            if not self.first:
+                self.first.append((mv, mf, edges, scores))
         return jax.device_put(aligned_scores(edges, scores, topology))
-
-    improvement_fn.restart = lambda: calls.__setitem__(0, 0)
-    return improvement_fn
 
 
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
@@ -499,6 +513,7 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
     rounds = config.guard.rounds if config.guard is not None else 0
     topology = None       # of allocate(v, f): every round starts from it
     meter = None          # the input's distance tree, built once for every round
+    harm = None
     for round_ in range(rounds + 1):
         if improvement_fn is not None:
             improvement_fn.restart()
@@ -527,7 +542,26 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
             f"{config.guard.tolerance:g}λ from the output, {harm.summary()['bad_vertices']} output "
             f"vertices farther than {config.guard.vertex_tolerance:g}λ from the input; redoing the "
             f"edits with {int(frozen.sum())} vertices frozen")
-    return mesh, snapped, report, frozen, guard_log
+    return mesh, snapped, report, frozen, guard_log, harm
+
+
+def _collapse(v, f, lam, fields: FeatureFields, config: RemeshConfig, frozen, *, log) -> CollapseResult:
+    """The feature-aware collapse of the prepared mesh ``(v, f)`` with the snap targets of its
+    fields (:func:`~prs_jax.remesh.collapse.collapse_edges`)."""
+    target, near = _snap_targets(v, fields, lam, config)
+    return collapse_edges(v, f, voxel_size=lam, target=target, has_target=near, frozen=frozen,
+                          config=config.collapse, limits=config.limits, log=log)
+
+
+def _carried_fields(collapsed: CollapseResult, lam: float) -> FeatureFields:
+    """Fields on the collapsed vertices from the targets they carry: distance and direction to
+    the target (0 where a merged vertex already stands on it), the truncation where none."""
+    gap = collapsed.target - collapsed.verts
+    length = np.linalg.norm(gap, axis=1)
+    has = collapsed.has_target
+    distance = np.where(has, length / lam, TRUNCATION).astype(np.float32)
+    direction = np.where((has & (length > 0))[:, None], gap / np.maximum(length, 1e-30)[:, None], 0.0)
+    return FeatureFields(distance=distance, direction=direction.astype(np.float32))
 
 
 def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshConfig(), *,
@@ -569,6 +603,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     pv, pf = v, f         # the mesh a pass starts from (pass 1: the prepared mesh)
     snapped_all = np.zeros(len(v), bool)
     pass_reports = []
+    collapsed_mesh = None
     for pass_ in range(int(config.passes)):
         suffix = "" if pass_ == 0 else str(pass_ + 1)
         fields_p = None
@@ -583,12 +618,45 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         corners = provider.corners(pv, pf, lam) if (config.snap and config.snap_corners) else None
         improvement_fn = None
         if config.flip and config.flip_sets > 0:
-            improvement_fn = _cached_improvement(provider, lam, first)
-        mesh, snapped, report, frozen, guard_log = _guarded_edit(
-            verts, faces, pv, pf, lam, fields_p, improvement_fn, config, corners=corners, suffix=suffix,
-            log=log, stage_callback=stage_callback, ready=warmup.ready)
+            improvement_fn = _CachedImprovement(provider, lam, first)
+        edit = dict(corners=corners, suffix=suffix, log=log, stage_callback=stage_callback, ready=warmup.ready)
+        collapsed = None
+        if pass_ == 0 and config.collapse is not None and fields_p is not None and prep_report["closed"]:
+            # the feature-aware collapse, once, on the mesh the priors saw; the guard then works
+            # on the collapsed mesh. Where harm is left that the guard could not remove (frozen
+            # vertices keep their collapsed places), the collapse is redone once with the
+            # prepared vertices around it left alone
+            collapse_frozen = None
+            for attempt in range(2):
+                t0 = time.perf_counter()
+                collapsed = _collapse(pv, pf, lam, fields_p, config, collapse_frozen,
+                                      log=log if attempt == 0 else (lambda *_: None))
+                collapsed.report["seconds"] = time.perf_counter() - t0
+                if stage_callback and attempt == 0:
+                    stage_callback("collapse", collapsed.verts, collapsed.faces)
+                mesh, snapped, report, frozen, guard_log, harm = _guarded_edit(
+                    verts, faces, collapsed.verts, collapsed.faces, lam, _carried_fields(collapsed, lam),
+                    improvement_fn, config, **edit)
+                report = {"collapse": dict(collapsed.report, attempts=attempt + 1), **report}
+                if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
+                    break
+                out_v = mesh.to_numpy()[0]
+                region = harm_region(harm, verts, pv, out_v[:len(collapsed.verts)], lam, config.guard,
+                                     owner=collapsed.owner)
+                collapse_frozen = region
+                log(f"collapse: {harm.count} deviations left; collapsing again with {int(region.sum())} "
+                    "vertices around them kept")
+                if improvement_fn is not None:
+                    improvement_fn.forget()
+        else:
+            mesh, snapped, report, frozen, guard_log, _ = _guarded_edit(
+                verts, faces, pv, pf, lam, fields_p, improvement_fn, config, **edit)
         pass_reports.append((report, guard_log))
-        snapped_all |= snapped
+        if collapsed is not None:
+            collapsed_mesh = collapsed
+            snapped_all = np.asarray(snapped, bool).copy()     # now on the collapsed vertices
+        else:
+            snapped_all |= snapped
         if fields_p is not None and "seconds" in fields_p.stats and "snap" in report:
             report["snap"]["fields_seconds"] = float(fields_p.stats["seconds"])
         pv, pf = mesh.to_numpy()
@@ -616,11 +684,13 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     final = invariant_summary(out_v, out_f)
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all
-    broken = output_violations(final, report["prepare"]["invariants"])
+    broken = output_violations(final, report["prepare"]["invariants"], same_vertices=collapsed_mesh is None)
     if broken:
         raise RuntimeError(f"internal error: output violates invariants ({', '.join(broken)})")
     if stage_callback and frozen is not None:
         stage_callback("guard", out_v, out_f)
     return dict(verts=out_v, faces=out_f, fields=fields, prepared=(v, f), voxel_size=lam,
                 report=report, snapped=snapped, improvement=first[0] if first else None,
-                frozen=frozen)
+                frozen=frozen,
+                collapsed=None if collapsed_mesh is None else (collapsed_mesh.verts, collapsed_mesh.faces),
+                owner=None if collapsed_mesh is None else collapsed_mesh.owner)

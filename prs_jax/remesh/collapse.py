@@ -1,0 +1,440 @@
+"""Feature-aware edge collapse, safe edit by edit (host numpy).
+
+The paper collapses the shortest edges of the marching-cubes mesh until 33% of the faces are
+left, before the priors run. That removes the limit of the snap (the vertices on both sides of
+a feature strip cannot all land on the feature line without needles), but done uniformly it
+merges across thin walls and moves curved regions off the surface, so a bound on the whole
+mesh refused it almost everywhere. This collapse instead runs **after** the priors, on the
+dense mesh they were computed on, and accepts each collapse on its own merits:
+
+* **Where the merged vertex goes.** Both ends have a snap target (they are within the snap band
+  of a feature) and the targets agree within ``target_agreement`` λ: the merged vertex goes to
+  the mean target, i.e. onto the feature line; targets that disagree (two features, a corner,
+  the two sides of a thin wall) never merge. One end has a target: the merged vertex stays at
+  that end and keeps its target (the snap moves it later). Neither: a half-edge collapse onto
+  whichever end leaves the smaller error, so every untargeted output vertex is an input vertex
+  (a point of the true surface).
+* **What each collapse must keep.** The link condition (the two ends share exactly their two
+  opposite vertices) and valences of at least 3; every new face passes the snap's checks
+  (:class:`~prs_jax.remesh.invariants.RemeshLimits`: not degenerate, no needle, normal rotated
+  by at most ``max_normal_rotation_deg``) and has no smaller corner than ``min_angle_deg`` unless
+  the old star already had one; no new edge longer than ``max_edge`` λ; and the **input
+  vertices the two ends stand for** (each input vertex is owned by the vertex it was merged
+  into) lie within ``tolerance`` λ of the new faces around the merged vertex, the bound the
+  do-no-harm guard checks on the whole output. An untargeted merged vertex must also lie within
+  ``tolerance`` λ of the input surface.
+* **How the collapses run.** In rounds. Each round checks every candidate edge (shorter than
+  ``max_length`` λ, no end frozen or next to a frozen vertex, no boundary vertex) at once, as
+  vectorised numpy over the candidates, then keeps an independent set of the passing ones,
+  shortest first: an edge is taken when it is the shortest passing edge with an end within two
+  rings of its ends, so the stars (ends and their one-rings) of the collapses of one round are
+  disjoint and each collapse's checks still hold after the others. Rounds stop at the face
+  target, when a round finds nothing, or after ``max_rounds``.
+
+Host side, not jitted: the face count changes every round (padded arrays would either re-trace
+per round or carry two thirds of dead rows through every later stage), and the topology is
+rebuilt on the host in numpy anyway (:func:`~prs_jax.mesh.topology.host_topology`). Each round
+is a few dozen whole-array numpy operations over the candidate edges, with no Python loop over
+edges or vertices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from prs_jax.mesh.host import surface_distance_to, unique_edges
+from prs_jax.remesh.invariants import RemeshLimits
+
+__all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "point_triangle_distance"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CollapseConfig:
+    """Settings of :func:`collapse_edges` (lengths in λ).
+
+    Attributes:
+      face_fraction: stop once this fraction of the input faces is left (the paper's 0.33).
+      max_length: only edges shorter than this are candidates.
+      max_edge: no collapse may create an edge longer than this.
+      tolerance: the input vertices a collapse removes must stay within this of the new faces.
+      target_agreement: two targeted ends merge only when their targets are this close.
+      min_angle_deg: no new face gets a smaller corner angle than this, unless the old star
+        already had one that small (then none smaller than the old star's).
+      max_rounds: at most this many rounds of independent collapses.
+      seed: breaks ties between edges of equal length (the result depends on it only there).
+    """
+
+    face_fraction: float = 0.33
+    max_length: float = 2.0
+    max_edge: float = 2.5
+    tolerance: float = 0.25
+    target_agreement: float = 0.5
+    min_angle_deg: float = 15.0
+    max_rounds: int = 30
+    seed: int = 0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.face_fraction) and 0 < self.face_fraction <= 1):
+            raise ValueError(f"collapse face fraction must be in (0, 1] (the fraction of faces kept; "
+                             f"the paper uses 0.33), got {self.face_fraction}")
+        for name in ("max_length", "max_edge", "tolerance", "target_agreement"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"collapse {name} must be a positive number of λ, got {value}")
+        if self.max_rounds < 0:
+            raise ValueError(f"collapse max_rounds must be >= 0, got {self.max_rounds}")
+
+
+@dataclasses.dataclass
+class CollapseResult:
+    """What :func:`collapse_edges` returns.
+
+    Attributes:
+      verts, faces: the collapsed mesh (``f64[V', 3]``, ``i64[F', 3]``), compact.
+      owner: ``i64[V]`` for every input vertex, the collapsed vertex that stands for it.
+      source: ``i64[V']`` for every collapsed vertex, the input vertex it kept the index of
+        (an unmoved vertex is exactly that input vertex).
+      target: ``f64[V', 3]`` snap targets carried to the collapsed vertices; ``has_target``
+        ``bool[V']`` which have one.
+      report: proposed / applied counts, rejections by reason, rounds, faces before and after.
+    """
+
+    verts: np.ndarray
+    faces: np.ndarray
+    owner: np.ndarray
+    source: np.ndarray
+    target: np.ndarray
+    has_target: np.ndarray
+    report: dict
+
+
+# ------------------------------------------------------------------------------ geometry helpers
+def _dot(a, b):
+    return np.einsum("...k,...k->...", a, b)
+
+
+def point_triangle_distance(p, a, b, c) -> np.ndarray:
+    """``f64[...]``: distance from points ``p`` to triangles ``(a, b, c)`` (all ``[..., 3]``).
+    The projection onto the plane when it falls inside the triangle, else the nearest of the
+    three edges; a degenerate triangle is measured by its edges."""
+    ab, bc, ca = b - a, c - b, a - c
+    n = np.cross(ab, -ca)
+    nn = _dot(n, n)
+    ok = nn > 1e-30
+    t = _dot(p - a, n) / np.where(ok, nn, 1.0)
+    q = p - t[..., None] * n
+    inside = ok & (_dot(np.cross(ab, q - a), n) >= 0) & (_dot(np.cross(bc, q - b), n) >= 0) \
+        & (_dot(np.cross(ca, q - c), n) >= 0)
+    plane = np.abs(t) * np.sqrt(nn)
+
+    def segment(s0, d):
+        dd = _dot(d, d)
+        s = np.clip(_dot(p - s0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        return np.linalg.norm(p - (s0 + s[..., None] * d), axis=-1)
+
+    edges = np.minimum(np.minimum(segment(a, ab), segment(b, bc)), segment(c, ca))
+    return np.where(inside, plane, edges)
+
+
+def _triangle_quality(p0, p1, p2):
+    """Area, smallest corner angle (radians) and unit normal of triangles (host numpy)."""
+    c = np.cross(p1 - p0, p2 - p0)
+    n = np.linalg.norm(c, axis=-1)
+    normal = c / np.where(n > 0, n, 1.0)[..., None]
+    angles = []
+    for a, b, d in ((p0, p1, p2), (p1, p2, p0), (p2, p0, p1)):
+        u, w = b - a, d - a
+        angles.append(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), _dot(u, w)))
+    return 0.5 * n, np.minimum(np.minimum(angles[0], angles[1]), angles[2]), normal
+
+
+def _csr(keys: np.ndarray, n: int):
+    """``(order, starts)``: the rows of ``keys`` grouped by key (``order[starts[k]:starts[k+1]]``)."""
+    order = np.argsort(keys, kind="stable")
+    starts = np.zeros(n + 1, np.int64)
+    np.add.at(starts, keys + 1, 1)
+    return order, np.cumsum(starts)
+
+
+def _gather(order, starts, rows: np.ndarray):
+    """For each of ``rows``, its group's members: ``(row_of_pair i64[P], member i64[P])``."""
+    counts = starts[rows + 1] - starts[rows]
+    row_of = np.repeat(np.arange(len(rows)), counts)
+    offset = np.arange(len(row_of)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return row_of, order[starts[rows][row_of] + offset]
+
+
+# ------------------------------------------------------------------------------------- the round
+REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "error", "surface")
+
+
+def _check(verts, faces, cand, pos, samples_csr, input_points, lam, config: CollapseConfig,
+           limits: RemeshLimits, vf_csr, mean_area, reasons):
+    """Check the collapses of the candidate edges ``cand i64[C, 2]`` onto end ``keep_end`` (0/1
+    per candidate) at ``pos f64[C, 3]`` (everything but the link condition and the targets).
+    Returns ``(ok bool[C], error f64[C])``: the largest distance, in λ, from the input vertices
+    the two ends own to the new faces around the merged vertex."""
+    c = len(cand)
+    u, v = cand[:, 0], cand[:, 1]
+    vf_order, vf_starts = vf_csr
+    ok = np.ones(c, bool)
+    # the star: every face of u or v; those holding both vanish, the others get the merged vertex
+    row_u, fu = _gather(vf_order, vf_starts, u)
+    row_v, fv = _gather(vf_order, vf_starts, v)
+    row = np.concatenate([row_u, row_v])
+    face = np.concatenate([fu, fv])
+    fvs = faces[face]
+    has_u = np.any(fvs == u[row][:, None], axis=1)
+    has_v = np.any(fvs == v[row][:, None], axis=1)
+    survive = ~(has_u & has_v)
+    row, face, fvs = row[survive], face[survive], fvs[survive]
+    moved = (fvs == u[row][:, None]) | (fvs == v[row][:, None])
+    old = verts[fvs]
+    new = np.where(moved[..., None], pos[row][:, None, :], old)
+    a0, t0, n0 = _triangle_quality(old[:, 0], old[:, 1], old[:, 2])
+    a1, t1, n1 = _triangle_quality(new[:, 0], new[:, 1], new[:, 2])
+    min_area = limits.min_area_rel * mean_area
+    bad_area = (a1 <= min_area) & ~((a0 <= min_area) & (a1 >= a0))
+    old_worst = np.full(c, np.pi)
+    np.minimum.at(old_worst, row, t0)
+    floor = np.minimum(np.deg2rad(max(config.min_angle_deg, limits.min_angle_deg)), old_worst)
+    bad_angle = t1 < floor[row] - 1e-9
+    quality = np.zeros(c, bool)
+    np.logical_or.at(quality, row, bad_area | bad_angle)
+    reasons["quality"] += int((ok & quality).sum())
+    ok &= ~quality
+    rotated = (_dot(n1, n0) < np.cos(np.deg2rad(limits.max_normal_rotation_deg))) & (a0 > min_area)
+    flip = np.zeros(c, bool)
+    np.logical_or.at(flip, row, rotated)
+    reasons["normal"] += int((ok & flip).sum())
+    ok &= ~flip
+    # new edges: from the merged vertex to the other corners of its faces
+    longest = np.zeros(c)
+    for k in range(3):
+        other = ~moved[:, k]
+        span = np.linalg.norm(old[:, k] - pos[row], axis=1)
+        np.maximum.at(longest, row[other], span[other])
+    long_edge = longest > config.max_edge * lam
+    reasons["long_edge"] += int((ok & long_edge).sum())
+    ok &= ~long_edge
+    # the input vertices the ends own, against the new faces
+    s_order, s_starts = samples_csr
+    srow_u, su = _gather(s_order, s_starts, u)
+    srow_v, sv = _gather(s_order, s_starts, v)
+    srow = np.concatenate([srow_u, srow_v])
+    sample = np.concatenate([su, sv])
+    # pairs (sample, face of the same candidate)
+    f_order, f_starts = _csr(row, c)
+    pair_s, pair_f = _gather(f_order, f_starts, srow)
+    tri = new[pair_f]
+    d = point_triangle_distance(input_points[sample[pair_s]], tri[:, 0], tri[:, 1], tri[:, 2])
+    nearest = np.full(len(sample), np.inf)
+    np.minimum.at(nearest, pair_s, d)
+    error = np.zeros(c)
+    np.maximum.at(error, srow, nearest / lam)
+    far = error > config.tolerance
+    reasons["error"] += int((ok & far).sum())
+    ok &= ~far
+    return ok, error
+
+
+def _dilate(mask, edges, hops: int):
+    out = mask.copy()
+    for _ in range(hops):
+        grown = out.copy()
+        np.logical_or.at(grown, edges[:, 0], out[edges[:, 1]])
+        np.logical_or.at(grown, edges[:, 1], out[edges[:, 0]])
+        out = grown
+    return out
+
+
+def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=None,
+                   frozen=None, input_verts=None, input_faces=None,
+                   config: CollapseConfig = CollapseConfig(), limits: RemeshLimits = RemeshLimits(),
+                   log=None) -> CollapseResult:
+    """Collapse the short edges of a closed manifold mesh, each collapse checked on its own (the
+    module docstring has the rules).
+
+    Args:
+      verts, faces: the mesh (``f[V, 3]``, ``int[F, 3]``); boundary vertices never move.
+      voxel_size: λ in world units.
+      target, has_target: ``f[V, 3]`` snap targets and ``bool[V]`` which vertices have one (from
+        the priors on this mesh); None: no vertex has one.
+      frozen: ``bool[V]`` vertices that keep their position and every face around them.
+      input_verts, input_faces: the surface whose vertices the tolerance is measured for (one
+        row per vertex of ``verts``) and that an untargeted merged vertex must stay near;
+        default ``(verts, faces)``.
+    """
+    lam = float(voxel_size)
+    v = np.array(verts, np.float64)
+    f = np.array(faces, np.int64)
+    n0, f0 = len(v), len(f)
+    tgt = np.zeros_like(v) if target is None else np.array(target, np.float64)
+    has = np.zeros(n0, bool) if has_target is None else np.array(has_target, bool)
+    has &= np.all(np.isfinite(tgt), axis=1)
+    iv = v.copy() if input_verts is None else np.asarray(input_verts, np.float64)
+    ifc = f if input_faces is None else np.asarray(input_faces, np.int64)
+    if len(iv) != n0:
+        raise ValueError("input_verts must have one row per vertex of the mesh being collapsed")
+    owner = np.arange(n0)
+    blocked = np.zeros(n0, bool) if frozen is None else np.array(frozen, bool)
+    rng = np.random.default_rng(config.seed)
+    reasons = {k: 0 for k in REASONS}
+    to_input = None
+    rounds = checked = applied = 0
+    goal = config.face_fraction * f0
+    failed = np.zeros(0, np.int64)        # keys of edges that failed and whose star has not changed
+    dirty = np.ones(n0, bool)
+    for _ in range(config.max_rounds):
+        if len(f) <= goal:
+            break
+        edges, _, counts = unique_edges(f)
+        # vertices of boundary / non-manifold edges, frozen vertices and their neighbours stay
+        fixed = np.zeros(n0, bool)
+        fixed[edges[counts != 2].ravel()] = True
+        near_stay = _dilate(fixed | blocked, edges, 1)
+        length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+        cand_mask = (counts == 2) & (length < config.max_length * lam) & ~near_stay[edges].any(1)
+        keys_all = edges[:, 0] * n0 + edges[:, 1]
+        stale = np.isin(keys_all, failed) & ~dirty[edges[:, 0]] & ~dirty[edges[:, 1]]
+        failed = keys_all[stale & cand_mask]
+        cand_mask &= ~stale
+        cand = edges[cand_mask]
+        if len(cand) == 0:
+            break
+        checked += len(cand)
+        rounds += 1
+        c = len(cand)
+        u, w = cand[:, 0], cand[:, 1]
+        # link condition: exactly two common neighbours; valences stay >= 3
+        nbr = np.concatenate([edges, edges[:, ::-1]])
+        n_order, n_starts = _csr(nbr[:, 0], n0)
+        degree = n_starts[1:] - n_starts[:-1]
+        row, x = _gather(n_order, n_starts, u)
+        x = nbr[x, 1]
+        qk = np.minimum(x, w[row]) * n0 + np.maximum(x, w[row])
+        hit = np.isin(qk, keys_all)
+        common = np.bincount(row[hit], minlength=c)
+        ok = common == 2
+        reasons["link"] += int((~ok).sum())
+        opp = np.zeros((c, 2), np.int64)
+        hit_rows, hit_x = row[hit], x[hit]
+        first = np.ones(len(hit_rows), bool)
+        first[1:] = hit_rows[1:] != hit_rows[:-1]
+        opp[hit_rows[first], 0] = hit_x[first]
+        opp[hit_rows[~first], 1] = hit_x[~first]
+        valence_ok = (degree[u] + degree[w] - 4 >= max(limits.min_valence, 3)) \
+            & (degree[opp[:, 0]] > 3) & (degree[opp[:, 1]] > 3)
+        reasons["valence"] += int((ok & ~valence_ok).sum())
+        ok &= valence_ok
+        hu, hw = has[u], has[w]
+        both = hu & hw
+        # two targeted ends merge when their targets lie on one feature: the targets are no
+        # farther apart than the ends are (plus the agreement slack); a corner or two features
+        # pull the targets apart
+        spread = np.linalg.norm(tgt[u] - tgt[w], axis=1) - length[cand_mask]
+        disagree = both & (spread > config.target_agreement * lam)
+        reasons["targets"] += int((ok & disagree).sum())
+        ok &= ~disagree
+        # two orientations: keep end 0 (u) or end 1 (w); the position each gives
+        mean_target = 0.5 * (tgt[u] + tgt[w])
+        pos = [np.where(both[:, None], mean_target, v[u]), np.where(both[:, None], mean_target, v[w])]
+        vf_order, vf_starts = _csr(f.ravel(), n0)
+        vf_csr = (vf_order // 3, vf_starts)
+        s_csr = _csr(owner, n0)
+        mean_area = float(np.mean(_triangle_quality(v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])[0]))
+        err = [np.full(c, np.inf), np.full(c, np.inf)]
+
+        def evaluate(idx):
+            """Check candidates ``idx``: keep u where allowed; keep w where u cannot be kept or
+            failed (both are tried only for untargeted ends); fills ``err`` (inf: fails)."""
+            a = idx[(both | hu | ~hw)[idx]]
+            if len(a):
+                g, e = _check(v, f, cand[a], pos[0][a], s_csr, iv, lam, config, limits, vf_csr, mean_area,
+                              reasons)
+                err[0][a[g]] = e[g]
+            b = idx[((hw | ~hu) & ~both)[idx] & ~np.isfinite(err[0][idx])]
+            if len(b):
+                g, e = _check(v, f, cand[b], pos[1][b], s_csr, iv, lam, config, limits, vf_csr, mean_area,
+                              {k: 0 for k in REASONS})
+                err[1][b[g]] = e[g]
+            good = np.isfinite(err[0][idx]) | np.isfinite(err[1][idx])
+            side_i = np.where(err[1][idx] < err[0][idx], 1, 0)
+            plain = good & ~(hu | hw)[idx]
+            if plain.any():
+                # an untargeted merged vertex stays on the input surface (a half-edge collapse
+                # keeps a vertex, which earlier rounds may have moved onto a target)
+                nonlocal to_input
+                to_input = to_input or surface_distance_to(iv, ifc)
+                p = np.where(side_i[plain, None] == 1, pos[1][idx[plain]], pos[0][idx[plain]])
+                off = to_input(p) > config.tolerance * lam
+                reasons["surface"] += int(off.sum())
+                good[np.flatnonzero(plain)[off]] = False
+            return good, side_i
+
+        order = np.lexsort((rng.random(c), length[cand_mask]))
+        prio = np.full(c, np.inf)
+        prio[order] = np.arange(c, dtype=np.float64)
+        prio[~ok] = np.inf
+        # Luby's rounds over the candidate graph, checking only each step's local minima: a
+        # winner that passes is taken and blocks its ends' neighbours; one that fails drops out
+        take = np.zeros(c, bool)
+        side = np.zeros(c, np.int64)
+        live = np.isfinite(prio)
+        while live.any():
+            best = np.full(n0, np.inf)
+            np.minimum.at(best, u[live], prio[live])
+            np.minimum.at(best, w[live], prio[live])
+            grown = best.copy()
+            np.minimum.at(grown, edges[:, 0], best[edges[:, 1]])
+            np.minimum.at(grown, edges[:, 1], best[edges[:, 0]])
+            win = np.flatnonzero(live & (prio <= np.minimum(grown[u], grown[w])))
+            if not len(win):
+                break
+            good, side_w = evaluate(win)
+            live[win] = False
+            failed = np.concatenate([failed, (u * n0 + w)[win[~good]]])
+            won = win[good]
+            take[won] = True
+            side[won] = side_w[good]
+            hit = np.zeros(n0, bool)
+            hit[u[won]] = hit[w[won]] = True
+            near = _dilate(hit, edges, 1)
+            live &= ~near[u] & ~near[w]
+        chosen = np.where(side[:, None] == 1, pos[1], pos[0])
+        # two collapses may share an opposite vertex (each takes one from its valence)
+        loss = np.bincount(opp[take].ravel(), minlength=n0)
+        crowded = take & ((degree[opp[:, 0]] - loss[opp[:, 0]] < 3) | (degree[opp[:, 1]] - loss[opp[:, 1]] < 3))
+        take &= ~crowded
+        if not take.any():
+            break
+        keep = np.where(side[take] == 1, w[take], u[take])
+        gone = np.where(side[take] == 1, u[take], w[take])
+        v[keep] = chosen[take]
+        both_t = both[take]
+        # targets: a merged vertex on the mean target is on the feature; one target is carried
+        tgt[keep] = np.where(both_t[:, None], chosen[take], np.where(has[keep][:, None], tgt[keep], tgt[gone]))
+        has[keep] = has[keep] | has[gone]
+        relabel = np.arange(n0)
+        relabel[gone] = keep
+        f = relabel[f]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+        owner = relabel[owner]
+        applied += int(take.sum())
+        moved = np.zeros(n0, bool)
+        moved[keep] = True
+        dirty = _dilate(moved, unique_edges(f)[0], 2)
+    used = np.zeros(len(v), bool)
+    used[f.ravel()] = True
+    new_index = np.cumsum(used) - 1
+    source = np.flatnonzero(used)
+    report = dict(checked=int(checked), applied=int(applied), rounds=int(rounds),
+                  input_faces=int(f0), faces=int(len(f)), face_fraction=float(len(f) / max(f0, 1)),
+                  rejected={k: int(x) for k, x in reasons.items() if x})
+    if log is not None:
+        log(f"collapse: {applied} edges collapsed in {rounds} rounds, {f0} -> {len(f)} faces "
+            f"({100 * len(f) / max(f0, 1):.0f}%)")
+    return CollapseResult(verts=v[used], faces=new_index[f], owner=new_index[owner], source=source,
+                          target=tgt[used], has_target=has[used], report=report)

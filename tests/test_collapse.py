@@ -1,0 +1,140 @@
+"""The feature-aware collapse (prs_jax.remesh.collapse): each collapse keeps the mesh valid and
+the input within the tolerance; merged feature vertices land on the feature; frozen vertices and
+their faces are kept; the pipeline collapses by default and ``--collapse none`` does not."""
+
+import numpy as np
+import pytest
+
+from prs_jax.coarse import make_coarse
+from prs_jax.mesh import allocate, check_invariants
+from prs_jax.mesh.host import surface_distance
+from prs_jax.mesh.info import invariant_summary
+from prs_jax.mesh.invariants import output_violations
+from prs_jax.remesh.collapse import CollapseConfig, collapse_edges, point_triangle_distance
+from prs_jax.shapes import box_shape
+from tests.synthetic import cube_edge_distance
+
+HALF = 0.5
+
+
+@pytest.fixture(scope="module")
+def cube():
+    c = make_coarse(box_shape((1.0, 1.0, 1.0)), seed=0, resolution=24, rotate=False, collapse_fraction=None)
+    v = np.asarray(c.mc_verts, np.float64)
+    d, q = cube_edge_distance(v, HALF)
+    near = d <= 2.0 * c.voxel_size
+    return v, np.asarray(c.mc_faces, np.int64), c.voxel_size, q, near
+
+
+def _valid(v, f, ref_v, ref_f):
+    out, ref = invariant_summary(v, f), invariant_summary(ref_v, ref_f)
+    return output_violations(out, ref, same_vertices=False)
+
+
+def test_point_triangle_distance_matches_a_dense_sampling():
+    rng = np.random.default_rng(0)
+    tri = rng.normal(size=(50, 3, 3))
+    p = rng.normal(size=(50, 3)) * 2
+    d = point_triangle_distance(p, tri[:, 0], tri[:, 1], tri[:, 2])
+    # barycentric grid on each triangle: the true distance is at most the sampled one, and close
+    s, t = np.meshgrid(np.linspace(0, 1, 201), np.linspace(0, 1, 201))
+    keep = s + t <= 1
+    s, t = s[keep], t[keep]
+    pts = tri[:, None, 0] + s[None, :, None] * (tri[:, None, 1] - tri[:, None, 0]) \
+        + t[None, :, None] * (tri[:, None, 2] - tri[:, None, 0])
+    sampled = np.linalg.norm(pts - p[:, None], axis=-1).min(1)
+    assert np.all(d <= sampled + 1e-9)
+    assert np.all(sampled - d < 0.02)
+    # a degenerate triangle (a segment) is measured by its edges
+    z = point_triangle_distance(np.array([[0.0, 1.0, 0.0]]), np.zeros((1, 3)), np.array([[1.0, 0, 0]]),
+                                np.array([[2.0, 0, 0]]))
+    assert z[0] == pytest.approx(1.0)
+
+
+def test_collapse_without_targets_stays_valid_on_the_input_and_keeps_input_vertices(cube):
+    v, f, lam, _, _ = cube
+    r = collapse_edges(v, f, voxel_size=lam)
+    assert len(r.faces) < 0.6 * len(f)
+    assert _valid(r.verts, r.faces, v, f) == []
+    # every input vertex stays within the tolerance (a little slack: only each collapse's own
+    # star is checked, the guard measures the whole mesh)
+    assert surface_distance(v, r.verts, r.faces).max() <= 0.35 * lam
+    # half-edge collapses: every output vertex is the input vertex it kept the index of
+    np.testing.assert_array_equal(r.verts, v[r.source])
+    # owner: each input vertex maps to a collapsed vertex within a few λ of it
+    assert np.linalg.norm(r.verts[r.owner] - v, axis=1).max() < 3 * lam
+    assert r.report["applied"] > 0 and r.report["faces"] == len(r.faces)
+
+
+def test_merged_feature_vertices_land_on_the_feature(cube):
+    v, f, lam, q, near = cube
+    r = collapse_edges(v, f, voxel_size=lam, target=q, has_target=near, config=CollapseConfig(face_fraction=0.33))
+    assert _valid(r.verts, r.faces, v, f) == []
+    moved = np.linalg.norm(r.verts - v[r.source], axis=1) > 1e-9
+    assert moved.sum() > 20                      # vertices merged onto their mean target
+    d, _ = cube_edge_distance(r.verts[moved], HALF)
+    assert np.median(d) < 0.05 * lam and d.max() < 0.5 * lam
+    # carried targets are the input's (or a mean of two on the same edge): still on the edges
+    dt, _ = cube_edge_distance(r.target[r.has_target], HALF)
+    assert dt.max() < 0.5 * lam
+
+
+def test_targets_that_disagree_never_merge(cube):
+    v, f, lam, q, near = cube
+    # every near vertex targets a point far from its neighbours' (alternating by index)
+    bogus = q + np.where((np.arange(len(v)) % 2 == 0)[:, None], 3 * lam, -3 * lam) * np.array([1.0, 0, 0])
+    r = collapse_edges(v, f, voxel_size=lam, target=bogus, has_target=near)
+    assert r.report["rejected"].get("targets", 0) > 0
+    # no two near input vertices of different parity share a collapsed vertex
+    owners = r.owner[near]
+    parity = (np.arange(len(v)) % 2)[near]
+    mixed = [np.unique(parity[owners == o]).size > 1 for o in np.unique(owners)]
+    assert not any(mixed)
+
+
+def test_frozen_vertices_keep_their_position_and_faces(cube):
+    v, f, lam, _, _ = cube
+    frozen = v[:, 0] > 0.3
+    r = collapse_edges(v, f, voxel_size=lam, frozen=frozen)
+    assert len(r.faces) < len(f)
+    kept = np.flatnonzero(frozen)
+    assert np.all(np.isin(kept, r.source))       # never merged away
+    new_of = r.owner[kept]
+    np.testing.assert_array_equal(r.verts[new_of], v[kept])
+    # every face around a frozen vertex is still there, renumbered
+    old_faces = f[np.any(frozen[f], axis=1)]
+    renumbered = {tuple(np.roll(t, -int(np.argmin(t)))) for t in r.owner[old_faces]}
+    present = {tuple(np.roll(t, -int(np.argmin(t)))) for t in r.faces}
+    assert renumbered <= present
+
+
+def test_bad_collapse_settings_are_refused():
+    with pytest.raises(ValueError, match="face fraction"):
+        CollapseConfig(face_fraction=0.0)
+    with pytest.raises(ValueError, match="tolerance"):
+        CollapseConfig(tolerance=-1.0)
+
+
+def test_pipeline_collapses_by_default_and_not_with_collapse_none(cube):
+    from prs_jax.priors.providers import OracleProvider
+    from prs_jax.remesh.pipeline import RemeshConfig, remesh
+
+    shape = box_shape((1.0, 1.0, 1.0))
+    v, f, lam, _, _ = cube
+    provider = OracleProvider(shape.verts, shape.faces, shape.feature_edges)
+    quiet = lambda *a, **k: None  # noqa: E731
+    on = remesh(v, f, provider, RemeshConfig(voxel_size=lam), log=quiet)
+    off = remesh(v, f, provider, RemeshConfig(voxel_size=lam, collapse=None), log=quiet)
+    assert len(off["faces"]) == len(f) and off["collapsed"] is None
+    assert len(on["faces"]) < 0.5 * len(f) and on["report"]["collapse"]["applied"] > 0
+    s_on = check_invariants(allocate(on["verts"], on["faces"])).summary()
+    s_in = check_invariants(allocate(v, f)).summary()
+    assert output_violations(s_on, s_in, same_vertices=False) == []
+    assert on["report"]["guard"]["remaining_bad_samples"] == 0
+    # sharper than without the collapse: the output's vertices near the cube's edges lie on them
+    d_on, _ = cube_edge_distance(on["verts"], HALF)
+    d_off, _ = cube_edge_distance(off["verts"], HALF)
+    band_on, band_off = d_on[d_on < 1.5 * lam], d_off[d_off < 1.5 * lam]
+    assert np.mean(band_on < 0.05 * lam) >= np.mean(band_off < 0.05 * lam)
+    # snapped is on the output's vertices; owner maps every prepared vertex to one
+    assert len(on["snapped"]) == len(on["verts"]) and on["owner"].max() < len(on["verts"])
