@@ -38,7 +38,7 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are and the flip prior's flips, the paper's
 # configuration.
-# Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are the feature-aware collapse and
+# Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are no collapse and
 # the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
 # 33% short-edge collapse (unbounded), no guard.
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, collapse=None, guard=None, resnap=False)
@@ -54,9 +54,10 @@ PRS_VARIANTS = {
     "PRS no-guard": ("learned", dict(guard=None)),
     "PRS collapse": ("learned", _PAPER_PIPELINE),
     "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33, collapse=None)),
-    # the feature-aware collapse (remesh.collapse, the default) off: every edit keeps the input's vertices
-    "PRS no-collapse": ("learned", dict(collapse=None)),
-    "PRS-oracle no-collapse": ("oracle", dict(collapse=None)),
+    # the feature-aware collapse (remesh.collapse; off by default): each collapse checked on its own
+    # (True: CollapseConfig's defaults, made when the variant runs: this module imports no jax)
+    "PRS safe-collapse": ("learned", dict(collapse=True)),
+    "PRS-oracle safe-collapse": ("oracle", dict(collapse=True)),
     "PRS-oracle no-guard": ("oracle", dict(guard=None)),
     # beyond the paper: a second snap/flip pass (priors rerun on pass 1's output), and corners
     "PRS 2-pass": ("learned", dict(passes=2)),
@@ -200,6 +201,10 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
                                                case["gt_feature_edges"], **kw)
             else:
                 provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
+        if overrides.get("collapse") is True:
+            from prs_jax.remesh.collapse import CollapseConfig
+
+            overrides = dict(overrides, collapse=CollapseConfig())
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)
         return out["verts"], out["faces"]

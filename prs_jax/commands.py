@@ -83,7 +83,7 @@ def _collapse_fraction(text: str):
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'none' or a fraction of the faces in (0, 1], got {text!r}") from None
+        value = float("nan")
     if not (0.0 < value <= 1.0):
         raise argparse.ArgumentTypeError(f"expected 'none' or a fraction of the faces in (0, 1], got {text!r}")
     return value
@@ -93,9 +93,9 @@ def _remesh_collapse(args):
     """``RemeshConfig.collapse`` from ``--collapse`` / ``--no-collapse``."""
     from prs_jax.remesh.collapse import CollapseConfig
 
-    if args.no_collapse or args.collapse == "none":
+    if args.no_collapse or args.collapse in (None, "none"):
         return None
-    return CollapseConfig() if args.collapse is None else CollapseConfig(face_fraction=float(args.collapse))
+    return CollapseConfig(face_fraction=float(args.collapse))
 
 
 def _positive_int(text: str) -> int:
@@ -537,9 +537,9 @@ def register(sub) -> None:
                    help="dihedral angle of GT sharp edges, degrees (default 30)")
     r.add_argument("--flip-sets", type=int, default=2)
     r.add_argument("--collapse", type=_collapse_fraction, default=None, metavar="FRACTION|none",
-                   help="the feature-aware edge collapse: stop once this fraction of the faces is left "
-                        "(default 0.33; each collapse is checked on its own, so thin walls and curved "
-                        "parts stay denser); 'none': keep every input vertex")
+                   help="the feature-aware edge collapse after the priors: stop once this fraction of "
+                        "the faces is left (the paper: 0.33; each collapse is checked on its own, so thin "
+                        "walls and curved parts stay denser); default 'none': keep every input vertex")
     r.add_argument("--no-collapse", action="store_true", help="the same as --collapse none")
     r.add_argument("--uniform-collapse", type=float, default=None, metavar="FRACTION",
                    help="the paper's uniform short-edge collapse before the priors, to this fraction "

@@ -122,11 +122,26 @@ def test_remesh_oracle_end_to_end(tmp_path, capsys):
     # the paper's pipeline: collapse, no guard
     rep3 = tmp_path / "report3.json"
     code, _, err = run_cli(["remesh", inp, "-o", tmp_path / "out3.obj", "--priors", "oracle", "--gt", gt,
-                            "--voxel-size", c.voxel_size, "-q", "--no-guard", "--collapse", "0.33",
+                            "--voxel-size", c.voxel_size, "-q", "--no-guard", "--uniform-collapse", "0.33",
                             "--report", rep3], capsys)
     r3 = json.loads(rep3.read_text())
     assert code == 0, err
     assert "guard" not in r3 and r3["prepare"]["collapse_harm"] is not None
+    # the feature-aware collapse: fewer faces, a valid mesh, reported
+    rep4 = tmp_path / "report4.json"
+    code, stdout, err = run_cli(["remesh", inp, "-o", tmp_path / "out4.obj", "--priors", "oracle", "--gt", gt,
+                                 "--voxel-size", c.voxel_size, "--collapse", "0.5", "--report", rep4], capsys)
+    assert code == 0, err
+    r4 = json.loads(rep4.read_text())
+    v4, f4 = load_mesh(tmp_path / "out4.obj")
+    assert r4["collapse"]["applied"] > 0 and len(f4) < len(f)
+    assert check_invariants(allocate(v4, f4)).summary()["valid"]
+    # a fraction outside (0, 1] is a one-line usage error, and nothing is written
+    with pytest.raises(SystemExit) as exc:
+        run_cli(["remesh", inp, "-o", tmp_path / "out5.obj", "--priors", "oracle", "--gt", gt,
+                 "--collapse", "2"], capsys)
+    assert exc.value.code == 2 and "fraction of the faces" in capsys.readouterr().err
+    assert not (tmp_path / "out5.obj").exists()
 
 
 def test_remesh_refuses_bad_requests_and_writes_nothing(tmp_path, capsys):

@@ -1,6 +1,7 @@
 """The feature-aware collapse (prs_jax.remesh.collapse): each collapse keeps the mesh valid and
 the input within the tolerance; merged feature vertices land on the feature; frozen vertices and
-their faces are kept; the pipeline collapses by default and ``--collapse none`` does not."""
+their faces are kept; in the pipeline it is valid and guarded, and ``prs remesh --collapse``
+takes a fraction or ``none``."""
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def test_bad_collapse_settings_are_refused():
         CollapseConfig(tolerance=-1.0)
 
 
-def test_pipeline_collapses_by_default_and_not_with_collapse_none(cube):
+def test_pipeline_collapse_is_valid_sharp_and_smaller(cube):
     from prs_jax.priors.providers import OracleProvider
     from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
@@ -123,8 +124,8 @@ def test_pipeline_collapses_by_default_and_not_with_collapse_none(cube):
     v, f, lam, _, _ = cube
     provider = OracleProvider(shape.verts, shape.faces, shape.feature_edges)
     quiet = lambda *a, **k: None  # noqa: E731
-    on = remesh(v, f, provider, RemeshConfig(voxel_size=lam), log=quiet)
-    off = remesh(v, f, provider, RemeshConfig(voxel_size=lam, collapse=None), log=quiet)
+    on = remesh(v, f, provider, RemeshConfig(voxel_size=lam, collapse=CollapseConfig()), log=quiet)
+    off = remesh(v, f, provider, RemeshConfig(voxel_size=lam), log=quiet)
     assert len(off["faces"]) == len(f) and off["collapsed"] is None
     assert len(on["faces"]) < 0.5 * len(f) and on["report"]["collapse"]["applied"] > 0
     s_on = check_invariants(allocate(on["verts"], on["faces"])).summary()

@@ -63,16 +63,19 @@ class CollapseConfig:
       min_angle_deg: no new face gets a smaller corner angle than this, unless the old star
         already had one that small (then none smaller than the old star's).
       max_rounds: at most this many rounds of independent collapses.
+      min_round_share: stop when a round collapses fewer edges than this share of the vertices
+        (the last rounds find a handful each and cost as much as the first).
       seed: breaks ties between edges of equal length (the result depends on it only there).
     """
 
     face_fraction: float = 0.33
     max_length: float = 2.0
     max_edge: float = 2.5
-    tolerance: float = 0.25
+    tolerance: float = 0.1
     target_agreement: float = 0.5
     min_angle_deg: float = 15.0
     max_rounds: int = 30
+    min_round_share: float = 0.005
     seed: int = 0
 
     def __post_init__(self):
@@ -238,6 +241,11 @@ def _check(verts, faces, cand, pos, samples_csr, input_points, lam, config: Coll
     reasons["error"] += int((ok & far).sum())
     ok &= ~far
     return ok, error
+
+
+def source_alive(faces) -> np.ndarray:
+    """The vertex ids some face uses."""
+    return np.unique(faces)
 
 
 def _dilate(mask, edges, hops: int):
@@ -423,6 +431,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
         owner = relabel[owner]
         applied += int(take.sum())
+        if take.sum() < config.min_round_share * len(source_alive(f)):
+            break
         moved = np.zeros(n0, bool)
         moved[keep] = True
         dirty = _dilate(moved, unique_edges(f)[0], 2)

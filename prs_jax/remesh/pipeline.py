@@ -56,7 +56,7 @@ class RemeshConfig:
     # The feature-aware collapse (remesh.collapse): after the priors, on the dense mesh they saw,
     # each collapse checked on its own; the snap, flips and guard then work on the collapsed
     # mesh (remaining harm: collapsed again once, around it). None: off (the input's vertices).
-    collapse: CollapseConfig | None = CollapseConfig()
+    collapse: CollapseConfig | None = None
     snap: bool = True
     flip: bool = True
     post: bool = True
