@@ -76,6 +76,22 @@ def enable_compilation_cache() -> Path | None:
 
 
 _EXPORT_DIR: Path | None = None       # set by enable_compilation_cache
+_LIBRARY_CACHE_DONE = False
+
+
+def ensure_compilation_cache() -> None:
+    """The library's entry points (:func:`prs_jax.remesh.pipeline.remesh`) call this, so that a
+    script is as fast as the CLI on a second run: the persistent cache is switched on once per
+    process, with the CLI's folder and switch (``PRS_JAX_CACHE_DIR``, ``off`` to disable),
+    unless the caller already pointed JAX's cache somewhere itself."""
+    global _LIBRARY_CACHE_DONE
+    if _LIBRARY_CACHE_DONE:
+        return
+    _LIBRARY_CACHE_DONE = True
+    import jax  # lazy: `prs --help` must not pay for importing jax
+
+    if _EXPORT_DIR is None and not jax.config.jax_compilation_cache_dir:
+        enable_compilation_cache()
 _VERSION: str | None = None
 
 

@@ -338,6 +338,12 @@ def test_the_card_band_calibration_maps_the_probability_and_changes_no_decision(
     np.testing.assert_array_equal(a.direction, b.direction)
     np.testing.assert_allclose(a.band_probability, np.clip(apply_map(b.band_probability, cal), 0, 1), atol=1e-6)
     assert np.abs(a.band_probability - b.band_probability).max() > 0.05
+    # the saved learned distance is the network's fused output, not the band-gated one
+    from prs_jax.priors.inference import predict_fields
+
+    raw = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, with_map.inference)
+    np.testing.assert_allclose(a.learned_distance, raw["distance"], atol=1e-6)
+    assert a.learned_distance.min() < 2.0       # some vertices are predicted near a feature
 
 
 def test_the_card_distance_calibration_maps_each_patch_before_fusion():

@@ -36,3 +36,37 @@ def test_default_folder_is_under_the_user_cache(tmp_path):
                          env={**env_no_override, "JAX_PLATFORMS": "cpu", **env}, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.split("\n")[0] == str(tmp_path / "prs_jax" / "jax")
+
+
+LIBRARY = """
+import jax
+import numpy as np
+from prs_jax.remesh.pipeline import FieldProvider, RemeshConfig, remesh
+from tests import meshes
+
+class Nothing(FieldProvider):
+    def fields(self, v, f, lam):
+        return dict(distance=np.full(len(v), 4.0, np.float32), direction=np.zeros((len(v), 3), np.float32))
+
+print(jax.config.jax_compilation_cache_dir)
+v, f = meshes.icosphere(2)
+remesh(v, f, Nothing(), RemeshConfig(voxel_size=0.2, flip=False, post=False, guard=None, require_mc_like=False,
+                                     warmup=False), log=lambda *a: None)
+print(jax.config.jax_compilation_cache_dir)
+"""
+
+
+def test_the_library_switches_the_cache_on_like_the_cli(tmp_path):
+    """A script's remesh() uses the CLI's persistent cache (same folder, same off switch)."""
+    folder = tmp_path / "lib-cache"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PRS_JAX_CACHE_DIR": str(folder)}
+    res = subprocess.run([sys.executable, "-c", LIBRARY], capture_output=True, text=True, env=env, timeout=300,
+                         cwd=os.path.dirname(os.path.dirname(__file__)))
+    assert res.returncode == 0, res.stderr[-2000:]
+    before, after = res.stdout.split("\n")[:2]
+    assert before in ("None", "") and after == str(folder) and folder.is_dir()
+    env["PRS_JAX_CACHE_DIR"] = "off"
+    res = subprocess.run([sys.executable, "-c", LIBRARY], capture_output=True, text=True, env=env, timeout=300,
+                         cwd=os.path.dirname(os.path.dirname(__file__)))
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split("\n")[1] in ("None", "")

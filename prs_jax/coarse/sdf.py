@@ -31,7 +31,7 @@ import math
 import igl
 import numpy as np
 
-__all__ = ["signed_distance_grid", "grid_shape", "signed_distance_at", "MAX_GRID_SIDE"]
+__all__ = ["signed_distance_grid", "grid_shape", "signed_distance_at", "MAX_GRID_SIDE", "SIGNS"]
 
 MAX_GRID_SIDE = 1024  # grid points along any axis; beyond this memory and time explode
 _COARSE_FACTOR = 4
@@ -39,17 +39,26 @@ _DENSE_BELOW = 40  # lattices at most this many points per side are evaluated de
 _CHUNK_POINTS = 1 << 21  # points per igl call (bounds the temporary memory to ~130 MB)
 
 
-def signed_distance_at(points: np.ndarray, verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """f64[P] signed distance (pseudonormal sign) of ``points`` f64[P, 3] to the mesh."""
+SIGNS = ("pseudonormal", "winding")
+"""How the sign is found: libigl's angle-weighted pseudonormal test (exact for a closed,
+consistently oriented manifold) or the generalized winding number (robust to holes, cracks and
+self-intersections: what a user's CAD export often has)."""
+
+
+def signed_distance_at(points: np.ndarray, verts: np.ndarray, faces: np.ndarray, *,
+                       sign: str = "pseudonormal") -> np.ndarray:
+    """f64[P] signed distance of ``points`` f64[P, 3] to the mesh; ``sign`` in :data:`SIGNS`."""
+    if sign not in SIGNS:
+        raise ValueError(f"sign must be one of {', '.join(SIGNS)}, not {sign!r}")
+    kind = (igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_PSEUDONORMAL if sign == "pseudonormal"
+            else igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_WINDING_NUMBER)
     points = np.ascontiguousarray(points, dtype=np.float64)
     verts = np.ascontiguousarray(verts, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     out = np.empty(len(points), np.float64)
     for start in range(0, len(points), _CHUNK_POINTS):
         chunk = points[start : start + _CHUNK_POINTS]
-        s, _, _, _ = igl.signed_distance(
-            chunk, verts, faces, igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_PSEUDONORMAL
-        )
+        s, _, _, _ = igl.signed_distance(chunk, verts, faces, kind)
         out[start : start + len(chunk)] = s
     return out
 
@@ -83,23 +92,23 @@ def _lattice_points(origin: np.ndarray, voxel_size: float, idx: np.ndarray) -> n
     return origin[None, :] + voxel_size * idx.astype(np.float64)
 
 
-def _dense(verts, faces, origin, voxel_size, shape) -> np.ndarray:
+def _dense(verts, faces, origin, voxel_size, shape, sign="pseudonormal") -> np.ndarray:
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), axis=-1)
     values = signed_distance_at(_lattice_points(origin, voxel_size, idx.reshape(-1, 3)),
-                                verts, faces)
+                                verts, faces, sign=sign)
     return values.reshape(shape)
 
 
-def _narrow_band(verts, faces, origin, voxel_size, shape, band) -> np.ndarray:
+def _narrow_band(verts, faces, origin, voxel_size, shape, band, sign="pseudonormal") -> np.ndarray:
     """Truncated SDF (|values| <= band) on the lattice, exact where |sdf| < band."""
     if max(shape) <= _DENSE_BELOW:
-        return np.clip(_dense(verts, faces, origin, voxel_size, shape), -band, band)
+        return np.clip(_dense(verts, faces, origin, voxel_size, shape, sign), -band, band)
     f = _COARSE_FACTOR
     n = np.asarray(shape)
     nc = (n - 2) // f + 2  # coarse points: f * (nc - 1) >= n - 1
     coarse_band = band + f * math.sqrt(3.0) * voxel_size
     coarse = _narrow_band(verts, faces, origin, f * voxel_size, tuple(int(x) for x in nc),
-                          coarse_band)
+                          coarse_band, sign)
     # corners of every coarse cell, [cx, cy, cz, 8]
     offsets = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
     ncell = nc - 1
@@ -138,7 +147,7 @@ def _narrow_band(verts, faces, origin, voxel_size, shape, band) -> np.ndarray:
             best_sign[owned & (lower >= band)] >= 0, band, -band)
         eval_pts = fine[owned & (lower < band)]
         if len(eval_pts):
-            vals = signed_distance_at(_lattice_points(origin, voxel_size, eval_pts), verts, faces)
+            vals = signed_distance_at(_lattice_points(origin, voxel_size, eval_pts), verts, faces, sign=sign)
             grid[eval_pts[:, 0], eval_pts[:, 1], eval_pts[:, 2]] = np.clip(vals, -band, band)
     return grid
 
@@ -152,6 +161,7 @@ def signed_distance_grid(
     band: float | None = None,
     dense: bool = False,
     max_side: int = MAX_GRID_SIDE,
+    sign: str = "pseudonormal",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance to a closed oriented mesh on a regular grid (host-side, not jittable).
 
@@ -164,6 +174,7 @@ def signed_distance_grid(
         marching cubes sees exact values in every cell it triangulates.
       dense: evaluate every grid point exactly, without clamping (the slow reference).
       max_side: refuse grids with more points along an axis (ValueError).
+      sign: :data:`SIGNS`; "winding" for meshes that are open or not consistently oriented.
 
     Returns:
       grid: f64[nx, ny, nz] signed distances (negative inside); narrow band: exact where
@@ -174,11 +185,11 @@ def signed_distance_grid(
     faces = np.asarray(faces, np.int64)
     origin, shape = grid_shape(verts, voxel_size, padding, max_side)
     if dense:
-        return _dense(verts, faces, origin, voxel_size, shape), origin
+        return _dense(verts, faces, origin, voxel_size, shape, sign), origin
     band = 2.0 * voxel_size if band is None else float(band)
     if band < math.sqrt(3.0) * voxel_size * (1 - 1e-12):
         raise ValueError(
             f"band {band:.3g} is narrower than sqrt(3) * voxel_size = "
             f"{math.sqrt(3) * voxel_size:.3g}; marching cubes would read clamped values"
         )
-    return _narrow_band(verts, faces, origin, voxel_size, shape, band), origin
+    return _narrow_band(verts, faces, origin, voxel_size, shape, band, sign), origin

@@ -111,7 +111,8 @@ def refuse_unless_mc_like(profile) -> None:
     """The one refusal of input that does not look like marching-cubes output (one line)."""
     if not profile.looks_like_marching_cubes:
         raise MeshError(f"input does not look like a marching-cubes mesh: {profile.reason}; "
-                        "PRS would damage it. Pass --force (RemeshConfig(require_mc_like=False)) "
+                        "PRS would damage it. Make its marching-cubes input with `prs mc MESH -o "
+                        "IN.obj --resolution 96`, or pass --force (RemeshConfig(require_mc_like=False)) "
                         "to remesh it anyway")
 
 

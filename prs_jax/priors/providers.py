@@ -190,6 +190,7 @@ class LearnedProvider(FieldProvider):
         out = predict_fields(self.field_priors, verts, faces, lam, self.inference,
                              progress=self.progress, show_progress=self.show_progress)
         d, r = out.pop("distance"), out.pop("direction")
+        network_distance = np.asarray(d, np.float32).copy()   # what the network said, before any gate
         spread = out.pop("distance_spread")
         band = out.pop("band", None)
         band_probability = None
@@ -218,7 +219,7 @@ class LearnedProvider(FieldProvider):
             d = self._never_snaps(d)    # unrefined vertices stay put
         return FeatureFields(distance=np.where(ok, d2, d).astype(np.float32),
                              direction=np.where(ok[:, None], r2, r).astype(np.float32),
-                             distance_spread=spread, refined=ok, learned_distance=d,
+                             distance_spread=spread, refined=ok, learned_distance=network_distance,
                              learned_direction=r, band_probability=band_probability, stats=out)
 
     def improvement(self, verts, faces, lam, *, topology=None):

@@ -34,6 +34,7 @@ from prs_jax.remesh.postprocess import postprocess
 from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import snap_vertices
 from prs_jax.remesh.warmup import StageWarmup
+from prs_jax.runtime import ensure_compilation_cache
 
 # Median edge length / λ measured on our MC33 meshes (1.00-1.05) and after the 33% collapse
 # (1.52-1.70), 16 generated shapes at 64 and 128 voxels; see docs/architecture.md.
@@ -113,7 +114,8 @@ class FeatureFields:
       direction: ``f32[V, 3]`` unit direction towards it (0 where unknown).
       distance_spread: ``f32[V]`` or None: the fusion spread (a confidence) of learned fields.
       refined: ``bool[V]`` or None: vertices whose target the geometric refinement replaced.
-      learned_distance, learned_direction: the network's fields before the refinement, or None.
+      learned_distance, learned_direction: the network's fused fields as it predicted them (before
+        the band head's gate and the refinement), or None.
       band_probability: ``f32[V]`` or None: P(d <= 2λ) from a prior with a band head, calibrated
         by its card's map where it has one (``--save-fields`` writes it; the snap decisions use
         the head's own probability and threshold, so the map never changes a mesh).
@@ -587,6 +589,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     when the caller ran it already (see :func:`prepare`).
     """
     t_all = time.perf_counter()
+    ensure_compilation_cache()      # a script is as fast as the CLI (the same cache and switch)
     provider = provider.for_config(config)
     if int(config.passes) < 1:
         raise ValueError(f"passes must be at least 1, not {config.passes}")
