@@ -82,8 +82,10 @@ def main(argv=None):
             rows[label].append((m["FN_2l"], m["F_2l"], m["chamfer"], m["hausdorff"], ratio,
                                 m["F_2l"] < mc["F_2l"], g.get("frozen", 0), sec))
             line[label] = (m["FN_2l"], m["F_2l"], ratio)
+            col = out["report"].get("collapse", {})
             print(f"{case['name']} {label}: F_N^2λ {m['FN_2l']:.1f} F^2λ {m['F_2l']:.1f} (MC33 {mc['F_2l']:.1f}) "
-                  f"faces {ratio:.2f} frozen {g.get('frozen', 0)} ({sec:.1f} s)", flush=True)
+                  f"faces {ratio:.2f} frozen {g.get('frozen', 0)} ({sec:.1f} s; collapse "
+                  f"{col.get('seconds', 0):.1f} s, {col.get('attempts', 0)} attempts)", flush=True)
         per_shape.append(line)
     lines = ["| variant | F_N^2λ | F^2λ | chamfer | Hausdorff (λ) | faces / input | worse than MC33 (F^2λ) "
              "| frozen per mesh | median s |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]

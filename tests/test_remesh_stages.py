@@ -240,7 +240,7 @@ def _same_topology(a, b):
 def test_topology_updated_after_flips_equals_the_sorted_one(which):
     """A few flips at a time (the incremental path of after_flips, closed and open meshes):
     every topology array equals compute_topology's on the flipped mesh, over several rounds."""
-    from prs_jax.remesh.flip import _flipped_topology, after_flips, compact_size
+    from prs_jax.remesh.flip_ops import _flipped_topology, after_flips, compact_size
     v, f = meshes.icosphere(5) if which == "icosphere" else meshes.grid(60, 50)
     if which == "grid":
         v = np.asarray(v, np.float64)
@@ -280,7 +280,7 @@ def test_topology_updated_after_flips_equals_the_sorted_one(which):
 def test_topology_update_falls_back_when_a_diagonal_exists():
     """On a tetrahedron every flip's diagonal is already an edge: the update must give what
     the sort gives on the (non-manifold) result, through its fallback."""
-    from prs_jax.remesh.flip import _flipped_topology
+    from prs_jax.remesh.flip_ops import _flipped_topology
     v, f = meshes.tetrahedron()
     mesh = M.allocate(v, f, **CAPS)
     t = topo(mesh)

@@ -42,9 +42,10 @@ def unit_of(module: str) -> str:
     return parts[1] if len(parts) > 1 else "(root)"
 
 
-def modules():
-    for path in sorted(PKG.rglob("*.py")):
-        rel = path.relative_to(ROOT).with_suffix("")
+def modules(pkg=None, root=None):
+    pkg, root = pkg or PKG, root or ROOT
+    for path in sorted(pkg.rglob("*.py")):
+        rel = path.relative_to(root).with_suffix("")
         name = ".".join(rel.parts)
         if name.endswith(".__init__"):
             name = name[: -len(".__init__")]
@@ -77,9 +78,11 @@ def test_every_package_has_a_layer():
     assert units <= set(LAYER), f"add to LAYERS: {sorted(units - set(LAYER))}"
 
 
-def test_imports_only_go_down_the_layers():
+def upward_imports(pkg=None, root=None) -> list[str]:
+    """Every import against the layering, as ``path:line: src imports dst``."""
+    root = root or ROOT
     upward = []
-    for name, path in modules():
+    for name, path in modules(pkg, root):
         if name == "prs_jax":
             continue
         src = unit_of(name)
@@ -89,8 +92,89 @@ def test_imports_only_go_down_the_layers():
             dst = unit_of(target)
             same_app_layer = LAYER[dst] == LAYER[src] and src in APP
             if LAYER[dst] > LAYER[src] or (LAYER[dst] == LAYER[src] and not same_app_layer):
-                upward.append(f"{path.relative_to(ROOT)}:{line}: {src} imports {dst}")
+                upward.append(f"{path.relative_to(root)}:{line}: {src} imports {dst}")
+    return upward
+
+
+def test_imports_only_go_down_the_layers():
+    upward = upward_imports()
     assert not upward, "imports against the layering:\n" + "\n".join(upward)
+
+
+def module_graph(pkg=None, root=None) -> dict:
+    """Module -> the package's modules it imports (at the top or inside functions; ``from X
+    import y`` counts ``X.y`` when that is a module)."""
+    mods = dict(modules(pkg, root))
+    graph = {}
+    for name, path in mods.items():
+        deps = set()
+        for n in ast.walk(ast.parse(path.read_text())):
+            if isinstance(n, ast.ImportFrom) and n.module and n.level == 0:
+                deps.add(n.module)
+                deps.update(f"{n.module}.{a.name}" for a in n.names)
+            elif isinstance(n, ast.Import):
+                deps.update(a.name for a in n.names)
+        graph[name] = {d for d in deps if d in mods and d != name}
+    return graph
+
+
+def find_cycle(graph: dict) -> list | None:
+    """One cycle of ``graph`` as a list of nodes (first == last), or None."""
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        stack.pop()
+        state[node] = "done"
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycle_between_modules():
+    """Also inside a package, and through imports inside functions (a lazy import hides a
+    cycle from Python, not from a reader)."""
+    cycle = find_cycle(module_graph())
+    assert cycle is None, "import cycle between modules: " + " -> ".join(cycle)
+
+
+def _planted_tree(tmp_path, files: dict):
+    pkg = tmp_path / "prs_jax"
+    for rel, text in files.items():
+        path = pkg / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return pkg, tmp_path
+
+
+def test_the_checkers_catch_planted_violations(tmp_path):
+    """The checkers themselves, on a small package tree: a module cycle inside one package
+    (one side a lazy import), an upward import, and a clean tree that passes both."""
+    clean = {"__init__.py": "", "remesh/__init__.py": "", "remesh/a.py": "from prs_jax.mesh import b\n",
+             "mesh/__init__.py": "", "mesh/b.py": "import numpy\n"}
+    pkg, root = _planted_tree(tmp_path / "clean", clean)
+    assert find_cycle(module_graph(pkg, root)) is None and upward_imports(pkg, root) == []
+    bad = dict(clean, **{"remesh/a.py": "from prs_jax.remesh import c\n",
+                         "remesh/c.py": "def f():\n    from prs_jax.remesh.a import g\n",
+                         "mesh/b.py": "from prs_jax.remesh import a\n"})
+    pkg, root = _planted_tree(tmp_path / "bad", bad)
+    cycle = find_cycle(module_graph(pkg, root))
+    assert cycle is not None and {"prs_jax.remesh.a", "prs_jax.remesh.c"} <= set(cycle)
+    up = upward_imports(pkg, root)
+    assert len(up) == 1 and "mesh imports remesh" in up[0]
 
 
 def test_the_package_graph_has_no_cycle():

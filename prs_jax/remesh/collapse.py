@@ -59,6 +59,8 @@ class CollapseConfig:
       max_length: only edges shorter than this are candidates.
       max_edge: no collapse may create an edge longer than this.
       tolerance: the input vertices a collapse removes must stay within this of the new faces.
+      target_tolerance: the same bound for a merge of two targeted ends onto their mean target
+        (the removed vertices of an MC bevel are off the true surface near a sharp edge).
       target_agreement: two targeted ends merge only when their targets are this close.
       min_angle_deg: no new face gets a smaller corner angle than this, unless the old star
         already had one that small (then none smaller than the old star's).
@@ -72,6 +74,7 @@ class CollapseConfig:
     max_length: float = 2.0
     max_edge: float = 2.5
     tolerance: float = 0.1
+    target_tolerance: float = 0.1
     target_agreement: float = 0.5
     min_angle_deg: float = 15.0
     max_rounds: int = 30
@@ -82,7 +85,7 @@ class CollapseConfig:
         if not (np.isfinite(self.face_fraction) and 0 < self.face_fraction <= 1):
             raise ValueError(f"collapse face fraction must be in (0, 1] (the fraction of faces kept; "
                              f"the paper uses 0.33), got {self.face_fraction}")
-        for name in ("max_length", "max_edge", "tolerance", "target_agreement"):
+        for name in ("max_length", "max_edge", "tolerance", "target_tolerance", "target_agreement"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"collapse {name} must be a positive number of λ, got {value}")
@@ -173,7 +176,7 @@ def _gather(order, starts, rows: np.ndarray):
 REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "error", "surface")
 
 
-def _check(verts, faces, cand, pos, samples_csr, input_points, lam, config: CollapseConfig,
+def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, config: CollapseConfig,
            limits: RemeshLimits, vf_csr, mean_area, reasons):
     """Check the collapses of the candidate edges ``cand i64[C, 2]`` onto end ``keep_end`` (0/1
     per candidate) at ``pos f64[C, 3]`` (everything but the link condition and the targets).
@@ -237,7 +240,7 @@ def _check(verts, faces, cand, pos, samples_csr, input_points, lam, config: Coll
     np.minimum.at(nearest, pair_s, d)
     error = np.zeros(c)
     np.maximum.at(error, srow, nearest / lam)
-    far = error > config.tolerance
+    far = error > bound
     reasons["error"] += int((ok & far).sum())
     ok &= ~far
     return ok, error
@@ -354,19 +357,22 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         s_csr = _csr(owner, n0)
         mean_area = float(np.mean(_triangle_quality(v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])[0]))
         err = [np.full(c, np.inf), np.full(c, np.inf)]
+        # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
+        # sharp edge by up to a few tenths of λ): its own, looser bound
+        bound = np.where(both, config.target_tolerance, config.tolerance)
 
         def evaluate(idx):
             """Check candidates ``idx``: keep u where allowed; keep w where u cannot be kept or
             failed (both are tried only for untargeted ends); fills ``err`` (inf: fails)."""
             a = idx[(both | hu | ~hw)[idx]]
             if len(a):
-                g, e = _check(v, f, cand[a], pos[0][a], s_csr, iv, lam, config, limits, vf_csr, mean_area,
-                              reasons)
+                g, e = _check(v, f, cand[a], pos[0][a], bound[a], s_csr, iv, lam, config, limits, vf_csr,
+                              mean_area, reasons)
                 err[0][a[g]] = e[g]
             b = idx[((hw | ~hu) & ~both)[idx] & ~np.isfinite(err[0][idx])]
             if len(b):
-                g, e = _check(v, f, cand[b], pos[1][b], s_csr, iv, lam, config, limits, vf_csr, mean_area,
-                              {k: 0 for k in REASONS})
+                g, e = _check(v, f, cand[b], pos[1][b], bound[b], s_csr, iv, lam, config, limits, vf_csr,
+                              mean_area, {k: 0 for k in REASONS})
                 err[1][b[g]] = e[g]
             good = np.isfinite(err[0][idx]) | np.isfinite(err[1][idx])
             side_i = np.where(err[1][idx] < err[0][idx], 1, 0)

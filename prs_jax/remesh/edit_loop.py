@@ -26,7 +26,8 @@ import jax.numpy as jnp
 
 from prs_jax.mesh.padded import PaddedMesh
 from prs_jax.mesh.topology import MeshTopology
-from prs_jax.remesh.flip import (
+from prs_jax.remesh.alignment import MIN_GAIN, ProtectedFn, _vertex_protection, alignment_gain, misaligned_faces
+from prs_jax.remesh.flip_ops import (
     _modified_faces,
     after_flips,
     flip_edges,
@@ -35,7 +36,6 @@ from prs_jax.remesh.flip import (
     resolve_simultaneous_flips,
 )
 from prs_jax.remesh.invariants import N_REASONS, Reason, RemeshLimits, count_reasons
-from prs_jax.remesh.postprocess import MIN_GAIN, ProtectedFn, _vertex_protection, alignment_gain, misaligned_faces
 from prs_jax.remesh.report import StageReport
 from prs_jax.runtime import exported_jit
 
