@@ -4,6 +4,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from prs_jax import baselines
@@ -81,6 +82,28 @@ def test_prs_eval_self_is_perfect(tmp_path, capsys):
     for k in ("F_inf", "F_2l", "FN_inf", "FN_2l"):
         assert res[k] == pytest.approx(100.0)
     assert json.loads(capsys.readouterr().out)["F_inf"] == pytest.approx(100.0)
+
+
+def test_prs_eval_refuses_a_mismatched_gt_and_warns_on_inside_out(tmp_path, capsys):
+    """A reconstruction in another frame scores about 0 silently; prs eval refuses it in one
+    line (exit 2) and warns when the reconstruction is inside out."""
+    s = box_shape((1.0, 0.7, 0.5))
+    gt = tmp_path / "box.ply"
+    save_mesh(gt, s.verts, s.faces)
+    far = tmp_path / "far.ply"
+    save_mesh(far, s.verts + np.array([5.0, 0, 0]), s.faces)       # disjoint boxes
+    shifted = tmp_path / "shifted.ply"
+    save_mesh(shifted, s.verts + np.array([0.4, 0, 0]), s.faces)   # overlapping boxes, 8λ off
+    for rec, words in ((far, "does not overlap"), (shifted, "lies")):
+        code = main(["eval", "--gt", str(gt), "--rec", str(rec), "--voxel-size", "0.05", "--samples", "2000"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and words in err and len(err.splitlines()) == 1, err
+    flipped = tmp_path / "flipped.ply"
+    save_mesh(flipped, s.verts, np.asarray(s.faces)[:, ::-1])
+    code = main(["eval", "--gt", str(gt), "--rec", str(flipped), "--voxel-size", "0.05", "--samples", "2000"])
+    captured = capsys.readouterr()
+    assert code == 0 and "inside out" in captured.err
+    assert "λ" in json.loads(captured.out)["units"]
 
 
 def test_prs_bench_cli_rejects_unknown_method(tmp_path, capsys):
