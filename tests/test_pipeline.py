@@ -489,3 +489,22 @@ def test_test_time_augmentation_of_the_fields_priors():
     assert LearnedProvider(fields, flip, tta=3).inference.tta == 3
     with pytest.raises(ValueError, match="tta"):
         LearnedProvider(fields, flip, tta=0)
+
+
+def test_an_inside_out_input_is_reoriented_and_said():
+    """A closed input whose faces point inwards is turned the right way out (and logged): the
+    output encloses a positive volume and is valid against the reoriented input."""
+    c = make_coarse(box_shape((1.0, 0.8, 0.6)), seed=2, resolution=16, collapse_fraction=None)
+    f_in = np.asarray(c.mc_faces)[:, ::-1]
+
+    class Nothing(FieldProvider):
+        def fields(self, verts, faces, lam):
+            return dict(distance=np.full(len(verts), 4.0, np.float32), direction=np.zeros((len(verts), 3), np.float32))
+
+    said = []
+    out = remesh(c.mc_verts, f_in, Nothing(), RemeshConfig(voxel_size=c.voxel_size, flip=False), log=said.append)
+    assert out["report"]["prepare"]["reoriented"] and any("inside out" in m for m in said)
+    t = out["verts"][out["faces"]]
+    assert np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() > 0
+    ok = remesh(c.mc_verts, c.mc_faces, Nothing(), RemeshConfig(voxel_size=c.voxel_size, flip=False), log=said.append)
+    assert not ok["report"]["prepare"]["reoriented"]

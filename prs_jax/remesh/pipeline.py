@@ -213,6 +213,14 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
         log(f"prepare: WARNING, input does not look like a marching-cubes mesh "
             f"({profile.reason}); remeshing anyway (forced)")
     closed = rep["boundary_edges"] == 0
+    reoriented = False
+    if closed and _signed_volume(v, f) < 0:
+        # an inside-out closed input: every normal measure and the snap's side tests assume
+        # outward faces, so it is turned the right way out (and said)
+        f = f[:, ::-1].copy()
+        reoriented = True
+        log("prepare: the input is inside out (negative enclosed volume); its faces are reversed, "
+            "so the output faces outwards")
     if config.voxel_size is not None:
         if not (config.voxel_size > 0 and np.isfinite(config.voxel_size)):
             raise MeshError(f"voxel size must be a positive number, got {config.voxel_size}")
@@ -255,10 +263,17 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
             "are (no edit makes a face worse)")
     report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
                   faces=int(len(f)), collapsed=collapsed, collapse_harm=collapse_harm, closed=closed,
+                  reoriented=reoriented,
                   degenerate_faces=int(degenerate),
                   euler_characteristic=rep["euler_characteristic"],
                   input_profile=profile.to_dict(), invariants=prepared)
     return v, f, lam, report
+
+
+def _signed_volume(verts, faces) -> float:
+    """The enclosed volume of a closed mesh, negative when its faces point inwards."""
+    t = np.asarray(verts, np.float64)[np.asarray(faces, np.int64)]
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
 _topology = host_topology   # numpy: no compiled program for the sort (mesh.topology.host_topology)
