@@ -65,6 +65,8 @@ class CollapseConfig:
       min_angle_deg: no new face gets a smaller corner angle than this, unless the old star
         already had one that small (then none smaller than the old star's).
       max_rounds: at most this many rounds of independent collapses.
+      max_steps: at most this many Luby steps per round (the last steps of a round take a
+        handful of edges each; what they leave is checked in the next round).
       min_round_share: stop when a round collapses fewer edges than this share of the vertices
         (the last rounds find a handful each and cost as much as the first).
       seed: breaks ties between edges of equal length (the result depends on it only there).
@@ -73,11 +75,12 @@ class CollapseConfig:
     face_fraction: float = 0.33
     max_length: float = 2.0
     max_edge: float = 2.5
-    tolerance: float = 0.1
-    target_tolerance: float = 0.1
+    tolerance: float = 0.05
+    target_tolerance: float = 0.25
     target_agreement: float = 0.5
     min_angle_deg: float = 15.0
     max_rounds: int = 30
+    max_steps: int = 1000
     min_round_share: float = 0.005
     seed: int = 0
 
@@ -118,7 +121,20 @@ class CollapseResult:
 
 # ------------------------------------------------------------------------------ geometry helpers
 def _dot(a, b):
-    return np.einsum("...k,...k->...", a, b)
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _cross(a, b):
+    # by components: np.cross moves axes and costs several times more on these small arrays
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def _norm(a):
+    return np.sqrt(_dot(a, a))
 
 
 def point_triangle_distance(p, a, b, c) -> np.ndarray:
@@ -126,19 +142,19 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
     The projection onto the plane when it falls inside the triangle, else the nearest of the
     three edges; a degenerate triangle is measured by its edges."""
     ab, bc, ca = b - a, c - b, a - c
-    n = np.cross(ab, -ca)
+    n = _cross(ab, -ca)
     nn = _dot(n, n)
     ok = nn > 1e-30
     t = _dot(p - a, n) / np.where(ok, nn, 1.0)
     q = p - t[..., None] * n
-    inside = ok & (_dot(np.cross(ab, q - a), n) >= 0) & (_dot(np.cross(bc, q - b), n) >= 0) \
-        & (_dot(np.cross(ca, q - c), n) >= 0)
+    inside = ok & (_dot(_cross(ab, q - a), n) >= 0) & (_dot(_cross(bc, q - b), n) >= 0) \
+        & (_dot(_cross(ca, q - c), n) >= 0)
     plane = np.abs(t) * np.sqrt(nn)
 
     def segment(s0, d):
         dd = _dot(d, d)
         s = np.clip(_dot(p - s0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-        return np.linalg.norm(p - (s0 + s[..., None] * d), axis=-1)
+        return _norm(p - (s0 + s[..., None] * d))
 
     edges = np.minimum(np.minimum(segment(a, ab), segment(b, bc)), segment(c, ca))
     return np.where(inside, plane, edges)
@@ -146,13 +162,12 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
 
 def _triangle_quality(p0, p1, p2):
     """Area, smallest corner angle (radians) and unit normal of triangles (host numpy)."""
-    c = np.cross(p1 - p0, p2 - p0)
-    n = np.linalg.norm(c, axis=-1)
+    e01, e12, e20 = p1 - p0, p2 - p1, p0 - p2
+    c = _cross(e01, -e20)
+    n = _norm(c)
     normal = c / np.where(n > 0, n, 1.0)[..., None]
-    angles = []
-    for a, b, d in ((p0, p1, p2), (p1, p2, p0), (p2, p0, p1)):
-        u, w = b - a, d - a
-        angles.append(np.arctan2(np.linalg.norm(np.cross(u, w), axis=-1), _dot(u, w)))
+    # every corner's sine is |c| / (|u| |w|); the angle from atan2(|c|, u.w) as before
+    angles = [np.arctan2(n, _dot(e01, -e20)), np.arctan2(n, _dot(e12, -e01)), np.arctan2(n, _dot(e20, -e12))]
     return 0.5 * n, np.minimum(np.minimum(angles[0], angles[1]), angles[2]), normal
 
 
@@ -397,7 +412,9 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         take = np.zeros(c, bool)
         side = np.zeros(c, np.int64)
         live = np.isfinite(prio)
-        while live.any():
+        for _step in range(config.max_steps):
+            if not live.any():
+                break
             best = np.full(n0, np.inf)
             np.minimum.at(best, u[live], prio[live])
             np.minimum.at(best, w[live], prio[live])
