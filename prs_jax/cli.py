@@ -15,6 +15,7 @@ import sys
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130
 
 
 class CLIError(Exception):
@@ -101,7 +102,7 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("prs: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:   # `prs info MESH | head`: the reader left; not an error of ours
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())   # so that flushing stdout at exit stays quiet
@@ -119,9 +120,32 @@ def main(argv=None) -> int:
               f"(run 'prs --debug {args.command} ...' for the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt   # SIGTERM is handled as Ctrl-C: the same clean stop
+
+
+def run() -> None:
+    """The ``prs`` executable: :func:`main`, with SIGTERM treated as Ctrl-C, and an interrupted
+    run leaving at once. JAX's compile threads (the background warm-up) may still run after an
+    interrupt, and a normal interpreter shutdown with them alive can crash (a segfault or
+    ``terminate called ...``); the streams are flushed and the process exits with 130."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminate)
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:  # noqa: BLE001 - a closed pipe: nothing left to say
+                pass
+        os._exit(EXIT_INTERRUPTED)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
     # `python -m prs_jax.cli`: run the imported module's main, not this __main__ copy's, since the
     # subcommand modules register into prs_jax.cli._EXTRA_COMMANDS (this copy's list stays empty)
-    from prs_jax.cli import main as _imported_main
+    from prs_jax.cli import run as _imported_run
 
-    sys.exit(_imported_main())
+    _imported_run()

@@ -314,7 +314,12 @@ _WORKER_PROVIDER: list = []   # the provider of this batch process, made on its 
 def _pin_batch_worker(counter, jobs: int) -> None:
     """Pool initializer: worker k of ``jobs`` runs on its own share of this machine's cores.
     Unpinned, every worker sizes its thread pools to all the cores, and on 2 cores two jobs
-    were 1.85x slower than one (experiments/results/bench_batch.md)."""
+    were 1.85x slower than one (experiments/results/bench_batch.md). Workers ignore Ctrl-C:
+    the driver stops them (a Ctrl-C to the whole process group would otherwise kill them
+    mid-file and break the pool)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         cores = sorted(os.sched_getaffinity(0))
     except (AttributeError, OSError):     # no affinity control here (not Linux): leave it
@@ -327,9 +332,35 @@ def _pin_batch_worker(counter, jobs: int) -> None:
     os.sched_setaffinity(0, mine)
 
 
+FAULT_KILL_WORKER = "PRS_FAULT_KILL_WORKER"
+"""Fault injection for the fault tests (``tests/test_faults.py``): a batch worker that takes the
+input named ``STEM`` kills itself with SIGKILL, once per batch (``STEM:always``: every time)."""
+
+
+def _maybe_die(input_path) -> None:
+    spec = os.environ.get(FAULT_KILL_WORKER, "")
+    stem, _, mode = spec.partition(":")
+    if not stem or getattr(input_path, "stem", None) != stem:
+        return
+    import multiprocessing as mp
+
+    if mp.parent_process() is None:      # only a pool worker, never the driver
+        return
+    import signal
+    import tempfile
+    from pathlib import Path
+
+    marker = Path(tempfile.gettempdir()) / f"prs-fault-{stem}-{os.getppid()}"
+    if mode != "always" and marker.exists():
+        return
+    marker.touch()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
 def _batch_worker(job) -> dict:
     """One file of a batch: never raises, the error becomes the row's one-line message."""
     args, input_path, output_path = job
+    _maybe_die(input_path)
     try:
         if not _WORKER_PROVIDER:
             _WORKER_PROVIDER.append(make_provider(args, lambda *a, **k: None))
@@ -357,23 +388,29 @@ def _ray_task(args, name: str, data: bytes | None, suffix: str):
         return row, (dst.read_bytes() if row["status"] == "ok" and dst.exists() else None)
 
 
-def _ray_results(args, jobs):
-    """The rows of a batch run as Ray tasks on the cluster at ``args.ray`` (outputs written here,
-    atomically, in input order)."""
+def _ray_preflight(args) -> None:
+    """The optional package is there and the cluster answers (one-line errors, before any work)."""
     try:
-        import ray  # optional extra [ray]
+        import ray  # noqa: F401 - optional extra [ray]
     except ImportError:
         raise cli.CLIError("--ray needs the optional package ray (pip install 'prs_jax[ray]')") from None
+    _check_reachable(args.ray)
+
+
+def _ray_results(args, jobs):
+    """The rows of a batch run as Ray tasks on the cluster at ``args.ray`` (outputs written here,
+    atomically, in input order). A task whose worker dies is retried once by Ray."""
+    import ray  # optional extra [ray]: _ray_preflight checked it
+
     from prs_jax.mesh.io import atomic_write_bytes
 
-    _check_reachable(args.ray)
     try:
         ray.init(address=args.ray, log_to_driver=False, ignore_reinit_error=True)
     except Exception as exc:  # noqa: BLE001 - ray raises many types (connection, auth, version)
         text = str(exc).strip().splitlines()
         raise cli.CLIError(f"cannot connect to the Ray cluster at {args.ray}: {type(exc).__name__}: "
                            f"{text[0] if text else ''}") from None
-    task = ray.remote(num_cpus=1)(_ray_task)
+    task = ray.remote(num_cpus=1, max_retries=WORKER_RETRIES)(_ray_task)
     worker_args = _namespace_copy(args, ray=None, jobs=1)
     refs = [task.remote(worker_args, p.name, p.read_bytes() if p.is_file() else None, o.suffix)
             for _, p, o in jobs]
@@ -459,8 +496,6 @@ def _cmd_remesh(args) -> int:
 
 def _remesh_batch(args, inputs, out) -> int:
     """`prs remesh IN... -o OUTDIR`: every input to OUTDIR/<stem><format>, a summary CSV."""
-    import concurrent.futures
-    import multiprocessing as mp
 
     from prs_jax.mesh.io import SUPPORTED_SUFFIXES
     from prs_jax.results import write_csv
@@ -484,28 +519,48 @@ def _remesh_batch(args, inputs, out) -> int:
     for p, o in zip(inputs, outputs):
         if p.exists() and o.exists() and p.resolve() == o.resolve():
             raise cli.CLIError(f"{o}: refusing to overwrite the input; choose another output folder")
+    settings = _batch_settings_hash(args)
+    done = _finished_rows(out, settings) if args.skip_existing else {}
+    if getattr(args, "ray", None):
+        _ray_preflight(args)           # a refused --ray run creates no folder
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(args, p, o) for p, o in zip(inputs, outputs)]
-    rows = []
-    pool = None
-    if getattr(args, "ray", None):
-        results = _ray_results(args, jobs)
-    elif args.jobs == 1:
-        results = map(_batch_worker, jobs)
-    else:
-        ctx = mp.get_context("spawn")
-        pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_pin_batch_worker,
-                                                      initargs=(ctx.Value("i", 0), args.jobs))
-        results = pool.map(_batch_worker, jobs)
+    rows: list = [None] * len(jobs)
+    todo = []
+    for k, (_, p, o) in enumerate(jobs):
+        if str(p) in done and o.exists():
+            rows[k] = dict(done[str(p)], status="ok")
+            print(f"remesh [{k + 1}/{len(jobs)}] {p}: done before (--skip-existing)", file=sys.stderr, flush=True)
+        else:
+            todo.append(k)
+    written = 0
+
+    def record(k, row):
+        nonlocal written
+        row["settings"] = settings
+        rows[k] = row
+        written += 1
+        status = "ok" if row["status"] == "ok" else f"FAILED ({row['error']})"
+        print(f"remesh [{k + 1}/{len(jobs)}] {row['input']}: {status}", file=sys.stderr, flush=True)
+        # after every file, atomically: what summary.csv says is always what is on disk
+        write_csv(out / "summary.csv", [r for r in rows if r is not None])
+
     try:
-        for k, row in enumerate(results, 1):
-            rows.append(row)
-            status = "ok" if row["status"] == "ok" else f"FAILED ({row['error']})"
-            print(f"remesh [{k}/{len(jobs)}] {row['input']}: {status}", file=sys.stderr, flush=True)
-            write_csv(out / "summary.csv", rows)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+        if getattr(args, "ray", None):
+            results = _ray_results(args, [jobs[k] for k in todo])
+            for k, row in zip(todo, results):
+                record(k, row)
+        elif args.jobs == 1:
+            for k in todo:
+                record(k, _batch_worker(jobs[k]))
+        else:
+            _pool_batch(args, jobs, todo, record)
+    except KeyboardInterrupt:
+        finished = sum(r is not None for r in rows)
+        print(f"remesh: interrupted; {finished} of {len(jobs)} inputs are in {out / 'summary.csv'} "
+              "(rerun with --skip-existing to go on)", file=sys.stderr, flush=True)
+        raise
+    rows = [r for r in rows if r is not None]
     failed = [r for r in rows if r["status"] != "ok"]
     print(f"remesh: {len(rows) - len(failed)} of {len(rows)} inputs remeshed -> {out} "
           f"(summary.csv)", flush=True)
@@ -513,6 +568,97 @@ def _remesh_batch(args, inputs, out) -> int:
         raise cli.CLIError(f"{len(failed)} of {len(rows)} inputs failed (first: {failed[0]['input']}: "
                            f"{failed[0]['error']}); see {out / 'summary.csv'}")
     return 0
+
+
+WORKER_RETRIES = 1
+"""How often a file whose worker process died (killed, out of memory) is tried again, in a new
+worker, before it is marked ``failed: worker died`` (Ray's ``max_retries`` for the Ray path)."""
+
+
+def _pool_batch(args, jobs, todo, record) -> None:
+    """``--jobs N``: one future per file on a process pool. A worker that dies breaks the pool;
+    the files that were in flight are tried again (at most :data:`WORKER_RETRIES` times) in a
+    new pool, the others are not lost. Ctrl-C / SIGTERM cancels what is queued and stops the
+    workers."""
+    import concurrent.futures
+    import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = mp.get_context("spawn")
+    counter = ctx.Value("i", 0)
+    tries = {k: 0 for k in todo}
+    pending = list(todo)
+    while pending:
+        pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_pin_batch_worker,
+                                                      initargs=(counter, args.jobs))
+        futures = {pool.submit(_batch_worker, jobs[k]): k for k in pending}
+        pending = []
+        try:
+            for fut in concurrent.futures.as_completed(futures):
+                k = futures[fut]
+                try:
+                    record(k, fut.result())
+                except BrokenProcessPool:
+                    tries[k] += 1
+                    if tries[k] > WORKER_RETRIES:
+                        _, p, o = jobs[k]
+                        record(k, dict(input=str(p), output=str(o), status="failed",
+                                       error="worker died (killed or out of memory) on every try",
+                                       faces_in="", faces_out="", voxel_size="", seconds=""))
+                    else:
+                        pending.append(k)
+        except BaseException:
+            _stop_pool(pool)
+            raise
+        if pending:
+            print(f"remesh: a worker died; trying {len(pending)} file(s) again in a new worker",
+                  file=sys.stderr, flush=True)
+        pool.shutdown(wait=True)
+
+
+def _stop_pool(pool) -> None:
+    """Cancel the queued files and stop the workers now (they would finish their files first)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        try:
+            proc.terminate()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+
+
+def _batch_settings_hash(args) -> str:
+    """A short hash of everything that decides a batch output: the remesh arguments (not the
+    file lists, folders or job counts) and the priors' bytes. ``--skip-existing`` only skips
+    files done with the same hash."""
+    import hashlib
+    from pathlib import Path
+
+    skip = {"input", "output", "jobs", "ray", "skip_existing", "quiet", "func", "debug", "uses_jax", "command"}
+    h = hashlib.sha256(json.dumps({k: v for k, v in sorted(vars(args).items()) if k not in skip},
+                                  sort_keys=True, default=str).encode())
+    if args.priors not in ("oracle",):
+        from prs_jax.priors import WEIGHTS_DIR
+
+        folder = WEIGHTS_DIR if args.priors in (None, "default") else Path(args.priors)
+        for f in sorted(folder.glob("*.msgpack")):
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _finished_rows(out, settings: str) -> dict:
+    """Rows of ``out/summary.csv`` that finished ok with these settings, by input."""
+    import csv
+
+    path = out / "summary.csv"
+    if not path.is_file():
+        return {}
+    try:
+        with open(path, newline="") as f:
+            return {r["input"]: r for r in csv.DictReader(f)
+                    if r.get("status") == "ok" and r.get("settings") == settings}
+    except (OSError, csv.Error, KeyError):
+        return {}
 
 
 def _cmd_demo(args) -> int:
@@ -529,6 +675,9 @@ def register(sub) -> None:
                         "make a batch")
     r.add_argument("-o", "--output", required=True,
                    help="output mesh (any supported format), or the output folder of a batch")
+    r.add_argument("--skip-existing", action="store_true",
+                   help="batch: skip inputs that OUTDIR/summary.csv lists as done with the same settings "
+                        "and priors and whose output exists (resume an interrupted batch)")
     r.add_argument("--jobs", type=int, default=1,
                    help="batch: meshes remeshed in parallel, one process each on its share of the cores")
     r.add_argument("--ray", metavar="ADDRESS",

@@ -15,8 +15,9 @@ class PriorsError(ValueError):
     """Missing, corrupt or incompatible priors (one-line message)."""
 
 
-def load_prior_file(path):
-    """``(model, params, config)`` from an exported ``.msgpack`` (+ ``.json`` card)."""
+def load_prior_file(path, *, task: str | None = None):
+    """``(model, params, config)`` from an exported ``.msgpack`` (+ ``.json`` card); ``task``:
+    ``"fields"`` or ``"flip"``, the role the caller loads it for (checked against the card)."""
     from prs_jax.priors.weights import load_priors  # lazy: keeps `import prs_jax.priors` light
 
     path = Path(path)
@@ -25,7 +26,7 @@ def load_prior_file(path):
     if not Path(str(path) + ".json").exists():
         raise PriorsError(f"priors file {path} has no model card {path}.json beside it")
     try:
-        return load_priors(str(path))
+        return load_priors(str(path), task=task)
     except Exception as exc:  # msgpack/flax raise many types on corrupt input
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise PriorsError(f"cannot load priors {path}: {msg}; re-export or retrain them "
@@ -39,16 +40,16 @@ def load_priors_dir(folder=None, *, need_flip: bool = True):
     if not folder.is_dir():
         raise PriorsError(f"priors folder {folder} does not exist")
     if (folder / "fields.msgpack").exists():
-        fields = [load_prior_file(folder / "fields.msgpack")]
+        fields = [load_prior_file(folder / "fields.msgpack", task="fields")]
     elif (folder / "distance.msgpack").exists() and (folder / "direction.msgpack").exists():
-        fields = [load_prior_file(folder / "distance.msgpack"),
-                  load_prior_file(folder / "direction.msgpack")]
+        fields = [load_prior_file(folder / "distance.msgpack", task="fields"),
+                  load_prior_file(folder / "direction.msgpack", task="fields")]
     else:
         raise PriorsError(f"no field priors in {folder} (expected fields.msgpack); "
                           "train them with experiments/train_priors.sh")
     flip = None
     if (folder / "flip.msgpack").exists():
-        flip = load_prior_file(folder / "flip.msgpack")
+        flip = load_prior_file(folder / "flip.msgpack", task="flip")
     elif need_flip:
         raise PriorsError(f"no flip prior in {folder} (expected flip.msgpack); "
                           "pass --no-flip or train it with experiments/train_priors.sh")

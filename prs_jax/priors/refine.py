@@ -1,8 +1,8 @@
 """Geometric refinement of snap targets (beyond the paper; a switch, off in the paper's config).
 
 The priors say WHICH vertices are near a sharp feature (``d̂ <= 2λ``); this module computes WHERE
-the feature is from the coarse mesh itself (``../shared/DESIGN.md``, "Snap targets can come from
-geometry once the priors say where"):
+the feature is from the coarse mesh itself (``docs/design-notes.md``, the
+refinement prototype):
 
 1. Drop every face touching a near-feature vertex. The remaining faces fall apart into connected
    components: the smooth sides of the features. With ``side_normal_deg`` (the learned

@@ -32,14 +32,33 @@ class Prior(tuple):
         return self
 
 
-def load_priors(path: str) -> Prior:
-    """:class:`Prior` from ``export_weights`` output (``path`` = the msgpack file)."""
+CARD_FORMAT = "prs_jax.priors/1"
+"""The model-card format this code reads; any other is refused (a newer card needs newer code)."""
+
+
+def load_priors(path: str, *, task: str | None = None) -> Prior:
+    """:class:`Prior` from ``export_weights`` output (``path`` = the msgpack file).
+
+    Refused (ValueError, one line): a card of another format, a card whose task is not
+    ``task`` (when given: ``"flip"`` for the flip prior; anything else is a fields prior), bytes
+    whose sha256 differs from the card's (when the card has one), weights that do not match the
+    card's model, and weights holding NaN or infinite values."""
     with open(path + ".json") as f:
         card = json.load(f)
+    if card.get("format") != CARD_FORMAT:
+        raise ValueError(f"its card has format {card.get('format')!r}; this version reads {CARD_FORMAT!r}")
+    card_task = card.get("task", card.get("config", {}).get("task"))
+    if task is not None and (card_task == "flip") != (task == "flip"):
+        raise ValueError(f"its card is a {card_task!r} prior, not a {task} prior")
     config = TrainConfig.from_dict(card["config"])
     model = build_model(config)
     with open(path, "rb") as f:
-        params = serialization.msgpack_restore(f.read())
+        blob = f.read()
+    if card.get("sha256") and hashlib.sha256(blob).hexdigest() != card["sha256"]:
+        raise ValueError("its bytes do not match the sha256 in its card (the file is damaged or was replaced)")
+    params = serialization.msgpack_restore(blob)
+    if not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(params)):
+        raise ValueError("its weights hold NaN or infinite values")
     # check the structure against a fresh abstract init (no compute; cached per model, below)
     got = _structure(params, lambda x: [list(np.shape(x)), str(np.asarray(x).dtype)])
     # a cached structure that disagrees is re-derived before the weights are refused, so a stale

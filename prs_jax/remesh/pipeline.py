@@ -145,6 +145,13 @@ class FeatureFields:
         if d.shape != (n_verts,) or r.shape != (n_verts, 3):
             raise ValueError(f"fields must be distance f32[{n_verts}] and direction f32[{n_verts}, 3], "
                              f"got {d.shape} and {r.shape}")
+        bad = ~np.isfinite(d)
+        if n_verts and bad.mean() > 0.5:
+            # a broken prior (weights that parse but compute NaN) would otherwise remesh nothing
+            # and exit 0: stop with what is wrong
+            raise MeshError(f"the priors gave no finite distance for {100 * bad.mean():.0f}% of the "
+                            f"{n_verts} vertices; the weights are damaged or do not fit this mesh "
+                            "(check them with prs eval-priors, or retrain)")
         return value
 
     def arrays(self) -> dict:

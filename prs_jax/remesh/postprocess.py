@@ -18,7 +18,7 @@ Positive-gain candidates are chosen as an independent set whose conflicts are th
 (:func:`~prs_jax.remesh.flip.second_ring_conflicts`): quads of simultaneous flips share no
 edge, so their gains add up exactly and every iteration strictly raises the objective. Edges
 marked protected (on the predicted feature) are never flipped: on dense meshes the
-postprocess otherwise re-flattens true sharp edges (DESIGN.md). Iterates to a fixed point or
+postprocess otherwise re-flattens true sharp edges (``docs/design-notes.md``). Iterates to a fixed point or
 ``max_iters``, inside one ``lax.while_loop`` (:func:`postprocess_loop`).
 """
 

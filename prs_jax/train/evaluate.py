@@ -15,6 +15,7 @@ Measures (λ units; masks exclude padding):
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 
@@ -313,7 +314,7 @@ def export_weights(workdir: str, out_path: str, *, use_best: bool = True, extra_
         "steps": trainer.step, "train_seconds": trainer.train_seconds, "best_val_loss": trainer.best_val,
         "n_params": int(sum(np.size(x) for x in jax.tree_util.tree_leaves(params))),
         "units": "inputs and distances in units of the voxel size λ; distances truncated at 4λ",
-        "jax_version": jax.__version__, **(extra_card or {}),
+        "jax_version": jax.__version__, "sha256": hashlib.sha256(blob).hexdigest(), **(extra_card or {}),
     }
     with open(out_path + ".json", "w") as f:
         json.dump(card, f, indent=1)
