@@ -311,7 +311,10 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
 _WORKER_PROVIDER: list = []   # the provider of this batch process, made on its first file
 
 
-def _pin_batch_worker(counter, jobs: int) -> None:
+_MARKS: list = []   # the folder where this batch worker marks the file it is on (pool workers only)
+
+
+def _pin_batch_worker(counter, jobs: int, marks: str | None = None) -> None:
     """Pool initializer: worker k of ``jobs`` runs on its own share of this machine's cores.
     Unpinned, every worker sizes its thread pools to all the cores, and on 2 cores two jobs
     were 1.85x slower than one (experiments/results/bench_batch.md). Workers ignore Ctrl-C:
@@ -320,6 +323,8 @@ def _pin_batch_worker(counter, jobs: int) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if marks:
+        _MARKS[:] = [marks]
     try:
         cores = sorted(os.sched_getaffinity(0))
     except (AttributeError, OSError):     # no affinity control here (not Linux): leave it
@@ -359,7 +364,13 @@ def _maybe_die(input_path) -> None:
 
 def _batch_worker(job) -> dict:
     """One file of a batch: never raises, the error becomes the row's one-line message."""
-    args, input_path, output_path = job
+    args, input_path, output_path, *index = job     # a pool job also carries its index
+    mark = None
+    if _MARKS and index:
+        from pathlib import Path
+
+        mark = Path(_MARKS[0]) / str(os.getpid())
+        mark.write_text(str(index[0]))
     _maybe_die(input_path)
     try:
         if not _WORKER_PROVIDER:
@@ -371,6 +382,9 @@ def _batch_worker(job) -> dict:
         return dict(input=str(input_path), output=str(output_path), status="failed",
                     error=f"{type(exc).__name__}: {msg}"[:300], faces_in="", faces_out="",
                     voxel_size="", seconds="")
+    finally:
+        if mark is not None:
+            mark.unlink(missing_ok=True)
 
 
 def _ray_task(args, name: str, data: bytes | None, suffix: str):
@@ -576,44 +590,68 @@ worker, before it is marked ``failed: worker died`` (Ray's ``max_retries`` for t
 
 
 def _pool_batch(args, jobs, todo, record) -> None:
-    """``--jobs N``: one future per file on a process pool. A worker that dies breaks the pool;
-    the files that were in flight are tried again (at most :data:`WORKER_RETRIES` times) in a
-    new pool, the others are not lost. Ctrl-C / SIGTERM cancels what is queued and stops the
+    """``--jobs N``: one future per file on a process pool. A worker that dies breaks the pool
+    (the executor then stops the other workers with SIGTERM): the file whose worker died
+    another way is tried again, at most :data:`WORKER_RETRIES` times, and the other files that
+    were in flight or queued go on in a new pool without counting a try. Each worker marks the
+    file it is on in a folder of its own (``<pid>`` holds the file's index), which is how the
+    file of a dead worker is known. Ctrl-C / SIGTERM cancels what is queued and stops the
     workers."""
     import concurrent.futures
     import multiprocessing as mp
+    import tempfile
     from concurrent.futures.process import BrokenProcessPool
+    from pathlib import Path
 
     ctx = mp.get_context("spawn")
     counter = ctx.Value("i", 0)
     tries = {k: 0 for k in todo}
     pending = list(todo)
-    while pending:
-        pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_pin_batch_worker,
-                                                      initargs=(counter, args.jobs))
-        futures = {pool.submit(_batch_worker, jobs[k]): k for k in pending}
-        pending = []
-        try:
-            for fut in concurrent.futures.as_completed(futures):
-                k = futures[fut]
-                try:
-                    record(k, fut.result())
-                except BrokenProcessPool:
+    with tempfile.TemporaryDirectory(prefix="prs-batch-") as marks:
+        while pending:
+            pool = concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_pin_batch_worker,
+                                                          initargs=(counter, args.jobs, marks))
+            futures = {pool.submit(_batch_worker, (*jobs[k], k)): k for k in pending}
+            processes = getattr(pool, "_processes", None)     # the dict; kept after shutdown
+            pending, broken = [], []
+            try:
+                for fut in concurrent.futures.as_completed(futures):
+                    try:
+                        record(futures[fut], fut.result())
+                    except BrokenProcessPool:
+                        broken.append(futures[fut])
+            except BaseException:
+                _stop_pool(pool)
+                raise
+            pool.shutdown(wait=True)
+            if not broken:
+                continue
+            exits = {pid: proc.exitcode for pid, proc in (processes or {}).items()}
+            culprits = set()
+            for mark in Path(marks).iterdir():
+                pid, k = int(mark.name), int(mark.read_text() or -1)
+                mark.unlink()
+                if exits.get(pid) != -signal_number("SIGTERM"):
+                    culprits.add(k)
+            for k in broken:
+                if k in culprits or not culprits:      # unknown (no marks): every in-flight file counts
                     tries[k] += 1
-                    if tries[k] > WORKER_RETRIES:
-                        _, p, o = jobs[k]
-                        record(k, dict(input=str(p), output=str(o), status="failed",
-                                       error="worker died (killed or out of memory) on every try",
-                                       faces_in="", faces_out="", voxel_size="", seconds=""))
-                    else:
-                        pending.append(k)
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        if pending:
-            print(f"remesh: a worker died; trying {len(pending)} file(s) again in a new worker",
-                  file=sys.stderr, flush=True)
-        pool.shutdown(wait=True)
+                if tries[k] > WORKER_RETRIES:
+                    _, p, o = jobs[k]
+                    record(k, dict(input=str(p), output=str(o), status="failed",
+                                   error="worker died (killed or out of memory) on every try",
+                                   faces_in="", faces_out="", voxel_size="", seconds=""))
+                else:
+                    pending.append(k)
+            if pending:
+                print(f"remesh: a worker died; {len(pending)} file(s) go on in a new pool",
+                      file=sys.stderr, flush=True)
+
+
+def signal_number(name: str) -> int:
+    import signal
+
+    return int(getattr(signal, name))
 
 
 def _stop_pool(pool) -> None:

@@ -119,7 +119,7 @@ def test_a_batch_survives_a_killed_worker_and_resumes(tmp_path):
     assert "a worker died" in res.stderr
     rows = _summary(out)
     assert set(rows) == {"part0", "part1", "part2"} and all(r["status"] == "ok" for r in rows.values())
-    assert all((out / f"part{k}.obj").exists() for k in range(3))
+    assert all(Path(r["output"]).exists() for r in rows.values())
     # killed every time: that file fails, the others are done, and the summary says so
     out2 = tmp_path / "out2"
     res = _prs(["remesh", *inputs, "-o", out2, "--jobs", "2", "-q"], env={"PRS_FAULT_KILL_WORKER": "part1:always"})
@@ -127,12 +127,12 @@ def test_a_batch_survives_a_killed_worker_and_resumes(tmp_path):
     rows = _summary(out2)
     assert rows["part1"]["status"] == "failed" and "worker died" in rows["part1"]["error"]
     assert rows["part0"]["status"] == rows["part2"]["status"] == "ok"
-    assert not (out2 / "part1.obj").exists()
+    assert not Path(rows["part1"]["output"]).exists()
     # resume: only the failed file is redone
     res = _prs(["remesh", *inputs, "-o", out2, "--skip-existing", "-q"])
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stderr.count("done before") == 2
-    assert all(r["status"] == "ok" for r in _summary(out2).values()) and (out2 / "part1.obj").exists()
+    assert all(r["status"] == "ok" for r in _summary(out2).values()) and Path(rows["part1"]["output"]).exists()
     # other settings are not skipped
     res = _prs(["remesh", *inputs, "-o", out2, "--skip-existing", "--no-post", "-q"])
     assert res.returncode == 0 and "done before" not in res.stderr
@@ -163,7 +163,7 @@ def test_an_interrupted_batch_exits_130_with_its_summary_and_resumes(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and time.time() - t0 < 10, err[-2000:]
     done = _summary(out)
-    assert 1 <= len(done) < 4 and all((out / f"{k}.obj").exists() for k in done)
+    assert 1 <= len(done) < 4 and all(Path(r["output"]).exists() for r in done.values())
     res = _prs(["remesh", *inputs, "-o", out, "--skip-existing", "-q"])
     assert res.returncode == 0 and res.stderr.count("done before") == len(done)
     assert len(_summary(out)) == 4
