@@ -139,3 +139,27 @@ def test_pipeline_collapse_is_valid_sharp_and_smaller(cube):
     assert np.mean(band_on < 0.05 * lam) >= np.mean(band_off < 0.05 * lam)
     # snapped is on the output's vertices; owner maps every prepared vertex to one
     assert len(on["snapped"]) == len(on["verts"]) and on["owner"].max() < len(on["verts"])
+
+
+def test_replay_reproduces_the_first_run_and_keeps_frozen_vertices(cube):
+    from prs_jax.remesh.collapse import replay_collapse
+
+    v, f, lam, q, near = cube
+    first = collapse_edges(v, f, voxel_size=lam, target=q, has_target=near)
+    same = replay_collapse(v, f, first, target=q, has_target=near)
+    np.testing.assert_array_equal(same.faces, first.faces)
+    np.testing.assert_array_equal(same.verts, first.verts)
+    np.testing.assert_array_equal(same.owner, first.owner)
+    frozen = v[:, 0] > 0.3
+    again = replay_collapse(v, f, first, target=q, has_target=near, frozen=frozen)
+    assert _valid(again.verts, again.faces, v, f) == []
+    assert len(first.faces) < len(again.faces) < len(f)
+    kept = np.flatnonzero(frozen)
+    assert np.all(np.isin(kept, again.source))
+    np.testing.assert_array_equal(again.verts[again.owner[kept]], v[kept])
+    old_faces = f[np.any(frozen[f], axis=1)]
+    renumbered = {tuple(np.roll(t, -int(np.argmin(t)))) for t in again.owner[old_faces]}
+    present = {tuple(np.roll(t, -int(np.argmin(t)))) for t in again.faces}
+    assert renumbered <= present
+    # away from the frozen region the replay made the first run's collapses
+    assert again.report["applied"] > 0.5 * first.report["applied"] and again.report["skipped"] > 0

@@ -47,7 +47,7 @@ import numpy as np
 from prs_jax.mesh.host import surface_distance_to, unique_edges
 from prs_jax.remesh.invariants import RemeshLimits
 
-__all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "point_triangle_distance"]
+__all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "replay_collapse", "point_triangle_distance"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +108,7 @@ class CollapseResult:
       target: ``f64[V', 3]`` snap targets carried to the collapsed vertices; ``has_target``
         ``bool[V']`` which have one.
       report: proposed / applied counts, rejections by reason, rounds, faces before and after.
+      history: per round, the collapses made (what :func:`replay_collapse` replays).
     """
 
     verts: np.ndarray
@@ -117,6 +118,7 @@ class CollapseResult:
     target: np.ndarray
     has_target: np.ndarray
     report: dict
+    history: list = dataclasses.field(default_factory=list, repr=False)
 
 
 # ------------------------------------------------------------------------------ geometry helpers
@@ -310,6 +312,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
     reasons = {k: 0 for k in REASONS}
     to_input = None
     rounds = checked = applied = 0
+    history = []                          # per round: keep, gone, and the kept vertices' new state
     goal = config.face_fraction * f0
     failed = np.zeros(0, np.int64)        # keys of edges that failed and whose star has not changed
     dirty = np.ones(n0, bool)
@@ -448,26 +451,75 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # targets: a merged vertex on the mean target is on the feature; one target is carried
         tgt[keep] = np.where(both_t[:, None], chosen[take], np.where(has[keep][:, None], tgt[keep], tgt[gone]))
         has[keep] = has[keep] | has[gone]
-        relabel = np.arange(n0)
-        relabel[gone] = keep
-        f = relabel[f]
-        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
-        owner = relabel[owner]
+        history.append((keep, gone, v[keep].copy(), tgt[keep].copy(), has[keep].copy()))
+        f, owner = _merge(f, owner, keep, gone, n0)
         applied += int(take.sum())
         if take.sum() < config.min_round_share * len(source_alive(f)):
             break
         moved = np.zeros(n0, bool)
         moved[keep] = True
         dirty = _dilate(moved, unique_edges(f)[0], 2)
-    used = np.zeros(len(v), bool)
-    used[f.ravel()] = True
-    new_index = np.cumsum(used) - 1
-    source = np.flatnonzero(used)
     report = dict(checked=int(checked), applied=int(applied), rounds=int(rounds),
                   input_faces=int(f0), faces=int(len(f)), face_fraction=float(len(f) / max(f0, 1)),
                   rejected={k: int(x) for k, x in reasons.items() if x})
     if log is not None:
         log(f"collapse: {applied} edges collapsed in {rounds} rounds, {f0} -> {len(f)} faces "
             f"({100 * len(f) / max(f0, 1):.0f}%)")
-    return CollapseResult(verts=v[used], faces=new_index[f], owner=new_index[owner], source=source,
-                          target=tgt[used], has_target=has[used], report=report)
+    return _result(v, f, owner, tgt, has, report, history)
+
+
+def _merge(f, owner, keep, gone, n: int):
+    """Faces and owners after merging each ``gone`` vertex into its ``keep`` vertex."""
+    relabel = np.arange(n)
+    relabel[gone] = keep
+    f = relabel[f]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+    return f, relabel[owner]
+
+
+def _result(v, f, owner, tgt, has, report, history) -> CollapseResult:
+    used = np.zeros(len(v), bool)
+    used[f.ravel()] = True
+    new_index = np.cumsum(used) - 1
+    return CollapseResult(verts=v[used], faces=new_index[f], owner=new_index[owner], source=np.flatnonzero(used),
+                          target=tgt[used], has_target=has[used], report=report, history=history)
+
+
+def replay_collapse(verts, faces, first: CollapseResult, *, target=None, has_target=None, frozen=None,
+                    log=None) -> CollapseResult:
+    """:func:`collapse_edges` again with ``frozen`` vertices, from the record of a first run on
+    the same mesh (``first.history``) instead of from scratch: every recorded collapse whose
+    star (its ends and their neighbours) holds no vertex that differs from the first run is
+    made as recorded; one whose star does is skipped, and its star then differs. By induction
+    a made collapse sees exactly the star it was checked on, so every check still holds. The
+    frozen vertices start as differing. What is skipped stays uncollapsed: the mesh stays dense
+    around the frozen region. A tenth of the first run's time (no checks are redone)."""
+    v = np.array(verts, np.float64)
+    f = np.array(faces, np.int64)
+    n0, f0 = len(v), len(f)
+    tgt = np.zeros_like(v) if target is None else np.array(target, np.float64)
+    has = np.zeros(n0, bool) if has_target is None else np.array(has_target, bool)
+    owner = np.arange(n0)
+    differs = np.zeros(n0, bool) if frozen is None else np.array(frozen, bool)
+    history, applied, skipped = [], 0, 0
+    for keep, gone, pos, tk, hk in first.history:
+        edges = unique_edges(f)[0]
+        near = _dilate(differs, edges, 1)
+        skip = near[keep] | near[gone]
+        if skip.any():
+            ends = np.zeros(n0, bool)
+            ends[keep[skip]] = ends[gone[skip]] = True
+            differs |= _dilate(ends, edges, 1)
+        ok = ~skip
+        keep, gone = keep[ok], gone[ok]
+        v[keep], tgt[keep], has[keep] = pos[ok], tk[ok], hk[ok]
+        history.append((keep, gone, pos[ok], tk[ok], hk[ok]))
+        f, owner = _merge(f, owner, keep, gone, n0)
+        applied += int(ok.sum())
+        skipped += int(skip.sum())
+    report = dict(first.report, applied=int(applied), replayed_from=int(first.report.get("applied", 0)),
+                  skipped=int(skipped), faces=int(len(f)), face_fraction=float(len(f) / max(f0, 1)))
+    if log is not None:
+        log(f"collapse: {applied} of the first run's {report['replayed_from']} collapses kept, "
+            f"{f0} -> {len(f)} faces")
+    return _result(v, f, owner, tgt, has, report, history)

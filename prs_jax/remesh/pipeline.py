@@ -26,7 +26,7 @@ from prs_jax.mesh.info import check_remesh_input, invariant_summary, refuse_unle
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import host_topology
 from prs_jax.params import PAPER, TRUNCATION
-from prs_jax.remesh.collapse import CollapseConfig, CollapseResult, collapse_edges
+from prs_jax.remesh.collapse import CollapseConfig, CollapseResult, collapse_edges, replay_collapse
 from prs_jax.remesh.flip import flip_sets
 from prs_jax.remesh.guard import GuardConfig, HarmMeter, frozen_edge_mask, harm_region
 from prs_jax.remesh.invariants import RemeshLimits
@@ -649,13 +649,17 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         if pass_ == 0 and config.collapse is not None and fields_p is not None and prep_report["closed"]:
             # the feature-aware collapse, once, on the mesh the priors saw; the guard then works
             # on the collapsed mesh. Where harm is left that the guard could not remove (frozen
-            # vertices keep their collapsed places), the collapse is redone once with the
-            # prepared vertices around it left alone
+            # vertices keep their collapsed places), the collapse is replayed once with the
+            # prepared vertices around it left alone (remesh.collapse.replay_collapse)
             collapse_frozen = None
             for attempt in range(2):
                 t0 = time.perf_counter()
-                collapsed = _collapse(pv, pf, lam, fields_p, config, collapse_frozen,
-                                      log=log if attempt == 0 else (lambda *_: None))
+                if attempt == 0:
+                    collapsed = _collapse(pv, pf, lam, fields_p, config, None, log=log)
+                else:
+                    target, near = _snap_targets(pv, fields_p, lam, config)
+                    collapsed = replay_collapse(pv, pf, collapsed, target=target, has_target=near,
+                                                frozen=collapse_frozen, log=log)
                 collapsed.report["seconds"] = time.perf_counter() - t0
                 if stage_callback and attempt == 0:
                     stage_callback("collapse", collapsed.verts, collapsed.faces)
