@@ -1,5 +1,6 @@
 """A `prs bench` run of a new PRS variant on the real meshes against the scoreboard's MC33, NDC
-and PRS rows, with the collapse issue's targets checked per resolution.
+and PRS rows, with the targets set for the collapse checked per resolution (F_N^2λ at least
+NDC + 5, F^2λ at least NDC + 3, no case worse than its MC33 input).
 
     .venv/bin/python experiments/collapse_real.py --new RUN/results.csv --method 'PRS safe-collapse' \
         --out experiments/results/collapse_real.md

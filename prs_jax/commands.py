@@ -240,17 +240,22 @@ def _enable_jax() -> None:
     enable_compilation_cache()
 
 
-def _remesh_one(args, input_path, output_path, *, provider=None, report=None, save_fields=None) -> dict:
+def _remesh_one(args, input_path, output_path, *, provider=None, report=None, save_fields=None,
+                name_lines: bool = False) -> dict:
     """Remesh one file (what `prs remesh IN -o OUT` does); returns a summary row. A batch passes
     one ``provider`` for all its files: the priors load (and their jitted apply compiles) once."""
+    from pathlib import Path
+
     import numpy as np
 
     from prs_jax.mesh.info import check_remesh_input
     from prs_jax.mesh.io import atomic_write_bytes, load_mesh, save_mesh
 
     t0 = time.perf_counter()
+    # in a batch every line names its file (the lines of --jobs N workers interleave)
+    tag = f"{Path(input_path).name}: " if name_lines else ""
     log = (lambda *a, **k: None) if args.quiet else \
-        (lambda msg: print(msg, file=sys.stderr, flush=True))
+        (lambda msg: print(f"{tag}{msg}", file=sys.stderr, flush=True))
     verts, faces = load_mesh(input_path)
     # refuse a bad input before importing jax and loading the priors (~1 s instead of ~4 s)
     checked = check_remesh_input(verts, faces, require_mc_like=not args.force)
@@ -375,7 +380,7 @@ def _batch_worker(job) -> dict:
     try:
         if not _WORKER_PROVIDER:
             _WORKER_PROVIDER.append(make_provider(args, lambda *a, **k: None))
-        return _remesh_one(args, input_path, output_path, provider=_WORKER_PROVIDER[0])
+        return _remesh_one(args, input_path, output_path, provider=_WORKER_PROVIDER[0], name_lines=True)
     except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
         text = str(exc).strip()
         msg = text.splitlines()[0] if text else type(exc).__name__

@@ -241,14 +241,20 @@ def test_batch_remesh_skips_a_bad_file_and_writes_a_summary(tmp_path, capsys):
 
     folder, gt = _batch_inputs(tmp_path)
     out = tmp_path / "out"
-    code, stdout, err = run_cli(["remesh", folder, "-o", out, "--priors", "oracle", "--gt", gt, "-q"], capsys)
+    code, stdout, err = run_cli(["remesh", folder, "-o", out, "--priors", "oracle", "--gt", gt], capsys)
     assert code == 2
     assert "1 of 3 inputs failed" in err and "broken.stl" in err
+    assert "box20.ply: prepare:" in err and "box24.ply: snap:" in err     # each log line names its file
     assert (out / "box20.ply").exists() and (out / "box24.ply").exists() and not (out / "broken.ply").exists()
     rows = list(csv.DictReader(open(out / "summary.csv")))
     assert [r["status"] for r in rows] == ["ok", "ok", "failed"]      # sorted: box20, box24, broken
     assert rows[2]["error"] and "\n" not in rows[2]["error"]
     assert int(rows[0]["faces_out"]) > 0 and float(rows[0]["seconds"]) > 0
+    # a batch's log lines name their file; --skip-existing redoes only what is not done
+    code, _, err = run_cli(["remesh", folder, "-o", out, "--priors", "oracle", "--gt", gt, "--skip-existing"],
+                           capsys)
+    assert code == 2 and err.count("done before") == 2
+    assert "box20.ply: prepare:" not in err                 # skipped: not remeshed again
     # the batch refuses what would collide or cannot be written, before any work
     code, _, err = run_cli(["remesh", folder, "-o", tmp_path / "x.ply", "--priors", "oracle", "--gt", gt],
                            capsys)

@@ -140,7 +140,7 @@ def test_a_batch_survives_a_killed_worker_and_resumes(tmp_path):
 
 def _start(args):
     return subprocess.Popen([sys.executable, "-m", "prs_jax", *map(str, args)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, process_group=0)
 
 
 def _wait_for(predicate, timeout=300):
