@@ -89,6 +89,24 @@ def _user_errors() -> tuple:
     return tuple(types)
 
 
+def _resource_message(exc: BaseException) -> str | None:
+    """A one-line message the user can act on for running out of a resource (memory, disk, a
+    file-size limit, a path that is not a folder), or None for other failures."""
+    import errno
+
+    if isinstance(exc, MemoryError):
+        return ("out of memory: the mesh needs more than this machine (or its address-space limit) "
+                "allows; use a lower resolution, a machine with more memory, or a batch on a cluster (--ray)")
+    if isinstance(exc, NotADirectoryError):
+        return f"{exc.filename or exc}: a part of this path is a file, not a folder; choose another output"
+    if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        what = {errno.ENOSPC: "no space left on the device", errno.EFBIG: "the file is larger than allowed here",
+                errno.EDQUOT: "the disk quota is exceeded"}[exc.errno]
+        return (f"cannot write {exc.filename or 'the output'}: {what}; free some space or write elsewhere "
+                "(nothing was left half written)")
+    return None
+
+
 def main(argv=None) -> int:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     _load_extra_commands()
@@ -108,10 +126,11 @@ def main(argv=None) -> int:
         os.dup2(devnull, sys.stdout.fileno())   # so that flushing stdout at exit stays quiet
         return 128 + 13                         # what a shell reports for SIGPIPE
     except Exception as exc:  # noqa: BLE001 - every failure becomes one line unless --debug
-        user_error = isinstance(exc, _user_errors())
+        resource = _resource_message(exc)
+        user_error = resource is not None or isinstance(exc, _user_errors())
         if args.debug and not user_error:
             raise
-        text = str(exc).strip()
+        text = resource or str(exc).strip()
         msg = text.splitlines()[0] if text else type(exc).__name__
         if user_error:
             print(f"prs: error: {msg}", file=sys.stderr)

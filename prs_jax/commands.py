@@ -200,13 +200,27 @@ def _check_output_path(out, *, inputs=()):
         raise cli.CLIError(f"{out}: unsupported output format '{out.suffix}'; "
                            f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
     folder = out.parent if str(out.parent) else Path(".")
-    if not folder.is_dir():
-        raise cli.CLIError(f"{out}: output folder {folder} does not exist")
+    _check_folder(folder, out)
     if not os.access(folder, os.W_OK):
         raise cli.CLIError(f"{out}: output folder {folder} is not writable")
     for p in inputs:
         if Path(p).resolve() == out.resolve():
             raise cli.CLIError(f"{out}: refusing to overwrite the input; choose another output")
+
+
+def _check_folder(folder, what, *, may_create: bool = False) -> None:
+    """One-line errors for an output folder that is a file, sits below a file, or is missing
+    (``may_create``: a missing folder whose parent exists is made later)."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    for part in [folder, *folder.parents]:
+        if part.exists() and not part.is_dir():
+            raise cli.CLIError(f"{what}: {part} is a file, not a folder; choose another output")
+        if part.exists():
+            break
+    if not folder.is_dir() and not may_create:
+        raise cli.CLIError(f"{what}: output folder {folder} does not exist")
 
 
 def make_provider(args, log):
@@ -248,7 +262,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
 
     import numpy as np
 
-    from prs_jax.mesh.info import check_remesh_input
+    from prs_jax.mesh.info import check_remesh_input, refuse_unless_memory_fits
     from prs_jax.mesh.io import atomic_write_bytes, load_mesh, save_mesh
 
     t0 = time.perf_counter()
@@ -259,6 +273,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
     verts, faces = load_mesh(input_path)
     # refuse a bad input before importing jax and loading the priors (~1 s instead of ~4 s)
     checked = check_remesh_input(verts, faces, require_mc_like=not args.force)
+    refuse_unless_memory_fits(len(faces), passes=args.passes)
     _enable_jax()
     from prs_jax.remesh.guard import GuardConfig
     from prs_jax.remesh.pipeline import RemeshConfig, remesh
@@ -521,6 +536,7 @@ def _remesh_batch(args, inputs, out) -> int:
 
     if out.suffix.lower() in SUPPORTED_SUFFIXES:
         raise cli.CLIError(f"{out}: several inputs need an output folder, not a mesh file")
+    _check_folder(out, out, may_create=True)
     if args.report or args.save_fields:
         raise cli.CLIError("--report and --save-fields take one input; a batch writes summary.csv")
     suffix = "." + args.format.lstrip(".").lower()

@@ -190,3 +190,55 @@ def test_sigint_and_sigterm_to_a_single_remesh_exit_130_without_a_crash(tmp_path
         assert proc.returncode == 130, (proc.returncode, "".join(lines) + err[-2000:])
         assert time.time() - t0 < 5
         assert "interrupted" in err and not out.exists()
+
+
+# -------------------------------------------------------------- resources: memory, disk, paths
+def test_an_input_too_large_for_the_memory_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    import prs_jax.mesh.info as info
+
+    src = _inputs(tmp_path / "in", 1)[0]
+    monkeypatch.setattr(info, "memory_limit_bytes", lambda: (info.BASE_BYTES // 2, "the test's limit"))
+    t0 = time.time()
+    code = main(["remesh", str(src), "-o", str(tmp_path / "o.obj")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "GiB" in err and "the test's limit" in err and len(err.splitlines()) == 1
+    assert time.time() - t0 < 5 and not (tmp_path / "o.obj").exists()
+
+
+def test_the_memory_limit_reads_the_address_space_limit():
+    code = ("import resource; resource.setrlimit(resource.RLIMIT_AS, (3 << 30, resource.RLIM_INFINITY)); "
+            "from prs_jax.mesh.info import memory_limit_bytes; print(*memory_limit_bytes(), sep='|')")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert res.returncode == 0, res.stderr
+    limit, what = res.stdout.strip().split("|")
+    assert int(limit) <= 3 << 30 and ("address-space" in what or "available" in what)
+
+
+def test_an_output_below_a_file_is_a_one_line_error(tmp_path, capsys):
+    src = _inputs(tmp_path / "in", 2)
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    for argv in (["remesh", str(src[0]), "-o", str(blocker / "out.obj")],
+                 ["remesh", *map(str, src), "-o", str(blocker / "outdir")],
+                 ["remesh", *map(str, src), "-o", str(blocker)]):
+        code = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and "is a file, not a folder" in err and len(err.splitlines()) == 1, (argv, err)
+    assert blocker.read_text() == "x"
+
+
+def test_a_full_disk_is_a_one_line_error_and_leaves_nothing_half_written(tmp_path):
+    import resource
+
+    s = box_shape((1.0, 0.8, 0.6))
+    src = tmp_path / "part.ply"
+    save_mesh(src, s.verts, s.faces)
+    out = tmp_path / "out" / "part_mc.obj"
+    out.parent.mkdir()
+    res = subprocess.run([sys.executable, "-m", "prs_jax", "mc", str(src), "-o", str(out), "--resolution", "32"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120,
+                         preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000)))
+    assert res.returncode == 2, res.stderr[-2000:]
+    line = res.stderr.strip().splitlines()
+    assert len(line) == 1 and "larger than allowed" in line[0]
+    assert list(out.parent.iterdir()) == []          # no output, no temporary file

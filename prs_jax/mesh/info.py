@@ -12,6 +12,8 @@ degenerate and duplicate-face meshes.
 
 from __future__ import annotations
 
+import resource
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -105,6 +107,42 @@ def check_remesh_input(verts: np.ndarray, faces: np.ndarray, *, require_mc_like:
     if require_mc_like:
         refuse_unless_mc_like(profile)
     return rep, profile
+
+
+BYTES_PER_FACE = 2400
+"""Peak memory of ``prs remesh`` per input face (measured: 4.9 GB peak RSS at 2.0M faces, about
+2.4 kB per face; 3.0 GiB at 1M faces from the command line), on top of :data:`BASE_BYTES`."""
+BASE_BYTES = 1 << 30
+"""What a ``prs remesh`` process holds before the mesh (Python, jax, XLA, the priors)."""
+
+
+def memory_limit_bytes() -> tuple[int | None, str]:
+    """The memory a new run may use, and what limits it: the address-space limit
+    (``ulimit -v``) or the memory available on the machine (``/proc/meminfo``); ``(None, "")``
+    when neither can be read."""
+    limits = []
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft not in (resource.RLIM_INFINITY, -1):
+        limits.append((int(soft), "the address-space limit (ulimit -v)"))
+    try:
+        with open("/proc/meminfo") as f:
+            info = {line.split(":")[0]: line.split()[1] for line in f if ":" in line}
+        limits.append((int(info["MemAvailable"]) * 1024, "the memory available on this machine"))
+    except (OSError, KeyError, ValueError, IndexError):
+        pass
+    return min(limits) if limits else (None, "")
+
+
+def refuse_unless_memory_fits(n_faces: int, *, passes: int = 1) -> None:
+    """Refuse, before any work, a mesh whose estimated peak (:data:`BYTES_PER_FACE` per face plus
+    :data:`BASE_BYTES`) exceeds what this process may use (one line: the estimate, the limit,
+    what to do). A second pass works on the same number of faces, so ``passes`` does not scale it."""
+    need = BASE_BYTES + BYTES_PER_FACE * int(n_faces)
+    limit, what = memory_limit_bytes()
+    if limit is not None and need > limit:
+        raise MeshError(f"{n_faces} faces need about {need / 2**30:.1f} GiB to remesh, more than "
+                        f"{what} ({limit / 2**30:.1f} GiB); use a lower resolution (prs mc --resolution), a "
+                        "machine with more memory, or a batch on a cluster (--ray)")
 
 
 def refuse_unless_mc_like(profile) -> None:
