@@ -30,7 +30,11 @@ import functools
 import hashlib
 import os
 import pickle
+import re
+import sys
 import threading
+import warnings
+import zlib
 from pathlib import Path
 
 # Cache every compilation that takes longer than this (JAX's default, 1 s, misses most stages).
@@ -66,6 +70,7 @@ def enable_compilation_cache() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     global _EXPORT_DIR
     _EXPORT_DIR = folder / "exports"
+    _install_cache_healer(folder)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS_TO_CACHE)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     # No size cap: JAX's LRU eviction (active when the filelock package is importable, which Ray
@@ -73,6 +78,69 @@ def enable_compilation_cache() -> Path | None:
     # warns "Error writing persistent compilation cache entry ... FileNotFoundError ...-atime".
     # The cache stays unbounded (a few hundred MB here); delete the folder to reclaim it.
     return folder
+
+
+_CACHE_READ_ERROR = re.compile(r"Error reading persistent compilation cache entry for '([^']+)'")
+_HEALER: list = []      # [folder, the showwarning it wraps] once installed
+
+
+def _readable(blob: bytes) -> bool:
+    """Whether a compilation-cache entry decompresses (JAX writes zlib, or zstd when zstandard is
+    installed)."""
+    try:
+        zlib.decompress(blob)
+        return True
+    except zlib.error:
+        pass
+    try:
+        import zstandard  # lazy: optional; JAX uses it only when installed
+    except ImportError:
+        return False
+    try:
+        zstandard.ZstdDecompressor().decompressobj().decompress(blob)
+        return True
+    except zstandard.ZstdError:
+        return False
+
+
+def heal_cache_entries(folder: Path, name: str) -> int:
+    """Delete the entries of JAX's compilation cache in ``folder`` for the function ``name`` that
+    do not decompress (and their access-time files); returns how many. JAX reads a damaged entry,
+    warns, recompiles, and then keeps the damaged file (it never overwrites an entry), so every
+    later run would warn and recompile again; with the file gone, the recompile stores it anew."""
+    removed = 0
+    for path in Path(folder).glob(f"{name}-*-cache"):
+        try:
+            if _readable(path.read_bytes()):
+                continue
+            path.unlink()
+            removed += 1
+            atime = path.with_name(path.name[: -len("-cache")] + "-atime")
+            atime.unlink(missing_ok=True)
+        except OSError:
+            continue
+    return removed
+
+
+def _install_cache_healer(folder: Path) -> None:
+    """Turn JAX's "Error reading persistent compilation cache entry" warning into one line of
+    ours and the removal of the damaged entry (:func:`heal_cache_entries`). Other warnings are
+    shown as before."""
+    if _HEALER:
+        _HEALER[0] = folder
+        return
+    original = warnings.showwarning
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        m = _CACHE_READ_ERROR.search(str(message))
+        if m is None:
+            return original(message, category, filename, lineno, file, line)
+        n = heal_cache_entries(_HEALER[0], m.group(1))
+        print(f"prs: a damaged compilation-cache entry for {m.group(1)} was {'removed' if n else 'found'}; "
+              "it is compiled again and stored anew", file=sys.stderr, flush=True)
+
+    _HEALER[:] = [folder, original]
+    warnings.showwarning = showwarning
 
 
 _EXPORT_DIR: Path | None = None       # set by enable_compilation_cache

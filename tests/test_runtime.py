@@ -70,3 +70,35 @@ def test_the_library_switches_the_cache_on_like_the_cli(tmp_path):
                          cwd=os.path.dirname(os.path.dirname(__file__)))
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.split("\n")[1] in ("None", "")
+
+
+HEAL = """
+import jax, jax.numpy as jnp
+from prs_jax.runtime import enable_compilation_cache
+enable_compilation_cache()
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.jit(lambda x: jnp.sin(x) @ jnp.cos(x).T + 1.0)(jnp.ones((64, 64))).block_until_ready()
+"""
+
+
+def test_a_damaged_cache_entry_costs_one_recompile_and_one_line(tmp_path):
+    """JAX keeps a damaged entry (every later run would warn and recompile); ours is removed on
+    the first failed read, recompiled, stored again, and reported in one line."""
+    folder = tmp_path / "cache"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PRS_JAX_CACHE_DIR": str(folder)}
+
+    def once():
+        res = subprocess.run([sys.executable, "-c", HEAL], capture_output=True, text=True, env=env, timeout=120)
+        assert res.returncode == 0, res.stderr[-2000:]
+        return res.stderr
+
+    once()
+    entries = sorted(folder.glob("jit__lambda-*-cache"))
+    assert entries
+    good = entries[0].read_bytes()
+    entries[0].write_bytes(b"\\x00" * 100)
+    err = once()
+    assert "damaged compilation-cache entry" in err and "UserWarning" not in err
+    assert entries[0].exists() and entries[0].read_bytes()[:8] != b"\\x00" * 8
+    assert len(entries[0].read_bytes()) > 0.5 * len(good)
+    assert "damaged" not in once()
