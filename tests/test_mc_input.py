@@ -163,3 +163,36 @@ def test_the_readme_python_example_runs_as_written(tmp_path, monkeypatch):
 
     v, f = load_mesh(tmp_path / "part_prs.obj")
     assert len(f) > 100 and invariant_summary(v, f)["boundary_edges"] == 0
+
+
+@pytest.mark.slow   # the README's quickstart commands end to end, as a user types them
+def test_the_readme_quickstart_commands_run_as_written(tmp_path):
+    """The README is the script: the bash block of "Your own mesh, start to finish", run line by
+    line on a generated part (its STL written where the README says part.stl), with the λ that
+    `prs mc` prints put where the README says L."""
+    import re
+    import shlex
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import trimesh
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text()
+    section = text.split("## Your own mesh, start to finish", 1)[1]
+    block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
+    commands = [shlex.split(line.split("#", 1)[0]) for line in block.splitlines() if line.strip()]
+    assert [c[:2] for c in commands] == [["prs", "mc"], ["prs", "remesh"], ["prs", "eval"]]
+    s = box_shape((1.0, 0.7, 0.5))
+    trimesh.Trimesh(s.verts, s.faces, process=False).export(tmp_path / "part.stl")
+    lam = None
+    for argv in commands:
+        argv = ["32" if a == "96" else (lam if a == "L" else a) for a in argv[1:]]
+        res = subprocess.run([sys.executable, "-m", "prs_jax", *argv], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=600)
+        assert res.returncode == 0, (argv, res.stderr[-2000:])
+        if argv[0] == "mc":
+            lam = re.search(r"λ = ([0-9.eE+-]+)", res.stdout).group(1)
+    measures = json.loads(res.stdout)
+    assert measures["FN_2l"] > 50 and measures["F_2l"] > 50 and "λ" in measures["units"]

@@ -623,7 +623,9 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     if config.flip_threshold is None:
         config = dataclasses.replace(config, flip_threshold=provider.flip_threshold)
     # the edit stages compile in the background while the priors run (remesh.warmup)
-    warmup = StageWarmup(v, f, lam, config, enabled=config.warmup)
+    collapse_to = (int(round(config.collapse.face_fraction * 1.15 * len(f)))
+                   if config.collapse is not None and config.snap and prep_report["closed"] else None)
+    warmup = StageWarmup(v, f, lam, config, enabled=config.warmup, face_count=collapse_to, log=log)
     first: list = []      # the first ŝ estimate, kept for --save-fields
     pv, pf = v, f         # the mesh a pass starts from (pass 1: the prepared mesh)
     snapped_all = np.zeros(len(v), bool)

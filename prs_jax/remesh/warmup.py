@@ -23,7 +23,7 @@ import threading
 import jax
 import numpy as np
 
-from prs_jax.mesh.padded import PaddedMesh, allocate
+from prs_jax.mesh.padded import PaddedMesh, allocate, bucket_capacity
 from prs_jax.mesh.topology import host_topology
 from prs_jax.params import TRUNCATION
 from prs_jax.remesh.flip import flip_iterations
@@ -53,24 +53,39 @@ class StageWarmup:
     makes every ``ready`` return at once (nothing runs in the background).
     """
 
-    def __init__(self, verts, faces, lam: float, config, *, enabled: bool = True):
+    def __init__(self, verts, faces, lam: float, config, *, enabled: bool = True, face_count: int | None = None,
+                 log=None):
         self._done = {name: threading.Event() for name in STAGES}
         self.error: BaseException | None = None
+        self._log = log
+        self._said = False
         if not enabled:
             for event in self._done.values():
                 event.set()
             self._thread = None
             return
-        # capacities only: allocate on the host, then empty it
-        self._mesh = empty_like(allocate(verts, faces))
+        # capacities only: allocate on the host, then empty it. ``face_count``: the faces the
+        # stages will see when it is not the input's (after the collapse: its target)
+        if face_count is None:
+            self._mesh = empty_like(allocate(verts, faces))
+        else:
+            fc = bucket_capacity(face_count)
+            vc = max(bucket_capacity(face_count // 2 + 2), (3 * fc) // 4)
+            self._mesh = empty_like(allocate(verts, faces, vert_capacity=vc, face_capacity=fc))
         self._lam = float(lam)
         self._config = config
         self._thread = threading.Thread(target=self._run, name="prs-stage-warmup", daemon=True)
         self._thread.start()
 
     def ready(self, stage: str) -> None:
-        """Wait until ``stage``'s program is compiled (or the warm-up stopped)."""
-        self._done[stage].wait()
+        """Wait until ``stage``'s program is compiled (or the warm-up stopped); a wait longer
+        than a second is said once (a first call compiles for seconds with no other sign)."""
+        if not self._done[stage].wait(1.0):
+            if self._log is not None and not self._said:
+                self._said = True
+                self._log(f"{stage}: waiting for the edit stages to compile (a first call at this mesh size; "
+                          "later calls load them from the compilation cache)")
+            self._done[stage].wait()
 
     def join(self) -> None:
         if self._thread is not None:
