@@ -1,5 +1,5 @@
 """Where the band head's false positives lie: per folder and per shape family, the FPR at recall
-0.95 (the priors issue's measure) split by the true distance of the false positives, and the FPR
+0.95 (the band target's measure) split by the true distance of the false positives, and the FPR
 when a margin just outside the band is not counted.
 
     .venv/bin/python experiments/band_errors.py --data DATA/val_v1_64 DATA/val_extra_64 ... \

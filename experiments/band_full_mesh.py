@@ -15,7 +15,7 @@ patch centres (σ = 1 + (ρ/R)²), so the two differ where the patch borders are
 
 Per resolution and group (original / newer families) and per family: at the card's band threshold
 (the remeshing's decision) recall and FPR; threshold-free, the FPR where recall is 0.95 (the
-priors issue's target: FPR ≤ 0.03 there); the share of the false positives at 2-3λ, 3-4λ and ≥ 4λ.
+the band target: FPR ≤ 0.03 there); the share of the false positives at 2-3λ, 3-4λ and ≥ 4λ.
 """
 from __future__ import annotations
 
@@ -82,7 +82,7 @@ def main(argv=None):
     bar.close()
     print(write_markdown(args.out, "Near-feature band on full validation meshes (what the remeshing thresholds)",
                          f"Priors `{args.priors}`, card band threshold t = {t_card:g}. One row per vertex of "
-                         "the uncollapsed MC33 mesh; band = true d ≤ 2λ. Targets (priors issue): recall ≥ 0.95 "
+                         "the uncollapsed MC33 mesh; band = true d ≤ 2λ. Targets (the band target): recall ≥ 0.95 "
                          "at FPR ≤ 0.03.", "\n".join(lines), argv=argv))
 
 

@@ -67,7 +67,7 @@ def run_cli(root: Path, args: list[str], cache: Path, cwd: Path) -> tuple[float,
 def digest(path: Path) -> str:
     """sha256 of the written mesh's arrays (float64 vertices, int64 faces, as read back without
     merging), not of the file: a writer's header comment (trimesh's, then prs_jax's own since
-    session 23) does not make two equal meshes differ."""
+    0fd571c) does not make two equal meshes differ."""
     from prs_jax.mesh.io import load_mesh
 
     v, f = load_mesh(path, merge=False)

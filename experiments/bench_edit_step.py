@@ -1,4 +1,4 @@
-"""Where one flip or postprocess iteration spends its time, and what session 19 changed there.
+"""Where one flip or postprocess iteration spends its time, and what e435805..7034e43 changed there.
 
     .venv/bin/python experiments/bench_edit_step.py --faces 100000 --out experiments/results/bench_edit_step.md
 
@@ -57,7 +57,7 @@ def timed(fn, *args, repeats: int):
 
 
 def misaligned_gather3(mesh, topology, dot_threshold=0.95):
-    """The formula before session 19 (reference)."""
+    """The formula before 7034e43 (reference)."""
     fc = mesh.face_capacity
     normals = P._padded_normals(mesh)
     other = P._other_face(topology, topology.face_edges, jnp.arange(fc)[:, None])

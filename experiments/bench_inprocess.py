@@ -6,7 +6,8 @@ One process: the mesh is remeshed ``calls`` times; the first call is cold (compi
 persistent cache unless ``$PRS_JAX_CACHE_DIR`` is enabled by the caller), the others warm.
 Prints the cold time and the median of the warm ones. For a version comparison run it for both
 trees in turn (``PYTHONPATH`` at a ``git worktree`` of the baseline), a few times each, as in
-``experiments/results/bench_remesh_cli_s20.md``.
+the command-line table measured at ``a27a2b0`` (in git history; superseded by
+``experiments/results/bench_remesh_cli_1d92a5e.md``, which has no in-process rows).
 """
 
 from __future__ import annotations

@@ -1,11 +1,11 @@
 """Compare a `prs bench` run on the real meshes with the scoreboard, per mesh and resolution.
 
     .venv/bin/python experiments/compare_real.py --new /work/runs/s19_real/results.csv \
-        --ref experiments/results/bench_peers/results.csv --out experiments/results/bench_peers/check_s19.md
+        --ref experiments/results/bench_peers/results.csv --out experiments/results/bench_peers/check_7034e43.md
 
 For every (mesh, resolution, method) in both files: F^2λ and F_N^2λ of the new run, of the
 reference and the difference, then the means per resolution and the largest drop. The
-speed issue's rule: no quality measure of the real-mesh table drops by more than 0.3 points.
+speed work's rule: no quality measure of the real-mesh table drops by more than 0.3 points.
 """
 
 from __future__ import annotations

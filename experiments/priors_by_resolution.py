@@ -1,4 +1,4 @@
-"""Validation measures of the shipped fields prior at fixed resolutions (the priors issue asks
+"""Validation measures of the shipped fields prior at fixed resolutions (the band target asks
 for them "at 64, 96 and 128 voxels"; the validation folders the model card reports sample
 48-192 voxels per shape and pool them).
 
@@ -56,7 +56,7 @@ def main(argv=None):
             print(lines[-1], flush=True)
     print(write_markdown(args.out, "Fields prior at fixed resolutions (validation split)",
                          f"Priors `{args.priors}`; band at the card threshold {threshold:g}; distances "
-                         "through the card's map. Targets (priors issue): band recall >= 0.95 at FPR <= "
+                         "through the card's map. Targets (the band target): band recall >= 0.95 at FPR <= "
                          "0.03; Recall(λ) >= 0.85 at FPR(λ) <= 0.10.", "\n".join(lines), argv=argv))
 
 

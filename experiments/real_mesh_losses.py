@@ -8,7 +8,7 @@ Reads ``results.csv`` of one or more ``prs bench ... --methods MC33 DC PRS PRS-o
 --save-meshes`` runs (the meshes are read from each run's ``meshes`` folder). With several runs
 it also writes their union as ``results.csv`` and ``summary.md`` in ``--out``, and ``runs.md``
 with the command and commit of every run behind them. It checks the
-real-mesh issue's targets: per case no worse than MC33 on F^2λ, F^∞ and Chamfer, Hausdorff at
+real-mesh targets: per case no worse than MC33 on F^2λ, F^∞ and Chamfer, Hausdorff at
 most MC33's + 0.5λ; per resolution mean F_N^2λ >= 1.25x and F^2λ >= 1.15x MC33. Regimes:
   - ``ok``: PRS is no worse than MC33 on F^2λ, F^∞ and Chamfer;
   - ``priors``: the oracle pipeline reaches >= 95 F^2λ, so the loss is in the learned fields
@@ -92,7 +92,7 @@ def main(argv=None):
                      f"{prs['F_inf']:.1f} | {100 * mc['chamfer']:.1f} | {100 * prs['chamfer']:.1f} | "
                      f"{prs['F_2l'] - mc['F_2l']:+.1f} | {prs['F_2l'] - ndc_f:+.1f} | {reg} |")
     counts = {k: sum(c[3] == k for c in cases) for k in ("ok", "priors", "pipeline")}
-    targets = ["", "Targets of the real-mesh issue:", "",
+    targets = ["", "The real-mesh targets:", "",
                "| R | cases | worse F^2λ | worse F^∞ | worse chamfer | Hausdorff > MC33 + 0.5λ | "
                "mean F_N^2λ PRS / MC33 (≥ 1.25) | mean F^2λ PRS / MC33 (≥ 1.15) |",
                "|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -41,12 +41,12 @@ VARIANTS = {
     "3° sides, small ball 4λ, switch 0.02λ": dict(side_normal_deg=3.0, small_radius=4.0, rms_switch=0.02),
     "3° sides, small ball 3λ": dict(side_normal_deg=3.0, small_radius=3.0),
     "3° sides, small ball 5λ": dict(side_normal_deg=3.0, small_radius=5.0),
-    # the ball sizes in dense regions (issue 12: real-mesh misses sit where features are within 2λ)
+    # the ball sizes in dense regions (real-mesh misses sit where features are within 2λ)
     "3° sides, radius 6λ, small ball 4λ": dict(side_normal_deg=3.0, radius=6.0, small_radius=4.0),
     "3° sides, radius 6λ, small ball 3λ": dict(side_normal_deg=3.0, radius=6.0, small_radius=3.0),
     "3° sides, small ball 4λ, 2 sides": dict(side_normal_deg=3.0, small_radius=4.0, n_sides=2),
     "3° sides, small ball 4λ, min angle 30°": dict(side_normal_deg=3.0, small_radius=4.0, min_angle_deg=30.0),
-    # sides split locally by normals where a side fits badly (issue 12: a hole in the predicted
+    # sides split locally by normals where a side fits badly (a hole in the predicted
     # band joins two sides into one global component), without the spread check (these rows
     # of refine_targets_split_val.md were run before it existed)
     "3° sides, small ball 4λ, split 0.05λ": dict(side_normal_deg=3.0, small_radius=4.0, split_rms=0.05,

@@ -75,9 +75,9 @@ def draw(points, names, path: str) -> None:
 
 
 def rewall(path: str, figure: str | None) -> None:
-    """Rewrite the wall column of a table this script wrote (session 24's tables read the wall of
-    the generator's first attempt, wrong for shapes made on a later one). λ = the old value times
-    the ratio of the walls, since the voxel size does not change."""
+    """Rewrite the wall column of a table this script wrote (tables written before f061b17 read the
+    wall of the generator's first attempt, wrong for shapes made on a later one). λ = the old value
+    times the ratio of the walls, since the voxel size does not change."""
     fam = ALL_FAMILIES.index("shell")
     lines, points, walls = open(path).read().splitlines(), [], {}
     for i, line in enumerate(lines):
@@ -96,7 +96,7 @@ def rewall(path: str, figure: str | None) -> None:
         points.append((int(cells[1]), float(cells[2]), [float(c) for c in cells[3:3 + n_priors]]))
     head = next(i for i, line in enumerate(lines) if line.startswith("| shape"))
     lines.insert(head, f"Wall column recomputed for the generator's attempt that made each shape by "
-                       f"`python experiments/shell_walls.py --rewall {path}` (session 25); the other "
+                       f"`python experiments/shell_walls.py --rewall {path}` (f061b17); the other "
                        f"columns are the original run's.\n")
     open(path, "w").write("\n".join(lines) + "\n")
     if figure:

@@ -47,7 +47,7 @@ PRS_VARIANTS = {
     "PRS (paper)": ("paper", _PAPER_PIPELINE, dict(flip_scores="learned")),
     "PRS-oracle": ("oracle", {}),
     "PRS-oracle-band": ("oracle-band", {}),
-    # the flip prior's scores instead of the bending drop (the default since session 14)
+    # the flip prior's scores instead of the bending drop (the default since 8c84654)
     "PRS learned-flips": ("learned", {}, dict(flip_scores="learned")),
     # the learned fields with GT flip scores: what the flip prior costs (a diagnostic)
     "PRS oracle-flips": ("learned-oracle-flips", {}),
@@ -74,14 +74,14 @@ PRS_VARIANTS = {
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
     "PRS large-ball": ("learned", {}, dict(refine_small_radius=None)),
     "PRS-oracle-band large-ball": ("oracle-band", {}, dict(small_radius=None)),
-    # the refinement's local split of badly fitting sides (the default since session 13) off:
+    # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
     "PRS global-sides": ("learned", {}, dict(refine_split_rms=None)),
     "PRS-oracle-band global-sides": ("oracle-band", {}, dict(split_rms=None)),
     # the learned pipeline with corner snapping, and the refinement's hint tolerance varied
     # (the default is 1.5λ since v4.2; 1λ before; experiments/results/hint_tolerance_val.md)
     "PRS corners": ("learned", dict(snap_corners=True)),
-    # the re-snap after the flips (the default since session 11) off: the paper's single snap
+    # the re-snap after the flips (the default since 3d980f8) off: the paper's single snap
     "PRS no-resnap": ("learned", dict(resnap=False)),
     "PRS-oracle no-resnap": ("oracle", dict(resnap=False)),
     # the refined targets that lie far off the input surface are withdrawn by default (0.65λ)

@@ -1,4 +1,4 @@
-"""Fields, patches and shards (issue 3): known answers, a slow reference, determinism."""
+"""Fields, patches and shards: known answers, a slow reference, determinism."""
 
 import json
 

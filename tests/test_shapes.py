@@ -308,9 +308,9 @@ def test_load_mesh_missing_file(tmp_path):
 
 @pytest.mark.parametrize("split,index", [("val", 7), ("val", 9), ("train", 9_500_005)])
 def test_shell_walls_reads_the_wall_of_the_attempt_that_made_the_shape(split, index):
-    """These three shells were made on a later attempt of the generator (session 24 read the first
-    attempt's wall: 1.5-2.3x off). The wall it reads must match the solid: for a thin shell the
-    volume is about half the area times the wall."""
+    """These three shells were made on a later attempt of the generator (before f061b17
+    shell_walls.py read the first attempt's wall: 1.5-2.3x off). The wall it reads must match the
+    solid: for a thin shell the volume is about half the area times the wall."""
     from experiments.shell_walls import wall_fraction
 
     shape = generate_shape(split_seed(split, index), family="shell")

@@ -1,5 +1,5 @@
 """The v4 fields prior: fields_cpu's joint DGCNN plus the near-feature band head, from scratch,
-on every shape family (issue 13).
+on every shape family (docs/decisions/band-head.md).
 
     prs data make --split train --shapes 700 --seed 2 --families all --resolution 48 192 \
         --max-patches 16 --workers 2 --out DATA_V4

@@ -1,4 +1,4 @@
-"""The decisive test of the dihedral-statistics inputs (issue 13): the v4.2 recipe from scratch
+"""The decisive test of the dihedral-statistics inputs: the v4.2 recipe from scratch
 (fields_band: joint DGCNN + near-band head, the same three data folders, the same seed and
 budget: 12000 steps of batch 8), with ``model.dihedral_stats`` on. Its control is the shipped
 prior's base, v4.2, trained by exactly this recipe without them, so the two differ only by the

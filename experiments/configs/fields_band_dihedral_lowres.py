@@ -1,4 +1,4 @@
-"""v4.3's low-resolution fine-tune applied to the dihedral-input run (issue 13): the same two
+"""v4.3's low-resolution fine-tune applied to the dihedral-input run: the same two
 folders (seeds 5 and 6, 48-80 voxels plus a 48-192 replay), lr 3e-4, 3000 steps of batch 8,
 starting from fields_band_dihedral's export instead of v4.2.
 

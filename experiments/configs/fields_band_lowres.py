@@ -1,5 +1,5 @@
 """Fine-tune the shipped fields prior (v4.2, joint DGCNN + near-band head) towards low
-resolutions (issue 13): 48-80 voxel shapes of all 18 families, with a replay folder at 48-192
+resolutions: 48-80 voxel shapes of all 18 families, with a replay folder at 48-192
 voxels so that 96-192 is not forgotten.
 
     prs data make --split train --shapes 300 --seed 5 --families all --resolution 48 80 \

@@ -1,8 +1,8 @@
-"""The thin-wall input from scratch (issue 13): v5's base recipe (fields_band_dihedral: joint
-DGCNN + near-band head + dihedral statistics, the same three data folders, seed and budget:
-12000 steps of batch 8) with ``model.wall_thickness`` on, two more inputs per vertex: the
-distance to the opposite surface behind and in front of it inside the patch, in λ
-(``ops.vertex_wall_thickness``). Aimed at the walls of about one voxel that v5 reads as
+"""The thin-wall input from scratch (docs/decisions/thin-wall-input.md): v5's base recipe
+(fields_band_dihedral: joint DGCNN + near-band head + dihedral statistics, the same three data
+folders, seed and budget: 12000 steps of batch 8) with ``model.wall_thickness`` on, two more
+inputs per vertex: the distance to the opposite surface behind and in front of it inside the
+patch, in λ (``ops.vertex_wall_thickness``). Aimed at the walls of about one voxel that v5 reads as
 near-feature (experiments/results/shell_walls.md). Its control is v5's base, trained by this
 recipe without them; the low-resolution fine-tune follows as for v5
 (fields_band_thickness_lowres.py).

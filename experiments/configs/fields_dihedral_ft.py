@@ -1,4 +1,4 @@
-"""Fine-tune the shipped fields prior (v4.3) with the dihedral-statistics inputs added (issue 13).
+"""Fine-tune the shipped fields prior (v4.3) with the dihedral-statistics inputs added.
 
     prs train --config experiments/configs/fields_dihedral_ft.py --data DATA_LOW DATA_REPLAY \
         --init prs_jax/weights/fields.msgpack --workdir RUN

@@ -1,4 +1,4 @@
-"""Inputs and graph of the fields prior at low resolution (issue 13): does the near-band head
+"""Inputs and graph of the fields prior at low resolution: does the near-band head
 separate better at 64 voxels with mesh-curvature inputs, without normals, or with another k?
 
 The base is the shipped prior's network and losses (fields_band: joint DGCNN + band head,

@@ -1,10 +1,10 @@
-"""A smaller flip prior for speed (issue 14): MeshCNN widths (32, 64) instead of v3's
+"""A smaller flip prior for speed: MeshCNN widths (32, 64) instead of v3's
 (32, 64, 64), otherwise flip_cpu's settings (no pooling, BCE, clipped gradients).
 
 The flip prior is the largest stage of a warm `prs remesh` (7.6 s of 22.4 s at 100k faces, the
-network 5.5 s; experiments/results/bench_remesh_cli_s12.md). Widths (32, 64) cost 5.5 ms per
-500-vertex patch against v3's 9.6 (experiments/results/bench_flip_model.md). Same data, steps
-and seed as v3, so the two compare:
+network 5.5 s; the command-line table measured at b03e0d4, in git history). Widths (32, 64) cost
+5.5 ms per 500-vertex patch against v3's 9.6 (experiments/results/bench_flip_model.md). Same
+data, steps and seed as v3, so the two compare:
 
     prs data make --split train --shapes 140 --out DATA --stages snapped --resolution 48 192 \
         --max-patches 48 --workers 2

@@ -325,7 +325,7 @@ def host_topology(mesh: PaddedMesh) -> MeshTopology:
     Host code (the pipeline's stages, the warm-up) calls this instead of
     :data:`compute_topology_jit`: the half-edge sort and its scatters are ~0.1 s of numpy at 100k
     faces, while the jitted program cost 1.5 s of XLA compilation on a first call and its trace,
-    lowering and cache load on every later process (experiments/results/bench_remesh_cli_s23.md).
+    lowering and cache load on every later process (experiments/results/bench_remesh_cli_1d92a5e.md).
     Not jittable (it reads the arrays); inside a jitted function use :func:`compute_topology`."""
     arrays = topology_arrays(mesh.faces, mesh.n_faces, mesh.vert_capacity, mesh.edge_capacity, mesh.error)
     # one device_put of the tuple (jnp.asarray would compile a small program per array)

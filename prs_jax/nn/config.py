@@ -45,8 +45,9 @@ class TrainConfig:
     laplacian_weight: float = 0.1
     distance_log: bool = True
     direction_weight: float = 1.0  # joint loss = distance loss + direction_weight * direction loss
-    # Near-feature band head (issue 13): > 0 adds a per-vertex logit of P(d <= band_radius) to
-    # the distance/joint DGCNN, trained by BCE with this weight next to the distance loss.
+    # Near-feature band head (docs/decisions/band-head.md): > 0 adds a per-vertex logit of
+    # P(d <= band_radius) to the distance/joint DGCNN, trained by BCE with this weight next to the
+    # distance loss.
     # Plain (unweighted, band_pos_weight = 1) BCE keeps the probability calibrated; the operating
     # threshold is chosen on validation data and stored in the model card (band_threshold).
     band_weight: float = 0.0

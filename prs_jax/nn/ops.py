@@ -173,11 +173,12 @@ def mesh_edge_features(verts: jax.Array, *, edge_quads: jax.Array, edge_mask: ja
 
 def vertex_dihedral_stats(verts: jax.Array, *, normals: jax.Array, edge_quads: jax.Array,
                           edge_mask: jax.Array) -> jax.Array:
-    """Per-vertex statistics of the turning angles of its mesh edges (issue 13's low-resolution
-    inputs): f[B, V, 3] = [max, mean, signed mean] over the vertex's interior edges of the angle
-    between the two face normals (radians, 0 where flat). The sign is + where the edge is convex:
-    its two opposite vertices lie below the edge against the outward vertex normals ``normals``
-    (so no face orientation is needed). A vertex without interior edges gets zeros.
+    """Per-vertex statistics of the turning angles of its mesh edges (the low-resolution inputs of
+    docs/decisions/dihedral-statistics-inputs.md): f[B, V, 3] = [max, mean, signed mean] over the
+    vertex's interior edges of the angle between the two face normals (radians, 0 where flat). The
+    sign is + where the edge is convex: its two opposite vertices lie below the edge against the
+    outward vertex normals ``normals`` (so no face orientation is needed). A vertex without interior
+    edges gets zeros.
 
     verts, normals: f[B, V, 3]; edge_quads: i32[B, E, 4] as for :func:`mesh_edge_features`;
     edge_mask: bool[B, E]. Invariant to rigid motions and to the order inside each quad.
@@ -215,13 +216,13 @@ MAX_WALL_THICKNESS = 4.0
 def vertex_wall_thickness(verts: jax.Array, *, normals: jax.Array, mask: jax.Array,
                           max_thickness: float = MAX_WALL_THICKNESS, cone_cos: float = 0.5,
                           facing_cos: float = -0.5) -> jax.Array:
-    """Per-vertex distance to the opposite surface inside the patch (issue 13's thin-wall input):
-    f[B, N, 2] = [wall, gap] in the units of ``verts`` (λ for network inputs), each clipped to
-    ``max_thickness``. ``wall`` is the distance to the nearest vertex that faces the other way
-    (n_i.n_j < ``facing_cos``) and lies behind the vertex, within a cone of half-angle
-    arccos(``cone_cos``) around -n_i: the thickness of the material under a thin shell; ``gap`` is
-    the same in front of it (+n_i): the width of a narrow slot. A wedge's two faces give a
-    thickness that grows away from the edge, a shell's a constant one.
+    """Per-vertex distance to the opposite surface inside the patch (the thin-wall input of
+    docs/decisions/thin-wall-input.md): f[B, N, 2] = [wall, gap] in the units of ``verts`` (λ for
+    network inputs), each clipped to ``max_thickness``. ``wall`` is the distance to the nearest
+    vertex that faces the other way (n_i.n_j < ``facing_cos``) and lies behind the vertex, within a
+    cone of half-angle arccos(``cone_cos``) around -n_i: the thickness of the material under a thin
+    shell; ``gap`` is the same in front of it (+n_i): the width of a narrow slot. A wedge's two
+    faces give a thickness that grows away from the edge, a shell's a constant one.
 
     verts, normals: f[B, N, 3] (outward unit normals); mask: bool[B, N]. Padded rows are 0 and never
     counted. Dense O(B N^2) like :func:`knn` (einsums only, no [B, N, N, 3] array). Invariant to

@@ -145,7 +145,7 @@ class LearnedProvider(FieldProvider):
         # refine_snap_targets' max_surface_dist (λ): a refined target farther than this from the
         # input mesh is withdrawn (REFINE_MAX_SURFACE_DIST says why 0.65λ)
         self.refine_max_surface_dist = refine_max_surface_dist
-        # which flip scores: "bending" (the default since session 14: the drop in total absolute
+        # which flip scores: "bending" (the default since 8c84654: the drop in total absolute
         # bending, priors/bending.py, less bending_threshold λ·rad), "learned" (the flip prior's
         # P(s > α_s) - 1/2, the paper's) or "both" (an edge flips when either says so). On val:0-7
         # bending at threshold 0 raised F_N^2λ from 87.5 to 88.7 at 64 voxels and from 89.2 to

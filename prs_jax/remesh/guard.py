@@ -46,7 +46,7 @@ class GuardConfig:
     Attributes:
       tolerance: an input vertex farther than this from the output marks harm.
       vertex_tolerance: an output vertex farther than this from the input marks harm.
-      radius: vertices within this distance of a harm are frozen. 1λ since session 15 (it was
+      radius: vertices within this distance of a harm are frozen. 1λ since ed43080 (it was
         2.5λ, from the time the snap targets were the network's): on val:0-7 at 64 voxels
         F_N^2λ 88.7 -> 89.7, on 10 shapes of the newer families 82.8 -> 84.2 (none lower), at 96
         voxels 90.5 -> 91.8, with about an eighth of the vertices frozen and no harm left

@@ -618,7 +618,7 @@ def _family_wedge(rng: np.random.Generator) -> Manifold:
     return s
 
 
-# --- families added for what fails on real parts (issue: priors that travel). They are drawn
+# --- families added for what fails on real parts (priors that travel to real parts). They are drawn
 # only when asked for (``families=ALL_FAMILIES`` or by name), so the seeds of the original
 # families, and with them every test-split shape, stay what they were.
 
