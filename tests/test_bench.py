@@ -39,7 +39,7 @@ def test_run_bench_rows_failures_summary(tmp_path, monkeypatch):
     ok = {r["method"]: r for r in rows if r["status"] == "ok"}
     assert set(ok) == {"MC33", "DC"}
     assert ok["MC33"]["watertight"] and ok["MC33"]["manifold"]
-    assert 0 < ok["MC33"]["F_inf"] <= 100 and ok["DC"]["seconds"] >= 0
+    assert 0 < ok["MC33"]["F_inf"] <= 100 and 0 < ok["DC"]["seconds"] < 600
     bad = rows[2]
     assert bad["status"] == "failed" and "deliberate failure" in bad["error"]
 
@@ -47,7 +47,7 @@ def test_run_bench_rows_failures_summary(tmp_path, monkeypatch):
         table = list(csv.DictReader(fh))
     assert [r["method"] for r in table] == ["MC33", "DC", "Broken"]
     assert table[2]["status"] == "failed" and "deliberate" in table[2]["error"]
-    assert float(table[0]["seconds"]) >= 0 and float(table[0]["FN_2l"]) > 0
+    assert float(table[0]["seconds"]) == pytest.approx(ok["MC33"]["seconds"], rel=1e-6) and float(table[0]["FN_2l"]) > 0
 
     summary = (tmp_path / "summary.md").read_text()
     assert "commit:" in summary and "test0_" in summary and "## R = 24" in summary

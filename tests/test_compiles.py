@@ -20,8 +20,7 @@ STAGE_PROGRAMS = {
     # (no compute_topology or check_invariants: the host's numpy builds and checks the meshes)
     "snap_vertices", "edit_loop",
     "frozen_edge_mask",
-    "fn",          # the patch inputs' topology (patches.inputs)
-    "<lambda>",    # the priors' network apply (priors.inference)
+    "prior_apply",     # the priors' network apply (priors.inference)
 }
 
 

@@ -4,6 +4,7 @@ A second process must not trace the exported stages again, must give the same by
 process without the export cache, and must survive a corrupt export file.
 """
 
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -63,10 +64,24 @@ def test_exported_jit_falls_back_to_the_plain_jit_for_traced_and_callable_argume
     assert len(list(tmp_path.rglob("*.jaxexport"))) == 2
 
 
-def test_the_code_version_names_jax_and_every_source_file():
+def test_the_code_version_names_jax_and_every_source_file(monkeypatch):
     version = runtime.code_version()
-    assert len(version) == 16 and int(version, 16) >= 0
+    assert len(version) == 16 and set(version) <= set("0123456789abcdef")
     assert runtime.code_version() == version          # computed once per process
+    # another jax version, or an edited source file, gives another version (recomputed here)
+    monkeypatch.setattr(runtime, "_VERSION", None)
+    monkeypatch.setattr(jax, "__version__", jax.__version__ + ".other")
+    assert runtime.code_version() != version
+    monkeypatch.setattr(runtime, "_VERSION", None)
+    monkeypatch.undo()
+    monkeypatch.setattr(runtime, "_VERSION", None)
+    assert runtime.code_version() == version
+    real_read = Path.read_bytes
+    monkeypatch.setattr(runtime, "_VERSION", None)
+    monkeypatch.setattr(Path, "read_bytes", lambda self: real_read(self) + (b"#" if self.name == "snap.py" else b""))
+    assert runtime.code_version() != version
+    monkeypatch.undo()
+    runtime._VERSION = version
 
 
 def test_an_export_that_fails_when_called_gives_way_to_the_plain_jit(tmp_path, monkeypatch):

@@ -129,8 +129,10 @@ _APPLY_CACHE: dict = {}
 def _apply_fn(model, config):
     key = (id(model), config.task)
     if key not in _APPLY_CACHE:
-        _APPLY_CACHE[key] = jax.jit(lambda params, batch: apply_model(model, params, config,
-                                                                       batch))
+        def prior_apply(params, batch):   # named: the compile logs and tests/test_compiles.py say so
+            return apply_model(model, params, config, batch)
+
+        _APPLY_CACHE[key] = jax.jit(prior_apply)
     return _APPLY_CACHE[key]
 
 

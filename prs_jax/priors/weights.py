@@ -134,17 +134,18 @@ def _abstract_params(model, config: TrainConfig):
     b, e = 1, 16
     n = max(8, int(config.model.get('k', 16)) + 1)
     if config.task == "flip":
-        fn = lambda: model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), edge_quads=jnp.zeros((b, e, 4), jnp.int32),
-                                edge_neighbors=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
+        def abstract_init():
+            return model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), edge_quads=jnp.zeros((b, e, 4), jnp.int32),
+                              edge_neighbors=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
     else:
         dihedral = bool(config.model.get("dihedral_stats"))
 
-        def fn():   # every array made inside: eval_shape traces them (eager jnp ops would compile)
+        def abstract_init():   # every array made inside: eval_shape traces them (eager jnp ops would compile)
             extra = (dict(edge_quads=jnp.zeros((b, e, 4), jnp.int32), edge_mask=jnp.ones((b, e), bool))
                      if dihedral else {})
             return model.init(jax.random.PRNGKey(0), jnp.zeros((b, n, 3)), mask=jnp.ones((b, n), bool),
                               normals=jnp.zeros((b, n, 3)), **extra)
-    return jax.eval_shape(fn)["params"]
+    return jax.eval_shape(abstract_init)["params"]
 
 
 def card_map(priors, key: str):
