@@ -72,7 +72,7 @@ def main(argv=None):
                 raise SystemExit(f"cli_overhead: prs remesh failed: {proc.stderr.strip().splitlines()[-1]}")
         totals, per, calls = summarise(proc.stderr)
         imp = subprocess.run([sys.executable, "-X", "importtime", "-c",
-                              "import prs_jax.commands, prs_jax.remesh.pipeline, prs_jax.priors.providers"],
+                              "import prs_jax.cli.main, prs_jax.remesh.pipeline, prs_jax.priors.providers"],
                              cwd=REPO, capture_output=True, text=True).stderr
         import_s = max((int(x.split("|")[1]) for x in imp.splitlines() if x.startswith("import time:")
                         and x.split("|")[1].strip().isdigit()), default=0) / 1e6

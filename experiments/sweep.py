@@ -42,7 +42,7 @@ import time
 from pathlib import Path
 
 from prs_jax import cli
-from prs_jax.commands import load_config_module
+from prs_jax.cli.common import load_config_module
 from prs_jax.results import write_csv, write_markdown
 from prs_jax.train.config import TrainConfig, apply_overrides
 

@@ -341,7 +341,7 @@ def test_batch_workers_are_pinned_to_disjoint_cores():
     import concurrent.futures
     import multiprocessing as mp
 
-    from prs_jax.commands import _pin_batch_worker
+    from prs_jax.cli.batch import _pin_batch_worker
 
     ctx = mp.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx, initializer=_pin_batch_worker,

@@ -418,6 +418,7 @@ def test_the_parameter_structure_check_is_cached_and_still_refuses_mismatched_we
     """load_priors traces the model once per cache folder to learn its parameter shapes; a later
     load reads them from the cache (no trace), still refuses weights whose shapes differ, and a
     damaged cache entry never refuses good weights."""
+    import json
     import shutil
 
     from flax import serialization
@@ -454,6 +455,9 @@ def test_the_parameter_structure_check_is_cached_and_still_refuses_mismatched_we
     else:
         params[layer][name] = np.zeros(np.shape(leaf) + (1,), np.float32)
     dst.write_bytes(serialization.msgpack_serialize(params))
+    card = json.loads(Path(str(dst) + ".json").read_text())
+    del card["sha256"]                            # the shape check, not the checksum, must refuse them
+    Path(str(dst) + ".json").write_text(json.dumps(card))
     with pytest.raises(ValueError, match="do not match the model"):
         weights.load_priors(str(dst))
     assert prior.card["task"] == "joint"

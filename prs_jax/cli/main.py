@@ -1,9 +1,12 @@
-"""The ``prs`` command line.
+"""The ``prs`` command line: the parser and the error handling of every subcommand.
 
 Every subcommand reports bad input as one line on stderr (``prs: error: ...``) and exits with a
 non-zero code: 2 for bad arguments or input, 1 for internal failures. An internal failure (an
 unexpected exception, i.e. a bug or an environment problem) is also one line, naming the command
 and the exception; ``prs --debug COMMAND ...`` shows the full traceback instead.
+
+The subcommands live one family per module of this package and each registers its own parser
+(``register(sub)``); :func:`build_parser` lists them, in the order ``prs --help`` shows them.
 """
 
 from __future__ import annotations
@@ -13,13 +16,16 @@ import json
 import os
 import sys
 
-EXIT_BAD_INPUT = 2
-EXIT_INTERNAL = 1
-EXIT_INTERRUPTED = 130
+import prs_jax.cli.bench as bench
+import prs_jax.cli.data as data
+import prs_jax.cli.evaluate as evaluate
+import prs_jax.cli.mc as mc
+import prs_jax.cli.remesh as remesh
+import prs_jax.cli.train as train
+from prs_jax.cli.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, _resource_message, _user_errors
 
-
-class CLIError(Exception):
-    """An error to report as one line with exit code 2."""
+COMMANDS = (remesh, mc, evaluate, bench, data, train)
+"""The subcommand modules, each with ``register(sub)``, in ``prs --help`` order (after ``info``)."""
 
 
 def _cmd_info(args) -> int:
@@ -52,64 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_info, uses_jax=False)   # numpy only: answers in about a second
 
-    for register in _EXTRA_COMMANDS:
-        register(sub)
+    for module in COMMANDS:
+        module.register(sub)
     return parser
-
-
-# Later modules append registration functions here (kept in one list so --help shows all).
-_EXTRA_COMMANDS: list = []
-
-
-def _load_extra_commands() -> None:
-    """Import the subcommand modules that exist (each registers itself)."""
-    import importlib
-
-    for name in ("prs_jax.commands",):
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-
-
-def _user_errors() -> tuple:
-    """Exception types that mean bad input (one line, exit 2), imported lazily."""
-    import sys as _sys
-
-    from prs_jax.mesh.host import MeshError
-
-    types = [MeshError, CLIError, FileNotFoundError, PermissionError, IsADirectoryError]
-    if "prs_jax.priors" in _sys.modules:
-        types.append(_sys.modules["prs_jax.priors"].PriorsError)
-    if "prs_jax.train.trainer" in _sys.modules:
-        types.append(_sys.modules["prs_jax.train.trainer"].CheckpointError)
-    if "prs_jax.train.data" in _sys.modules:
-        types.append(_sys.modules["prs_jax.train.data"].DataError)
-    return tuple(types)
-
-
-def _resource_message(exc: BaseException) -> str | None:
-    """A one-line message the user can act on for running out of a resource (memory, disk, a
-    file-size limit, a path that is not a folder), or None for other failures."""
-    import errno
-
-    if isinstance(exc, MemoryError):
-        return ("out of memory: the mesh needs more than this machine (or its address-space limit) "
-                "allows; use a lower resolution, a machine with more memory, or a batch on a cluster (--ray)")
-    if isinstance(exc, NotADirectoryError):
-        return f"{exc.filename or exc}: a part of this path is a file, not a folder; choose another output"
-    if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
-        what = {errno.ENOSPC: "no space left on the device", errno.EFBIG: "the file is larger than allowed here",
-                errno.EDQUOT: "the disk quota is exceeded"}[exc.errno]
-        return (f"cannot write {exc.filename or 'the output'}: {what}; free some space or write elsewhere "
-                "(nothing was left half written)")
-    return None
 
 
 def main(argv=None) -> int:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
-    _load_extra_commands()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -139,6 +94,7 @@ def main(argv=None) -> int:
               f"(run 'prs --debug {args.command} ...' for the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
 
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt   # SIGTERM is handled as Ctrl-C: the same clean stop
 
@@ -163,8 +119,4 @@ def run() -> None:
 
 
 if __name__ == "__main__":
-    # `python -m prs_jax.cli`: run the imported module's main, not this __main__ copy's, since the
-    # subcommand modules register into prs_jax.cli._EXTRA_COMMANDS (this copy's list stays empty)
-    from prs_jax.cli import run as _imported_run
-
-    _imported_run()
+    run()
