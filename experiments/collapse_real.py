@@ -43,11 +43,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--new", required=True, help="results.csv of the new run")
     ap.add_argument("--method", required=True, help="the variant's method name in the new run")
+    ap.add_argument("--oracle-method",
+                    help="the same variant with ground-truth fields in the new run (the ceiling row, shown beside "
+                         "the scoreboard's PRS-oracle)")
     ap.add_argument("--ref", default="experiments/results/bench_peers/results.csv")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
-    new = load(args.new, {args.method})
-    ref = load(args.ref, {"MC33", "NDC", "PRS"})
+    new = load(args.new, {args.method} | ({args.oracle_method} if args.oracle_method else set()))
+    ref = load(args.ref, {"MC33", "NDC", "PRS", "PRS-oracle"})
     by_res = defaultdict(list)
     for shape, res, _ in new:
         if all((shape, res, m) in ref for m in ("MC33", "NDC", "PRS")):
@@ -58,8 +61,12 @@ def main(argv=None):
         lines += [f"## R = {res} ({len(shapes)} meshes)", "",
                   "| method | " + " | ".join(h for _, h in COLUMNS) + " |",
                   "| --- |" + " ---: |" * len(COLUMNS)]
-        for label, method, table in (("MC33", "MC33", ref), ("NDC", "NDC", ref), ("PRS (scoreboard)", "PRS", ref),
-                                     (args.method, args.method, new)):
+        rows_of = [("MC33", "MC33", ref), ("NDC", "NDC", ref), ("PRS (scoreboard)", "PRS", ref),
+                   (args.method, args.method, new)]
+        if args.oracle_method and all((s, res, "PRS-oracle") in ref and (s, res, args.oracle_method) in new
+                                      for s in shapes):
+            rows_of += [("PRS-oracle (scoreboard)", "PRS-oracle", ref), (args.oracle_method, args.oracle_method, new)]
+        for label, method, table in rows_of:
             means = [np.mean([value(table[(s, res, method)], k) for s in shapes]) for k, _ in COLUMNS]
             lines.append(f"| {label} | " + " | ".join(f"{m:.1f}" if k != "n_faces" else f"{m:.0f}"
                                                        for m, (k, _) in zip(means, COLUMNS)) + " |")
