@@ -38,78 +38,90 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are and the flip prior's flips, the paper's
 # configuration.
-# Ablation variants: name -> (priors, RemeshConfig overrides[, provider kwargs]). The defaults are no collapse and
-# the do-no-harm guard on; "(paper)" is the paper's pipeline: learned targets as they are, the
-# 33% short-edge collapse (unbounded), no guard.
+# Ablation variants: name -> Variant. The defaults are no collapse and the do-no-harm guard on;
+# "(paper)" is the paper's pipeline: learned targets as they are, the 33% short-edge collapse
+# (unbounded), no guard.
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """One PRS row of the benchmark: which priors (``learned``, ``paper``, ``oracle``,
+    ``oracle-band``, ``learned-oracle-flips``), the :class:`~prs_jax.remesh.pipeline.RemeshConfig`
+    fields it changes, and the provider's keyword arguments."""
+
+    priors: str
+    remesh: dict = dataclasses.field(default_factory=dict)
+    provider: dict = dataclasses.field(default_factory=dict)
+
+
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, collapse=None, guard=None, resnap=False)
 PRS_VARIANTS = {
-    "PRS": ("learned", {}),
-    "PRS (paper)": ("paper", _PAPER_PIPELINE, dict(flip_scores="learned")),
-    "PRS-oracle": ("oracle", {}),
-    "PRS-oracle-band": ("oracle-band", {}),
+    "PRS": Variant("learned"),     # the product default
+    "PRS (paper)": Variant("paper", remesh=_PAPER_PIPELINE, provider=dict(flip_scores="learned")),
+    "PRS-oracle": Variant("oracle"),
+    "PRS-oracle-band": Variant("oracle-band"),
     # the flip prior's scores instead of the bending drop (the default since 8c84654)
-    "PRS learned-flips": ("learned", {}, dict(flip_scores="learned")),
+    "PRS learned-flips": Variant("learned", provider=dict(flip_scores="learned")),
     # the learned fields with GT flip scores: what the flip prior costs (a diagnostic)
-    "PRS oracle-flips": ("learned-oracle-flips", {}),
-    "PRS no-guard": ("learned", dict(guard=None)),
-    "PRS collapse": ("learned", _PAPER_PIPELINE),
-    "PRS bounded-collapse": ("learned", dict(collapse_fraction=0.33, collapse=None)),
+    "PRS oracle-flips": Variant("learned-oracle-flips"),
+    "PRS no-guard": Variant("learned", remesh=dict(guard=None)),
+    "PRS collapse": Variant("learned", remesh=_PAPER_PIPELINE),
+    "PRS bounded-collapse": Variant("learned", remesh=dict(collapse_fraction=0.33, collapse=None)),
     # the feature-aware collapse (remesh.collapse; off by default): each collapse checked on its own
     # (True: CollapseConfig's defaults, made when the variant runs: this module imports no jax)
-    "PRS safe-collapse": ("learned", dict(collapse=True)),
-    "PRS-oracle safe-collapse": ("oracle", dict(collapse=True)),
-    "PRS-oracle no-guard": ("oracle", dict(guard=None)),
+    "PRS safe-collapse": Variant("learned", remesh=dict(collapse=True)),
+    "PRS-oracle safe-collapse": Variant("oracle", remesh=dict(collapse=True)),
+    "PRS-oracle no-guard": Variant("oracle", remesh=dict(guard=None)),
     # beyond the paper: a second snap/flip pass (priors rerun on pass 1's output), and corners
-    "PRS 2-pass": ("learned", dict(passes=2)),
-    "PRS-oracle 2-pass": ("oracle", dict(passes=2)),
-    "PRS-oracle 2-pass corners": ("oracle", dict(passes=2, snap_corners=True)),
-    "PRS-oracle collapse": ("oracle", _PAPER_PIPELINE),
+    "PRS 2-pass": Variant("learned", remesh=dict(passes=2)),
+    "PRS-oracle 2-pass": Variant("oracle", remesh=dict(passes=2)),
+    "PRS-oracle 2-pass corners": Variant("oracle", remesh=dict(passes=2, snap_corners=True)),
+    "PRS-oracle collapse": Variant("oracle", remesh=_PAPER_PIPELINE),
     # refinement ablation: sides whose fit leaves more than 0.1λ RMS give no target
-    # (a third element: provider keyword arguments)
-    "PRS side-rms": ("learned", {}, dict(refine_max_side_rms=0.1)),
-    "PRS-oracle-band side-rms": ("oracle-band", {}, dict(max_side_rms=0.1)),
+    "PRS side-rms": Variant("learned", provider=dict(refine_max_side_rms=0.1)),
+    "PRS-oracle-band side-rms": Variant("oracle-band", provider=dict(max_side_rms=0.1)),
     # near vertices without a refined target snap to the learned v + d̂ r̂ (the default
     # before the refined-only rule)
-    "PRS learned-fallback": ("learned", {}, dict(learned_fallback=True)),
+    "PRS learned-fallback": Variant("learned", provider=dict(learned_fallback=True)),
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
-    "PRS large-ball": ("learned", {}, dict(refine_small_radius=None)),
-    "PRS-oracle-band large-ball": ("oracle-band", {}, dict(small_radius=None)),
+    "PRS large-ball": Variant("learned", provider=dict(refine_small_radius=None)),
+    "PRS-oracle-band large-ball": Variant("oracle-band", provider=dict(small_radius=None)),
     # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
-    "PRS global-sides": ("learned", {}, dict(refine_split_rms=None)),
-    "PRS-oracle-band global-sides": ("oracle-band", {}, dict(split_rms=None)),
+    "PRS global-sides": Variant("learned", provider=dict(refine_split_rms=None)),
+    "PRS-oracle-band global-sides": Variant("oracle-band", provider=dict(split_rms=None)),
     # the learned pipeline with corner snapping, and the refinement's hint tolerance varied
     # (the default is 1.5λ since v4.2; 1λ before; experiments/results/hint_tolerance_val.md)
-    "PRS corners": ("learned", dict(snap_corners=True)),
+    "PRS corners": Variant("learned", remesh=dict(snap_corners=True)),
     # the re-snap after the flips (the default since 3d980f8) off: the paper's single snap
-    "PRS no-resnap": ("learned", dict(resnap=False)),
-    "PRS-oracle no-resnap": ("oracle", dict(resnap=False)),
+    "PRS no-resnap": Variant("learned", remesh=dict(resnap=False)),
+    "PRS-oracle no-resnap": Variant("oracle", remesh=dict(resnap=False)),
     # the refined targets that lie far off the input surface are withdrawn by default (0.65λ)
-    "PRS no-surface-gate": ("learned", {}, dict(refine_max_surface_dist=None)),
-    "PRS-oracle-band no-surface-gate": ("oracle-band", {}, dict(max_surface_dist=None)),
+    "PRS no-surface-gate": Variant("learned", provider=dict(refine_max_surface_dist=None)),
+    "PRS-oracle-band no-surface-gate": Variant("oracle-band", provider=dict(max_surface_dist=None)),
     # the band head's decision threshold varied (the card's value, 0.315 for v4.3, is chosen on
     # validation data at 48-192 voxels; lower: more recall, more false positives)
     # the flip prior's decision P(s > α_s) > p varied (the default p is 1/2: score P - 1/2 > 0)
-    **{f"PRS flip-p{p:g}": ("learned", dict(flip_threshold=p - 0.5)) for p in (0.3, 0.4, 0.6, 0.7)},
+    **{f"PRS flip-p{p:g}": Variant("learned", remesh=dict(flip_threshold=p - 0.5)) for p in (0.3, 0.4, 0.6, 0.7)},
     # flip scores from the mesh alone (the drop in total absolute bending, priors/bending.py),
     # instead of the flip prior's or with it, at a few thresholds (λ·rad)
-    **{f"PRS bending-flips-{t:g}": ("learned", {}, dict(flip_scores="bending", bending_threshold=t))
+    **{f"PRS bending-flips-{t:g}": Variant("learned", provider=dict(flip_scores="bending", bending_threshold=t))
        for t in (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)},
-    **{f"PRS bending-flips-0 {n}-sets": ("learned", dict(flip_sets=n),
-                                          dict(flip_scores="bending", bending_threshold=0.0))
+    **{f"PRS bending-flips-0 {n}-sets": Variant("learned", remesh=dict(flip_sets=n),
+                                                provider=dict(flip_scores="bending", bending_threshold=0.0))
        for n in (1, 3, 4)},
-    **{f"PRS both-flips-{t:g}": ("learned", {}, dict(flip_scores="both", bending_threshold=t))
+    **{f"PRS both-flips-{t:g}": Variant("learned", provider=dict(flip_scores="both", bending_threshold=t))
        for t in (0.02, 0.05, 0.1, 0.2)},
     # test-time augmentation of the fields priors (each patch also in 3 / 7 random rotations)
-    "PRS tta4": ("learned", {}, dict(tta=4)),
-    "PRS tta8": ("learned", {}, dict(tta=8)),
-    "PRS band-0.2": ("learned", {}, dict(band_threshold=0.2)),
-    "PRS band-0.45": ("learned", {}, dict(band_threshold=0.45)),
-    "PRS hint-0.75": ("learned", {}, dict(refine_tolerance=0.75)),
-    "PRS hint-1": ("learned", {}, dict(refine_tolerance=1.0)),
-    "PRS hint-1.5": ("learned", {}, dict(refine_tolerance=1.5)),
-    "PRS hint-2": ("learned", {}, dict(refine_tolerance=2.0)),
-    "PRS hint-3": ("learned", {}, dict(refine_tolerance=3.0)),
+    "PRS tta4": Variant("learned", provider=dict(tta=4)),
+    "PRS tta8": Variant("learned", provider=dict(tta=8)),
+    "PRS band-0.2": Variant("learned", provider=dict(band_threshold=0.2)),
+    "PRS band-0.45": Variant("learned", provider=dict(band_threshold=0.45)),
+    "PRS hint-0.75": Variant("learned", provider=dict(refine_tolerance=0.75)),
+    "PRS hint-1": Variant("learned", provider=dict(refine_tolerance=1.0)),
+    "PRS hint-1.5": Variant("learned", provider=dict(refine_tolerance=1.5)),
+    "PRS hint-2": Variant("learned", provider=dict(refine_tolerance=2.0)),
+    "PRS hint-3": Variant("learned", provider=dict(refine_tolerance=3.0)),
 }
 PRS_METHODS = tuple(PRS_VARIANTS)
 SUMMARY_COLUMNS = ["F_inf", "F_2l", "FN_inf", "FN_2l", "chamfer", "hausdorff", "rmse_v",
@@ -187,8 +199,8 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
         from prs_jax.priors.providers import BandOracleProvider, LearnedProvider, OracleFlipsProvider, OracleProvider
         from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
-        priors, overrides, *rest = PRS_VARIANTS[name]
-        kw = rest[0] if rest else {}
+        variant = PRS_VARIANTS[name]
+        priors, overrides, kw = variant.priors, dict(variant.remesh), dict(variant.provider)
         if priors in ("oracle", "oracle-band"):
             cls = OracleProvider if priors == "oracle" else BandOracleProvider
             provider = cls(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"], **kw)

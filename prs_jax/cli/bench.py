@@ -34,7 +34,7 @@ def _cmd_bench(args) -> int:
                            f"{', '.join(known)}")
     from prs_jax.bench import PRS_VARIANTS
 
-    if any(PRS_VARIANTS.get(m, ("oracle",))[0] != "oracle" for m in methods):
+    if any(m in PRS_VARIANTS and PRS_VARIANTS[m].priors != "oracle" for m in methods):
         # load the weights once up front: a missing folder, a missing file or a corrupt
         # checkpoint is one line before any work, not a failed row per case
         from prs_jax.priors import PriorsError, load_priors_dir
