@@ -140,7 +140,10 @@ for k, (d, title) in enumerate([(d_gt, "GT distance (λ)"), (d_hat, "predicted d
     draw(ax, v, f, plt.cm.viridis(np.clip(d[f].mean(1) / 4, 0, 1)), title)
 fig.savefig(OUT / "stages_fields.png", dpi=80); plt.close(fig); display(Image(str(OUT / "stages_fields.png")))
 from prs_jax.metrics import distance_field_measures, snap_target_error
-print("distance measures:", distance_field_measures(d_hat, d_gt, voxel_size=1.0))
+measures = distance_field_measures(d_hat, d_gt, voxel_size=1.0)
+print("distance measures:", measures)
+# the learned distance is the network's own output (not the band-gated one the snap uses)
+assert not learned or measures["recall"] > 0, "the predicted distance finds no vertex near a feature"
 near = d_gt <= 2
 err = np.linalg.norm(v + (fields.distance * lam)[:, None] * fields.direction - q_gt, axis=1) / lam
 print(f"snap-target error near features: median {np.median(err[near]):.3f} λ, "
