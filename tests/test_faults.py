@@ -154,7 +154,9 @@ def _wait_for(predicate, timeout=300):
 
 @pytest.mark.slow   # real signals to CLI subprocesses
 def test_an_interrupted_batch_exits_130_with_its_summary_and_resumes(tmp_path):
-    inputs = _inputs(tmp_path / "in", 4)
+    # inputs large enough that the batch is still running when the signal comes (a warm
+    # compilation cache remeshes a small one in a fraction of a second)
+    inputs = _inputs(tmp_path / "in", 4, res=72)
     out = tmp_path / "out"
     proc = _start(["remesh", *inputs, "-o", out, "-q"])
     assert _wait_for(lambda: (out / "summary.csv").exists())
@@ -171,7 +173,7 @@ def test_an_interrupted_batch_exits_130_with_its_summary_and_resumes(tmp_path):
 
 @pytest.mark.slow   # real signals to a CLI subprocess, three times
 def test_sigint_and_sigterm_to_a_single_remesh_exit_130_without_a_crash(tmp_path):
-    src = _inputs(tmp_path / "in", 1, res=40)[0]
+    src = _inputs(tmp_path / "in", 1, res=96)[0]      # seconds of work after "prepare:", even warm
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
         out = tmp_path / "out.obj"
         proc = _start(["remesh", src, "-o", out])
@@ -183,7 +185,7 @@ def test_sigint_and_sigterm_to_a_single_remesh_exit_130_without_a_crash(tmp_path
             return "prepare:" in line or proc.poll() is not None
 
         assert _wait_for(priors_started)
-        time.sleep(0.5)                          # the priors run, the stages compile beside them
+        time.sleep(0.3)                          # the priors run, the stages compile beside them
         proc.send_signal(sig)
         t0 = time.time()
         _, err = proc.communicate(timeout=60)
