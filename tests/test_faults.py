@@ -138,9 +138,15 @@ def test_a_batch_survives_a_killed_worker_and_resumes(tmp_path):
     assert res.returncode == 0 and "done before" not in res.stderr
 
 
+def _interactive():
+    # as a terminal starts a command: SIGINT delivered, not ignored (a CI job that runs in the
+    # background inherits SIGINT ignored, and Python then never raises KeyboardInterrupt)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(args):
     return subprocess.Popen([sys.executable, "-m", "prs_jax", *map(str, args)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, process_group=0)
+                            stderr=subprocess.PIPE, text=True, process_group=0, preexec_fn=_interactive)
 
 
 def _wait_for(predicate, timeout=300):
