@@ -50,8 +50,15 @@ class Variant:
     fields it changes, and the provider's keyword arguments."""
 
     priors: str
-    remesh: dict = dataclasses.field(default_factory=dict)
+    remesh: dict = dataclasses.field(default_factory=dict)     # a callable value is called when the row runs
     provider: dict = dataclasses.field(default_factory=dict)
+
+
+def _default_collapse():
+    """``CollapseConfig()``, made when a row runs: this module imports no jax (the remesh package does)."""
+    from prs_jax.remesh.collapse import CollapseConfig
+
+    return CollapseConfig()
 
 
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, collapse=None, guard=None, resnap=False)
@@ -68,9 +75,8 @@ PRS_VARIANTS = {
     "PRS collapse": Variant("learned", remesh=_PAPER_PIPELINE),
     "PRS bounded-collapse": Variant("learned", remesh=dict(collapse_fraction=0.33, collapse=None)),
     # the feature-aware collapse (remesh.collapse; off by default): each collapse checked on its own
-    # (True: CollapseConfig's defaults, made when the variant runs: this module imports no jax)
-    "PRS safe-collapse": Variant("learned", remesh=dict(collapse=True)),
-    "PRS-oracle safe-collapse": Variant("oracle", remesh=dict(collapse=True)),
+    "PRS safe-collapse": Variant("learned", remesh=dict(collapse=_default_collapse)),
+    "PRS-oracle safe-collapse": Variant("oracle", remesh=dict(collapse=_default_collapse)),
     "PRS-oracle no-guard": Variant("oracle", remesh=dict(guard=None)),
     # beyond the paper: a second snap/flip pass (priors rerun on pass 1's output), and corners
     "PRS 2-pass": Variant("learned", remesh=dict(passes=2)),
@@ -213,10 +219,7 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
                                                case["gt_feature_edges"], **kw)
             else:
                 provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
-        if overrides.get("collapse") is True:
-            from prs_jax.remesh.collapse import CollapseConfig
-
-            overrides = dict(overrides, collapse=CollapseConfig())
+        overrides = {k: (v() if callable(v) else v) for k, v in overrides.items()}
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)
         return out["verts"], out["faces"]

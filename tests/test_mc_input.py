@@ -10,17 +10,13 @@ from prs_jax.cli import main
 from prs_jax.coarse.inputs import SIDECAR_FORMAT, mc_from_grid, mc_from_mesh, read_sidecar
 from prs_jax.mesh.host import input_profile, surface_distance
 from prs_jax.mesh.info import invariant_summary
-from prs_jax.shapes import box_shape
+from prs_jax.shapes import box_shape, signed_volume
+from tests.test_cli import write_obj
 
 
 def _closed(v, f):
     s = invariant_summary(v, f)
     return s["boundary_edges"] == 0 and s["nonmanifold_edges"] == 0 and s["inconsistent_edges"] == 0
-
-
-def _volume(v, f):
-    t = v[f]
-    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +29,7 @@ def test_mesh_to_mc_input_is_closed_on_the_surface_and_looks_like_marching_cubes
     v, f = box
     m = mc_from_mesh(v, f, resolution=32)
     assert m.sign == "pseudonormal" and m.voxel_size == pytest.approx(1.0 / 32)
-    assert _closed(m.verts, m.faces) and _volume(m.verts, m.faces) > 0
+    assert _closed(m.verts, m.faces) and signed_volume(m.verts, m.faces) > 0
     assert surface_distance(m.verts, v, f).max() < 0.5 * m.voxel_size
     assert input_profile(m.verts, m.faces).looks_like_marching_cubes
     side = m.sidecar()
@@ -49,7 +45,7 @@ def test_inside_out_and_open_meshes_are_handled_and_said(box):
     # an open mesh (two triangles removed): the winding number still closes it
     opened = mc_from_mesh(v, f[2:], resolution=24)
     assert opened.sign == "winding" and any("winding" in n for n in opened.notes)
-    assert _closed(opened.verts, opened.faces) and _volume(opened.verts, opened.faces) > 0
+    assert _closed(opened.verts, opened.faces) and signed_volume(opened.verts, opened.faces) > 0
     assert abs(len(opened.faces) - len(ref.faces)) < 0.1 * len(ref.faces)
 
 
@@ -74,15 +70,10 @@ def test_grids_sdf_occupancy_and_a_positive_inside_sdf():
         mc_from_grid(np.full((4, 4, 4), np.nan), voxel_size=lam)
 
 
-def _write_obj(path, v, f):
-    lines = [f"v {float(x)} {float(y)} {float(z)}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
-    path.write_text("\n".join(lines) + "\n")
-
-
 def test_prs_mc_writes_the_mesh_and_its_sidecar(tmp_path, capsys, box):
     v, f = box
     src = tmp_path / "part.obj"
-    _write_obj(src, v, f)
+    write_obj(src, v, f)
     out = tmp_path / "part_mc.obj"
     assert main(["mc", str(src), "-o", str(out), "--resolution", "24"]) == 0
     printed = capsys.readouterr().out
@@ -103,7 +94,7 @@ def test_prs_mc_writes_the_mesh_and_its_sidecar(tmp_path, capsys, box):
 def test_prs_mc_refuses_bad_requests_in_one_line_and_writes_nothing(tmp_path, capsys, box):
     v, f = box
     src = tmp_path / "part.obj"
-    _write_obj(src, v, f)
+    write_obj(src, v, f)
     grid = tmp_path / "g.npy"
     np.save(grid, np.zeros((2, 3)))
     cases = [
@@ -125,7 +116,7 @@ def test_prs_mc_refuses_bad_requests_in_one_line_and_writes_nothing(tmp_path, ca
 def test_remesh_refusal_names_prs_mc(tmp_path, capsys, box):
     v, f = box
     src = tmp_path / "cad.obj"
-    _write_obj(src, v, f)                      # a CAD tessellation: long thin triangles
+    write_obj(src, v, f)                      # a CAD tessellation: long thin triangles
     code = main(["remesh", str(src), "-o", str(tmp_path / "out.obj")])
     err = capsys.readouterr().err
     assert code == 2 and "prs mc" in err and not (tmp_path / "out.obj").exists()
@@ -135,7 +126,7 @@ def test_remesh_refusal_names_prs_mc(tmp_path, capsys, box):
 def test_remesh_takes_lambda_from_the_sidecar(tmp_path, capsys, box):
     v, f = box
     src = tmp_path / "part.obj"
-    _write_obj(src, v, f)
+    write_obj(src, v, f)
     mc = tmp_path / "part_mc.obj"
     assert main(["mc", str(src), "-o", str(mc), "--resolution", "24"]) == 0
     rep = tmp_path / "rep.json"

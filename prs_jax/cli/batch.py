@@ -252,6 +252,7 @@ def _pool_batch(args, jobs, todo, record) -> None:
     workers."""
     import concurrent.futures
     import multiprocessing as mp
+    import signal
     import tempfile
     from concurrent.futures.process import BrokenProcessPool
     from pathlib import Path
@@ -284,7 +285,7 @@ def _pool_batch(args, jobs, todo, record) -> None:
             for mark in Path(marks).iterdir():
                 pid, k = int(mark.name), int(mark.read_text() or -1)
                 mark.unlink()
-                if exits.get(pid) != -signal_number("SIGTERM"):
+                if exits.get(pid) != -signal.SIGTERM:
                     culprits.add(k)
             for k in broken:
                 if k in culprits or not culprits:      # unknown (no marks): every in-flight file counts
@@ -299,12 +300,6 @@ def _pool_batch(args, jobs, todo, record) -> None:
             if pending:
                 print(f"remesh: a worker died; {len(pending)} file(s) go on in a new pool",
                       file=sys.stderr, flush=True)
-
-
-def signal_number(name: str) -> int:
-    import signal
-
-    return int(getattr(signal, name))
 
 
 def _stop_pool(pool) -> None:

@@ -18,6 +18,7 @@ def _check_overlap(rv, rf, gv, gf, lam, rec_name, gt_name) -> None:
     import numpy as np
 
     from prs_jax.mesh.host import surface_distance
+    from prs_jax.shapes import signed_volume
 
     rv, gv = np.asarray(rv, np.float64), np.asarray(gv, np.float64)
     lo, hi = np.maximum(rv.min(0), gv.min(0)), np.minimum(rv.max(0), gv.max(0))
@@ -30,8 +31,7 @@ def _check_overlap(rv, rf, gv, gf, lam, rec_name, gt_name) -> None:
     if median > OVERLAP_MEDIAN_VOXELS:
         raise CLIError(f"{rec_name} lies {median:.1f}λ from {gt_name} (median vertex; at most "
                            f"{OVERLAP_MEDIAN_VOXELS:g}λ is a reconstruction of it){hint}")
-    t = rv[np.asarray(rf, np.int64)]
-    if np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() < 0:
+    if signed_volume(rv, rf) < 0:
         print(f"prs: warning: {rec_name} is inside out (negative volume): its normals point inwards, "
               "so the normal measures come out near 0", file=sys.stderr)
 

@@ -28,7 +28,7 @@ def _remesh_one(args, input_path, output_path, *, provider=None, report=None, sa
     verts, faces = load_mesh(input_path)
     # refuse a bad input before importing jax and loading the priors (~1 s instead of ~4 s)
     checked = check_remesh_input(verts, faces, require_mc_like=not args.force)
-    refuse_unless_memory_fits(len(faces), passes=args.passes)
+    refuse_unless_memory_fits(len(faces))
     _enable_jax()
     from prs_jax.remesh.guard import GuardConfig
     from prs_jax.remesh.pipeline import RemeshConfig, remesh

@@ -28,6 +28,7 @@ from prs_jax.coarse.extract import marching_cubes_33
 from prs_jax.coarse.sdf import MAX_GRID_SIDE, SIGNS, signed_distance_grid
 from prs_jax.mesh.host import validate_arrays
 from prs_jax.mesh.info import invariant_summary
+from prs_jax.shapes import signed_volume
 
 __all__ = ["MCInput", "SIDECAR_FORMAT", "mc_from_mesh", "mc_from_grid", "load_grid", "sidecar_path",
            "read_sidecar"]
@@ -68,11 +69,6 @@ def _closed_and_oriented(verts, faces) -> bool:
     return s["boundary_edges"] == 0 and s["nonmanifold_edges"] == 0 and s["inconsistent_edges"] == 0
 
 
-def _signed_volume(verts, faces) -> float:
-    t = np.asarray(verts, np.float64)[np.asarray(faces, np.int64)]
-    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
-
-
 def mc_from_mesh(verts, faces, *, resolution: int | None = None, voxel_size: float | None = None,
                  sign: str = "auto", source: str = "mesh", max_side: int = MAX_GRID_SIDE) -> MCInput:
     """The MC33 mesh of a triangle mesh's signed distance (module docstring).
@@ -110,7 +106,7 @@ def mc_from_mesh(verts, faces, *, resolution: int | None = None, voxel_size: flo
             notes.append("the mesh is open or not consistently oriented: inside told by the winding number")
     if sign not in SIGNS:
         raise ValueError(f"sign must be auto or one of {', '.join(SIGNS)}, not {sign!r}")
-    if sign == "pseudonormal" and _signed_volume(v, f) < 0:
+    if sign == "pseudonormal" and signed_volume(v, f) < 0:
         f = f[:, ::-1]
         notes.append("the mesh was inside out (negative volume): its faces were reversed")
     grid, origin = signed_distance_grid(v, f, lam, max_side=max_side, sign=sign)

@@ -133,10 +133,10 @@ def memory_limit_bytes() -> tuple[int | None, str]:
     return min(limits) if limits else (None, "")
 
 
-def refuse_unless_memory_fits(n_faces: int, *, passes: int = 1) -> None:
+def refuse_unless_memory_fits(n_faces: int) -> None:
     """Refuse, before any work, a mesh whose estimated peak (:data:`BYTES_PER_FACE` per face plus
     :data:`BASE_BYTES`) exceeds what this process may use (one line: the estimate, the limit,
-    what to do). A second pass works on the same number of faces, so ``passes`` does not scale it."""
+    what to do)."""
     need = BASE_BYTES + BYTES_PER_FACE * int(n_faces)
     limit, what = memory_limit_bytes()
     if limit is not None and need > limit:

@@ -65,8 +65,6 @@ class CollapseConfig:
       min_angle_deg: no new face gets a smaller corner angle than this, unless the old star
         already had one that small (then none smaller than the old star's).
       max_rounds: at most this many rounds of independent collapses.
-      max_steps: at most this many Luby steps per round (the last steps of a round take a
-        handful of edges each; what they leave is checked in the next round).
       min_round_share: stop when a round collapses fewer edges than this share of the vertices
         (the last rounds find a handful each and cost as much as the first).
       seed: breaks ties between edges of equal length (the result depends on it only there).
@@ -80,7 +78,6 @@ class CollapseConfig:
     target_agreement: float = 0.5
     min_angle_deg: float = 15.0
     max_rounds: int = 30
-    max_steps: int = 1000
     min_round_share: float = 0.005
     seed: int = 0
 
@@ -263,11 +260,6 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     return ok, error
 
 
-def source_alive(faces) -> np.ndarray:
-    """The vertex ids some face uses."""
-    return np.unique(faces)
-
-
 def _dilate(mask, edges, hops: int):
     out = mask.copy()
     for _ in range(hops):
@@ -415,9 +407,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         take = np.zeros(c, bool)
         side = np.zeros(c, np.int64)
         live = np.isfinite(prio)
-        for _step in range(config.max_steps):
-            if not live.any():
-                break
+        while live.any():
             best = np.full(n0, np.inf)
             np.minimum.at(best, u[live], prio[live])
             np.minimum.at(best, w[live], prio[live])
@@ -454,7 +444,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         history.append((keep, gone, v[keep].copy(), tgt[keep].copy(), has[keep].copy()))
         f, owner = _merge(f, owner, keep, gone, n0)
         applied += int(take.sum())
-        if take.sum() < config.min_round_share * len(source_alive(f)):
+        if take.sum() < config.min_round_share * len(np.unique(f)):
             break
         moved = np.zeros(n0, bool)
         moved[keep] = True

@@ -35,6 +35,7 @@ from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import snap_vertices
 from prs_jax.remesh.warmup import StageWarmup
 from prs_jax.runtime import ensure_compilation_cache
+from prs_jax.shapes import signed_volume
 
 # Median edge length / λ measured on our MC33 meshes (1.00-1.05) and after the 33% collapse
 # (1.52-1.70), 16 generated shapes at 64 and 128 voxels; see docs/architecture.md.
@@ -221,7 +222,7 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
             f"({profile.reason}); remeshing anyway (forced)")
     closed = rep["boundary_edges"] == 0
     reoriented = False
-    if closed and _signed_volume(v, f) < 0:
+    if closed and signed_volume(v, f) < 0:
         # an inside-out closed input: every normal measure and the snap's side tests assume
         # outward faces, so it is turned the right way out (and said)
         f = f[:, ::-1].copy()
@@ -275,12 +276,6 @@ def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
                   euler_characteristic=rep["euler_characteristic"],
                   input_profile=profile.to_dict(), invariants=prepared)
     return v, f, lam, report
-
-
-def _signed_volume(verts, faces) -> float:
-    """The enclosed volume of a closed mesh, negative when its faces point inwards."""
-    t = np.asarray(verts, np.float64)[np.asarray(faces, np.int64)]
-    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
 _topology = host_topology   # numpy: no compiled program for the sort (mesh.topology.host_topology)
@@ -569,14 +564,6 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
     return mesh, snapped, report, frozen, guard_log, harm
 
 
-def _collapse(v, f, lam, fields: FeatureFields, config: RemeshConfig, frozen, *, log) -> CollapseResult:
-    """The feature-aware collapse of the prepared mesh ``(v, f)`` with the snap targets of its
-    fields (:func:`~prs_jax.remesh.collapse.collapse_edges`)."""
-    target, near = _snap_targets(v, fields, lam, config)
-    return collapse_edges(v, f, voxel_size=lam, target=target, has_target=near, frozen=frozen,
-                          config=config.collapse, limits=config.limits, log=log)
-
-
 def _carried_fields(collapsed: CollapseResult, lam: float) -> FeatureFields:
     """Fields on the collapsed vertices from the targets they carry: distance and direction to
     the target (0 where a merged vertex already stands on it), the truncation where none."""
@@ -654,12 +641,13 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             # vertices keep their collapsed places), the collapse is replayed once with the
             # prepared vertices around it left alone (remesh.collapse.replay_collapse)
             collapse_frozen = None
+            target, near = _snap_targets(pv, fields_p, lam, config)     # carried to the merged vertices
             for attempt in range(2):
                 t0 = time.perf_counter()
                 if attempt == 0:
-                    collapsed = _collapse(pv, pf, lam, fields_p, config, None, log=log)
+                    collapsed = collapse_edges(pv, pf, voxel_size=lam, target=target, has_target=near,
+                                               config=config.collapse, limits=config.limits, log=log)
                 else:
-                    target, near = _snap_targets(pv, fields_p, lam, config)
                     collapsed = replay_collapse(pv, pf, collapsed, target=target, has_target=near,
                                                 frozen=collapse_frozen, log=log)
                 collapsed.report["seconds"] = time.perf_counter() - t0
