@@ -25,6 +25,7 @@ import jax
 from prs_jax.coarse import coarse_with_faces
 from prs_jax.priors import load_priors_dir
 from prs_jax.priors.providers import LearnedProvider
+from prs_jax.remesh.collapse import CollapseConfig
 from prs_jax.remesh.pipeline import RemeshConfig, remesh
 from prs_jax.results import write_markdown
 from prs_jax.shapes import generate_shape, split_seed
@@ -36,6 +37,8 @@ TARGETS = [
     ("prs_jax.priors.inference", "patch_inputs", "priors: patch inputs (host)", False),
     ("prs_jax.priors.inference", "run_model", "priors: model {task}", True),
     ("prs_jax.priors.providers", "refine_snap_targets", "refinement of snap targets (host)", False),
+    ("prs_jax.remesh.pipeline", "collapse_edges", "collapse (host)", False),
+    ("prs_jax.remesh.pipeline", "replay_collapse", "collapse replayed around harm (host)", False),
     ("prs_jax.remesh.pipeline", "snap_vertices", "snap (jitted)", True),
     ("prs_jax.remesh.flip", "flip_iterations", "flip iterations (jitted)", True),
     ("prs_jax.remesh.pipeline", "aligned_scores", "flip: scores aligned to edges (host)", False),
@@ -76,13 +79,14 @@ def instrumented(times: dict):
             setattr(mod, attr, fn)
 
 
-def profile_once(c, provider, *, wrap: bool):
+def profile_once(c, provider, *, wrap: bool, collapse=None):
     times = collections.defaultdict(float)
     quiet = lambda *a, **k: None  # noqa: E731
     ctx = instrumented(times) if wrap else contextlib.nullcontext()
     with ctx:
         t = time.perf_counter()
-        out = remesh(c.mc_verts, c.mc_faces, provider, RemeshConfig(voxel_size=c.voxel_size), log=quiet)
+        out = remesh(c.mc_verts, c.mc_faces, provider, RemeshConfig(voxel_size=c.voxel_size, collapse=collapse),
+                     log=quiet)
         total = time.perf_counter() - t
     return total, dict(times), out
 
@@ -91,8 +95,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--faces", type=int, nargs="+", default=[50_000, 200_000])
     ap.add_argument("--shape", type=int, default=0)
+    ap.add_argument("--collapse", type=float, default=None,
+                    help="the feature-aware collapse to this face fraction (default: off)")
     ap.add_argument("--out", default="experiments/results/profile_remesh.md")
     args = ap.parse_args(argv)
+    collapse = None if args.collapse is None else CollapseConfig(face_fraction=args.collapse)
     fields, flip = load_priors_dir("default")
     shape = generate_shape(split_seed("test", args.shape))
     labels, device = [], {}
@@ -104,9 +111,9 @@ def main(argv=None):
     for target in args.faces:
         c, res = coarse_with_faces(shape, target)
         prov = LearnedProvider(fields, flip)
-        cold_total, cold, _ = profile_once(c, prov, wrap=True)
-        warm_total, warm, out = profile_once(c, prov, wrap=True)
-        plain_total, _, _ = profile_once(c, prov, wrap=False)
+        cold_total, cold, _ = profile_once(c, prov, wrap=True, collapse=collapse)
+        warm_total, warm, out = profile_once(c, prov, wrap=True, collapse=collapse)
+        plain_total, _, _ = profile_once(c, prov, wrap=False, collapse=collapse)
         n = len(c.mc_faces)
         columns[n] = dict(res=res, cold=cold, warm=warm, cold_total=cold_total,
                           warm_total=warm_total, plain_total=plain_total,

@@ -67,6 +67,10 @@ class CollapseConfig:
       max_rounds: at most this many rounds of independent collapses.
       min_round_share: stop when a round collapses fewer edges than this share of the vertices
         (the last rounds find a handful each and cost as much as the first).
+      min_step_share: end a round's independent-set steps once a step finds fewer winners than
+        this share of its first step's; the rest wait for the next round (the tail steps find a
+        few edges each at the fixed cost of a step: 0.01 takes 1.6x less time at 100k faces for
+        0.3% more output faces).
       seed: breaks ties between edges of equal length (the result depends on it only there).
     """
 
@@ -79,6 +83,7 @@ class CollapseConfig:
     min_angle_deg: float = 15.0
     max_rounds: int = 30
     min_round_share: float = 0.005
+    min_step_share: float = 0.01
     seed: int = 0
 
     def __post_init__(self):
@@ -174,8 +179,8 @@ def _csr(keys: np.ndarray, n: int):
     """``(order, starts)``: the rows of ``keys`` grouped by key (``order[starts[k]:starts[k+1]]``)."""
     order = np.argsort(keys, kind="stable")
     starts = np.zeros(n + 1, np.int64)
-    np.add.at(starts, keys + 1, 1)
-    return order, np.cumsum(starts)
+    starts[1:] = np.cumsum(np.bincount(keys, minlength=n))
+    return order, starts
 
 
 def _gather(order, starts, rows: np.ndarray):
@@ -239,21 +244,27 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     long_edge = longest > config.max_edge * lam
     reasons["long_edge"] += int((ok & long_edge).sum())
     ok &= ~long_edge
-    # the input vertices the ends own, against the new faces
-    s_order, s_starts = samples_csr
-    srow_u, su = _gather(s_order, s_starts, u)
-    srow_v, sv = _gather(s_order, s_starts, v)
-    srow = np.concatenate([srow_u, srow_v])
-    sample = np.concatenate([su, sv])
-    # pairs (sample, face of the same candidate)
-    f_order, f_starts = _csr(row, c)
-    pair_s, pair_f = _gather(f_order, f_starts, srow)
-    tri = new[pair_f]
-    d = point_triangle_distance(input_points[sample[pair_s]], tri[:, 0], tri[:, 1], tri[:, 2])
-    nearest = np.full(len(sample), np.inf)
-    np.minimum.at(nearest, pair_s, d)
-    error = np.zeros(c)
-    np.maximum.at(error, srow, nearest / lam)
+    # the input vertices the ends own, against the new faces: measured only for the candidates
+    # that passed so far (the dearest check; most refusals are quality or length)
+    error = np.full(c, np.inf)
+    live = np.flatnonzero(ok)
+    if len(live):
+        s_order, s_starts = samples_csr
+        srow_u, su = _gather(s_order, s_starts, u[live])
+        srow_v, sv = _gather(s_order, s_starts, v[live])
+        srow = live[np.concatenate([srow_u, srow_v])]
+        sample = np.concatenate([su, sv])
+        # pairs (sample, face of the same candidate)
+        keep_face = ok[row]
+        f_order, f_starts = _csr(row[keep_face], c)
+        pair_s, pair_f = _gather(f_order, f_starts, srow)
+        tri = new[keep_face][pair_f]
+        d = point_triangle_distance(input_points[sample[pair_s]], tri[:, 0], tri[:, 1], tri[:, 2])
+        s_ord, s_st = _csr(pair_s, len(sample))
+        nearest = _segment_min(d, s_ord, s_st)
+        err_live = np.zeros(c)
+        np.maximum.at(err_live, srow, nearest / lam)
+        error[live] = err_live[live]
     far = error > bound
     reasons["error"] += int((ok & far).sum())
     ok &= ~far
@@ -261,12 +272,21 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
 
 
 def _dilate(mask, edges, hops: int):
+    """``mask`` grown by ``hops`` rings over ``edges``: both ends of every edge that touches it."""
     out = mask.copy()
     for _ in range(hops):
-        grown = out.copy()
-        np.logical_or.at(grown, edges[:, 0], out[edges[:, 1]])
-        np.logical_or.at(grown, edges[:, 1], out[edges[:, 0]])
-        out = grown
+        touch = out[edges[:, 0]] | out[edges[:, 1]]
+        out[edges[touch].ravel()] = True
+    return out
+
+
+def _segment_min(values, order, starts):
+    """Per group of a :func:`_csr` grouping, the smallest of ``values[order]`` (inf if empty):
+    one sorted segment reduction, several times faster than ``np.minimum.at``."""
+    out = np.full(len(starts) - 1, np.inf)
+    filled = starts[1:] > starts[:-1]
+    if len(order):
+        out[filled] = np.minimum.reduceat(values[order], starts[:-1][filled])
     return out
 
 
@@ -336,7 +356,9 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         row, x = _gather(n_order, n_starts, u)
         x = nbr[x, 1]
         qk = np.minimum(x, w[row]) * n0 + np.maximum(x, w[row])
-        hit = np.isin(qk, keys_all)
+        # keys_all is sorted (unique_edges sorts its rows): a search, not np.isin's sort
+        at = np.minimum(np.searchsorted(keys_all, qk), len(keys_all) - 1)
+        hit = keys_all[at] == qk
         common = np.bincount(row[hit], minlength=c)
         ok = common == 2
         reasons["link"] += int((~ok).sum())
@@ -406,27 +428,35 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # winner that passes is taken and blocks its ends' neighbours; one that fails drops out
         take = np.zeros(c, bool)
         side = np.zeros(c, np.int64)
-        live = np.isfinite(prio)
-        while live.any():
-            best = np.full(n0, np.inf)
-            np.minimum.at(best, u[live], prio[live])
-            np.minimum.at(best, w[live], prio[live])
-            grown = best.copy()
-            np.minimum.at(grown, edges[:, 0], best[edges[:, 1]])
-            np.minimum.at(grown, edges[:, 1], best[edges[:, 0]])
-            win = np.flatnonzero(live & (prio <= np.minimum(grown[u], grown[w])))
-            if not len(win):
+        # each step costs what its live candidates cost (not the whole mesh): Luby's steps under
+        # length-ordered priorities run for dozens of steps a round, most with few candidates
+        live_idx = np.flatnonzero(np.isfinite(prio))
+        best = np.full(n0, np.inf)
+        first_step = 0
+        while len(live_idx):
+            lu, lw, lp = u[live_idx], w[live_idx], prio[live_idx]
+            ends = np.concatenate([lu, lw])
+            np.minimum.at(best, lu, lp)
+            np.minimum.at(best, lw, lp)
+            row, nb = _gather(n_order, n_starts, ends)
+            grown = best[ends]
+            np.minimum.at(grown, row, best[nbr[nb, 1]])
+            best[ends] = np.inf                                  # reset what this step touched
+            win = live_idx[lp <= np.minimum(grown[:len(lu)], grown[len(lu):])]
+            first_step = first_step or len(win)
+            if not len(win) or len(win) < config.min_step_share * first_step:
                 break
             good, side_w = evaluate(win)
-            live[win] = False
             failed = np.concatenate([failed, (u * n0 + w)[win[~good]]])
             won = win[good]
             take[won] = True
             side[won] = side_w[good]
-            hit = np.zeros(n0, bool)
-            hit[u[won]] = hit[w[won]] = True
-            near = _dilate(hit, edges, 1)
-            live &= ~near[u] & ~near[w]
+            near = np.zeros(n0, bool)
+            won_ends = np.concatenate([u[won], w[won]])
+            near[won_ends] = True
+            near[nbr[_gather(n_order, n_starts, won_ends)[1], 1]] = True
+            live_idx = live_idx[(prio[live_idx] > np.minimum(grown[:len(lu)], grown[len(lu):]))
+                                & ~near[lu] & ~near[lw]]
         chosen = np.where(side[:, None] == 1, pos[1], pos[0])
         # two collapses may share an opposite vertex (each takes one from its valence)
         loss = np.bincount(opp[take].ravel(), minlength=n0)
