@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from tests.jax_logs import remesh_logged, write_test_mesh
+from tests.support.jax_logs import remesh_logged, write_test_mesh
 
 # Every jitted program of a remesh (priors included); a new stage belongs here by name.
 STAGE_PROGRAMS = {

@@ -12,7 +12,7 @@ import numpy as np
 
 from prs_jax import runtime
 from prs_jax.remesh.invariants import RemeshLimits
-from tests.jax_logs import remesh_logged, write_test_mesh
+from tests.support.jax_logs import remesh_logged, write_test_mesh
 
 STAGES = ("snap_vertices", "edit_loop")
 

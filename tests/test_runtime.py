@@ -42,7 +42,7 @@ LIBRARY = """
 import jax
 import numpy as np
 from prs_jax.remesh.pipeline import FieldProvider, RemeshConfig, remesh
-from tests import meshes
+from tests.support import meshes
 
 class Nothing(FieldProvider):
     def fields(self, v, f, lam):

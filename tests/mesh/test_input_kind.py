@@ -8,8 +8,8 @@ from prs_jax.mesh import MeshError, load_mesh, save_mesh
 from prs_jax.mesh.host import corner_angles_deg, input_profile, unique_edges
 from prs_jax.remesh.pipeline import RemeshConfig, prepare
 from prs_jax.shapes import box_shape, generate_shape, split_seed
-from tests import meshes
-from tests.shared_data import SHARED_DATA, require_shared_data
+from tests.support import meshes
+from tests.support.shared_data import SHARED_DATA, require_shared_data
 
 
 def quiet(*_a, **_k):

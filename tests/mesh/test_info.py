@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from prs_jax.mesh import info as info_mod
-from tests import meshes
+from tests.support import meshes
 
 
 def _reference(v, f, angle_deg):
@@ -96,7 +96,7 @@ def test_remesh_refuses_a_bad_input_before_importing_jax(tmp_path):
     no output, and jax never imported (the refusal takes about a second, not four)."""
     import trimesh
 
-    from tests.meshes import cube
+    from tests.support.meshes import cube
 
     v, f = cube()
     a, b = f[0][:2]

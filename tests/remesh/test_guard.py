@@ -9,7 +9,7 @@ from prs_jax.mesh import allocate, compute_topology
 from prs_jax.remesh.guard import GuardConfig, frozen_edge_mask, harm_region, measure_harm
 from prs_jax.remesh.pipeline import FieldProvider, RemeshConfig, remesh
 from prs_jax.shapes import box_shape
-from tests.test_pipeline import assert_valid_output
+from tests.support.remesh_checks import assert_valid_output
 
 quiet = lambda *a, **k: None  # noqa: E731
 

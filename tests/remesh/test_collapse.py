@@ -13,7 +13,7 @@ from prs_jax.mesh.info import invariant_summary
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.remesh.collapse import CollapseConfig, collapse_edges, point_triangle_distance
 from prs_jax.shapes import box_shape
-from tests.synthetic import cube_edge_distance
+from tests.support.synthetic import cube_edge_distance
 
 HALF = 0.5
 

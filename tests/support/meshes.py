@@ -1,4 +1,4 @@
-"""Tiny hand-built meshes with known answers (outward CCW orientation)."""
+"""Tiny hand-built meshes with known answers (outward CCW orientation), and write_obj to save one as an OBJ."""
 
 import numpy as np
 
@@ -49,3 +49,9 @@ def icosphere(subdivisions=2):
 
     s = trimesh.creation.icosphere(subdivisions=subdivisions)
     return np.asarray(s.vertices), np.asarray(s.faces)
+
+
+def write_obj(path, v, f):
+    lines = [f"v {x} {y} {z}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    path.write_text("\n".join(lines) + "\n")
+    return path

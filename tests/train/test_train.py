@@ -9,7 +9,7 @@ from experiments.configs import tiny
 from prs_jax.train.data import BatchIterator, ShardDataset
 from prs_jax.train.evaluate import evaluate, export_weights, load_priors
 from prs_jax.train.trainer import CheckpointError, Trainer
-from tests.synthetic import write_synthetic_shards
+from tests.support.synthetic import write_synthetic_shards
 
 QUIET = dict(print_fn=lambda *a, **k: None)
 

@@ -14,9 +14,9 @@ import sys
 import numpy as np
 import pytest
 
-from tests.synthetic import write_synthetic_shards
+from tests.support.synthetic import write_synthetic_shards
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 STEPS, SPLIT = 6, 3
 
 WORKER = r'''

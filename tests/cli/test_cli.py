@@ -7,19 +7,14 @@ import numpy as np
 import pytest
 
 from prs_jax.cli import main
-from tests import meshes
+from tests.support import meshes
+from tests.support.meshes import write_obj
 
 
 def run_cli(argv, capsys):
     code = main([str(a) for a in argv])
     out = capsys.readouterr()
     return code, out.out, out.err
-
-
-def write_obj(path, v, f):
-    lines = [f"v {x} {y} {z}" for x, y, z in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 def assert_one_line_error(code, err, *words):

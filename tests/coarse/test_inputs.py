@@ -11,7 +11,7 @@ from prs_jax.coarse.inputs import SIDECAR_FORMAT, mc_from_grid, mc_from_mesh, re
 from prs_jax.mesh.host import input_profile, surface_distance
 from prs_jax.mesh.info import invariant_summary
 from prs_jax.shapes import box_shape, signed_volume
-from tests.test_cli import write_obj
+from tests.support.meshes import write_obj
 
 
 def _closed(v, f):
@@ -144,7 +144,7 @@ def test_the_readme_python_example_runs_as_written(tmp_path, monkeypatch):
 
     import trimesh
 
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     block = next(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "mc_from_mesh" in b)
     s = box_shape((1.0, 0.7, 0.5))
     trimesh.Trimesh(s.verts, s.faces, process=False).export(tmp_path / "part.stl")
@@ -169,7 +169,7 @@ def test_the_readme_quickstart_commands_run_as_written(tmp_path):
 
     import trimesh
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     text = (root / "README.md").read_text()
     section = text.split("## Your own mesh, start to finish", 1)[1]
     block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)

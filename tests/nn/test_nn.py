@@ -6,7 +6,7 @@ import pytest
 
 from prs_jax.nn import losses, ops
 from prs_jax.nn.models import DGCNN, MeshCNN
-from tests.synthetic import cube_grid_mesh, make_patches, mesh_topology
+from tests.support.synthetic import cube_grid_mesh, make_patches, mesh_topology
 
 JIT = pytest.mark.parametrize("jit", [False, True], ids=["eager", "jit"])
 

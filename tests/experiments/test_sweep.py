@@ -5,7 +5,7 @@ import time
 import pytest
 
 from experiments import sweep
-from tests.synthetic import write_synthetic_shards
+from tests.support.synthetic import write_synthetic_shards
 
 ONLY = ["task=distance", "task=direction"]
 

@@ -9,7 +9,7 @@ import pytest
 from prs_jax import mesh as M
 from prs_jax import remesh as R
 from prs_jax.remesh import Reason
-from tests import meshes
+from tests.support import meshes
 
 JIT_MODES = [pytest.param(True, id="jit"), pytest.param(False, id="nojit")]
 LIMITS = R.RemeshLimits()

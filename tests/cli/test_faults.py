@@ -23,7 +23,7 @@ from prs_jax.mesh.io import save_mesh
 from prs_jax.priors import WEIGHTS_DIR
 from prs_jax.shapes import box_shape
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _inputs(folder: Path, n: int, res: int = 16) -> list:

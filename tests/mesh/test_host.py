@@ -1,0 +1,71 @@
+"""Host-side numpy mesh helpers (prs_jax.mesh.host): vertex normals, edge lookup, edge-face pairs, row
+unique."""
+
+import numpy as np
+
+from tests.support import meshes
+
+
+def test_host_vertex_normals_are_unit_outward_and_respect_the_face_mask():
+    """mesh.host.vertex_normals on a closed box: every normal is unit and points away from the
+    centre; with a face mask, a vertex none of whose faces is kept gets a zero normal."""
+    import trimesh
+
+    from prs_jax.mesh.host import vertex_normals
+
+    box = trimesh.creation.box((1.0, 2.0, 3.0))
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    n = vertex_normals(v, f)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+    assert np.all(np.einsum("ij,ij->i", n, v - v.mean(0)) > 0)
+    keep = ~np.isin(f, [0]).any(1)           # drop every face of vertex 0
+    m = vertex_normals(v, f, keep)
+    assert np.all(m[0] == 0) and np.allclose(np.linalg.norm(m[1:], axis=1), 1.0)
+
+
+def test_edge_lookup_finds_undirected_edges_and_reports_missing_ones():
+    from prs_jax.mesh.host import edge_lookup, surface_distance
+
+    edges = np.array([[3, 1], [0, 2], [2, 5], [4, 0]])
+    query = np.array([[1, 3], [2, 0], [5, 2], [0, 4], [1, 2], [7, 7]])
+    assert edge_lookup(edges, query).tolist() == [0, 1, 2, 3, -1, -1]
+    assert edge_lookup(np.zeros((0, 2), int), query).tolist() == [-1] * 6
+    # distance to a unit square in z = 0: the height above it, or the Euclidean distance beside it
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    d = surface_distance(np.array([[0.5, 0.5, 2.0], [2.0, 0.5, 0.0], [0.2, 0.3, -0.5]]), v, f)
+    assert np.allclose(d, [2.0, 1.0, 0.5])
+
+
+def test_edge_face_pairs_gives_each_interior_edge_its_two_faces_and_marks_the_rest():
+    from prs_jax.mesh.host import edge_face_pairs
+
+    v, f = meshes.icosphere(1)
+    f = np.asarray(f, np.int64)
+    open_f = f[1:]                          # drop one face: its three edges become boundary edges
+    edges, f1, f2 = edge_face_pairs(open_f)
+    assert len(edges) == 3 * len(f) // 2
+    two = f1 >= 0
+    assert int((~two).sum()) == 3 and np.all(f2[~two] == -1)
+    # each pair: two different faces that both hold the edge
+    for (a, b), x, y in zip(edges[two], f1[two], f2[two]):
+        assert x != y and {a, b} <= set(open_f[x]) and {a, b} <= set(open_f[y])
+    # the dropped face's edges are the ones without a pair
+    dropped = {tuple(sorted(e)) for e in [(f[0, 0], f[0, 1]), (f[0, 1], f[0, 2]), (f[0, 2], f[0, 0])]}
+    assert {tuple(e) for e in edges[~two]} == dropped
+
+
+def test_unique_rows_is_numpys_row_unique():
+    """Same rows, order, inverse and counts as np.unique(axis=0), which merge_vertices used."""
+    from prs_jax.mesh.host import unique_rows
+
+    rng = np.random.default_rng(3)
+    cases = [rng.integers(0, 4, (500, 3)).astype(np.float64),      # many repeats
+             np.array([[0.0, 1.0, 2.0], [-0.0, 1.0, 2.0], [1.0, 1.0, 1.0]]),   # -0.0 equals 0.0
+             rng.normal(size=(2000, 3)), rng.integers(0, 30, (4000, 2)), np.zeros((0, 3))]
+    for rows in cases:
+        u, inv, cnt = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+        u2, inv2, cnt2 = unique_rows(rows)
+        assert np.array_equal(u, u2) and np.array_equal(inv.reshape(-1), inv2)
+        assert np.array_equal(cnt, cnt2)
+    assert len(unique_rows(cases[1])[0]) == 2
