@@ -51,7 +51,7 @@ class Variant:
 
     priors: str
     remesh: dict = dataclasses.field(default_factory=dict)     # a callable value is called when the row runs
-    provider: dict = dataclasses.field(default_factory=dict)
+    provider: dict = dataclasses.field(default_factory=dict)   # the same
 
 
 def _default_collapse():
@@ -59,6 +59,15 @@ def _default_collapse():
     from prs_jax.remesh.collapse import CollapseConfig
 
     return CollapseConfig()
+
+
+def _refine(**changes):
+    """``RefineConfig(**changes)``, made when a row runs (the refinement module imports jax)."""
+    def make():
+        from prs_jax.priors.refine import RefineConfig
+
+        return RefineConfig(**changes)
+    return make
 
 
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, collapse=None, guard=None, resnap=False)
@@ -84,18 +93,18 @@ PRS_VARIANTS = {
     "PRS-oracle 2-pass corners": Variant("oracle", remesh=dict(passes=2, snap_corners=True)),
     "PRS-oracle collapse": Variant("oracle", remesh=_PAPER_PIPELINE),
     # refinement ablation: sides whose fit leaves more than 0.1λ RMS give no target
-    "PRS side-rms": Variant("learned", provider=dict(refine_max_side_rms=0.1)),
-    "PRS-oracle-band side-rms": Variant("oracle-band", provider=dict(max_side_rms=0.1)),
+    "PRS side-rms": Variant("learned", provider=dict(refine=_refine(max_side_rms=0.1))),
+    "PRS-oracle-band side-rms": Variant("oracle-band", provider=dict(refine=_refine(max_side_rms=0.1))),
     # near vertices without a refined target snap to the learned v + d̂ r̂ (the default
     # before the refined-only rule)
     "PRS learned-fallback": Variant("learned", provider=dict(learned_fallback=True)),
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
-    "PRS large-ball": Variant("learned", provider=dict(refine_small_radius=None)),
-    "PRS-oracle-band large-ball": Variant("oracle-band", provider=dict(small_radius=None)),
+    "PRS large-ball": Variant("learned", provider=dict(refine=_refine(small_radius=None))),
+    "PRS-oracle-band large-ball": Variant("oracle-band", provider=dict(refine=_refine(small_radius=None))),
     # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
-    "PRS global-sides": Variant("learned", provider=dict(refine_split_rms=None)),
-    "PRS-oracle-band global-sides": Variant("oracle-band", provider=dict(split_rms=None)),
+    "PRS global-sides": Variant("learned", provider=dict(refine=_refine(split_rms=None))),
+    "PRS-oracle-band global-sides": Variant("oracle-band", provider=dict(refine=_refine(split_rms=None))),
     # the learned pipeline with corner snapping, and the refinement's hint tolerance varied
     # (the default is 1.5λ since v4.2; 1λ before; experiments/results/hint_tolerance_val.md)
     "PRS corners": Variant("learned", remesh=dict(snap_corners=True)),
@@ -103,8 +112,8 @@ PRS_VARIANTS = {
     "PRS no-resnap": Variant("learned", remesh=dict(resnap=False)),
     "PRS-oracle no-resnap": Variant("oracle", remesh=dict(resnap=False)),
     # the refined targets that lie far off the input surface are withdrawn by default (0.65λ)
-    "PRS no-surface-gate": Variant("learned", provider=dict(refine_max_surface_dist=None)),
-    "PRS-oracle-band no-surface-gate": Variant("oracle-band", provider=dict(max_surface_dist=None)),
+    "PRS no-surface-gate": Variant("learned", provider=dict(refine=_refine(max_surface_dist=None))),
+    "PRS-oracle-band no-surface-gate": Variant("oracle-band", provider=dict(refine=_refine(max_surface_dist=None))),
     # the band head's decision threshold varied (the card's value, 0.315 for v4.3, is chosen on
     # validation data at 48-192 voxels; lower: more recall, more false positives)
     # the flip prior's decision P(s > α_s) > p varied (the default p is 1/2: score P - 1/2 > 0)
@@ -206,7 +215,8 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
         from prs_jax.remesh.pipeline import RemeshConfig, remesh
 
         variant = PRS_VARIANTS[name]
-        priors, overrides, kw = variant.priors, dict(variant.remesh), dict(variant.provider)
+        priors, overrides = variant.priors, dict(variant.remesh)
+        kw = {k: (v() if callable(v) else v) for k, v in variant.provider.items()}
         if priors in ("oracle", "oracle-band"):
             cls = OracleProvider if priors == "oracle" else BandOracleProvider
             provider = cls(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"], **kw)
@@ -218,7 +228,8 @@ def _run_method(name, case, *, seed, log, priors_dir="default"):
                 provider = OracleFlipsProvider(fields, flip, case["gt_verts"], case["gt_faces"],
                                                case["gt_feature_edges"], **kw)
             else:
-                provider = LearnedProvider(fields, flip, refine=(priors == "learned"), **kw)
+                refine = kw.pop("refine", True) if priors == "learned" else False
+                provider = LearnedProvider(fields, flip, refine=refine, **kw)
         overrides = {k: (v() if callable(v) else v) for k, v in overrides.items()}
         config = dataclasses.replace(RemeshConfig(voxel_size=case["lam"], seed=seed), **overrides)
         out = remesh(case["mc_verts"], case["mc_faces"], provider, config, log=log)

@@ -5,7 +5,7 @@ pre-release SDF model of the public NDC repository, converted to numpy with PyTo
 layouts; MIT licence). The weights are not shipped: :func:`find_ndc_weights` looks for them in
 ``$PRS_NDC_WEIGHTS``, then in ``shared/data/peers/ndc`` beside the repository (``../shared``).
 
-The model (checked against our own results, see ``tests/test_ndc.py``):
+The model (checked against our own results, see ``tests/baselines/test_ndc.py``):
 
 * input: the SDF at grid nodes in voxel units (cell edge = 1), negative inside, padded by 3
   nodes on every side with the sign of the nearest border node (NDC pads with ±10) and clipped

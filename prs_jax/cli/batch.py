@@ -40,7 +40,7 @@ def _pin_batch_worker(counter, jobs: int, marks: str | None = None) -> None:
 
 
 FAULT_KILL_WORKER = "PRS_FAULT_KILL_WORKER"
-"""Fault injection for the fault tests (``tests/test_faults.py``): a batch worker that takes the
+"""Fault injection for the fault tests (``tests/cli/test_faults.py``): a batch worker that takes the
 input named ``STEM`` kills itself with SIGKILL, once per batch (``STEM:always``: every time)."""
 
 

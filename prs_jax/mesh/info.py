@@ -6,7 +6,7 @@ module imports neither jax nor the padded-array core (importing jax alone takes 
 a jitted analysis compiles for every new mesh size). The counts follow the jitted invariant check
 (:func:`prs_jax.mesh.invariants.check_invariants`, which checks the remeshing output) definition
 for definition, in the same float32 arithmetic where a count depends on rounding (degenerate
-faces); ``tests/test_info.py`` checks the two agree on open, non-manifold, inconsistently oriented,
+faces); ``tests/mesh/test_info.py`` checks the two agree on open, non-manifold, inconsistently oriented,
 degenerate and duplicate-face meshes.
 """
 
@@ -21,7 +21,7 @@ from scipy.sparse.csgraph import connected_components
 from prs_jax.mesh.host import MeshError, input_profile, unique_edges, unique_rows, validate_arrays
 
 # |cross|² at or below this counts as a zero-area face (geometry.TINY_SQ; repeated here so that
-# this module stays free of jax; tests/test_info.py checks the two are equal)
+# this module stays free of jax; tests/mesh/test_info.py checks the two are equal)
 TINY_SQ = 1e-35
 # padded.ERROR_NONMANIFOLD_EDGE, the topology error bit of a non-manifold edge (test checks equality)
 ERROR_NONMANIFOLD_EDGE = 1 << 3
@@ -69,7 +69,7 @@ def _element_flags(v: np.ndarray, f: np.ndarray):
 
 def invariant_summary(verts: np.ndarray, faces: np.ndarray) -> dict:
     """The dict of ``check_invariants(allocate(verts, faces)).summary()``, computed with numpy:
-    the same keys and counts (tests/test_info.py checks them on broken meshes), no compilation.
+    the same keys and counts (tests/mesh/test_info.py checks them on broken meshes), no compilation.
     ``error`` carries the non-manifold bit the padded topology sets (no capacity can overflow
     here). The remeshing pipeline checks its input with this, before jax is imported."""
     v, f = validate_arrays(verts, faces)

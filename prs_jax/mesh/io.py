@@ -14,7 +14,7 @@ PLY is written as binary little-endian float32 vertices and ``uchar int`` triang
 OBJ as 8-decimal ``v`` and 1-based ``f`` lines, the layouts trimesh wrote (only the header
 comment differs; an OBJ of 100k faces in 0.08 s instead of 0.23 s). Anything else (normals,
 texture coordinates, groups, negative or slashed indices, other formats) goes through trimesh,
-imported then. tests/test_mesh_core.py checks that both paths give the same arrays.
+imported then. tests/mesh/test_io.py checks that both paths give the same arrays.
 """
 
 from __future__ import annotations

@@ -319,7 +319,7 @@ def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, erro
 
 def host_topology(mesh: PaddedMesh) -> MeshTopology:
     """:func:`compute_topology` of a concrete ``mesh``, computed with numpy on the host: array for
-    array the same result (tests/test_mesh_core.py compares them, overflow and non-manifold
+    array the same result (tests/mesh/test_topology.py compares them, overflow and non-manifold
     input included), placed on the device with ``jax.device_put``.
 
     Host code (the pipeline's stages, the warm-up) calls this instead of

@@ -5,7 +5,7 @@ spacing ``16 λ``, patches within ``32 λ`` of each seed capped at ``n_v`` verti
 Host side (numpy/scipy); the per-patch topology is computed by the jitted mesh core at one fixed
 capacity, so a whole dataset compiles once per patch size.
 
-Choices (documented here, tested in tests/test_data.py):
+Choices (documented here, tested in tests/patches/test_data_pipeline.py):
 
 * Distance from the seed is the shortest-path distance along mesh edges (Dijkstra bounded by the
   radius), so patches never jump across thin walls. The ``n_v`` nearest vertices are kept.
@@ -148,7 +148,7 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     500-vertex patches on a marching-cubes mesh, where ``radius`` is 32λ): a seed that finds
     ``max_verts`` vertices there has found its nearest ones, exactly; the others search again
     to ``radius``. The patches are those of a single search to ``radius``
-    (tests/test_data_pipeline.py), for about a fifth of the ball."""
+    (tests/patches/test_data_pipeline.py), for about a fifth of the ball."""
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)

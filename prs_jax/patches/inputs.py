@@ -30,7 +30,7 @@ def patch_geometry(pv: np.ndarray, pf: np.ndarray, n_verts: int, n_faces: int, e
     """Topology, cotangent weights and vertex normals of one padded patch (``pv f32[Nv, 3]``,
     ``pf i32[Nf, 3]`` with sentinel ``Nv``): the jitted mesh core's ``compute_topology`` and
     ``cotangent_weights`` in numpy, and the host's ``mesh.host.vertex_normals`` (float64, stored
-    as float32); tests/test_data_pipeline.py compares them with the jitted core. Returns
+    as float32); tests/patches/test_data_pipeline.py compares them with the jitted core. Returns
     ``(edges, n_edges, edge_opposite, edge_neighbors, edge_face_count, cot_weights, normals,
     error)``."""
     nv_cap, nf_cap = pv.shape[0], pf.shape[0]

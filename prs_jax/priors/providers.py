@@ -22,7 +22,7 @@ from prs_jax.mesh.host import edge_lookup
 from prs_jax.params import PAPER
 from prs_jax.priors.bending import bending_improvement
 from prs_jax.priors.inference import InferenceConfig, predict_fields, predict_improvement
-from prs_jax.priors.refine import REFINE_MAX_SURFACE_DIST, refine_snap_targets, targets_to_fields
+from prs_jax.priors.refine import RefineConfig, refine_snap_targets, targets_to_fields
 from prs_jax.priors.weights import apply_map, card_band_threshold, card_map
 from prs_jax.remesh.pipeline import FeatureFields, FieldProvider, RemeshConfig
 
@@ -68,15 +68,9 @@ class BandOracleProvider(OracleProvider):
 
     name = "oracle-band"
 
-    def __init__(self, *args, side_normal_deg: float | None = 3.0, max_side_rms: float | None = None,
-                 small_radius: float | None = 4.0, split_rms: float | None = 0.1,
-                 max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST, **kw):
+    def __init__(self, *args, refine: RefineConfig = RefineConfig(), **kw):
         super().__init__(*args, **kw)
-        self.side_normal_deg = side_normal_deg
-        self.max_surface_dist = max_surface_dist
-        self.split_rms = split_rms
-        self.max_side_rms = max_side_rms
-        self.small_radius = small_radius
+        self.refine = refine
         self.snap_band = PAPER.snap_band
 
     def for_config(self, config: RemeshConfig) -> "BandOracleProvider":
@@ -87,9 +81,7 @@ class BandOracleProvider(OracleProvider):
     def fields(self, verts, faces, lam) -> FeatureFields:
         exact = super().fields(verts, faces, lam)
         near = exact.distance <= self.snap_band
-        tg, ok = refine_snap_targets(verts, faces, near, lam, side_normal_deg=self.side_normal_deg,
-                                     max_side_rms=self.max_side_rms, small_radius=self.small_radius,
-                                     split_rms=self.split_rms, max_surface_dist=self.max_surface_dist)
+        tg, ok = refine_snap_targets(verts, faces, near, lam, **self.refine.kwargs())
         d, r = targets_to_fields(verts, tg, ok, lam)   # no target: ε, so it never snaps (no GT leaks in)
         return FeatureFields(distance=d, direction=r, refined=ok)
 
@@ -100,14 +92,15 @@ class LearnedProvider(FieldProvider):
     name = "learned"
     flip_threshold = 0.0
 
-    def __init__(self, field_priors, flip_prior, *, inference=None, refine: bool = True,
-                 refine_tolerance: float = 1.5, refine_side_normal_deg: float | None = 3.0,
-                 refine_max_side_rms: float | None = None, learned_fallback: bool = False,
-                 refine_small_radius: float | None = 4.0, refine_split_rms: float | None = 0.1,
+    def __init__(self, field_priors, flip_prior, *, inference=None, refine: RefineConfig | bool | None = True,
+                 refine_tolerance: float = 1.5, learned_fallback: bool = False,
                  band_threshold: float | None = None,
-                 refine_max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST,
                  flip_scores: str = "bending", bending_threshold: float = 0.0,
                  tta: int = 1, progress=None, show_progress: bool = False):
+        """``refine``: the geometric refinement of snap targets (:class:`RefineConfig`; True: its
+        defaults; None or False: the learned ``v + d̂ r̂`` as it is). ``refine_tolerance``: a
+        refined target farther than this (λ) from the learned hint ``v + d̂ r̂`` is rejected
+        (``docs/decisions/refined-snap-targets.md``)."""
         self.field_priors = list(field_priors)
         self.flip_prior = flip_prior
         # the patch settings the weights were trained with (their model cards), unless given
@@ -118,52 +111,22 @@ class LearnedProvider(FieldProvider):
         if int(tta) != 1:
             # the fields priors also see every patch in tta - 1 random rotations (InferenceConfig.tta)
             self.inference = dataclasses.replace(self.inference, tta=int(tta))
-        self.refine = refine
-        # a refined target farther than this (λ) from the learned hint v + d̂ r̂ is rejected. 1.5
-        # since the card's distance map (v4.2): on val:0-3 1.5, 2 and 3 gave +0.2 / +0.3 F^2λ /
-        # F_N^2λ over 1 at 64 voxels and level at 96, 0.75 -0.4 / -0.5
-        # (experiments/results/hint_tolerance_val.md)
+        self.refine = RefineConfig() if refine is True else (refine or None)
         self.refine_tolerance = refine_tolerance
-        # band faces whose normals agree within this angle join a side (refine_snap_targets'
-        # side_normal_deg; None: the original rule). On 6 val shapes at 96 voxels with the
-        # learned band, 3° raised the refined fraction of near vertices from 0.68 to 0.83 and
-        # the share within 0.05λ from 0.66 to 0.83 (experiments/results/refine_targets_*.md).
-        self.refine_side_normal_deg = refine_side_normal_deg
-        self.refine_max_side_rms = refine_max_side_rms   # refine_snap_targets' max_side_rms (λ)
-        # refine_snap_targets' small_radius (λ): a second fit in 4λ balls where the 8λ ball's
-        # sides fit badly. Chosen on val shapes with the GT band (coverage 0.978 -> 0.997, q90
-        # error 0.146 -> 0.069λ; experiments/results/refine_targets_small_ball_val.md); end to
-        # end on val:0-3 at 64/96 level or better (+0.5 on a gear). None: the 8λ ball alone.
-        self.refine_small_radius = refine_small_radius
-        # refine_snap_targets' split_rms (λ): inside each ball, a side that fits worse than this
-        # and whose normals form two tight clusters is split in two (two sides joined through a
-        # hole in the band). On test:0 at 128 voxels (a flange) it raised the refined vertices
-        # from 9,724 to 11,840 of 11,871 near ones; 0.05-0.2 gave the same; on val shapes the
-        # share within 0.05λ rose slightly at 64 and 96 voxels (refine_targets_split_val.md). None:
-        # sides are the global components alone.
-        self.refine_split_rms = refine_split_rms
-        # refine_snap_targets' max_surface_dist (λ): a refined target farther than this from the
-        # input mesh is withdrawn (REFINE_MAX_SURFACE_DIST says why 0.65λ)
-        self.refine_max_surface_dist = refine_max_surface_dist
-        # which flip scores: "bending" (the default since 8c84654: the drop in total absolute
-        # bending, priors/bending.py, less bending_threshold λ·rad), "learned" (the flip prior's
-        # P(s > α_s) - 1/2, the paper's) or "both" (an edge flips when either says so). On val:0-7
-        # bending at threshold 0 raised F_N^2λ from 87.5 to 88.7 at 64 voxels and from 89.2 to
-        # 90.5 at 96, every shape up, and skips the flip prior's inference (GT flip scores: 88.8
-        # at 64); thresholds 0.01-0.2 and "both" scored lower (experiments/results/bending_flips_val.md)
+        # which flip scores: "bending" (the drop in total absolute bending, priors/bending.py,
+        # less bending_threshold λ·rad), "learned" (the flip prior's P(s > α_s) - 1/2, the
+        # paper's) or "both" (an edge flips when either says so); docs/decisions/bending-flips.md
         if flip_scores not in ("learned", "bending", "both"):
             raise ValueError(f"flip_scores must be 'learned', 'bending' or 'both', got {flip_scores!r}")
         self.flip_scores = flip_scores
         self.bending_threshold = float(bending_threshold)
         # near vertices the refinement gives no target snap to the learned v + d̂ r̂ (True), or
-        # stay where they are (False, the default since v4: on val:0-3 it gave +2.1/+2.5
-        # F^2λ/F_N^2λ at 64 voxels and +0.4/+0.4 at 96, no case worse, and on the real meshes
-        # at 64 voxels +0.9/+0.7 with no mesh worse; experiments/results/refined_only_val.md)
+        # stay where they are (False; docs/decisions/refined-only-snaps.md)
         self.learned_fallback = learned_fallback
         self.progress = progress
         self.show_progress = show_progress   # progress bars over the patches (stderr)
-        # The refinement fits targets for the vertices that will snap; for_config() sets it to
-        # RemeshConfig.snap_threshold (it was a hard-coded 2.0 that ignored the setting).
+        # the refinement fits targets for the vertices that will snap; for_config() sets it to
+        # RemeshConfig.snap_threshold
         self.snap_band = PAPER.snap_band
         # A prior with a band head decides which vertices are near a feature by its fused
         # probability P(d <= 2λ) >= band_threshold (the card's value, chosen on validation data;
@@ -207,13 +170,8 @@ class LearnedProvider(FieldProvider):
             return FeatureFields(distance=d, direction=r, distance_spread=spread,
                                  band_probability=band_probability, stats=out)
         hint = verts + (d * lam)[:, None] * r
-        tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint,
-                                     hint_tolerance=self.refine_tolerance,
-                                     side_normal_deg=self.refine_side_normal_deg,
-                                     max_side_rms=self.refine_max_side_rms,
-                                     small_radius=self.refine_small_radius,
-                                     split_rms=self.refine_split_rms,
-                                     max_surface_dist=self.refine_max_surface_dist)
+        tg, ok = refine_snap_targets(verts, faces, near, lam, hint=hint, hint_tolerance=self.refine_tolerance,
+                                     **self.refine.kwargs())
         d2, r2 = targets_to_fields(verts, tg, ok, lam)
         if not self.learned_fallback:
             d = self._never_snaps(d)    # unrefined vertices stay put

@@ -27,6 +27,7 @@ not jittable. Units: world units; ``voxel_size`` is λ.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -43,6 +44,38 @@ from prs_jax.priors.inference import inference_threads
 # of the truth lie within 0.56λ of the MC33 surface at the 99th percentile and 0.61λ at the 99.9th;
 # 0.65λ keeps 99.98% of them and withdraws 9% of the targets more than 0.5λ off.
 REFINE_MAX_SURFACE_DIST = 0.65
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineConfig:
+    """The refinement settings the providers share: keywords of :func:`refine_snap_targets`
+    (lengths in λ). The defaults were chosen on validation shapes; each has its decision record.
+
+    Attributes:
+      side_normal_deg: band faces whose normals agree within this angle join a side, so sides
+        survive where the band covers them (``docs/decisions/side-normal-agreement.md``).
+      small_radius: a second fit in balls of this radius where the 8λ ball's sides fit badly
+        (``docs/decisions/two-ball-sizes.md``).
+      split_rms: inside each ball, a side that fits worse than this and whose normals form two
+        tight clusters is split in two (``docs/decisions/ball-local-side-split.md``).
+      max_surface_dist: a target farther than this from the input mesh is withdrawn
+        (:data:`REFINE_MAX_SURFACE_DIST`, ``docs/decisions/surface-gate.md``).
+      max_side_rms: a side whose fit leaves a larger RMS residual gives no target (None: off).
+    None switches a rule off.
+    """
+
+    side_normal_deg: float | None = 3.0
+    small_radius: float | None = 4.0
+    split_rms: float | None = 0.1
+    max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST
+    max_side_rms: float | None = None
+
+    def replace(self, **changes) -> "RefineConfig":
+        return dataclasses.replace(self, **changes)
+
+    def kwargs(self) -> dict:
+        """These settings as :func:`refine_snap_targets` keywords."""
+        return dataclasses.asdict(self)
 
 
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:

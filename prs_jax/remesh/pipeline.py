@@ -11,6 +11,7 @@ Units: fields are in λ (the voxel size); meshes in world units.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import time
 from typing import Callable
@@ -324,133 +325,222 @@ def _snap_corners(mesh, corners, lam, config: RemeshConfig, frozen_pad, *, tries
     return mesh, dataclasses.replace(first, applied=np.int32(done.sum())), moved
 
 
+@dataclasses.dataclass
+class _EditState:
+    """What the edit stages of one :func:`_edit` run hand on: the mesh and its topology, the
+    vertices on a feature, the snap targets and masks for the re-snaps, the report so far."""
+
+    mesh: object
+    topology: object
+    snapped: np.ndarray
+    frozen_np: np.ndarray | None
+    frozen_pad: object
+    sure: object = None
+    targets: tuple | None = None
+    resnap_rounds: list = dataclasses.field(default_factory=list)
+    report: dict = dataclasses.field(default_factory=dict)
+    started: float = 0.0          # time.perf_counter() when the running stage began
+
+
+@dataclasses.dataclass(frozen=True)
+class _EditContext:
+    """The fixed inputs of one :func:`_edit` run."""
+
+    v: np.ndarray
+    lam: float
+    fields: FeatureFields | None
+    improvement_fn: Callable | None
+    config: "RemeshConfig"
+    corners: np.ndarray | None
+
+
+@dataclasses.dataclass(frozen=True)
+class EditStage:
+    """One step of the edit: ``run(state, ctx)`` changes ``state`` and returns the reports it
+    made (``{name: StageReport}``, timed by the wrapper from the stage's start, warm-up wait
+    included; or dicts the stage timed itself) or None; ``applies(ctx)`` says
+    whether the step runs at all; ``ready`` names the warm-up program it waits for;
+    ``callback`` the stage name notebooks see after it (None: no callback)."""
+
+    name: str
+    applies: Callable
+    run: Callable
+    ready: str | None = None
+    callback: str | None = None
+
+
+def _stage_snap(state: _EditState, ctx: _EditContext):
+    """The paper's snap (vertices within the band move to ``v + d r`` where the invariants
+    allow), then the corner snap when corners are given."""
+    mesh, vc = state.mesh, state.mesh.vert_capacity
+    state.topology = _topology(mesh) if state.topology is None else state.topology
+    dist = np.asarray(ctx.fields.distance, np.float32)
+    d, r = jax.device_put((pad_rows(dist, vc, TRUNCATION), pad_rows(ctx.fields.direction, vc, 0.0)))
+    # frozen vertices are skipped through the snap's own confidence mask; without frozen
+    # vertices the mask is all ones (the same snap), so the guard's re-runs reuse the first
+    # run's compiled program instead of tracing and compiling a second one
+    state.sure = jax.device_put(np.ones((vc,), np.float32) if state.frozen_np is None
+                                else (~state.frozen_np).astype(np.float32))
+    state.mesh, srep = snap_vertices(mesh, state.topology, d, r, voxel_size=float(ctx.lam),
+                                     threshold=ctx.config.snap_threshold, limits=ctx.config.limits,
+                                     confidence=state.sure)
+    n = len(ctx.v)
+    on_feature = dist <= PAPER.on_feature
+    if state.frozen_np is not None:
+        on_feature &= ~state.frozen_np[:n]
+    state.snapped = np.asarray(srep.extra["moved"])[:n] | on_feature
+    state.targets = _snap_targets(ctx.v, ctx.fields, ctx.lam, ctx.config) if ctx.config.resnap else None
+    out = {"snap": srep.timed_since(state.started).to_dict()}
+    if ctx.corners is not None and len(ctx.corners):
+        # a vertex near each corner of the feature graph onto it (config.snap_corners)
+        t0 = time.perf_counter()
+        state.mesh, crep, moved = _snap_corners(state.mesh, ctx.corners, ctx.lam, ctx.config, state.frozen_pad,
+                                                topology=state.topology)
+        state.snapped |= moved[:n]
+        out["corners"] = crep.timed_since(t0).to_dict()
+    return out
+
+
+def _stage_flip(state: _EditState, ctx: _EditContext):
+    """The flip sets: each set scores every edge (the priors, or the bending gain) and flips
+    the independent improving ones, under the invariants; frozen edges score -inf."""
+    frozen_pad, improvement_fn = state.frozen_pad, ctx.improvement_fn
+
+    def scores(m, topology):
+        s = improvement_fn(m, topology)
+        if frozen_pad is not None:
+            s = np.where(np.asarray(frozen_edge_mask(topology, frozen_pad)), -np.inf,
+                         np.asarray(s)).astype(np.float32)
+        return s
+
+    c = ctx.config
+    state.mesh, state.topology, frep = flip_sets(state.mesh, scores, n_sets=c.flip_sets, threshold=c.flip_threshold,
+                                                 max_iters=c.flip_max_iters, limits=c.limits,
+                                                 topology=state.topology, return_topology=True)
+    return {"flip": frep}
+
+
+def _post(state: _EditState, ctx: _EditContext):
+    """One postprocess call on the state's mesh. Edges between two snapped vertices (on the
+    feature) are never flipped; re-evaluated every iteration, so edges created on the feature
+    are kept too. The flips around frozen vertices are forbidden by a mask aligned to this
+    call's topology (the loop carries it by vertex pair; a mask of an earlier topology would
+    protect the wrong edges after the flips in between)."""
+    m, t, c = state.mesh, state.topology, ctx.config
+    protected = None if state.frozen_pad is None else frozen_edge_mask(t, state.frozen_pad)
+    on_feature = None
+    if c.protect_features and state.snapped.any():
+        on_feature = jax.device_put(pad_rows(state.snapped, m.vert_capacity, False))
+    state.mesh, state.topology, rep = postprocess(m, dot_threshold=c.post_dot, protected_edges=protected,
+                                                  protected_vertices=on_feature, max_iters=c.post_max_iters,
+                                                  limits=c.limits, topology=t, return_topology=True)
+    return rep
+
+
+def _stage_post(state: _EditState, ctx: _EditContext):
+    """The paper's postprocess: flips that improve the worst normal agreement."""
+    state.topology = _topology(state.mesh) if state.topology is None else state.topology
+    return {"post": _post(state, ctx)}
+
+
+def _stage_resnap(state: _EditState, ctx: _EditContext, *, then_post: bool = False):
+    """The vertices the snap's invariants refused, again against the faces the flips left
+    (same targets, no priors); after the postprocess (``then_post``) a postprocess around
+    what moved follows, with its edges on the feature now protected. A round is recorded for
+    the ``resnap`` report; nothing is reported on its own."""
+    t0 = time.perf_counter()
+    state.mesh, rrep, moved = _resnap(state.mesh, state.topology, state.targets, ctx.lam, ctx.config, state.sure)
+    state.snapped |= moved
+    entry = rrep.to_dict()
+    if then_post:
+        post_applied = 0
+        if moved.any():
+            post_applied = int(_post(state, ctx).to_dict().get("applied", 0))
+        entry["post_applied"] = post_applied
+    state.resnap_rounds.append(dict(entry, seconds=time.perf_counter() - t0))
+    return None
+
+
+def _stage_resnap_summary(state: _EditState, ctx: _EditContext):
+    """The re-snap rounds as one report."""
+    rounds = state.resnap_rounds
+    return {"resnap": dict(proposed=int(rounds[0].get("proposed", 0)),
+                           applied=int(sum(r.get("applied", 0) for r in rounds)),
+                           seconds=float(sum(r["seconds"] for r in rounds)), rounds=rounds)}
+
+
+def _resnaps(ctx: _EditContext) -> bool:
+    return ctx.fields is not None and bool(ctx.config.resnap)
+
+
+# The edit, in order. _edit runs each stage that applies through one wrapper (warm-up wait,
+# timing, report, log line, notebook callback); a new stage is one entry here.
+EDIT_STAGES = (
+    EditStage("snap", lambda ctx: ctx.fields is not None, _stage_snap, ready="snap", callback="snap"),
+    EditStage("flip", lambda ctx: ctx.improvement_fn is not None, _stage_flip, ready="flip", callback="flip"),
+    EditStage("resnap-after-flip", lambda ctx: _resnaps(ctx) and ctx.improvement_fn is not None, _stage_resnap),
+    EditStage("post", lambda ctx: bool(ctx.config.post), _stage_post, ready="post", callback="post"),
+    EditStage("resnap-after-post", lambda ctx: _resnaps(ctx) and bool(ctx.config.post),
+              functools.partial(_stage_resnap, then_post=True)),
+    EditStage("resnap", lambda ctx: _resnaps(ctx) and (ctx.improvement_fn is not None or bool(ctx.config.post)),
+              _stage_resnap_summary, callback="resnap"),
+)
+
+
+def _stage_line(name: str, rep: dict, suffix: str, ctx: _EditContext) -> str:
+    """The log line of a stage's report."""
+    head = f"{name}{suffix}: "
+    if name == "snap":
+        return head + f"{rep.get('applied', 0)} of {rep.get('proposed', 0)} vertices moved ({rep['seconds']:.1f} s)"
+    if name == "corners":
+        return head + (f"{rep.get('applied', 0)} of {len(ctx.corners)} corners got a vertex "
+                       f"({rep.get('proposed', 0)} within {ctx.config.corner_radius:g}λ)")
+    if name == "flip":
+        return head + (f"{rep['applied']} edges flipped in {ctx.config.flip_sets} sets ({rep['seconds']:.1f} s)")
+    if name == "post":
+        return f"postprocess{suffix}: {rep['applied']} edges flipped ({rep['seconds']:.1f} s)"
+    if name == "resnap":
+        return head + (f"{rep['applied']} of {rep['proposed']} vertices that had not reached their target "
+                       f"moved after the flips ({rep['seconds']:.1f} s)")
+    return head + ", ".join(f"{k} {v}" for k, v in rep.items() if isinstance(v, (int, float)))
+
+
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
           frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix="", ready=None,
-          topology=None):
-    """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``; vertices marked
-    ``frozen`` keep their position and every face around them (the guard's re-runs).
-    ``corners f[K, 3]`` (optional) are snapped to after the snap. ``suffix`` names the stages
-    of a later pass (``snap2``...). ``ready(stage)`` (a :class:`~prs_jax.remesh.warmup.StageWarmup`'s)
-    is called before each stage. ``topology``: that of ``allocate(v, f)`` when the caller has it
-    (the guard's re-runs start from the same mesh). The topology is carried from stage to stage:
-    a snap moves vertices only, and the flip loops return the topology they end with (the same
-    arrays as :func:`compute_topology`), so no stage sorts the edges again (about 70 ms per
-    stage at 100k faces). Returns ``(mesh, snapped bool[V], report)``."""
+          topology=None, stages=EDIT_STAGES):
+    """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``: the :data:`EDIT_STAGES`
+    that apply, in order. Vertices marked ``frozen`` keep their position and every face around
+    them (the guard's re-runs). ``corners f[K, 3]`` (optional) are snapped to after the snap.
+    ``suffix`` names the stages of a later pass (``snap2``...). ``ready(stage)`` (a
+    :class:`~prs_jax.remesh.warmup.StageWarmup`'s) is called before each stage that compiles.
+    ``topology``: that of ``allocate(v, f)`` when the caller has it (the guard's re-runs start
+    from the same mesh). The topology is carried from stage to stage: a snap moves vertices
+    only, and the flip loops return the topology they end with (the same arrays as
+    :func:`compute_topology`), so no stage sorts the edges again (about 70 ms per stage at 100k
+    faces). Returns ``(mesh, snapped bool[V], report)``."""
     ready = ready or (lambda stage: None)
-    report: dict = {}
     mesh = allocate(v, f)
-    topo = topology
     vc = mesh.vert_capacity
     # host arrays go to the device with jax.device_put: jnp.asarray, eager jnp ops and slices of
     # device arrays each compile a small program in every new process (seconds per CLI call)
     frozen_np = None if frozen is None or not frozen.any() else pad_rows(frozen, vc, False)
-    frozen_pad = None if frozen_np is None else jax.device_put(frozen_np)
-    snapped = np.zeros(len(v), bool)
-    resnap_rounds: list = []
-    if fields is not None:
-        t0 = time.perf_counter()
-        ready("snap")
-        topo = _topology(mesh) if topo is None else topo
-        dist = np.asarray(fields.distance, np.float32)
-        d, r = jax.device_put((pad_rows(dist, vc, TRUNCATION), pad_rows(fields.direction, vc, 0.0)))
-        # frozen vertices are skipped through the snap's own confidence mask; without frozen
-        # vertices the mask is all ones (the same snap), so the guard's re-runs reuse the first
-        # run's compiled program instead of tracing and compiling a second one
-        sure = jax.device_put(np.ones((vc,), np.float32) if frozen_np is None
-                              else (~frozen_np).astype(np.float32))
-        new_mesh, srep = snap_vertices(mesh, topo, d, r, voxel_size=float(lam),
-                                       threshold=config.snap_threshold, limits=config.limits,
-                                       confidence=sure)
-        on_feature = dist <= PAPER.on_feature
-        if frozen is not None:
-            on_feature &= ~frozen
-        snapped = np.asarray(srep.extra["moved"])[: len(v)] | on_feature
-        targets = _snap_targets(v, fields, lam, config) if config.resnap else None
-        mesh = new_mesh
-        report["snap"] = srep.timed_since(t0).to_dict()
-        log(f"snap{suffix}: {report['snap'].get('applied', 0)} of {report['snap'].get('proposed', 0)} "
-            f"vertices moved ({report['snap']['seconds']:.1f} s)")
-        if corners is not None and len(corners):
-            t0 = time.perf_counter()
-            mesh, crep, moved = _snap_corners(mesh, corners, lam, config, frozen_pad, topology=topo)
-            snapped |= moved[: len(v)]
-            report["corners"] = crep.timed_since(t0).to_dict()
-            log(f"corners{suffix}: {report['corners'].get('applied', 0)} of {len(corners)} corners got "
-                f"a vertex ({report['corners'].get('proposed', 0)} within {config.corner_radius:g}λ)")
-        if stage_callback:
-            stage_callback("snap" + suffix, *mesh.to_numpy())
-    if improvement_fn is not None:
-        t0 = time.perf_counter()
-        ready("flip")
-        threshold = config.flip_threshold
-
-        def scores(m, topology):
-            s = improvement_fn(m, topology)
-            if frozen_pad is not None:
-                s = np.where(np.asarray(frozen_edge_mask(topology, frozen_pad)), -np.inf,
-                             np.asarray(s)).astype(np.float32)
-            return s
-
-        mesh, topo, frep = flip_sets(mesh, scores, n_sets=config.flip_sets, threshold=threshold,
-                                     max_iters=config.flip_max_iters, limits=config.limits,
-                                     topology=topo, return_topology=True)
-        report["flip"] = frep.timed_since(t0).to_dict()
-        log(f"flip{suffix}: {report['flip']['applied']} edges flipped in {config.flip_sets} sets "
-            f"({report['flip']['seconds']:.1f} s)")
-        if stage_callback:
-            stage_callback("flip" + suffix, *mesh.to_numpy())
-        if fields is not None and config.resnap:
-            t0 = time.perf_counter()
-            mesh, rrep, moved = _resnap(mesh, topo, targets, lam, config, sure)
-            snapped |= moved
-            resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0))
-    if config.post:
-        t0 = time.perf_counter()
-        ready("post")
-        topo = _topology(mesh) if topo is None else topo
-
-        def post(m, t):
-            # edges between two snapped vertices (on the feature) are never flipped; re-evaluated
-            # every iteration, so edges created on the feature are kept too. The flips around
-            # frozen vertices are forbidden by a mask aligned to this call's topology (the
-            # loop carries it by vertex pair; a mask of an earlier topology would protect
-            # the wrong edges after the flips in between)
-            protected = None if frozen_pad is None else frozen_edge_mask(t, frozen_pad)
-            on_feature = None
-            if config.protect_features and snapped.any():
-                on_feature = jax.device_put(pad_rows(snapped, m.vert_capacity, False))
-            return postprocess(m, dot_threshold=config.post_dot, protected_edges=protected,
-                               protected_vertices=on_feature, max_iters=config.post_max_iters,
-                               limits=config.limits, topology=t, return_topology=True)
-
-        mesh, topo, prep = post(mesh, topo)
-        report["post"] = prep.timed_since(t0).to_dict()
-        log(f"postprocess{suffix}: {report['post']['applied']} edges flipped "
-            f"({report['post']['seconds']:.1f} s)")
-        if stage_callback:
-            stage_callback("post" + suffix, *mesh.to_numpy())
-        if fields is not None and config.resnap:
-            # the postprocess flips change the faces again: one more try, and a postprocess
-            # around what moved (its edges on the feature now protected)
-            t0 = time.perf_counter()
-            mesh, rrep, moved = _resnap(mesh, topo, targets, lam, config, sure)
-            snapped |= moved
-            post_applied = 0
-            if moved.any():
-                mesh, topo, prep2 = post(mesh, topo)
-                post_applied = int(prep2.to_dict().get("applied", 0))
-            resnap_rounds.append(dict(rrep.to_dict(), seconds=time.perf_counter() - t0,
-                                      post_applied=post_applied))
-    if resnap_rounds:
-        report["resnap"] = dict(proposed=int(resnap_rounds[0].get("proposed", 0)),
-                                applied=int(sum(r.get("applied", 0) for r in resnap_rounds)),
-                                seconds=float(sum(r["seconds"] for r in resnap_rounds)),
-                                rounds=resnap_rounds)
-        log(f"resnap{suffix}: {report['resnap']['applied']} of {report['resnap']['proposed']} vertices "
-            f"that had not reached their target moved after the flips ({report['resnap']['seconds']:.1f} s)")
-        if stage_callback:
-            stage_callback("resnap" + suffix, *mesh.to_numpy())
-    return mesh, snapped, report
+    state = _EditState(mesh=mesh, topology=topology, snapped=np.zeros(len(v), bool), frozen_np=frozen_np,
+                       frozen_pad=None if frozen_np is None else jax.device_put(frozen_np))
+    ctx = _EditContext(v=v, lam=lam, fields=fields, improvement_fn=improvement_fn, config=config,
+                       corners=corners)
+    for stage in stages:
+        if not stage.applies(ctx):
+            continue
+        state.started = time.perf_counter()
+        if stage.ready is not None:
+            ready(stage.ready)
+        for name, rep in (stage.run(state, ctx) or {}).items():
+            rep = rep.timed_since(state.started).to_dict() if isinstance(rep, StageReport) else rep
+            state.report[name] = rep
+            log(_stage_line(name, rep, suffix, ctx))
+        if stage_callback and stage.callback:
+            stage_callback(stage.callback + suffix, *state.mesh.to_numpy())
+    return state.mesh, state.snapped, state.report
 
 
 def _snap_targets(v, fields: FeatureFields, lam, config: RemeshConfig):
@@ -699,7 +789,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
                 f"{last['bad_samples'] + last['bad_vertices']} deviations remain")
     out_v, out_f = mesh.to_numpy()
     # the output is checked like the input, on the host (mesh.info.invariant_summary: the jitted
-    # check's counts, tests/test_info.py): its program cost 1.7 s of a first call's compilation
+    # check's counts, tests/mesh/test_info.py): its program cost 1.7 s of a first call's compilation
     final = invariant_summary(out_v, out_f)
     report["invariants"] = final
     report["seconds"] = time.perf_counter() - t_all

@@ -26,7 +26,7 @@ interchangeable between device counts (restore lays the arrays out for the curre
   workdir must be on a file system all hosts share. (Multi-host is untested here; every host
   loads the full global batch from the shards, which costs I/O but keeps the batches identical.)
 - CPU test of the sharded path: ``XLA_FLAGS=--xla_force_host_platform_device_count=2``
-  (see tests/test_data_parallel.py).
+  (see tests/train/test_data_parallel.py).
 """
 from __future__ import annotations
 
