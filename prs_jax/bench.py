@@ -38,7 +38,7 @@ __all__ = ["run_bench", "parse_gt_specs", "available_methods", "PRS_METHODS",
 # "PRS" is the product default (learned priors + geometric refinement of snap targets);
 # "PRS (paper)" uses the learned targets as they are and the flip prior's flips, the paper's
 # configuration.
-# Ablation variants: name -> Variant. The defaults are no collapse and the do-no-harm guard on;
+# Ablation variants: name -> Variant. The defaults are the feature-aware collapse and the do-no-harm guard on;
 # "(paper)" is the paper's pipeline: learned targets as they are, the 33% short-edge collapse
 # (unbounded), no guard.
 
@@ -83,9 +83,12 @@ PRS_VARIANTS = {
     "PRS no-guard": Variant("learned", remesh=dict(guard=None)),
     "PRS collapse": Variant("learned", remesh=_PAPER_PIPELINE),
     "PRS bounded-collapse": Variant("learned", remesh=dict(collapse_fraction=0.33, collapse=None)),
-    # the feature-aware collapse (remesh.collapse; off by default): each collapse checked on its own
+    # the feature-aware collapse (remesh.collapse) is the default; "safe-collapse" names it
+    # explicitly, "no-collapse" is the uncollapsed pipeline (every input vertex kept)
     "PRS safe-collapse": Variant("learned", remesh=dict(collapse=_default_collapse)),
     "PRS-oracle safe-collapse": Variant("oracle", remesh=dict(collapse=_default_collapse)),
+    "PRS no-collapse": Variant("learned", remesh=dict(collapse=None)),
+    "PRS-oracle no-collapse": Variant("oracle", remesh=dict(collapse=None)),
     "PRS-oracle no-guard": Variant("oracle", remesh=dict(guard=None)),
     # beyond the paper: a second snap/flip pass (priors rerun on pass 1's output), and corners
     "PRS 2-pass": Variant("learned", remesh=dict(passes=2)),

@@ -49,17 +49,17 @@ class RemeshConfig:
     """Settings of :func:`remesh` (paper defaults unless noted)."""
 
     voxel_size: float | None = None      # λ; estimated from the mesh when None
-    # Faces kept by the paper's short-edge collapse (PAPER.collapse_fraction = 0.33); None: off,
-    # our default. On generated test shapes at 64 voxels the collapse costs PRS 23 points of
-    # near-feature F (experiments/results/collapse.md) and leaves every region the priors
-    # miss worse than the input. When on, it is bounded: skipped when more than
+    # Faces kept by the paper's uniform short-edge collapse before the priors
+    # (PAPER.collapse_fraction = 0.33); None: off, the default
+    # (docs/decisions/no-default-collapse.md). When on, it is bounded: skipped when more than
     # collapse_max_harm of the input vertices end farther than the guard tolerance from it.
     collapse_fraction: float | None = None
     collapse_max_harm: float = 0.01
-    # The feature-aware collapse (remesh.collapse): after the priors, on the dense mesh they saw,
-    # each collapse checked on its own; the snap, flips and guard then work on the collapsed
-    # mesh (remaining harm: collapsed again once, around it). None: off (the input's vertices).
-    collapse: CollapseConfig | None = None
+    # The feature-aware collapse (remesh.collapse), on by default: after the priors, on the
+    # dense mesh they saw, each collapse checked on its own; the snap, flips and guard then
+    # work on the collapsed mesh (remaining harm: collapsed again once, around it). None: off
+    # (the output keeps the input's vertices). docs/decisions/feature-aware-collapse.md
+    collapse: CollapseConfig | None = CollapseConfig()
     snap: bool = True
     flip: bool = True
     post: bool = True
@@ -507,7 +507,7 @@ def _stage_line(name: str, rep: dict, suffix: str, ctx: _EditContext) -> str:
 
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
           frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix="", ready=None,
-          topology=None, stages=EDIT_STAGES):
+          topology=None, capacity=None, stages=EDIT_STAGES):
     """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``: the :data:`EDIT_STAGES`
     that apply, in order. Vertices marked ``frozen`` keep their position and every face around
     them (the guard's re-runs). ``corners f[K, 3]`` (optional) are snapped to after the snap.
@@ -517,9 +517,10 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     from the same mesh). The topology is carried from stage to stage: a snap moves vertices
     only, and the flip loops return the topology they end with (the same arrays as
     :func:`compute_topology`), so no stage sorts the edges again (about 70 ms per stage at 100k
-    faces). Returns ``(mesh, snapped bool[V], report)``."""
+    faces). ``capacity``: ``(vert_capacity, face_capacity)`` to pad to (:func:`_allocate`).
+    Returns ``(mesh, snapped bool[V], report)``."""
     ready = ready or (lambda stage: None)
-    mesh = allocate(v, f)
+    mesh = _allocate(v, f, capacity)
     vc = mesh.vert_capacity
     # host arrays go to the device with jax.device_put: jnp.asarray, eager jnp ops and slices of
     # device arrays each compile a small program in every new process (seconds per CLI call)
@@ -613,10 +614,29 @@ class _CachedImprovement:
         return jax.device_put(aligned_scores(edges, scores, topology))
 
 
+def _collapsed_size_guess(face_fraction: float, faces: int) -> int:
+    """The faces the warm-up compiles the edit stages for before the collapse has run: the
+    target plus 15% (the collapse's replay around harm keeps a few more), plus up to a fifth of
+    the input on meshes under 50k faces, where features and thin parts hold a larger share of
+    the faces (at 12k faces the collapse stops near 46%); padding a small mesh costs little."""
+    share = face_fraction * 1.15 + 0.2 * max(0.0, 1.0 - faces / 50_000)
+    return int(round(min(1.0, share) * faces))
+
+
+def _allocate(v, f, capacity=None):
+    """``allocate(v, f)``, padded to ``capacity = (vert_capacity, face_capacity)`` when the mesh
+    fits in it: the collapsed mesh is padded to the capacities the warm-up compiled the stages
+    for (its size is a guess made before the collapse ran), so they are not compiled again."""
+    if capacity is not None and len(v) <= capacity[0] and len(f) <= capacity[1]:
+        return allocate(v, f, vert_capacity=capacity[0], face_capacity=capacity[1])
+    return allocate(v, f)
+
+
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
-                  suffix, log, stage_callback, ready=None):
+                  suffix, log, stage_callback, ready=None, capacity=None):
     """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
-    input ``(verts, faces)``). Returns ``(mesh, snapped, report, frozen, guard_log)``."""
+    input ``(verts, faces)``); ``capacity`` as in :func:`_allocate`. Returns ``(mesh, snapped,
+    report, frozen, guard_log)``."""
     frozen = None
     guard_log = []
     rounds = config.guard.rounds if config.guard is not None else 0
@@ -629,10 +649,11 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
         if topology is None and (fields is not None or improvement_fn is not None or config.post):
             if ready is not None:
                 ready("topology")
-            topology = _topology(allocate(v, f))
+            topology = _topology(_allocate(v, f, capacity))
         mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
                                       stage_callback=stage_callback if round_ == 0 else None,
-                                      corners=corners, suffix=suffix, ready=ready, topology=topology)
+                                      corners=corners, suffix=suffix, ready=ready, topology=topology,
+                                      capacity=capacity)
         if config.guard is None:
             break
         out_v, out_f = mesh.to_numpy()
@@ -700,8 +721,11 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     if config.flip_threshold is None:
         config = dataclasses.replace(config, flip_threshold=provider.flip_threshold)
     # the edit stages compile in the background while the priors run (remesh.warmup)
-    collapse_to = (int(round(config.collapse.face_fraction * 1.15 * len(f)))
-                   if config.collapse is not None and config.snap and prep_report["closed"] else None)
+    # the feature-aware collapse needs the priors (the snap) and a closed mesh, and does not
+    # collapse again a mesh the paper's uniform collapse already collapsed
+    feature_collapse = (config.collapse is not None and config.snap and prep_report["closed"]
+                        and not prep_report["collapsed"])
+    collapse_to = _collapsed_size_guess(config.collapse.face_fraction, len(f)) if feature_collapse else None
     warmup = StageWarmup(v, f, lam, config, enabled=config.warmup, face_count=collapse_to, log=log)
     first: list = []      # the first ŝ estimate, kept for --save-fields
     pv, pf = v, f         # the mesh a pass starts from (pass 1: the prepared mesh)
@@ -725,7 +749,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
             improvement_fn = _CachedImprovement(provider, lam, first)
         edit = dict(corners=corners, suffix=suffix, log=log, stage_callback=stage_callback, ready=warmup.ready)
         collapsed = None
-        if pass_ == 0 and config.collapse is not None and fields_p is not None and prep_report["closed"]:
+        if pass_ == 0 and feature_collapse and fields_p is not None:
             # the feature-aware collapse, once, on the mesh the priors saw; the guard then works
             # on the collapsed mesh. Where harm is left that the guard could not remove (frozen
             # vertices keep their collapsed places), the collapse is replayed once with the
@@ -745,7 +769,7 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
                     stage_callback("collapse", collapsed.verts, collapsed.faces)
                 mesh, snapped, report, frozen, guard_log, harm = _guarded_edit(
                     verts, faces, collapsed.verts, collapsed.faces, lam, _carried_fields(collapsed, lam),
-                    improvement_fn, config, **edit)
+                    improvement_fn, config, capacity=warmup.capacity, **edit)
                 report = {"collapse": dict(collapsed.report, attempts=attempt + 1), **report}
                 if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
                     break

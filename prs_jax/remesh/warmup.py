@@ -56,6 +56,7 @@ class StageWarmup:
     def __init__(self, verts, faces, lam: float, config, *, enabled: bool = True, face_count: int | None = None,
                  log=None):
         self._done = {name: threading.Event() for name in STAGES}
+        self.capacity = None      # (vert, face) capacities compiled for, when face_count was given
         self.error: BaseException | None = None
         self._log = log
         self._said = False
@@ -72,6 +73,7 @@ class StageWarmup:
             fc = bucket_capacity(face_count)
             vc = max(bucket_capacity(face_count // 2 + 2), (3 * fc) // 4)
             self._mesh = empty_like(allocate(verts, faces, vert_capacity=vc, face_capacity=fc))
+            self.capacity = (vc, fc)
         self._lam = float(lam)
         self._config = config
         self._thread = threading.Thread(target=self._run, name="prs-stage-warmup", daemon=True)

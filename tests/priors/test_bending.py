@@ -101,7 +101,7 @@ def test_bending_flips_after_an_exact_snap_lower_the_normal_error_near_features(
     segs = feature_segments(c.gt_verts, c.gt_feature_edges)
     outs = {}
     for flip in (False, True):
-        config = RemeshConfig(voxel_size=lam, flip=flip, guard=None)
+        config = RemeshConfig(voxel_size=lam, flip=flip, guard=None, collapse=None)
         provider = _BendingOracle(c.gt_verts, c.gt_faces, c.gt_feature_edges)
         out = remesh(c.mc_verts, c.mc_faces, provider, config, log=lambda *a, **k: None)
         v, f = out["verts"], out["faces"]

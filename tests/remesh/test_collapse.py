@@ -125,7 +125,7 @@ def test_pipeline_collapse_is_valid_sharp_and_smaller(cube):
     provider = OracleProvider(shape.verts, shape.faces, shape.feature_edges)
     quiet = lambda *a, **k: None  # noqa: E731
     on = remesh(v, f, provider, RemeshConfig(voxel_size=lam, collapse=CollapseConfig()), log=quiet)
-    off = remesh(v, f, provider, RemeshConfig(voxel_size=lam), log=quiet)
+    off = remesh(v, f, provider, RemeshConfig(voxel_size=lam, collapse=None), log=quiet)
     assert len(off["faces"]) == len(f) and off["collapsed"] is None
     assert len(on["faces"]) < 0.5 * len(f) and on["report"]["collapse"]["applied"] > 0
     s_on = check_invariants(allocate(on["verts"], on["faces"])).summary()

@@ -84,10 +84,11 @@ def _canonical(faces) -> set:
 def test_guard_leaves_harmed_regions_as_the_input_had_them():
     c = _box()
     v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
-    off = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, guard=None), log=quiet)
+    # the uncollapsed pipeline: frozen vertices are compared with the input's by index
+    off = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, guard=None, collapse=None), log=quiet)
     harm_off = measure_harm(v, f, off["verts"], off["faces"], lam)
     assert harm_off.count > 50            # the provider really harms
-    on = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam), log=quiet)
+    on = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, collapse=None), log=quiet)
     assert_valid_output(on, v, f)
     harm_on = measure_harm(v, f, on["verts"], on["faces"], lam)
     assert harm_on.count == 0
@@ -152,7 +153,8 @@ def test_every_postprocess_call_of_a_rerun_protects_the_quads_of_frozen_vertices
     monkeypatch.setattr(pipeline, "_edit", edit)
     c = _box()
     v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
-    out = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, flip_threshold=-1.0), log=quiet)
+    out = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, flip_threshold=-1.0, collapse=None),
+                 log=quiet)
     assert out["frozen"] is not None and out["frozen"].any()
     checked = 0
     for mesh, kw, frozen in calls:
@@ -177,7 +179,7 @@ def test_harm_meter_queries_moved_points_and_matches_the_full_distances(monkeypa
 
     c = _box()
     v, f, lam = c.mc_verts, c.mc_faces, c.voxel_size
-    out = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, guard=None), log=quiet)
+    out = remesh(v, f, PushOutProvider(), RemeshConfig(voxel_size=lam, guard=None, collapse=None), log=quiet)
     ov, of = out["verts"], out["faces"]
     asked = []
     real = guard.surface_distance_to

@@ -60,7 +60,7 @@ def test_oracle_pipeline_restores_sharp_features():
     assert after["FN_2l"] > 92 and after["F_2l"] > 92   # R48, no collapse: 94 / 97
     rep = out["report"]
     assert rep["snap"]["applied"] > 0 and rep["flip"]["applied"] > 0
-    assert not rep["prepare"]["collapsed"]      # the default: no collapse
+    assert not rep["prepare"]["collapsed"]      # the default: no uniform collapse before the priors
     assert rep["guard"]["frozen_fraction"] < 0.05   # the guard leaves right edits alone
 
 
@@ -73,7 +73,7 @@ def test_stages_switch_off():
     np.testing.assert_array_equal(off["faces"], c.mc_faces)
     np.testing.assert_allclose(off["verts"], c.mc_verts, atol=1e-6)
     snap_only = remesh(c.mc_verts, c.mc_faces, gt, RemeshConfig(
-        voxel_size=c.voxel_size, collapse_fraction=None, flip=False, post=False), log=quiet)
+        voxel_size=c.voxel_size, collapse_fraction=None, collapse=None, flip=False, post=False), log=quiet)
     np.testing.assert_array_equal(snap_only["faces"], c.mc_faces)
     assert "flip" not in snap_only["report"] and "post" not in snap_only["report"]
     assert snap_only["report"]["snap"]["applied"] > 0
@@ -87,7 +87,7 @@ def test_second_pass_and_corner_snap():
     oracle = OracleProvider(*gt)
     corners = oracle.corners(None, None, None)
     assert len(corners) == 8  # a box: 8 vertices of degree 3 in the feature graph
-    base = dict(voxel_size=c.voxel_size, guard=None)
+    base = dict(voxel_size=c.voxel_size, guard=None, collapse=None)   # the input's vertices: corners by index
     one = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base), log=quiet)
     two = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base, passes=2, snap_corners=True),
                  log=quiet)
@@ -117,7 +117,7 @@ def test_resnap_moves_refused_vertices_onto_their_targets_after_the_flips():
     output keeps the invariants. Without it the same vertices stay where the snap left them."""
     c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=0, resolution=32, collapse_fraction=None)
     oracle = OracleProvider(c.gt_verts, c.gt_faces, c.gt_feature_edges)
-    base = dict(voxel_size=c.voxel_size, guard=None)
+    base = dict(voxel_size=c.voxel_size, guard=None, collapse=None)   # vertices compared by index
     on = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base), log=quiet)
     off = remesh(c.mc_verts, c.mc_faces, oracle, RemeshConfig(**base, resnap=False), log=quiet)
     assert_valid_output(on, c.mc_verts, c.mc_faces)
