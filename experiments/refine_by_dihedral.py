@@ -26,28 +26,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.metrics.features import feature_dihedral
 from prs_jax.params import PAPER
 from prs_jax.priors.providers import BandOracleProvider
 from prs_jax.results import write_markdown
 
 CLASSES = [(30, 40), (40, 60), (60, 80), (80, 100), (100, 180)]
-
-
-def feature_dihedral(gt_verts, gt_faces, feature_edges):
-    """Dihedral angle (degrees, between the two face normals) of every GT feature edge, and the
-    unit sum of the two normals (the side the air is on); NaN / 0 where the edge does not have
-    two faces."""
-    from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
-
-    n, _ = face_normals(gt_verts, gt_faces)
-    edges, f1, f2 = edge_face_pairs(gt_faces)
-    pos = edge_lookup(edges, np.asarray(feature_edges, np.int64).reshape(-1, 2))
-    a, b = f1[np.maximum(pos, 0)], f2[np.maximum(pos, 0)]
-    ok = (pos >= 0) & (a >= 0)
-    a, b = np.maximum(a, 0), np.maximum(b, 0)
-    ang = np.where(ok, np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n[a], n[b]), -1, 1))), np.nan)
-    bis = np.where(ok[:, None], n[a] + n[b], 0.0)
-    return ang, bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-12)
 
 
 def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam) -> list[dict]:

@@ -24,6 +24,10 @@ Two groups of functions live here.
   gives per-patch values ``[B]``; the paper reports the mean over patches (use ``nanmean``:
   measures whose denominator is empty are NaN, never a division by zero).
 
+* Feature classes of a GT mesh's feature edges: :func:`feature_dihedral` (the angle between the
+  two faces' normals, and the side the air is on) and :func:`edge_convexity`, for diagnostics
+  by class of edge.
+
 Units: λ is the sampling distance (linear voxel size). Distances are in the units of the inputs
 unless a function says it divides by ``voxel_size``.
 """
@@ -435,3 +439,37 @@ def snap_target_error(verts, pred_d, pred_r, true_closest, near_mask, *,
                 mean=_safe_ratio(xp, xp.sum(err, axis=-1), count),
                 max=_nan_if_empty(xp, xp.max(err, axis=-1, initial=0.0), count),
                 count=count)
+
+
+# ------------------------------------------------------------------------------ feature classes
+def feature_dihedral(gt_verts, gt_faces, feature_edges):
+    """Dihedral angle (degrees, between the two face normals) of every GT feature edge, and the
+    unit sum of the two normals (the side the air is on); NaN / 0 where the edge does not have
+    two faces."""
+    from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
+
+    n, _ = face_normals(gt_verts, gt_faces)
+    edges, f1, f2 = edge_face_pairs(gt_faces)
+    pos = edge_lookup(edges, np.asarray(feature_edges, np.int64).reshape(-1, 2))
+    a, b = f1[np.maximum(pos, 0)], f2[np.maximum(pos, 0)]
+    ok = (pos >= 0) & (a >= 0)
+    a, b = np.maximum(a, 0), np.maximum(b, 0)
+    ang = np.where(ok, np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", n[a], n[b]), -1, 1))), np.nan)
+    bis = np.where(ok[:, None], n[a] + n[b], 0.0)
+    return ang, bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-12)
+
+
+def edge_convexity(gt_verts, gt_faces, feature_edges) -> np.ndarray:
+    """``bool[E]``: True where a feature edge is convex (the far corner of one of its faces lies
+    behind the other face's plane); False for concave edges and edges without two faces."""
+    from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
+
+    n, _ = face_normals(gt_verts, gt_faces)
+    edges, f1, f2 = edge_face_pairs(gt_faces)
+    e = np.asarray(feature_edges, np.int64).reshape(-1, 2)
+    pos = edge_lookup(edges, e)
+    a, b = np.maximum(f1[np.maximum(pos, 0)], 0), f2[np.maximum(pos, 0)]
+    fb = np.asarray(gt_faces)[np.maximum(b, 0)]
+    far = np.where((fb != e[:, :1]) & (fb != e[:, 1:]), fb, -1).max(axis=1)
+    side = np.einsum("ij,ij->i", gt_verts[np.maximum(far, 0)] - gt_verts[e[:, 0]], n[a])
+    return (pos >= 0) & (b >= 0) & (far >= 0) & (side < 0)

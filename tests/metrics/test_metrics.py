@@ -324,3 +324,34 @@ def test_masked_quantile_matches_numpy():
     for q in (0.1, 0.5, 0.9):
         ref = [np.quantile(values[i][mask[i]], q) for i in range(4)]
         np.testing.assert_allclose(_masked_quantile(np, values, mask, q), ref, atol=1e-12)
+
+
+def test_feature_classes_of_an_l_prism_name_its_one_concave_edge():
+    """An L-shaped prism (a box with a box cut from one corner, as a mesh) has right-angled
+    feature edges only; exactly the inner corner's long edge is concave."""
+    import trimesh
+
+    from prs_jax.metrics.features import edge_convexity, feature_dihedral
+    from prs_jax.shapes.cad_shape import dihedral_feature_edges
+
+    outline = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)   # counter-clockwise
+    n = len(outline)
+    v = np.concatenate([np.c_[outline, np.zeros(n)], np.c_[outline, np.ones(n)]])
+    cap = [(3, 4, 5), (3, 5, 0), (3, 0, 1), (3, 1, 2)]        # a fan from the reflex corner (1, 1)
+    f = [(a, c, b) for a, b, c in cap] + [(a + n, b + n, c + n) for a, b, c in cap]
+    for i in range(n):
+        j = (i + 1) % n
+        f += [(i, j, j + n), (i, j + n, i + n)]
+    m = trimesh.Trimesh(v, np.array(f), process=False)
+    assert m.is_watertight and m.is_winding_consistent and m.volume > 0   # closed, outward
+    f = np.asarray(m.faces)
+    edges = dihedral_feature_edges(v, f, 30.0)
+    ang, bis = feature_dihedral(v, f, edges)
+    assert np.allclose(ang, 90.0, atol=1e-6)
+    assert np.allclose(np.linalg.norm(bis, axis=1), 1.0)
+    convex = edge_convexity(v, f, edges)
+    concave = np.asarray(edges)[~convex]
+    assert len(concave) >= 1
+    # every concave piece lies on the inner corner's vertical line x = y = 1
+    assert np.allclose(v[concave.ravel()][:, :2], 1.0)
+    assert convex.sum() > len(concave)
