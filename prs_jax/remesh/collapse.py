@@ -196,15 +196,17 @@ REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "erro
 
 
 def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, config: CollapseConfig,
-           limits: RemeshLimits, vf_csr, mean_area, reasons):
+           limits: RemeshLimits, vf_csr, mean_area, reasons, count=None):
     """Check the collapses of the candidate edges ``cand i64[C, 2]`` onto end ``keep_end`` (0/1
     per candidate) at ``pos f64[C, 3]`` (everything but the link condition and the targets).
     Returns ``(ok bool[C], error f64[C])``: the largest distance, in λ, from the input vertices
-    the two ends own to the new faces around the merged vertex."""
+    the two ends own to the new faces around the merged vertex. ``count bool[C]``: the rows whose
+    refusals are added to ``reasons`` (default: all)."""
     c = len(cand)
     u, v = cand[:, 0], cand[:, 1]
     vf_order, vf_starts = vf_csr
     ok = np.ones(c, bool)
+    counted = np.ones(c, bool) if count is None else count
     # the star: every face of u or v; those holding both vanish, the others get the merged vertex
     row_u, fu = _gather(vf_order, vf_starts, u)
     row_v, fv = _gather(vf_order, vf_starts, v)
@@ -228,12 +230,12 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     bad_angle = t1 < floor[row] - 1e-9
     quality = np.zeros(c, bool)
     np.logical_or.at(quality, row, bad_area | bad_angle)
-    reasons["quality"] += int((ok & quality).sum())
+    reasons["quality"] += int((ok & quality & counted).sum())
     ok &= ~quality
     rotated = (_dot(n1, n0) < np.cos(np.deg2rad(limits.max_normal_rotation_deg))) & (a0 > min_area)
     flip = np.zeros(c, bool)
     np.logical_or.at(flip, row, rotated)
-    reasons["normal"] += int((ok & flip).sum())
+    reasons["normal"] += int((ok & flip & counted).sum())
     ok &= ~flip
     # new edges: from the merged vertex to the other corners of its faces
     longest = np.zeros(c)
@@ -242,7 +244,7 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
         span = np.linalg.norm(old[:, k] - pos[row], axis=1)
         np.maximum.at(longest, row[other], span[other])
     long_edge = longest > config.max_edge * lam
-    reasons["long_edge"] += int((ok & long_edge).sum())
+    reasons["long_edge"] += int((ok & long_edge & counted).sum())
     ok &= ~long_edge
     # the input vertices the ends own, against the new faces: measured only for the candidates
     # that passed so far (the dearest check; most refusals are quality or length)
@@ -266,7 +268,7 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
         np.maximum.at(err_live, srow, nearest / lam)
         error[live] = err_live[live]
     far = error > bound
-    reasons["error"] += int((ok & far).sum())
+    reasons["error"] += int((ok & far & counted).sum())
     ok &= ~far
     return ok, error
 
@@ -397,15 +399,17 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             """Check candidates ``idx``: keep u where allowed; keep w where u cannot be kept or
             failed (both are tried only for untargeted ends); fills ``err`` (inf: fails)."""
             a = idx[(both | hu | ~hw)[idx]]
-            if len(a):
-                g, e = _check(v, f, cand[a], pos[0][a], bound[a], s_csr, iv, lam, config, limits, vf_csr,
-                              mean_area, reasons)
-                err[0][a[g]] = e[g]
-            b = idx[((hw | ~hu) & ~both)[idx] & ~np.isfinite(err[0][idx])]
-            if len(b):
-                g, e = _check(v, f, cand[b], pos[1][b], bound[b], s_csr, iv, lam, config, limits, vf_csr,
-                              mean_area, {k: 0 for k in REASONS})
-                err[1][b[g]] = e[g]
+            b = idx[((hw | ~hu) & ~both)[idx]]
+            # both orientations in one call (a step's fixed cost is most of a small call's); w is
+            # kept only where keeping u fails, and only u's refusals are counted
+            na = len(a)
+            if na + len(b):
+                g, e = _check(v, f, cand[np.concatenate([a, b])], np.concatenate([pos[0][a], pos[1][b]]),
+                              bound[np.concatenate([a, b])], s_csr, iv, lam, config, limits, vf_csr,
+                              mean_area, reasons, count=np.arange(na + len(b)) < na)
+                err[0][a[g[:na]]] = e[:na][g[:na]]
+                gb = g[na:] & ~np.isfinite(err[0][b])
+                err[1][b[gb]] = e[na:][gb]
             good = np.isfinite(err[0][idx]) | np.isfinite(err[1][idx])
             side_i = np.where(err[1][idx] < err[0][idx], 1, 0)
             plain = good & ~(hu | hw)[idx]
