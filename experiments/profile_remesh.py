@@ -95,11 +95,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--faces", type=int, nargs="+", default=[50_000, 200_000])
     ap.add_argument("--shape", type=int, default=0)
-    ap.add_argument("--collapse", type=float, default=None,
-                    help="the feature-aware collapse to this face fraction (default: off)")
+    ap.add_argument("--collapse", default="0.33",
+                    help="the feature-aware collapse to this face fraction, or 'none' (default 0.33, the pipeline's)")
     ap.add_argument("--out", default="experiments/results/profile_remesh.md")
     args = ap.parse_args(argv)
-    collapse = None if args.collapse is None else CollapseConfig(face_fraction=args.collapse)
+    collapse = None if args.collapse == "none" else CollapseConfig(face_fraction=float(args.collapse))
     fields, flip = load_priors_dir("default")
     shape = generate_shape(split_seed("test", args.shape))
     labels, device = [], {}
