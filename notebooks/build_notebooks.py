@@ -205,6 +205,29 @@ for name, (mv, mf) in meshes.items():
 save_error_figure(OUT / "stages_final.png", meshes, (c.gt_verts, c.gt_faces))
 display(Image(str(OUT / "stages_final.png")))'''),
         new_code_cell(table()),
+        new_markdown_cell("## The default pipeline: the feature-aware collapse\n\n`remesh()` runs the same "
+                          "stages after a collapse on the dense mesh the priors saw: every collapse is checked "
+                          "on its own, so flat regions thin out, thin walls and curved parts stay dense, and "
+                          "the vertices on both sides of a crease merge onto it. The `stage_callback` shows "
+                          "the mesh after each stage."),
+        new_code_cell('''seen = {}
+out = remesh(c.mc_verts, c.mc_faces, provider, RemeshConfig(voxel_size=lam), log=print,
+             stage_callback=lambda name, sv, sf: seen.setdefault(name, (sv, sf)))
+col = out["report"]["collapse"]
+print("faces after each stage:", {k: len(sf) for k, (sv, sf) in seen.items()})
+print("collapse:", {k: col[k] for k in ("input_faces", "faces", "applied", "rounds", "rejected")})
+assert len(out["faces"]) < len(c.mc_faces)       # the default output is smaller than its input
+fig = plt.figure(figsize=(13, 4.5))
+views = [("MC33 input", (c.mc_verts, c.mc_faces)), ("after the collapse", seen["collapse"]),
+         ("PRS output", (out["verts"], out["faces"]))]
+for i, (name, (mv, mf)) in enumerate(views):
+    ax = fig.add_subplot(1, 3, i + 1, projection="3d")
+    ax.add_collection3d(Poly3DCollection(mv[mf], facecolors="0.85", edgecolors="0.2", linewidths=0.15))
+    lo, hi = mv.min(0), mv.max(0); c0, h = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(c0[0]-h, c0[0]+h); ax.set_ylim(c0[1]-h, c0[1]+h); ax.set_zlim(c0[2]-h, c0[2]+h)
+    ax.set_axis_off(); ax.set_title(f"{name}: {len(mf)} faces")
+fig.tight_layout(); fig.savefig(OUT / "stages_collapse.png", dpi=90); plt.close(fig)
+display(Image(str(OUT / "stages_collapse.png")))'''),
     ]
 
 
@@ -315,6 +338,8 @@ if flip_rows:
 def main():
     for name, cells in [("01_quickstart", quickstart()), ("02_stages", stages()),
                         ("03_train_tiny", train_tiny()), ("04_ablation", ablation())]:
+        for i, cell in enumerate(cells):
+            cell.id = f"{name[:2]}-{i:02d}"      # stable ids: a rebuild changes only what changed
         nb = new_notebook(cells=cells)
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
                                      "language": "python"}
