@@ -507,7 +507,7 @@ def _stage_line(name: str, rep: dict, suffix: str, ctx: _EditContext) -> str:
 
 def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: RemeshConfig,
           frozen: np.ndarray | None, *, log, stage_callback, corners=None, suffix="", ready=None,
-          topology=None, capacity=None, stages=EDIT_STAGES):
+          topology=None, capacity=None, stages=None):
     """Snap, flip sets and postprocess on the prepared mesh ``(v, f)``: the :data:`EDIT_STAGES`
     that apply, in order. Vertices marked ``frozen`` keep their position and every face around
     them (the guard's re-runs). ``corners f[K, 3]`` (optional) are snapped to after the snap.
@@ -518,6 +518,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
     only, and the flip loops return the topology they end with (the same arrays as
     :func:`compute_topology`), so no stage sorts the edges again (about 70 ms per stage at 100k
     faces). ``capacity``: ``(vert_capacity, face_capacity)`` to pad to (:func:`_allocate`).
+    ``stages``: the list to run instead of :data:`EDIT_STAGES` (read when called).
     Returns ``(mesh, snapped bool[V], report)``."""
     ready = ready or (lambda stage: None)
     mesh = _allocate(v, f, capacity)
@@ -529,7 +530,7 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
                        frozen_pad=None if frozen_np is None else jax.device_put(frozen_np))
     ctx = _EditContext(v=v, lam=lam, fields=fields, improvement_fn=improvement_fn, config=config,
                        corners=corners)
-    for stage in stages:
+    for stage in EDIT_STAGES if stages is None else stages:
         if not stage.applies(ctx):
             continue
         state.started = time.perf_counter()

@@ -230,3 +230,28 @@ def test_an_inside_out_input_is_reoriented_and_said():
     assert np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() > 0
     ok = remesh(c.mc_verts, c.mc_faces, Nothing(), RemeshConfig(voxel_size=c.voxel_size, flip=False), log=said.append)
     assert not ok["report"]["prepare"]["reoriented"]
+
+
+def test_a_stage_added_to_the_edit_list_runs_in_order_with_its_report_and_callback(monkeypatch):
+    """EDIT_STAGES is the edit: a stage appended to it runs after the others through the one
+    wrapper (its report stored and logged, its callback called with the mesh it leaves), and a
+    stage whose ``applies`` is False is skipped."""
+    import prs_jax.remesh.pipeline as pipeline
+
+    seen, calls = [], []
+
+    def count(state, ctx):
+        seen.append(sorted(state.report))          # the reports of the stages before it
+        return {"count": {"faces": int(state.mesh.n_faces)}}
+
+    extra = (pipeline.EditStage("count", lambda ctx: True, count, callback="count"),
+             pipeline.EditStage("never", lambda ctx: False, lambda state, ctx: {"never": {}}))
+    monkeypatch.setattr(pipeline, "EDIT_STAGES", pipeline.EDIT_STAGES + extra)
+    c = make_coarse(box_shape((1.0, 0.7, 0.5)), seed=1, resolution=20, collapse_fraction=None)
+    out = remesh(c.mc_verts, c.mc_faces, OracleProvider(c.gt_verts, c.gt_faces, c.gt_feature_edges),
+                 RemeshConfig(voxel_size=c.voxel_size, guard=None, collapse=None), log=quiet,
+                 stage_callback=lambda name, v, f: calls.append((name, len(f))))
+    rep = out["report"]
+    assert seen and {"snap", "flip", "post"} <= set(seen[0])
+    assert rep["count"]["faces"] == len(out["faces"]) and "never" not in rep
+    assert [name for name, _ in calls][-1] == "count" and calls[-1][1] == len(out["faces"])
