@@ -44,7 +44,7 @@ TARGETS = [
     ("prs_jax.remesh.pipeline", "aligned_scores", "flip: scores aligned to edges (host)", False),
     ("prs_jax.remesh.pipeline", "postprocess", "postprocess (jitted)", True),
     ("prs_jax.remesh.guard", "_deviation", "guard: measure harm (igl)", False),
-    ("prs_jax.remesh.pipeline", "harm_region", "guard: harm region (host)", False),
+    ("prs_jax.remesh.guard", "harm_region", "guard: harm region (host)", False),
     ("prs_jax.remesh.pipeline", "invariant_summary", "invariants check of the output (host)", False),
 ]
 

@@ -39,6 +39,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
+from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
+
 __all__ = [
     "point_segment_distance",
     "point_segment_distance_kdtree",
@@ -446,8 +448,6 @@ def feature_dihedral(gt_verts, gt_faces, feature_edges):
     """Dihedral angle (degrees, between the two face normals) of every GT feature edge, and the
     unit sum of the two normals (the side the air is on); NaN / 0 where the edge does not have
     two faces."""
-    from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
-
     n, _ = face_normals(gt_verts, gt_faces)
     edges, f1, f2 = edge_face_pairs(gt_faces)
     pos = edge_lookup(edges, np.asarray(feature_edges, np.int64).reshape(-1, 2))
@@ -462,8 +462,6 @@ def feature_dihedral(gt_verts, gt_faces, feature_edges):
 def edge_convexity(gt_verts, gt_faces, feature_edges) -> np.ndarray:
     """``bool[E]``: True where a feature edge is convex (the far corner of one of its faces lies
     behind the other face's plane); False for concave edges and edges without two faces."""
-    from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
-
     n, _ = face_normals(gt_verts, gt_faces)
     edges, f1, f2 = edge_face_pairs(gt_faces)
     e = np.asarray(feature_edges, np.int64).reshape(-1, 2)

@@ -195,3 +195,37 @@ def frozen_edge_mask(topology: MeshTopology, frozen_padded) -> jnp.ndarray:
 
 
 __all__ = ["GuardConfig", "Harm", "HarmMeter", "STAY", "measure_harm", "harm_region", "frozen_edge_mask"]
+
+
+def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig | None, *, log=print,
+                          suffix: str = ""):
+    """The guard's loop. ``run(frozen, first) -> (mesh, snapped, report)`` edits the prepared
+    mesh ``v`` with the vertices ``frozen`` (``bool[V]``, None: none) left as prepared. After each
+    run the output is measured against the input ``(verts, faces)``; the harmed region
+    (:func:`harm_region`, with the earlier rounds' frozen vertices) is frozen for the next run,
+    up to ``config.rounds`` times, until no harm is left or the region stops growing. Without a
+    config, one run and no measurement. Returns ``(mesh, snapped, report, frozen, log_entries,
+    harm)`` (``harm``: the last measurement, None without a config)."""
+    frozen, entries, harm, meter = None, [], None, None
+    rounds = config.rounds if config is not None else 0
+    for round_ in range(rounds + 1):
+        mesh, snapped, report = run(frozen, round_ == 0)
+        if config is None:
+            break
+        out_v, out_f = mesh.to_numpy()
+        meter = HarmMeter(verts, faces) if meter is None else meter     # the input's tree, built once
+        harm = meter(out_v, out_f, lam, config)
+        entries.append(dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary()))
+        if harm.count == 0 or round_ == rounds:
+            break
+        region = harm_region(harm, verts, v, out_v, lam, config)
+        grown = region if frozen is None else (region | frozen)
+        if frozen is not None and np.array_equal(grown, frozen):
+            break
+        frozen = grown
+        log(f"guard{suffix}: {harm.summary()['bad_samples']} input vertices farther than "
+            f"{config.tolerance:g}λ from the output, {harm.summary()['bad_vertices']} output "
+            f"vertices farther than {config.vertex_tolerance:g}λ from the input; redoing the "
+            f"edits with {int(frozen.sum())} vertices frozen")
+    return mesh, snapped, report, frozen, entries, harm
+

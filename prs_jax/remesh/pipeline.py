@@ -1,11 +1,16 @@
-"""The PRS remeshing pipeline: prepare -> priors -> snap -> flip sets -> postprocess.
+"""The PRS remeshing pipeline, :func:`remesh`: prepare -> priors -> feature-aware collapse -> the
+edit (snap, flip sets, re-snap, postprocess) under the do-no-harm guard.
 
-Each stage is a function ``(mesh, fields, config) -> (mesh, report)`` built on the jitted stages
-in :mod:`prs_jax.remesh` and can be switched off (the ablation of the paper's Table 4). Priors
-come from a :class:`FieldProvider`; the oracle and learned ones are in
-:mod:`prs_jax.priors.providers` (a layer above this one).
+* :func:`~prs_jax.remesh.prepare.prepare` validates the input and estimates λ;
+* the priors come from a :class:`~prs_jax.remesh.fields.FieldProvider` (the oracle and learned
+  ones are in :mod:`prs_jax.priors.providers`, a layer above this one);
+* :func:`~prs_jax.remesh.collapse.collapse_edges` collapses the dense mesh with the snap targets
+  carried to the merged vertices;
+* :data:`EDIT_STAGES` is the edit, run by :func:`_edit` through one wrapper;
+* :func:`~prs_jax.remesh.guard.freeze_until_harmless` redoes the edit with harmed regions frozen.
 
-Units: fields are in λ (the voxel size); meshes in world units.
+Every stage can be switched off in :class:`~prs_jax.remesh.config.RemeshConfig` (the ablation
+of the paper's Table 4). Units: fields are in λ (the voxel size); meshes in world units.
 """
 
 from __future__ import annotations
@@ -20,175 +25,28 @@ import jax
 import numpy as np
 from scipy.spatial import cKDTree
 
-from prs_jax.coarse import collapse_short_edges
-from prs_jax.mesh import MeshError, allocate, pad_rows
-from prs_jax.mesh.host import edge_lookup, surface_distance, unique_edges
-from prs_jax.mesh.info import check_remesh_input, invariant_summary, refuse_unless_mc_like
+from prs_jax.mesh import allocate, pad_rows
+from prs_jax.mesh.host import edge_lookup
+from prs_jax.mesh.info import invariant_summary
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import host_topology
 from prs_jax.params import PAPER, TRUNCATION
-from prs_jax.remesh.collapse import CollapseConfig, CollapseResult, collapse_edges, replay_collapse
+from prs_jax.remesh.collapse import CollapseResult, collapse_edges, replay_collapse
+from prs_jax.remesh.config import RemeshConfig
+from prs_jax.remesh.fields import FeatureFields, FieldProvider
 from prs_jax.remesh.flip import flip_sets
-from prs_jax.remesh.guard import GuardConfig, HarmMeter, frozen_edge_mask, harm_region
-from prs_jax.remesh.invariants import RemeshLimits
+from prs_jax.remesh.guard import freeze_until_harmless, frozen_edge_mask, harm_region
 from prs_jax.remesh.postprocess import postprocess
+from prs_jax.remesh.prepare import estimate_voxel_size, prepare
 from prs_jax.remesh.report import StageReport
 from prs_jax.remesh.snap import snap_vertices
 from prs_jax.remesh.warmup import StageWarmup
 from prs_jax.runtime import ensure_compilation_cache
-from prs_jax.shapes import signed_volume
 
-# Median edge length / λ measured on our MC33 meshes (1.00-1.05) and after the 33% collapse
-# (1.52-1.70), 16 generated shapes at 64 and 128 voxels; see docs/architecture.md.
-MC_EDGE_PER_VOXEL = 1.03
-COLLAPSED_EDGE_PER_VOXEL = 1.59
-
-
-@dataclasses.dataclass(frozen=True)
-class RemeshConfig:
-    """Settings of :func:`remesh` (paper defaults unless noted)."""
-
-    voxel_size: float | None = None      # λ; estimated from the mesh when None
-    # Faces kept by the paper's uniform short-edge collapse before the priors
-    # (PAPER.collapse_fraction = 0.33); None: off, the default
-    # (docs/decisions/no-default-collapse.md). When on, it is bounded: skipped when more than
-    # collapse_max_harm of the input vertices end farther than the guard tolerance from it.
-    collapse_fraction: float | None = None
-    collapse_max_harm: float = 0.01
-    # The feature-aware collapse (remesh.collapse), on by default: after the priors, on the
-    # dense mesh they saw, each collapse checked on its own; the snap, flips and guard then
-    # work on the collapsed mesh (remaining harm: collapsed again once, around it). None: off
-    # (the output keeps the input's vertices). docs/decisions/feature-aware-collapse.md
-    collapse: CollapseConfig | None = CollapseConfig()
-    snap: bool = True
-    flip: bool = True
-    post: bool = True
-    snap_threshold: float = PAPER.snap_band   # λ
-    flip_sets: int = PAPER.flip_sets
-    flip_max_iters: int = 10
-    flip_threshold: float | None = None  # None: the provider's default
-    post_dot: float = PAPER.post_dot
-    post_max_iters: int = 20
-    protect_features: bool = True        # postprocess never flips edges on the snapped feature
-    limits: RemeshLimits = RemeshLimits()
-    seed: int = 0                        # seeds the provider (learned: the patch covering)
-    # Refuse inputs that do not look like marching-cubes output (mesh.host.input_profile);
-    # False (the CLI's --force) remeshes them anyway.
-    require_mc_like: bool = True
-    # The do-no-harm guard (remesh.guard): regions where the output leaves the input mesh are
-    # redone with their vertices frozen. None: off (the paper's pipeline).
-    guard: GuardConfig | None = GuardConfig()
-    # Beyond the paper: passes > 1 repeats snap, flip sets and postprocess on the previous pass's
-    # output, with the provider's fields and flip scores recomputed on it (a vertex that an
-    # invariant kept from its target can often move once flips have fixed the faces around it).
-    # Each pass costs the priors again. The guard measures every pass against the input mesh.
-    passes: int = 1
-    # Beyond the paper: after each snap, the nearest vertex within corner_radius λ of each
-    # feature corner the provider reports (FieldProvider.corners) moves onto it, under the
-    # snap's invariants. Providers that report none (the learned one, today) leave it a no-op.
-    snap_corners: bool = False
-    # Beyond the paper: after the flip sets and again after the postprocess, the vertices that
-    # the snap's invariants kept from their targets try again (same targets, same invariants, no
-    # priors), since the flips have changed the faces that refused them. Inside each pass, so the
-    # guard measures it. On by default: +0.4 F_N^2λ on val:0-3 for about 10% more time
-    # (experiments/results/resnap_val.md); False (--no-resnap) is the paper's single snap.
-    resnap: bool = True
-    corner_radius: float = 1.5
-    # Execution only, never the result: compile the edit stages on a background thread while the
-    # priors run (remesh.warmup); False compiles each stage when it is first called.
-    warmup: bool = True
-
-
-def estimate_voxel_size(verts, faces, *, collapsed: bool = False) -> float:
-    """λ from the median edge length, assuming a marching-cubes mesh (or one collapsed by our
-    pipeline when ``collapsed``)."""
-    e = unique_edges(np.asarray(faces, np.int64))[0]
-    med = float(np.median(np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)))
-    return med / (COLLAPSED_EDGE_PER_VOXEL if collapsed else MC_EDGE_PER_VOXEL)
-
-
-@dataclasses.dataclass(frozen=True)
-class FeatureFields:
-    """The fields a provider gives the snap, on the prepared mesh's vertices (host numpy).
-
-    Attributes:
-      distance: ``f32[V]`` distance to the nearest feature, in λ (truncated at ε).
-      direction: ``f32[V, 3]`` unit direction towards it (0 where unknown).
-      distance_spread: ``f32[V]`` or None: the fusion spread (a confidence) of learned fields.
-      refined: ``bool[V]`` or None: vertices whose target the geometric refinement replaced.
-      learned_distance, learned_direction: the network's fused fields as it predicted them (before
-        the band head's gate and the refinement), or None.
-      band_probability: ``f32[V]`` or None: P(d <= 2λ) from a prior with a band head, calibrated
-        by its card's map where it has one (``--save-fields`` writes it; the snap decisions use
-        the head's own probability and threshold, so the map never changes a mesh).
-      stats: anything else the provider reports (patch counts, seconds).
-    """
-
-    distance: np.ndarray
-    direction: np.ndarray
-    distance_spread: np.ndarray | None = None
-    refined: np.ndarray | None = None
-    learned_distance: np.ndarray | None = None
-    learned_direction: np.ndarray | None = None
-    band_probability: np.ndarray | None = None
-    stats: dict = dataclasses.field(default_factory=dict)
-
-    @classmethod
-    def coerce(cls, value, n_verts: int) -> "FeatureFields":
-        """Accept :class:`FeatureFields` or a dict with at least ``distance`` and ``direction``
-        (what user-written providers may return), and check the shapes (one-line errors)."""
-        if isinstance(value, dict):
-            if "distance" not in value or "direction" not in value:
-                raise ValueError("a field provider must return distance and direction")
-            names = {f.name for f in dataclasses.fields(cls)} - {"stats"}
-            value = cls(**{k: v for k, v in value.items() if k in names},
-                        stats={k: v for k, v in value.items() if k not in names})
-        d, r = np.asarray(value.distance), np.asarray(value.direction)
-        if d.shape != (n_verts,) or r.shape != (n_verts, 3):
-            raise ValueError(f"fields must be distance f32[{n_verts}] and direction f32[{n_verts}, 3], "
-                             f"got {d.shape} and {r.shape}")
-        bad = ~np.isfinite(d)
-        if n_verts and bad.mean() > 0.5:
-            # a broken prior (weights that parse but compute NaN) would otherwise remesh nothing
-            # and exit 0: stop with what is wrong
-            raise MeshError(f"the priors gave no finite distance for {100 * bad.mean():.0f}% of the "
-                            f"{n_verts} vertices; the weights are damaged or do not fit this mesh "
-                            "(check them with prs eval-priors, or retrain)")
-        return value
-
-    def arrays(self) -> dict:
-        """The per-vertex arrays that are present, by name (for saving)."""
-        return {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)
-                if f.name != "stats" and getattr(self, f.name) is not None}
-
-
-class FieldProvider:
-    """Interface: ``fields(verts, faces, lam) -> FeatureFields`` and
-    ``improvement(verts, faces, lam) -> (edges i64[E, 2], scores f32[E])``.
-
-    An ``improvement`` that takes a keyword ``topology`` is also given the
-    :class:`~prs_jax.mesh.MeshTopology` of the padded mesh (on the device) whose first rows are
-    ``verts`` and ``faces``, so it need not compute the edges again (the bending scores use it)."""
-
-    flip_threshold: float = PAPER.flip_stop
-    name = "provider"
-
-    def fields(self, verts, faces, lam) -> FeatureFields:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def improvement(self, verts, faces, lam, *, topology=None) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError  # pragma: no cover
-
-    def corners(self, verts, faces, lam) -> np.ndarray | None:
-        """Feature corners ``f[K, 3]`` (where three or more feature curves meet, or a curve
-        ends), in world units, or None when the provider does not know them."""
-        return None
-
-    def for_config(self, config: "RemeshConfig") -> "FieldProvider":
-        """This provider adapted to one run's settings (its seed, the snap band); providers
-        without such settings return themselves."""
-        return self
-
+# the pipeline's public names, with the settings, fields and first stage it is built from
+# (prs_jax.remesh.config, .fields, .prepare), so that one import gives a script all of them
+__all__ = ["remesh", "RemeshConfig", "FeatureFields", "FieldProvider", "prepare", "estimate_voxel_size",
+           "aligned_scores", "EDIT_STAGES", "EditStage"]
 
 def aligned_scores(edges, scores, topology) -> np.ndarray:
     """Scores keyed by vertex pair, aligned to ``topology.edges`` (-inf where unknown)."""
@@ -203,80 +61,6 @@ def aligned_scores(edges, scores, topology) -> np.ndarray:
     pos = edge_lookup(edges, te)
     out[:ne] = np.where(pos >= 0, np.asarray(scores)[np.maximum(pos, 0)], -np.inf)
     return out
-
-
-def prepare(verts, faces, config: RemeshConfig, *, log=print, checked=None):
-    """Validate, check invariants, estimate λ, collapse short edges. Returns
-    ``(verts, faces, lam, report)``; raises :class:`MeshError` (one line) on input the
-    pipeline cannot handle. The checks are host numpy (:func:`~prs_jax.mesh.info.check_remesh_input`,
-    the jitted invariant check's definitions without its compilation); ``checked`` is that
-    function's result on these arrays when the caller already has it (the CLI checks before it
-    imports jax, so that a bad input is refused in about a second)."""
-    rep, profile = checked if checked is not None else check_remesh_input(
-        verts, faces, require_mc_like=config.require_mc_like)
-    if config.require_mc_like:      # a caller's ``checked`` may have been made without the refusal
-        refuse_unless_mc_like(profile)
-    v = np.asarray(verts, np.float64)
-    f = np.asarray(faces, np.int64)
-    if not profile.looks_like_marching_cubes:
-        log(f"prepare: WARNING, input does not look like a marching-cubes mesh "
-            f"({profile.reason}); remeshing anyway (forced)")
-    closed = rep["boundary_edges"] == 0
-    reoriented = False
-    if closed and signed_volume(v, f) < 0:
-        # an inside-out closed input: every normal measure and the snap's side tests assume
-        # outward faces, so it is turned the right way out (and said)
-        f = f[:, ::-1].copy()
-        reoriented = True
-        log("prepare: the input is inside out (negative enclosed volume); its faces are reversed, "
-            "so the output faces outwards")
-    if config.voxel_size is not None:
-        if not (config.voxel_size > 0 and np.isfinite(config.voxel_size)):
-            raise MeshError(f"voxel size must be a positive number, got {config.voxel_size}")
-        lam, lam_source = float(config.voxel_size), "given"
-    else:
-        lam, lam_source = estimate_voxel_size(v, f), "estimated from the median edge length"
-    extent = float(np.max(v.max(0) - v.min(0)))
-    if extent / lam > PAPER.max_voxels_per_extent:
-        raise MeshError(f"voxel size {lam:.4g} is absurdly small for a mesh of extent "
-                        f"{extent:.4g} ({extent / lam:.0f} voxels); pass --voxel-size")
-    nb = rep["boundary_edges"]
-    shape_note = "closed" if closed else f"open ({nb} boundary edges kept fixed)"
-    log(f"prepare: {len(v)} vertices, {len(f)} faces, λ = {lam:.6g} ({lam_source}), {shape_note}")
-    collapsed, prepared = False, rep      # prepared: the invariants the output is checked against
-    collapse_harm = None
-    cf = config.collapse_fraction
-    if cf is not None and not (np.isfinite(cf) and 0 < cf <= 1):
-        raise MeshError(f"collapse fraction must be in (0, 1] (the fraction of faces kept; the paper "
-                        f"uses 0.33), got {cf}")
-    if cf is not None and cf < 1:
-        if closed:
-            v2, f2 = collapse_short_edges(v, f, face_fraction=config.collapse_fraction)
-            check = invariant_summary(v2, f2)
-            tol = (config.guard or GuardConfig()).tolerance
-            collapse_harm = float(np.mean(surface_distance(v, v2, f2) > tol * lam))
-            if not (check["valid"] and check["euler_characteristic"] == rep["euler_characteristic"]):
-                log("prepare: collapse broke an invariant; continuing without it")
-            elif collapse_harm > config.collapse_max_harm:
-                log(f"prepare: the collapse would leave {100 * collapse_harm:.1f}% of the input vertices "
-                    f"farther than {tol:g}λ from the mesh (bound {100 * config.collapse_max_harm:g}%); "
-                    "skipping it")
-            else:
-                v, f, collapsed = np.asarray(v2, np.float64), np.asarray(f2, np.int64), True
-                prepared = check
-        else:
-            log("prepare: open mesh, skipping the short-edge collapse")
-    degenerate = prepared["degenerate_faces"]
-    if degenerate:
-        log(f"prepare: {degenerate} degenerate (zero-area) faces in the input are kept as they "
-            "are (no edit makes a face worse)")
-    report = dict(voxel_size=lam, voxel_size_source=lam_source, input_faces=int(len(faces)),
-                  faces=int(len(f)), collapsed=collapsed, collapse_harm=collapse_harm, closed=closed,
-                  reoriented=reoriented,
-                  degenerate_faces=int(degenerate),
-                  euler_characteristic=rep["euler_characteristic"],
-                  input_profile=profile.to_dict(), invariants=prepared)
-    return v, f, lam, report
 
 
 _topology = host_topology   # numpy: no compiled program for the sort (mesh.topology.host_topology)
@@ -636,44 +420,23 @@ def _allocate(v, f, capacity=None):
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
                   suffix, log, stage_callback, ready=None, capacity=None):
     """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
-    input ``(verts, faces)``); ``capacity`` as in :func:`_allocate`. Returns ``(mesh, snapped,
-    report, frozen, guard_log)``."""
-    frozen = None
-    guard_log = []
-    rounds = config.guard.rounds if config.guard is not None else 0
-    topology = None       # of allocate(v, f): every round starts from it
-    meter = None          # the input's distance tree, built once for every round
-    harm = None
-    for round_ in range(rounds + 1):
+    input ``(verts, faces)``; the loop is :func:`~prs_jax.remesh.guard.freeze_until_harmless`);
+    ``capacity`` as in :func:`_allocate`. Returns ``(mesh, snapped, report, frozen, guard_log,
+    harm)``."""
+    topology = []         # of allocate(v, f), made once: every round starts from it
+
+    def run(frozen, first: bool):
         if improvement_fn is not None:
             improvement_fn.restart()
-        if topology is None and (fields is not None or improvement_fn is not None or config.post):
+        if not topology and (fields is not None or improvement_fn is not None or config.post):
             if ready is not None:
                 ready("topology")
-            topology = _topology(_allocate(v, f, capacity))
-        mesh, snapped, report = _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
-                                      stage_callback=stage_callback if round_ == 0 else None,
-                                      corners=corners, suffix=suffix, ready=ready, topology=topology,
-                                      capacity=capacity)
-        if config.guard is None:
-            break
-        out_v, out_f = mesh.to_numpy()
-        meter = HarmMeter(verts, faces) if meter is None else meter
-        harm = meter(out_v, out_f, lam, config.guard)
-        entry = dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary())
-        guard_log.append(entry)
-        if harm.count == 0 or round_ == rounds:
-            break
-        region = harm_region(harm, verts, v, out_v, lam, config.guard)
-        grown = region if frozen is None else (region | frozen)
-        if frozen is not None and np.array_equal(grown, frozen):
-            break
-        frozen = grown
-        log(f"guard{suffix}: {harm.summary()['bad_samples']} input vertices farther than "
-            f"{config.guard.tolerance:g}λ from the output, {harm.summary()['bad_vertices']} output "
-            f"vertices farther than {config.guard.vertex_tolerance:g}λ from the input; redoing the "
-            f"edits with {int(frozen.sum())} vertices frozen")
-    return mesh, snapped, report, frozen, guard_log, harm
+            topology.append(_topology(_allocate(v, f, capacity)))
+        return _edit(v, f, lam, fields, improvement_fn, config, frozen, log=log,
+                     stage_callback=stage_callback if first else None, corners=corners, suffix=suffix,
+                     ready=ready, topology=topology[0] if topology else None, capacity=capacity)
+
+    return freeze_until_harmless(run, verts, faces, v, lam, config.guard, log=log, suffix=suffix)
 
 
 def _carried_fields(collapsed: CollapseResult, lam: float) -> FeatureFields:
