@@ -122,15 +122,22 @@ def test_remesh_oracle_end_to_end(tmp_path, capsys):
     r3 = json.loads(rep3.read_text())
     assert code == 0, err
     assert "guard" not in r3 and r3["prepare"]["collapse_harm"] is not None
-    # the feature-aware collapse: fewer faces, a valid mesh, reported
-    rep4 = tmp_path / "report4.json"
-    code, stdout, err = run_cli(["remesh", inp, "-o", tmp_path / "out4.obj", "--priors", "oracle", "--gt", gt,
-                                 "--voxel-size", c.voxel_size, "--collapse", "0.5", "--report", rep4], capsys)
-    assert code == 0, err
-    r4 = json.loads(rep4.read_text())
-    v4, f4 = load_mesh(tmp_path / "out4.obj")
-    assert r4["collapse"]["applied"] > 0 and len(f4) < len(f)
-    assert check_invariants(allocate(v4, f4)).summary()["valid"]
+    # the feature-aware collapse is the default: fewer faces than the input, reported; a larger
+    # fraction keeps more, and --collapse none keeps the input's faces (flips keep the count)
+    n_in = len(load_mesh(inp)[1])
+    assert r["collapse"]["applied"] > 0 and len(f) < n_in
+    counts = {}
+    for arg in ("0.5", "none"):
+        rep4 = tmp_path / f"report_{arg}.json"
+        code, stdout, err = run_cli(["remesh", inp, "-o", tmp_path / f"out_{arg}.obj", "--priors", "oracle",
+                                     "--gt", gt, "--voxel-size", c.voxel_size, "--collapse", arg, "-q",
+                                     "--report", rep4], capsys)
+        assert code == 0, err
+        v4, f4 = load_mesh(tmp_path / f"out_{arg}.obj")
+        assert check_invariants(allocate(v4, f4)).summary()["valid"]
+        counts[arg] = (len(f4), "collapse" in json.loads(rep4.read_text()))
+    assert len(f) < counts["0.5"][0] < n_in and counts["0.5"][1]
+    assert counts["none"] == (n_in, False)
     # a fraction outside (0, 1] is a one-line usage error, and nothing is written
     with pytest.raises(SystemExit) as exc:
         run_cli(["remesh", inp, "-o", tmp_path / "out5.obj", "--priors", "oracle", "--gt", gt,
