@@ -15,14 +15,12 @@ from __future__ import annotations
 import argparse
 import hashlib
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "experiments"))
+from perf_common import run_cli  # the perf scripts' shared helpers
 
-from bench_cli import run_cli  # noqa: E402  (the same subprocess timer and RSS reading)
+REPO = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None):

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,11 +29,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from perf_common import make_input  # the perf scripts' shared helpers
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "experiments"))
-
-from bench_cli import make_input  # noqa: E402 - sibling script: the same input mesh
 
 from prs_jax.mesh.padded import allocate  # noqa: E402
 from prs_jax.mesh.topology import compute_topology  # noqa: E402

@@ -23,9 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_cli import make_input  # noqa: E402
+from perf_common import make_input  # the perf scripts' shared helpers
 
 REPO = Path(__file__).resolve().parents[1]
 

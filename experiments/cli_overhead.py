@@ -23,10 +23,9 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "experiments"))
+from perf_common import make_input  # the perf scripts' shared helpers
 
-from bench_cli import make_input  # noqa: E402 - sibling script: the same input meshes
+REPO = Path(__file__).resolve().parents[1]
 
 from prs_jax.results import write_markdown  # noqa: E402
 

@@ -12,18 +12,15 @@ meshes. Writes experiments/results/resnap_val.md with the command and commit.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
+from second_pass import MEASURES, measure_variants  # the same cases, runs and scores (beside this file)
 
 from prs_jax.metrics import format_table
 from prs_jax.results import write_markdown
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "experiments"))
-
-from second_pass import MEASURES, measure_variants  # noqa: E402  (the same cases, runs and scores)
 
 VARIANTS = (("one snap (the paper, --no-resnap)", dict(resnap=False)),
             ("re-snap after the flips (default)", dict()),
