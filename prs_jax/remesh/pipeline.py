@@ -567,13 +567,15 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
         guard_log = pass_reports[-1][1]
         history = [dict(e, **{"pass": k}) for k, (_, g) in enumerate(pass_reports, start=1) for e in g]
         last = guard_log[-1]
+        # the vertices the guard chose from: the collapsed mesh's when the collapse ran
+        n_edited = len(v) if collapsed_mesh is None else len(collapsed_mesh.verts)
         report["guard"] = dict(rounds=len(guard_log) - 1, frozen=last["frozen"],
-                               frozen_fraction=last["frozen"] / max(len(v), 1),
+                               frozen_fraction=last["frozen"] / max(n_edited, 1),
                                remaining_bad_samples=last["bad_samples"],
                                remaining_bad_vertices=last["bad_vertices"],
                                history=history if len(pass_reports) > 1 else guard_log)
         if len(guard_log) > 1:
-            log(f"guard: {last['frozen']} of {len(v)} vertices left as prepared; "
+            log(f"guard: {last['frozen']} of {n_edited} vertices left unedited; "
                 f"{last['bad_samples'] + last['bad_vertices']} deviations remain")
     out_v, out_f = mesh.to_numpy()
     # the output is checked like the input, on the host (mesh.info.invariant_summary: the jitted
