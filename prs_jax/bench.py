@@ -54,20 +54,21 @@ class Variant:
     provider: dict = dataclasses.field(default_factory=dict)   # the same
 
 
-def _default_collapse():
-    """``CollapseConfig()``, made when a row runs: this module imports no jax (the remesh package does)."""
-    from prs_jax.remesh.collapse import CollapseConfig
+def _lazy(module: str, name: str, **changes):
+    """A callable that makes ``module.name(**changes)`` when a row runs: this module imports no
+    jax, and the modules of the settings (remesh, priors) do."""
+    def make():
+        import importlib
 
-    return CollapseConfig()
+        return getattr(importlib.import_module(module), name)(**changes)
+    return make
 
 
 def _refine(**changes):
-    """``RefineConfig(**changes)``, made when a row runs (the refinement module imports jax)."""
-    def make():
-        from prs_jax.priors.refine import RefineConfig
+    return _lazy("prs_jax.priors.refine", "RefineConfig", **changes)
 
-        return RefineConfig(**changes)
-    return make
+
+_default_collapse = _lazy("prs_jax.remesh.collapse", "CollapseConfig")
 
 
 _PAPER_PIPELINE = dict(collapse_fraction=0.33, collapse_max_harm=1.0, collapse=None, guard=None, resnap=False)

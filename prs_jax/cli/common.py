@@ -55,14 +55,13 @@ def _collapse_fraction(text: str):
 
 def _remesh_collapse(args):
     """``RemeshConfig.collapse`` from ``--collapse`` / ``--no-collapse`` (default: the
-    feature-aware collapse to 0.33 of the faces; none with ``--uniform-collapse``)."""
+    feature-aware collapse to 0.33 of the faces)."""
     from prs_jax.remesh.collapse import CollapseConfig
 
     if args.no_collapse or args.collapse == "none":
         return None
     if args.collapse is None:
-        # the default, unless the paper's uniform collapse was asked for instead
-        return None if getattr(args, "uniform_collapse", None) is not None else CollapseConfig()
+        return CollapseConfig()       # the pipeline skips it on a mesh the uniform collapse collapsed
     return CollapseConfig(face_fraction=float(args.collapse))
 
 

@@ -66,7 +66,7 @@ def register(sub) -> None:
                    help="voxels along the longest side: one value or a range LO HI (default 80 128)")
     m.add_argument("--collapse", type=float, default=None,
                    help="keep this fraction of the MC faces by the paper's short-edge collapse "
-                        "(the paper: 0.33; default: none, as `prs remesh`)")
+                        "(the paper: 0.33, `prs remesh --uniform-collapse`; default: none, the shipped priors' data)")
     m.add_argument("--max-patches", type=int, default=1000,
                    help="patches per shape at most (a random, spatially spread subset of the "
                         "Poisson-disk seeds; fewer patches from more shapes buy variety)")

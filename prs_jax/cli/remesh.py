@@ -59,7 +59,7 @@ def register(sub) -> None:
     r.add_argument("--collapse", type=_collapse_fraction, default=None, metavar="FRACTION|none",
                    help="the feature-aware edge collapse after the priors: stop once this fraction of "
                         "the faces is left (the paper: 0.33; each collapse is checked on its own, so thin "
-                        "walls and curved parts stay denser); default 0.33 (none with --uniform-collapse); "
+                        "walls and curved parts stay denser); default 0.33 (not after a uniform collapse that ran); "
                         "'none' keeps every input vertex")
     r.add_argument("--no-collapse", action="store_true", help="the same as --collapse none")
     r.add_argument("--uniform-collapse", type=float, default=None, metavar="FRACTION",

@@ -70,9 +70,6 @@ class RefineConfig:
     max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST
     max_side_rms: float | None = None
 
-    def replace(self, **changes) -> "RefineConfig":
-        return dataclasses.replace(self, **changes)
-
     def kwargs(self) -> dict:
         """These settings as :func:`refine_snap_targets` keywords."""
         return dataclasses.asdict(self)

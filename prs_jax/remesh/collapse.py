@@ -69,8 +69,7 @@ class CollapseConfig:
         (the last rounds find a handful each and cost as much as the first).
       min_step_share: end a round's independent-set steps once a step finds fewer winners than
         this share of its first step's; the rest wait for the next round (the tail steps find a
-        few edges each at the fixed cost of a step: 0.01 takes 1.6x less time at 100k faces for
-        0.3% more output faces).
+        few edges each at the fixed cost of a step; docs/decisions/feature-aware-collapse.md).
       seed: breaks ties between edges of equal length (the result depends on it only there).
     """
 
@@ -446,7 +445,9 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             grown = best[ends]
             np.minimum.at(grown, row, best[nbr[nb, 1]])
             best[ends] = np.inf                                  # reset what this step touched
-            win = live_idx[lp <= np.minimum(grown[:len(lu)], grown[len(lu):])]
+            # the smallest priority within one ring of either end: a local minimum wins
+            reach = np.minimum(grown[:len(lu)], grown[len(lu):])
+            win = live_idx[lp <= reach]
             first_step = first_step or len(win)
             if not len(win) or len(win) < config.min_step_share * first_step:
                 break
@@ -459,8 +460,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             won_ends = np.concatenate([u[won], w[won]])
             near[won_ends] = True
             near[nbr[_gather(n_order, n_starts, won_ends)[1], 1]] = True
-            live_idx = live_idx[(prio[live_idx] > np.minimum(grown[:len(lu)], grown[len(lu):]))
-                                & ~near[lu] & ~near[lw]]
+            live_idx = live_idx[(lp > reach) & ~near[lu] & ~near[lw]]
         chosen = np.where(side[:, None] == 1, pos[1], pos[0])
         # two collapses may share an opposite vertex (each takes one from its valence)
         loss = np.bincount(opp[take].ravel(), minlength=n0)

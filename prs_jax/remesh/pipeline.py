@@ -144,7 +144,8 @@ class EditStage:
     made (``{name: StageReport}``, timed by the wrapper from the stage's start, warm-up wait
     included; or dicts the stage timed itself) or None; ``applies(ctx)`` says
     whether the step runs at all; ``ready`` names the warm-up program it waits for;
-    ``callback`` the stage name notebooks see after it (None: no callback)."""
+    ``callback`` the stage name notebooks see after it, when it reported something (None: no
+    callback)."""
 
     name: str
     applies: Callable
@@ -246,8 +247,10 @@ def _stage_resnap(state: _EditState, ctx: _EditContext, *, then_post: bool = Fal
 
 
 def _stage_resnap_summary(state: _EditState, ctx: _EditContext):
-    """The re-snap rounds as one report."""
+    """The re-snap rounds as one report (none when no re-snap ran: no flips, no postprocess)."""
     rounds = state.resnap_rounds
+    if not rounds:
+        return None
     return {"resnap": dict(proposed=int(rounds[0].get("proposed", 0)),
                            applied=int(sum(r.get("applied", 0) for r in rounds)),
                            seconds=float(sum(r["seconds"] for r in rounds)), rounds=rounds)}
@@ -266,8 +269,7 @@ EDIT_STAGES = (
     EditStage("post", lambda ctx: bool(ctx.config.post), _stage_post, ready="post", callback="post"),
     EditStage("resnap-after-post", lambda ctx: _resnaps(ctx) and bool(ctx.config.post),
               functools.partial(_stage_resnap, then_post=True)),
-    EditStage("resnap", lambda ctx: _resnaps(ctx) and (ctx.improvement_fn is not None or bool(ctx.config.post)),
-              _stage_resnap_summary, callback="resnap"),
+    EditStage("resnap", _resnaps, _stage_resnap_summary, callback="resnap"),
 )
 
 
@@ -320,11 +322,12 @@ def _edit(v, f, lam, fields: FeatureFields | None, improvement_fn, config: Remes
         state.started = time.perf_counter()
         if stage.ready is not None:
             ready(stage.ready)
-        for name, rep in (stage.run(state, ctx) or {}).items():
+        reports = stage.run(state, ctx)
+        for name, rep in (reports or {}).items():
             rep = rep.timed_since(state.started).to_dict() if isinstance(rep, StageReport) else rep
             state.report[name] = rep
             log(_stage_line(name, rep, suffix, ctx))
-        if stage_callback and stage.callback:
+        if stage_callback and stage.callback and reports:
             stage_callback(stage.callback + suffix, *state.mesh.to_numpy())
     return state.mesh, state.snapped, state.report
 

@@ -70,12 +70,17 @@ def test_grids_sdf_occupancy_and_a_positive_inside_sdf():
         mc_from_grid(np.full((4, 4, 4), np.nan), voxel_size=lam)
 
 
-def test_prs_mc_writes_the_mesh_and_its_sidecar(tmp_path, capsys, box):
-    v, f = box
+def _prs_mc_of(tmp_path, box):
+    """``prs mc`` of the box at 24 voxels: ``(source path, MC33 path)``."""
     src = tmp_path / "part.obj"
-    write_obj(src, v, f)
+    write_obj(src, *box)
     out = tmp_path / "part_mc.obj"
     assert main(["mc", str(src), "-o", str(out), "--resolution", "24"]) == 0
+    return src, out
+
+
+def test_prs_mc_writes_the_mesh_and_its_sidecar(tmp_path, capsys, box):
+    src, out = _prs_mc_of(tmp_path, box)
     printed = capsys.readouterr().out
     assert "λ = " in printed and out.exists()
     side = read_sidecar(out)
@@ -124,11 +129,7 @@ def test_remesh_refusal_names_prs_mc(tmp_path, capsys, box):
 
 @pytest.mark.slow   # prs remesh end to end (imports jax, compiles the stages)
 def test_remesh_takes_lambda_from_the_sidecar(tmp_path, capsys, box):
-    v, f = box
-    src = tmp_path / "part.obj"
-    write_obj(src, v, f)
-    mc = tmp_path / "part_mc.obj"
-    assert main(["mc", str(src), "-o", str(mc), "--resolution", "24"]) == 0
+    _, mc = _prs_mc_of(tmp_path, box)
     rep = tmp_path / "rep.json"
     capsys.readouterr()
     assert main(["remesh", str(mc), "-o", str(tmp_path / "out.obj"), "--report", str(rep)]) == 0
