@@ -21,6 +21,7 @@ target lies beyond the true edge, in the air).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -29,40 +30,83 @@ from prs_jax.fields import distance_direction_to_feature, feature_segments, snap
 from prs_jax.metrics.features import feature_dihedral
 from prs_jax.params import PAPER
 from prs_jax.priors.providers import BandOracleProvider
+from prs_jax.priors.refine import RefineConfig
 from prs_jax.results import write_markdown
 
 CLASSES = [(30, 40), (40, 60), (60, 80), (80, 100), (100, 180)]
 
 
-def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam) -> list[dict]:
+def parse_variant(spec: str) -> tuple[str, RefineConfig]:
+    """``'default'`` or ``'key=value,key=value'`` (RefineConfig fields; ``none`` switches a rule off)."""
+    if spec == "default":
+        return spec, RefineConfig()
+    kw = {}
+    for item in spec.split(","):
+        k, _, val = item.partition("=")
+        if k.strip() not in {f.name for f in dataclasses.fields(RefineConfig)}:
+            raise SystemExit(f"unknown refinement setting {k!r} in {spec!r}; known: "
+                             f"{', '.join(f.name for f in dataclasses.fields(RefineConfig))}")
+        val = val.strip().lower()
+        kw[k.strip()] = {"none": None, "true": True, "false": False}.get(val) if val in ("none", "true", "false") \
+            else float(val)
+    return spec, RefineConfig(**kw)
+
+
+def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam, learned=None,
+            variants=(("default", RefineConfig()),)) -> list[dict]:
     seg = feature_segments(gt_verts, gt_feature_edges)
     d, r, _ = distance_direction_to_feature(mc_verts, seg, lam)
     near = d <= PAPER.snap_band
     truth = snap_targets(mc_verts, d, r, lam)
-    # the refinement as PRS-oracle-band runs it: the GT band, the providers' refinement settings
-    fields = BandOracleProvider(gt_verts, gt_faces, gt_feature_edges).fields(mc_verts, mc_faces, lam)
-    ok = np.asarray(fields.refined, bool)
-    tg = snap_targets(mc_verts, fields.distance, fields.direction, lam)
-    err = np.linalg.norm(tg - truth, axis=1) / lam
     # the dihedral of the feature edge nearest each truth point (segments sampled at 11 points)
     ang, bis = feature_dihedral(gt_verts, gt_faces, gt_feature_edges)
     ts = np.linspace(0.0, 1.0, 11)
     pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in ts])
     si = cKDTree(pts).query(truth)[1] % len(seg)
     vang = ang[si]
-    # the target's error along the feature's bisector (λ; positive: beyond the true edge, into
-    # the air, for a convex and a concave edge alike)
-    along = np.einsum("ij,ij->i", tg - truth, bis[si]) / lam
-    good, bad, miss = near & ok & (err <= 0.05), near & ok & (err > 0.5), near & ~ok
     rows = []
-    for lo, hi in [(0, 180)] + CLASSES:
-        k = near & (vang >= lo) & (vang < hi)
-        if k.any():
-            rows.append(dict(mesh=name, cls="all" if (lo, hi) == (0, 180) else f"{lo}-{hi}°",
-                             near=int(k.sum()), good=float(good[k].mean()), bad=float(bad[k].mean()),
-                             miss=float(miss[k].mean()),
-                             bisector=float(np.median(along[k & ok])) if (k & ok).any() else np.nan))
+    for vname, refine in variants:
+        if learned is None:
+            # the refinement as PRS-oracle-band runs it: the GT band
+            provider = BandOracleProvider(gt_verts, gt_faces, gt_feature_edges, refine=refine)
+            fields = provider.fields(mc_verts, mc_faces, lam)
+            in_band = near
+        else:
+            # the learned band and its refined targets, as PRS runs them
+            learned.refine = refine
+            fields = learned.fields(mc_verts, mc_faces, lam)
+            in_band = np.asarray(fields.stats["near"], bool)
+        ok = np.asarray(fields.refined, bool)
+        tg = snap_targets(mc_verts, fields.distance, fields.direction, lam)
+        err = np.linalg.norm(tg - truth, axis=1) / lam
+        # the target's error along the feature's bisector (λ; positive: beyond the true edge,
+        # into the air, for a convex and a concave edge alike)
+        along = np.einsum("ij,ij->i", tg - truth, bis[si]) / lam
+        good, bad, miss = near & ok & (err <= 0.05), near & ok & (err > 0.5), near & ~ok
+        # targets given to vertices the ground truth calls far (moves off the features)
+        far_moved = ~near & ok
+        for lo, hi in [(0, 180)] + CLASSES:
+            k = near & (vang >= lo) & (vang < hi)
+            if k.any():
+                rows.append(dict(mesh=name, variant=vname, cls="all" if (lo, hi) == (0, 180) else f"{lo}-{hi}°",
+                                 near=int(k.sum()), n_good=int(good[k].sum()), n_bad=int(bad[k].sum()),
+                                 good=float(good[k].mean()), bad=float(bad[k].mean()),
+                                 miss=float(miss[k].mean()), recall=float(in_band[k].mean()),
+                                 far_moved=int(far_moved.sum()),
+                                 bisector=float(np.median(along[k & ok])) if (k & ok).any() else np.nan))
     return rows
+
+
+def pooled(rows) -> list[dict]:
+    """Per variant and class, the shares over all meshes (weighted by near vertices)."""
+    out = {}
+    for r in rows:
+        o = out.setdefault((r["variant"], r["cls"]), dict(variant=r["variant"], cls=r["cls"], near=0,
+                                                           n_good=0, n_bad=0))
+        o["near"] += r["near"]
+        o["n_good"] += r["n_good"]
+        o["n_bad"] += r["n_bad"]
+    return list(out.values())
 
 
 def main(argv=None):
@@ -71,19 +115,33 @@ def main(argv=None):
     ap.add_argument("--families", nargs="*", default=[], help="generated shapes of these families (val seeds)")
     ap.add_argument("--per-family", type=int, default=2)
     ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--band", choices=["gt", "learned"], default="gt",
+                    help="whose near-feature band the refinement fits: the ground truth's (what the "
+                         "refinement can do) or the shipped priors' (what PRS does)")
+    ap.add_argument("--variant", nargs="+", default=["default"],
+                    help="refinement settings to compare: 'default' or 'key=value,...' over RefineConfig "
+                         "(e.g. 'side_width=3' or 'small_radius=none')")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
+    variants = [parse_variant(v) for v in args.variant]
     if not args.gt and not args.families:
         raise SystemExit("give --gt FILES or --families NAMES")
     rows = []
     from prs_jax.bench import _prepare_case
 
+    learned = None
+    if args.band == "learned":
+        from prs_jax.priors import load_priors_dir
+        from prs_jax.priors.providers import LearnedProvider
+        from prs_jax.remesh.config import RemeshConfig
+
+        learned = LearnedProvider(*load_priors_dir()).for_config(RemeshConfig())
+
     for spec in args.gt:
         c = _prepare_case(spec, args.resolution, 0)
         rows += measure(c["name"], c["mc_verts"], c["mc_faces"], c["gt_verts"], c["gt_faces"],
-                        c["gt_feature_edges"], c["lam"])
-        print(rows[-1]["mesh"], [f"{r['cls']} {r['good']:.2f}/{r['bad']:.2f}/{r['miss']:.2f}"
-                                 for r in rows if r["mesh"] == c["name"]], flush=True)
+                        c["gt_feature_edges"], c["lam"], learned, variants)
+        print(rows[-1]["mesh"], flush=True)
     if args.families:
         from prs_jax.coarse.pipeline import make_coarse
         from prs_jax.shapes import generate_shape
@@ -94,16 +152,23 @@ def main(argv=None):
                 seed = split_seed("val", 1000 + i)      # export_shapes.py's seeds
                 c = make_coarse(generate_shape(seed, family=fam), seed=seed, resolution=args.resolution)
                 rows += measure(f"{fam}{i}", c.mc_verts, c.mc_faces, c.gt_verts, c.gt_faces,
-                                c.gt_feature_edges, c.voxel_size)
+                                c.gt_feature_edges, c.voxel_size, learned, variants)
                 print(rows[-1]["mesh"], flush=True)
-    lines = ["| mesh | dihedral | near vertices | good (≤ 0.05λ) | bad (> 0.5λ) | missed "
-             "| median error along the bisector (λ) |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
-    lines += [f"| {r['mesh']} | {r['cls']} | {r['near']} | {r['good']:.3f} | {r['bad']:.3f} | {r['miss']:.3f} "
-              f"| {r['bisector']:+.2f} |" for r in rows]
-    text = write_markdown(args.out, "Refinement quality by feature dihedral (GT band)",
-                          f"MC33 at {args.resolution} voxels, no collapse, ground-truth band d <= 2λ, the "
-                          "providers' refinement settings; shares of the near vertices of each class; "
+    lines = ["Pooled over the meshes:", "", "| variant | dihedral | near vertices | good (≤ 0.05λ) | bad (> 0.5λ) |",
+             "| --- | --- | ---: | ---: | ---: |"]
+    lines += [f"| {p['variant']} | {p['cls']} | {p['near']} | {p['n_good'] / p['near']:.3f} | "
+              f"{p['n_bad'] / p['near']:.3f} |" for p in pooled(rows)]
+    lines += ["", "Per mesh:", "", "| mesh | variant | dihedral | near vertices | in the band | good (≤ 0.05λ) | bad (> 0.5λ) | missed "
+             "| median error along the bisector (λ) | far vertices given targets |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines += [f"| {r['mesh']} | {r['variant']} | {r['cls']} | {r['near']} | {r['recall']:.3f} | {r['good']:.3f} | {r['bad']:.3f} "
+              f"| {r['miss']:.3f} | {r['bisector']:+.2f} | {r['far_moved']} |" for r in rows]
+    band = ("ground-truth band d <= 2λ" if args.band == "gt"
+            else "the shipped priors' band and refined targets (as PRS runs them)")
+    text = write_markdown(args.out, f"Refinement quality by feature dihedral ({args.band} band)",
+                          f"MC33 at {args.resolution} voxels, no collapse, {band}, the "
+                          "providers' refinement settings; near vertices: ground truth d <= 2λ; "
+                          "in the band: the share of them the band fitted; shares of the near vertices of each class; "
                           "bisector error positive: targets beyond the true edge, in the air.",
                           "\n".join(lines), argv=argv)
     print(text)

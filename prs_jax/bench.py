@@ -105,6 +105,9 @@ PRS_VARIANTS = {
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
     "PRS large-ball": Variant("learned", provider=dict(refine=_refine(small_radius=None))),
     "PRS-oracle-band large-ball": Variant("oracle-band", provider=dict(refine=_refine(small_radius=None))),
+    # a refined target stands only where the 4λ ball's fit finds it too (within 0.05λ)
+    "PRS two-ball": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0))),
+    "PRS-oracle-band two-ball": Variant("oracle-band", provider=dict(refine=_refine(confirm_radius=4.0))),
     # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
     "PRS global-sides": Variant("learned", provider=dict(refine=_refine(split_rms=None))),
@@ -161,19 +164,26 @@ def available_methods() -> list[str]:
 
 
 def parse_gt_specs(specs) -> list[str]:
-    """Expand ``test:A-B`` / ``val:A-B`` ranges; paths and single ``test:N`` / ``val:N`` pass
-    through (val is the split to tune on; test the one to report). Raises ValueError."""
+    """Expand ``test:A-B`` / ``val:A-B`` ranges (also ``val:FAMILY:A-B``, shapes of one named
+    family); paths and single ``test:N`` / ``val:N`` pass through (val is the split to tune on;
+    test the one to report). Raises ValueError."""
+    from prs_jax.shapes.procedural import ALL_FAMILIES, PROBE_FAMILIES
+
     out = []
     for spec in specs:
-        m = re.fullmatch(r"(test|val):(\d+)(?:-(\d+))?", spec)
+        m = re.fullmatch(r"(test|val):(?:([a-z]+):)?(\d+)(?:-(\d+))?", spec)
         if m:
-            split, a = m.group(1), int(m.group(2))
-            b = int(m.group(3)) if m.group(3) else a
+            split, family, a = m.group(1), m.group(2), int(m.group(3))
+            b = int(m.group(4)) if m.group(4) else a
             if b < a:
                 raise ValueError(f"GT spec {spec!r}: empty range")
-            out += [f"{split}:{i}" for i in range(a, b + 1)]
+            if family is not None and family not in ALL_FAMILIES + PROBE_FAMILIES:
+                raise ValueError(f"GT spec {spec!r}: unknown family {family!r}; known: "
+                                 f"{', '.join(ALL_FAMILIES + PROBE_FAMILIES)}")
+            prefix = f"{split}:{family}:" if family else f"{split}:"
+            out += [f"{prefix}{i}" for i in range(a, b + 1)]
         elif spec.startswith(("test:", "val:")):
-            raise ValueError(f"GT spec {spec!r}: use test:N, test:A-B, val:N or val:A-B")
+            raise ValueError(f"GT spec {spec!r}: use test:N, test:A-B, val:N, val:A-B or val:FAMILY:A-B")
         else:
             out.append(spec)
     return out
@@ -184,7 +194,14 @@ def _load_gt(spec: str):
 
     for split in ("test", "val"):
         if spec.startswith(split + ":"):
-            i = int(spec[len(split) + 1:])
+            rest = spec[len(split) + 1:]
+            if ":" in rest:
+                # SPLIT:FAMILY:I, a shape of any family (the extra and probe families too), from
+                # the seeds experiments/export_shapes.py writes them with
+                family, i = rest.split(":", 1)
+                shape = generate_shape(split_seed(split, 1000 + int(i)), family=family)
+                return shape, f"{split}_{family}{int(i)}"
+            i = int(rest)
             shape = generate_shape(split_seed(split, i))
             return shape, f"{split}{i}_{shape.name}"
     shape = load_mesh_with_dihedral_features(spec, angle_deg=30.0)

@@ -19,7 +19,7 @@ def _cmd_bench(args) -> int:
             from pathlib import Path
 
             if not Path(spec).is_file():
-                raise CLIError(f"GT mesh {spec} does not exist (or use test:N / test:A-B / val:N / val:A-B)")
+                raise CLIError(f"GT mesh {spec} does not exist (or use test:N / test:A-B / val:N / val:A-B / val:FAMILY:A-B)")
     if any(r <= 0 for r in args.resolution):
         raise CLIError("--resolution values must be positive")
     if args.samples <= 0:
@@ -68,7 +68,8 @@ def register(sub) -> None:
     b = sub.add_parser("bench", help="benchmark PRS and the baselines (the paper's Table 2)")
     b.add_argument("--gt", nargs="+", required=True,
                    help="GT meshes (features by dihedral angle 30°) and/or generated shapes: test:N, "
-                        "test:A-B (to report), val:N, val:A-B (to tune on)")
+                        "test:A-B (to report), val:N, val:A-B (to tune on), val:FAMILY:A-B (shapes of one "
+                        "family, e.g. val:knurl:0-3)")
     b.add_argument("--resolution", type=int, nargs="+", required=True,
                    help="voxels along the longest side of the GT bounding box")
     b.add_argument("--methods", nargs="+", default=None,

@@ -40,6 +40,7 @@ from prs_jax.shapes.cad_shape import (
 __all__ = [
     "ALL_FAMILIES",
     "EXTRA_FAMILIES",
+    "PROBE_FAMILIES",
     "FAMILIES",
     "generate_shape",
     "split_seed",
@@ -728,6 +729,33 @@ def _family_blade(rng: np.random.Generator) -> Manifold:
     return s
 
 
+def _family_swept(rng: np.random.Generator) -> Manifold:
+    """A curved arm: a convex profile of 7-10 sides (shallow 30-50° creases and a few square
+    ones) swept round an arc of 70-200°, with square end faces and sometimes a boss or a bore at
+    one end. Its features are arcs between curved sides (cones and annuli of revolution), the
+    creases real swept parts have and the straight prisms of ``faceted`` do not."""
+    n = int(rng.integers(7, 11))
+    w, h = rng.uniform(0.08, 0.16), rng.uniform(0.08, 0.2)
+    t = np.sort(rng.uniform(0.0, 2 * np.pi, n)) * 0.3 + np.linspace(0.0, 2 * np.pi, n, endpoint=False) * 0.7
+    prof = np.stack([w * np.cos(t), h * np.sin(t)], 1)
+    if rng.uniform() < 0.5:   # a flat inner or outer side: square creases beside shallow ones
+        k = 1 if rng.uniform() < 0.5 else -1
+        prof[:, 0] = np.clip(prof[:, 0], -0.8 * w, 0.8 * w) if k > 0 else np.maximum(prof[:, 0], -0.7 * w)
+    ring = rng.uniform(0.25, 0.45)
+    prof = prof + np.array([ring, 0.0])
+    hull = CrossSection([prof]).hull()
+    sweep = rng.uniform(70.0, 200.0)
+    s = Manifold.revolve(hull, 160, sweep)
+    if rng.uniform() < 0.6:   # a boss or a bore through the first end
+        r = rng.uniform(0.4, 0.8) * min(w, h)
+        at = (ring, 0.0, 0.0)
+        if rng.uniform() < 0.5:
+            s = s + _cyl_axis(rng.uniform(0.2, 0.4), r, "y", (ring, -0.1, 0.0))
+        else:
+            s = s - _cyl_axis(1.0, r * 0.6, "z", at)
+    return s
+
+
 _FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "block": _family_block,
     "plate": _family_plate,
@@ -753,9 +781,17 @@ _EXTRA_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = 
     "blade": _family_blade,
 }
 
+# validation probes: feature classes of real parts, drawn only by name (generate_shape(family=...)),
+# for measuring the refinement on them; no training mix draws them, so a refinement tuned on
+# them is not also fitted by the priors
+_PROBE_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
+    "swept": _family_swept,
+}
+
 FAMILIES: tuple[str, ...] = tuple(_FAMILY_FUNCTIONS)
 EXTRA_FAMILIES: tuple[str, ...] = tuple(_EXTRA_FAMILY_FUNCTIONS)
 ALL_FAMILIES: tuple[str, ...] = FAMILIES + EXTRA_FAMILIES
+PROBE_FAMILIES: tuple[str, ...] = tuple(_PROBE_FAMILY_FUNCTIONS)
 
 
 # --------------------------------------------------------------------------------------------
@@ -833,7 +869,7 @@ def generate_shape(seed: int, family: str | None = None, *, angle_deg: float = 3
     seed = int(seed)
     if seed < 0:
         raise ValueError(f"seed must be non-negative, got {seed}")
-    functions = {**_FAMILY_FUNCTIONS, **_EXTRA_FAMILY_FUNCTIONS}
+    functions = {**_FAMILY_FUNCTIONS, **_EXTRA_FAMILY_FUNCTIONS, **_PROBE_FAMILY_FUNCTIONS}
     if family is None:
         families = tuple(families)
         unknown = [f for f in families if f not in functions]
@@ -841,8 +877,8 @@ def generate_shape(seed: int, family: str | None = None, *, angle_deg: float = 3
             raise ValueError(f"unknown families {unknown}; choose from {ALL_FAMILIES}")
         family = families[int(np.random.default_rng([seed, 7919]).integers(len(families)))]
     if family not in functions:
-        raise ValueError(f"unknown family {family!r}; choose one of {ALL_FAMILIES}")
-    fam_index = ALL_FAMILIES.index(family)
+        raise ValueError(f"unknown family {family!r}; choose one of {ALL_FAMILIES + PROBE_FAMILIES}")
+    fam_index = (ALL_FAMILIES + PROBE_FAMILIES).index(family)
     reasons = []
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([seed, fam_index, attempt])
