@@ -5,9 +5,12 @@
     .venv/bin/python experiments/refine_by_dihedral.py --families shell faceted blade rounded \
         --per-family 3 --resolution 64 --out experiments/results/refine_by_dihedral_val64.md
 
-A diagnostic, not a tuning loop: the near-feature band is the ground truth's (``d <= 2λ``), so
-only the refinement is measured (``BandOracleProvider``: ``refine_snap_targets`` with the
-providers' settings). Inputs
+A diagnostic: by default the near-feature band is the ground truth's (``d <= 2λ``), so only
+the refinement is measured (``BandOracleProvider``: ``refine_snap_targets`` with the providers'
+settings); ``--band learned`` fits the shipped priors' band instead, as PRS runs it (the "in the
+band" column then says how much of the true band it covers). ``--variant`` compares refinement
+settings (``RefineConfig`` fields, ``'key=value,...'``) on the same inputs; tune them on
+validation shapes only. Inputs
 are built as ``prs bench`` builds them (``--gt``: files or ``test:I`` / ``val:I``, seed-0
 rotation, MC33, no collapse) or, with ``--families``, shapes of any family written by the same
 seeds as ``experiments/export_shapes.py``. For each mesh and each class of the nearest GT
@@ -100,13 +103,15 @@ def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam,
 def pooled(rows) -> list[dict]:
     """Per variant and class, the shares over all meshes (weighted by near vertices)."""
     out = {}
-    for r in rows:
+    order = ["all"] + [f"{lo}-{hi}°" for lo, hi in CLASSES]
+    for r in sorted(rows, key=lambda r: order.index(r["cls"])):
         o = out.setdefault((r["variant"], r["cls"]), dict(variant=r["variant"], cls=r["cls"], near=0,
                                                            n_good=0, n_bad=0))
         o["near"] += r["near"]
         o["n_good"] += r["n_good"]
         o["n_bad"] += r["n_bad"]
-    return list(out.values())
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    return sorted(out.values(), key=lambda o: (variants.index(o["variant"]), order.index(o["cls"])))
 
 
 def main(argv=None):

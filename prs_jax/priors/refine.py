@@ -61,12 +61,6 @@ class RefineConfig:
       max_surface_dist: a target farther than this from the input mesh is withdrawn
         (:data:`REFINE_MAX_SURFACE_DIST`, ``docs/decisions/surface-gate.md``).
       max_side_rms: a side whose fit leaves a larger RMS residual gives no target (None: off).
-      side_width: each side is fitted only on its points within this distance of the side's point
-        nearest the vertex: the strip that meets the feature, not the whole ball (None: the ball).
-      local_sides: a side that fits badly inside a ball is first split into its pieces that are
-        connected inside the ball (see :func:`refine_snap_targets`).
-      band_planes: band vertices that lie on a plane with most of their neighbours join the
-        side of that plane (:func:`vertex_planes`).
     None switches a rule off.
     """
 
@@ -75,11 +69,6 @@ class RefineConfig:
     split_rms: float | None = 0.1
     max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST
     max_side_rms: float | None = None
-    side_width: float | None = None
-    local_sides: bool = False
-    band_planes: bool = False
-    band_sides: bool = False
-    confirm_radius: float | None = None
 
     def kwargs(self) -> dict:
         """These settings as :func:`refine_snap_targets` keywords."""
@@ -126,9 +115,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         max_side_rms: float | None = None, small_radius: float | None = None,
                         rms_switch: float = 0.05, split_rms: float | None = None,
                         split_gain: float = 0.5, split_spread_deg: float | None = 10.0,
-                        max_surface_dist: float | None = None, side_width: float | None = None,
-                        local_sides: bool = False, band_planes: bool = False, band_sides: bool = False,
-                        confirm_radius: float | None = None, confirm_tol: float = 0.05):
+                        max_surface_dist: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -159,23 +146,6 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         point lies close to the input mesh; two sides that meet well outside it (a chamfer or a
         thin wall's end face that the band covers, so its own side is missing) give a virtual
         edge that is not there.
-      side_width: when set, a side is fitted only on its points within this many λ beyond its
-        point nearest the vertex: the strip of the side that meets the feature. A curved side (a
-        fillet beside a rim) is then fitted where it is nearly its own tangent plane at the edge,
-        not over the whole ball, where it bends away.
-      local_sides: with ``split_rms``, a side that fits badly inside a ball is first split into
-        the pieces of it that are connected inside the ball (by the edges of its side faces): two
-        sides that the global components join far away (round the end of a rim that fades into a
-        fillet, or through a hole in the band) fall apart locally even where one of them is
-        curved, which the split by normals refuses. The split by normals then runs on what is
-        left.
-      band_planes: when set, band vertices join the sides too, where the data says which: a band
-        vertex that lies on one plane with most of its nearest vertices (:func:`vertex_planes`)
-        is linked to its mesh neighbours on the same plane, and so to the side beyond the band.
-        Marching cubes of a sampled distance field puts a vertex exactly on the surface wherever
-        the field is linear along its grid edge, which holds up to about half a voxel from a
-        feature: so a wall narrower than the band, or the part of a side inside it, is found
-        from its vertices even where the faces across the bevel blur the normals.
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -200,32 +170,19 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     kept = np.nonzero(flab >= 0)[0]
     for c in range(3):
         np.minimum.at(vlab, f[kept, c], flab[kept])
-    plane_n = None
-    if band_planes:
-        vlab, plane_n = _join_band_planes(v, f, vlab, near, lam)
     side = vlab < np.iinfo(np.int64).max
     side_idx = np.nonzero(side)[0]
     if len(side_idx) < min_points:
         return targets, ok
     tree = cKDTree(v[side_idx])
-    band = None
-    if band_sides:
-        band_idx = np.nonzero(~side)[0]
-        if len(band_idx) >= 3:
-            band = (band_idx, cKDTree(v[band_idx]), vertex_normals(v, f))
     # side points' normals from their side faces only: the band faces around a feature would
     # blend the two sides the split is meant to separate
     vn = vertex_normals(v, f, flab >= 0) if (split_rms is not None or max_surface_dist is not None) else None
-    if vn is not None and plane_n is not None:
-        # band vertices that joined a side have no side faces: their own plane's normal
-        vn = np.where((np.linalg.norm(vn, axis=1) == 0)[:, None], plane_n, vn)
-    side_graph = _side_graph(f, flab, len(v)) if (local_sides and split_rms is not None) else None
     qi = np.nonzero(near if query is None else np.asarray(query, bool))[0]
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
                   n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
-                  split_gain=split_gain, split_spread_deg=split_spread_deg, side_width=side_width,
-                  side_graph=side_graph, band=band,
+                  split_gain=split_gain, split_spread_deg=split_spread_deg,
                   surface=None if max_surface_dist is None else (surface_distance_to(v, f), max_surface_dist * lam))
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
     if small_radius is not None and len(qi):
@@ -241,103 +198,9 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     accept = np.isfinite(best)
     if hint is not None:
         accept &= best <= hint_tolerance * lam
-    if confirm_radius is not None and accept.any():
-        # a target stands only where the fit in the smaller ball finds it too: where the two
-        # balls disagree, the sides are not what the large ball took them for
-        # (docs/decisions/two-ball-agreement.md)
-        conf_b = np.full(len(qi), np.nan)
-        conf_x = np.zeros((len(qi), 3))
-        if small_radius is not None and confirm_radius == small_radius:
-            conf_b[cand], conf_x[cand] = sb, sx       # the small ball's fits, already made
-        todo = np.nonzero(accept & np.isnan(conf_b))[0]
-        conf_b[todo], conf_x[todo], _ = _targets_at(v, vlab, side_idx, tree, qi[todo], ref[todo], lam,
-                                                    confirm_radius, **common)
-        agree = np.isfinite(conf_b) & (np.linalg.norm(conf_x - best_x, axis=1) <= confirm_tol * lam)
-        accept &= agree
     targets[qi[accept]] = best_x[accept]
     ok[qi[accept]] = True
     return targets, ok
-
-
-def vertex_planes(v, idx, lam, *, k: int = 16, seeds: int = 8, tol: float = 0.02, min_inliers: int = 10):
-    """The plane each vertex ``idx`` lies on with most of its ``k`` nearest vertices, where there
-    is one: a small RANSAC, vectorised over the vertices. Candidates are the planes through the
-    vertex and two of its ``seeds`` nearest; the one with most vertices within ``tol`` λ wins
-    and is refitted to them (PCA). A vertex is on a plane when at least ``min_inliers`` of the
-    ``k + 1`` points are (with ``k = 16``, 10: on 2 validation housings and a real part, 0.6-0.7%
-    of the vertices within 2λ of a feature get a plane more than 3° off their true face, and
-    40-45% get the right one). Returns ``normal f64[len(idx), 3]`` (the sign follows no rule)
-    and ``ok bool[len(idx)]``."""
-    from itertools import combinations
-
-    from scipy.spatial import cKDTree
-
-    idx = np.asarray(idx, np.int64)
-    if len(idx) == 0:
-        return np.zeros((0, 3)), np.zeros(0, bool)
-    k = min(k, len(v) - 1)
-    _, nb = cKDTree(v).query(v[idx], k=k + 1)                   # the vertex itself first
-    rel = v[nb] - v[idx][:, None]                                # [Q, k+1, 3]
-    best = np.zeros(len(idx), np.int64)
-    best_n = np.zeros((len(idx), 3))
-    for a, b in combinations(range(1, min(seeds, k) + 1), 2):
-        n = np.cross(rel[:, a], rel[:, b])
-        nn = np.linalg.norm(n, axis=1)
-        n = n / np.where(nn > 0, nn, 1.0)[:, None]
-        cnt = (np.abs(np.einsum("qkd,qd->qk", rel, n)) < tol * lam).sum(1) * (nn > 1e-6 * lam * lam)
-        better = cnt > best
-        best[better], best_n[better] = cnt[better], n[better]
-    w = (np.abs(np.einsum("qkd,qd->qk", rel, best_n)) < tol * lam).astype(np.float64)
-    cnt = np.maximum(w.sum(1), 1.0)
-    mean = np.einsum("qk,qkd->qd", w, rel) / cnt[:, None]
-    cen = (rel - mean[:, None]) * w[..., None]
-    cov = np.einsum("qki,qkj->qij", cen, cen) / cnt[:, None, None]
-    normal = np.linalg.eigh(cov)[1][:, :, 0]
-    # the refitted plane must still hold the vertex and its inliers
-    off = np.abs(np.einsum("qkd,qd->qk", rel - mean[:, None], normal))
-    ok = (w.sum(1) >= min_inliers) & (np.where(w > 0, off, 0.0).max(1) < tol * lam)
-    return normal, ok
-
-
-def _join_band_planes(v, f, vlab, near, lam, *, tol: float = 0.02, max_deg: float = 5.0):
-    """Side labels with band vertices joined (``band_planes`` of :func:`refine_snap_targets`):
-    vertices of the band and their side neighbours that lie on a plane (:func:`vertex_planes`)
-    are linked along mesh edges to neighbours on the same plane (each within ``tol`` λ of the
-    other's plane, normals within ``max_deg``); a side vertex and a band vertex so linked share
-    a label, and band vertices linked only to each other (a wall narrower than the band) form a
-    side of their own. Returns the labels and the planes' normals (0 where none)."""
-    from prs_jax.mesh.host import unique_edges
-
-    n_v = len(v)
-    none = np.iinfo(np.int64).max
-    edges = unique_edges(f)[0]
-    band_v = np.zeros(n_v, bool)
-    band_v[f[near[f].any(1)].ravel()] = True               # vertices of the dropped faces
-    idx = np.nonzero(band_v)[0]
-    normal, ok = vertex_planes(v, idx, lam, tol=tol)
-    plane_n = np.zeros((n_v, 3))
-    has = np.zeros(n_v, bool)
-    plane_n[idx[ok]], has[idx[ok]] = normal[ok], True
-    a, b = edges[:, 0], edges[:, 1]
-    d = v[b] - v[a]
-    link = (has[a] & has[b]
-            & (np.abs(np.einsum("ed,ed->e", d, plane_n[a])) < tol * lam)
-            & (np.abs(np.einsum("ed,ed->e", d, plane_n[b])) < tol * lam)
-            & (np.abs(np.einsum("ed,ed->e", plane_n[a], plane_n[b])) >= np.cos(np.deg2rad(max_deg))))
-    # band vertices linked to each other form sides of their own; the sides beyond the band
-    # stay as they are (one wrong link would otherwise merge two of them into one)
-    side = vlab < none
-    link &= ~side[a] & ~side[b]
-    comp = _components(n_v, a[link], b[link])
-    size = np.bincount(comp, minlength=n_v)
-    member = ~side & has & (size[comp] >= 3)
-    out = vlab.copy()
-    out[member] = int(vlab[side].max(initial=-1)) + 1 + comp[member]
-    # orient plane normals as the mesh's vertex normals, for the sides' outward normals
-    vn = vertex_normals(v, f)
-    flip = np.einsum("vd,vd->v", plane_n, vn) < 0
-    plane_n[flip] *= -1
-    return out, plane_n
 
 
 # query vertices fitted at once: every query's fit is its own, so chunks give the same answer,
@@ -447,132 +310,6 @@ def _two_normal_clusters(n, seg, n_seg, iters: int = 3):
     return second, spread
 
 
-def _with_band_sides(v, fit, band, qi, lam, *, radius: float = 3.0, k: int = 24, seeds: int = 8,
-                     tol: float = 0.02, min_inliers: int = 5, min_width: float = 0.35):
-    """Per query vertex, one more side from the band's own vertices (``band_sides`` of
-    :func:`refine_snap_targets`): among the ``k`` band vertices nearest the query (within
-    ``radius`` λ) that no fitted side's plane explains (within ``tol`` λ), the plane through
-    three of the ``seeds`` nearest that holds most of them (a small RANSAC). It is kept when it
-    holds at least ``min_inliers`` and they spread at least ``min_width`` λ (standard deviation)
-    across as well as along: a wall's end narrower than the band, whose vertices marching cubes
-    puts on it, and not the bevel marching cubes cuts across a sharp edge (about half a voxel
-    wide). Returns the per-group arrays with those groups appended."""
-    from itertools import combinations
-
-    band_idx, btree, vn_all = band
-    Q = len(qi)
-    dist, nb = btree.query(v[qi], k=min(k, len(band_idx)), distance_upper_bound=radius * lam)
-    dist, nb = np.atleast_2d(dist), np.atleast_2d(nb)
-    valid = np.isfinite(dist)
-    pts = v[band_idx[np.minimum(nb, len(band_idx) - 1)]]            # [Q, K, 3]
-    # points that a fitted side of the same query explains
-    good = fit["good"]
-    g = np.nonzero(good)[0]
-    res = np.abs(np.einsum("gkd,gd->gk", pts[fit["gq"][g]], fit["normal"][g]) - fit["offset"][g][:, None])
-    explained = np.zeros(valid.shape, bool)
-    np.logical_or.at(explained, fit["gq"][g], res < tol * lam)
-    free = valid & ~explained
-    # free points first, nearest first
-    order = np.argsort(~free, axis=1, kind="stable")
-    pts = np.take_along_axis(pts, order[..., None], 1)
-    free = np.take_along_axis(free, order, 1)
-    n_free = free.sum(1)
-    best = np.zeros(Q, np.int64)
-    best_n = np.zeros((Q, 3))
-    best_c = np.zeros(Q)
-    m = min(seeds, pts.shape[1])
-    for a, b, c in combinations(range(m), 3):
-        n = np.cross(pts[:, b] - pts[:, a], pts[:, c] - pts[:, a])
-        nn = np.linalg.norm(n, axis=1)
-        n = n / np.where(nn > 0, nn, 1.0)[:, None]
-        off = np.einsum("qd,qd->q", n, pts[:, a])
-        cnt = ((np.abs(np.einsum("qkd,qd->qk", pts, n) - off[:, None]) < tol * lam) & free).sum(1)
-        cnt = np.where((n_free > c) & (nn > 0.1 * lam * lam), cnt, 0)
-        better = cnt > best
-        best[better], best_n[better], best_c[better] = cnt[better], n[better], off[better]
-    w = ((np.abs(np.einsum("qkd,qd->qk", pts, best_n) - best_c[:, None]) < tol * lam) & free).astype(np.float64)
-    cnt = np.maximum(w.sum(1), 1.0)
-    mean = np.einsum("qk,qkd->qd", w, pts) / cnt[:, None]
-    cen = (pts - mean[:, None]) * w[..., None]
-    ev, evec = np.linalg.eigh(np.einsum("qki,qkj->qij", cen, cen) / cnt[:, None, None])
-    keep = (w.sum(1) >= min_inliers) & (np.sqrt(np.maximum(ev[:, 1], 0.0)) >= min_width * lam)
-    if not keep.any():
-        return fit
-    q = np.nonzero(keep)[0]
-    normal = evec[q, :, 0]
-    # outward, as the mesh's normals at the inliers say
-    nb_sorted = np.take_along_axis(nb, order, 1)[q]
-    ns = np.einsum("qk,qkd->qd", w[q], vn_all[band_idx[np.minimum(nb_sorted, len(band_idx) - 1)]])
-    normal = np.where((np.einsum("qd,qd->q", normal, ns) < 0)[:, None], -normal, normal)
-    d_to_q = np.linalg.norm(pts[q] - v[qi[q]][:, None], axis=2)
-    gmin = np.where(w[q] > 0, d_to_q, np.inf).min(1)
-    resid = np.einsum("qkd,qd->qk", pts[q] - mean[q][:, None], normal)
-    rms = np.sqrt((w[q] * resid ** 2).sum(1) / cnt[q])
-    new = dict(gq=q, gmin=gmin, normal=normal, offset=np.einsum("qd,qd->q", normal, mean[q]), mean=mean[q],
-               frames=evec[q], coef=np.zeros((len(q), 6)), use_quad=np.zeros(len(q), bool), rms=rms,
-               good=np.ones(len(q), bool))
-    return {key: np.concatenate([fit[key], new[key]]) for key in _GROUP_KEYS}
-
-
-def _side_graph(f, flab, n_verts):
-    """The edges of the side faces (``flab >= 0``) as a CSR adjacency of vertices: ``(indptr,
-    indices)``, both directions."""
-    from prs_jax.mesh.host import unique_edges
-
-    e = unique_edges(f[flab >= 0])[0] if (flab >= 0).any() else np.zeros((0, 2), np.int64)
-    a = np.concatenate([e[:, 0], e[:, 1]])
-    b = np.concatenate([e[:, 1], e[:, 0]])
-    order = np.argsort(a, kind="stable")
-    indptr = np.zeros(n_verts + 1, np.int64)
-    np.cumsum(np.bincount(a, minlength=n_verts), out=indptr[1:])
-    return indptr, b[order]
-
-
-def _split_by_connectivity(v, vn, fit, graph, lam, min_points, split_rms):
-    """Sides split into their pieces connected inside the ball: for every (query, side) group
-    that fits worse than ``split_rms`` λ, its points are linked by the side graph's edges (both
-    ends in the same group) and each connected piece becomes a group of its own (pieces of fewer
-    than ``min_points`` points are not fitted). Groups that stay in one piece are kept as they
-    are. Returns the per-group arrays and the sorted pairs, as :func:`_fit_groups`."""
-    cand = fit["good"] & (fit["rms"] > split_rms * lam)
-    if not cand.any():
-        return fit
-    size = fit["size"]
-    sel = np.repeat(cand, size)
-    pq, pp, dist = fit["pair_q"][sel], fit["pair_p"][sel], fit["dist"][sel]
-    gid = np.repeat(np.cumsum(cand) - 1, size)[sel]          # candidate group of each pair
-    n = len(pp)
-    # node key (group, point), sorted, to find each point's neighbours in its own group
-    node_key = gid * len(v) + pp
-    order = np.argsort(node_key, kind="stable")
-    skey = node_key[order]
-    indptr, nbr = graph
-    deg = indptr[pp + 1] - indptr[pp]
-    src = np.repeat(np.arange(n), deg)
-    starts = np.repeat(indptr[pp], deg)
-    offs = np.arange(len(src)) - np.repeat(np.cumsum(deg) - deg, deg)
-    want = gid[src] * len(v) + nbr[starts + offs]
-    pos = np.minimum(np.searchsorted(skey, want), n - 1)
-    hit = skey[pos] == want
-    comp = _components(n, src[hit], order[pos[hit]])
-    # pieces numbered within their group; a group in one piece keeps its key and its fit
-    pieces = np.bincount(np.unique(gid * n + comp) // n, minlength=int(cand.sum()))
-    split = pieces > 1
-    if not split.any():
-        return fit
-    cand_idx = np.nonzero(cand)[0]
-    psel = split[gid]
-    sub = _fit_groups(v, pq[psel], pp[psel], dist[psel], gid[psel] * n + comp[psel], lam, min_points, vn)
-    keep_old = np.ones(len(cand), bool)
-    keep_old[cand_idx[split]] = False
-    keep_pairs = np.repeat(keep_old, size)
-    out = {k: np.concatenate([fit[k][keep_old], sub[k]]) for k in _GROUP_KEYS}
-    for k in ("pair_q", "pair_p", "dist"):
-        out[k] = np.concatenate([fit[k][keep_pairs], sub[k]])
-    out["size"] = np.concatenate([size[keep_old], sub["size"]])
-    return out
-
-
 def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg=None):
     """Sides split locally: a (query, side) group that no plane or quadric fits (RMS residual
     above ``split_rms`` λ: typically two sides joined through a hole in the predicted band) is
@@ -610,7 +347,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
 
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
                    max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
-                   split_spread_deg=None, surface=None, side_width=None, side_graph=None, band=None):
+                   split_spread_deg=None, surface=None):
     """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
@@ -622,23 +359,10 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     pair_q = pairs["i"].astype(np.int64)
     pair_p = side_idx[pairs["j"]]
     lab = vlab[pair_p]
-    dist = pairs["v"]
     # one (query vertex, side) group per distinct key
-    key = pair_q * (int(lab.max()) + 1) + lab
-    if side_width is not None:
-        # only the strip of each side nearest the vertex
-        _, inv = np.unique(key, return_inverse=True)
-        near_d = np.full(inv.max() + 1, np.inf)
-        np.minimum.at(near_d, inv, dist)
-        strip = dist <= near_d[inv] + side_width * lam
-        pair_q, pair_p, dist, key = pair_q[strip], pair_p[strip], dist[strip], key[strip]
-    fit = _fit_groups(v, pair_q, pair_p, dist, key, lam, min_points, vn)
+    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points, vn)
     if split_rms is not None:
-        if side_graph is not None:
-            fit = _split_by_connectivity(v, vn, fit, side_graph, lam, min_points, split_rms)
         fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
-    if band is not None:
-        fit = _with_band_sides(v, fit, band, qi, lam)
     gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
     G = len(gq)
     if max_side_rms is not None:

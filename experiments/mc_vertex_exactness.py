@@ -1,0 +1,63 @@
+"""How far the MC33 input's vertices lie from the true surface, by their distance to the nearest
+true feature: the vertices are samples of the surface wherever the sampled distance field is
+linear along their grid edge.
+
+    .venv/bin/python experiments/mc_vertex_exactness.py --gt val:3 val:6 val:shell:0 val:knurl:0 \
+        --resolution 64 --out experiments/results/mc_vertex_exactness_val64.md
+
+Inputs are built as ``prs bench`` builds them (seed-0 rotation, MC33 of the exact distance
+field). For each class of distance to the nearest true feature (λ), the table gives the vertices
+and the shares within 0.01λ and 0.03λ of the ground-truth surface. A diagnostic: it says which
+vertices inside the near-feature band a refinement could trust as exact samples. Nothing is
+tuned here.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from prs_jax.bench import _prepare_case, parse_gt_specs
+from prs_jax.fields import distance_direction_to_feature, feature_segments
+from prs_jax.mesh.host import surface_distance_to
+from prs_jax.results import write_markdown
+
+CLASSES = [(0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, np.inf)]
+
+
+def measure(case) -> list[dict]:
+    v, lam = case["mc_verts"], case["lam"]
+    d, _, _ = distance_direction_to_feature(v, feature_segments(case["gt_verts"], case["gt_feature_edges"]), lam)
+    off = surface_distance_to(case["gt_verts"], case["gt_faces"])(v) / lam
+    rows = []
+    for lo, hi in CLASSES:
+        k = (d >= lo) & (d < hi)
+        if k.any():
+            rows.append(dict(mesh=case["name"], cls=f"{lo:g}-{hi:g}λ" if np.isfinite(hi) else f"≥ {lo:g}λ",
+                             n=int(k.sum()), exact=float(np.mean(off[k] < 0.01)), close=float(np.mean(off[k] < 0.03)),
+                             median=float(np.median(off[k]))))
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gt", nargs="+", required=True, help="files or test:I / val:I / val:FAMILY:I, as prs bench takes")
+    ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    rows = []
+    for spec in parse_gt_specs(args.gt):
+        rows += measure(_prepare_case(spec, args.resolution, 0))
+        print(rows[-1]["mesh"], flush=True)
+    lines = ["| mesh | distance to the nearest feature | vertices | within 0.01λ of the surface "
+             "| within 0.03λ | median distance (λ) |", "| --- | --- | ---: | ---: | ---: | ---: |"]
+    lines += [f"| {r['mesh']} | {r['cls']} | {r['n']} | {r['exact']:.2f} | {r['close']:.2f} | {r['median']:.3f} |"
+              for r in rows]
+    print(write_markdown(args.out, "MC33 vertices on the true surface, by distance to a feature",
+                         f"MC33 at {args.resolution} voxels of the exact distance field, seed-0 rotation; distances "
+                         "to the ground-truth surface in λ.", "\n".join(lines), argv=argv))
+
+
+if __name__ == "__main__":
+    main()
