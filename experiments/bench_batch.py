@@ -1,6 +1,14 @@
 """Many meshes from the command line: `prs remesh IN... -o OUTDIR` with one and two jobs.
 
     .venv/bin/python experiments/bench_batch.py --shapes 6 --resolution 96 --out experiments/results/bench_batch.md
+    .venv/bin/python experiments/bench_batch.py --shapes 20 --faces 30000 150000 \
+        --out experiments/results/bench_batch_floor.md
+
+With ``--faces LO HI`` the inputs span that many faces instead of one resolution (shape i gets
+about ``LO + i (HI - LO) / (N - 1)`` faces), and the table compares the batch with the floor:
+making the same inputs, i.e. the signed distance grid and MC33 extraction that ``prs mc`` runs
+(``mc_from_mesh`` at each input's λ, in process, so without any start-up), summed over the
+inputs.
 
 Inputs are MC33 meshes of the first N test-split shapes at the given resolution (what the
 real-mesh table's 96-voxel column feeds PRS; about 50-90k faces each). Each configuration runs
@@ -27,21 +35,38 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", type=int, default=6)
     ap.add_argument("--resolution", type=int, default=96)
+    ap.add_argument("--faces", type=int, nargs=2, metavar=("LO", "HI"),
+                    help="inputs from LO to HI faces (instead of one --resolution), timed against the floor")
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--out", default="experiments/results/bench_batch.md")
     args = ap.parse_args(argv)
     import trimesh
 
-    from prs_jax.coarse import make_coarse
+    import time
+
+    import numpy as np
+
+    from prs_jax.coarse import coarse_with_faces, make_coarse
+    from prs_jax.coarse.inputs import mc_from_mesh
     from prs_jax.results import write_markdown
     from prs_jax.shapes import generate_shape, split_seed
 
     work = Path(tempfile.mkdtemp(prefix="prs_bench_batch_"))
     try:
-        inputs, faces = [], []
+        inputs, faces, floor, resolutions = [], [], [], []
         for i in range(args.shapes):
-            c = make_coarse(generate_shape(split_seed("test", i)), seed=0, resolution=args.resolution,
-                            collapse_fraction=None)
+            shape = generate_shape(split_seed("test", i))
+            if args.faces:
+                lo, hi = args.faces
+                want = lo + i * (hi - lo) / max(args.shapes - 1, 1)
+                c, res = coarse_with_faces(shape, int(want))
+                # the floor: making this input from its mesh, as `prs mc` does, at the same λ
+                t = time.perf_counter()
+                mc_from_mesh(c.gt_verts, c.gt_faces, voxel_size=c.voxel_size)
+                floor.append(time.perf_counter() - t)
+                resolutions.append(res)
+            else:
+                c = make_coarse(shape, seed=0, resolution=args.resolution, collapse_fraction=None)
             path = work / "in" / f"test{i}.obj"
             path.parent.mkdir(exist_ok=True)
             trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(path)
@@ -66,10 +91,17 @@ def main(argv=None):
         same = len({tuple(sorted(d.items())) for d in digests.values()}) == 1
         n = len(inputs)
         lines = ["| jobs | cold batch (s) | cold per mesh (s) | warm batch (s) | warm per mesh (s) | "
-                 "peak RSS (GiB) |", "| ---: | ---: | ---: | ---: | ---: | ---: |"]
+                 "peak RSS (GiB) |" + (" cold / floor | warm / floor |" if floor else ""),
+                 "| ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: | ---: |" if floor else "")]
         for jobs, ((cw, cr), (ww, wr)) in rows:
-            lines.append(f"| {jobs} | {cw:.1f} | {cw / n:.1f} | {ww:.1f} | {ww / n:.1f} | {max(cr, wr):.2f} |")
-        desc = (f"{n} MC33 meshes of test:0-{n - 1} at {args.resolution} voxels ({min(faces)}-{max(faces)} faces, "
+            lines.append(f"| {jobs} | {cw:.1f} | {cw / n:.1f} | {ww:.1f} | {ww / n:.1f} | {max(cr, wr):.2f} |"
+                         + (f" {cw / sum(floor):.2f}x | {ww / sum(floor):.2f}x |" if floor else ""))
+        if floor:
+            lines.append(f"\nThe floor, making the {n} inputs (signed distance grid and MC33, `mc_from_mesh`, in "
+                         f"process, one run each): {sum(floor):.1f} s in all, {sum(floor) / n:.2f} s per mesh "
+                         f"(median {np.median(floor):.2f} s; resolutions {min(resolutions)}-{max(resolutions)}).")
+        where = (f"at {min(resolutions)}-{max(resolutions)} voxels" if floor else f"at {args.resolution} voxels")
+        desc = (f"{n} MC33 meshes of test:0-{n - 1} {where} ({min(faces)}-{max(faces)} faces, "
                 f"mean {sum(faces) / n:.0f}); shipped priors, one pass; this machine (2 CPU cores); one run per "
                 f"configuration; cold = empty JAX compilation cache. Outputs of every job count byte-identical: "
                 f"{'yes' if same else 'NO'}. Peak RSS: the `prs` process's, as wait4 reports it.")

@@ -24,6 +24,18 @@ def test_parse_gt_specs():
     assert parse_gt_specs(["val:0-1", "test:0"]) == ["val:0", "val:1", "test:0"]
     with pytest.raises(ValueError, match="val:A-B"):
         parse_gt_specs(["val:"])
+    # shapes of one named family, the probes too
+    assert parse_gt_specs(["val:knurl:0-1", "val:swept:2"]) == ["val:knurl:0", "val:knurl:1", "val:swept:2"]
+    with pytest.raises(ValueError, match="unknown family 'teapot'"):
+        parse_gt_specs(["val:teapot:0"])
+
+
+def test_family_spec_builds_that_family():
+    from prs_jax.bench import _load_gt
+
+    shape, name = _load_gt("val:swept:1")
+    assert name == "val_swept1" and shape.name.startswith("swept_")
+    assert len(shape.feature_edges) > 0
 
 
 def test_run_bench_rows_failures_summary(tmp_path, monkeypatch):

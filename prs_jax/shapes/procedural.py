@@ -850,8 +850,8 @@ def generate_shape(seed: int, family: str | None = None, *, angle_deg: float = 3
 
     Args:
       seed: non-negative integer; the result is bitwise identical for equal (seed, family).
-      family: one of :data:`ALL_FAMILIES`; ``None`` picks one of ``families`` uniformly from
-        the seed.
+      family: one of :data:`ALL_FAMILIES` or :data:`PROBE_FAMILIES` (validation probes, drawn
+        only by name); ``None`` picks one of ``families`` uniformly from the seed.
       families: the families a seed draws from: :data:`FAMILIES` (the default, the original
         13, so every existing seed keeps its shape) or :data:`ALL_FAMILIES` (with the
         :data:`EXTRA_FAMILIES`: thin shells, filleted blocks, knurls, near-threshold facets,

@@ -10,6 +10,7 @@ from prs_jax.shapes import (
     ALL_FAMILIES,
     EXTRA_FAMILIES,
     FAMILIES,
+    PROBE_FAMILIES,
     box_shape,
     chain_feature_edges,
     closed_manifold_problems,
@@ -37,7 +38,7 @@ def test_generate_is_bitwise_deterministic(seed):
     assert a.feature_edges.tobytes() == b.feature_edges.tobytes()
 
 
-@pytest.mark.parametrize("family", ALL_FAMILIES)
+@pytest.mark.parametrize("family", ALL_FAMILIES + PROBE_FAMILIES)
 def test_every_family_is_a_valid_featured_solid(family):
     for seed in (0, 1, 2):
         s = generate_shape(seed, family)
@@ -75,6 +76,9 @@ def test_extra_families_leave_existing_seeds_alone():
     assert names == ["flange_20000000", "block_20000001", "gear_20000002", "plate_20000003"]
     drawn = {generate_shape(seed, families=ALL_FAMILIES).name.split("_")[0] for seed in range(60)}
     assert drawn & set(EXTRA_FAMILIES) and drawn & set(FAMILIES)
+    # the validation probes are drawn by name only: no mix of families reaches them
+    assert not drawn & set(PROBE_FAMILIES)
+    assert generate_shape(5, "swept").name == "swept_5"
     with pytest.raises(ValueError, match="unknown families"):
         generate_shape(0, families=("teapot",))
     from prs_jax.patches.dataset import DataConfig
