@@ -6,9 +6,12 @@
 
 With ``--faces LO HI`` the inputs span that many faces instead of one resolution (shape i gets
 about ``LO + i (HI - LO) / (N - 1)`` faces), and the table compares the batch with the floor:
-making the same inputs, i.e. the signed distance grid and MC33 extraction that ``prs mc`` runs
-(``mc_from_mesh`` at each input's λ, in process, so without any start-up), summed over the
-inputs.
+making the same inputs, in process (so without any start-up), summed over the inputs, two ways:
+
+- what ``prs mc`` runs: the narrow-band signed distance grid and MC33 (``mc_from_mesh`` at each
+  input's λ);
+- a dense signed distance grid (libigl at every grid point) and scikit-image's marching cubes,
+  the way of making an input that needs no code of this project.
 
 Inputs are MC33 meshes of the first N test-split shapes at the given resolution (what the
 real-mesh table's 96-voxel column feeds PRS; about 50-90k faces each). Each configuration runs
@@ -47,13 +50,16 @@ def main(argv=None):
     import numpy as np
 
     from prs_jax.coarse import coarse_with_faces, make_coarse
+    from skimage.measure import marching_cubes
+
     from prs_jax.coarse.inputs import mc_from_mesh
+    from prs_jax.coarse.sdf import signed_distance_grid
     from prs_jax.results import write_markdown
     from prs_jax.shapes import generate_shape, split_seed
 
     work = Path(tempfile.mkdtemp(prefix="prs_bench_batch_"))
     try:
-        inputs, faces, floor, resolutions = [], [], [], []
+        inputs, faces, floor, floor_dense, resolutions = [], [], [], [], []
         for i in range(args.shapes):
             shape = generate_shape(split_seed("test", i))
             if args.faces:
@@ -64,6 +70,10 @@ def main(argv=None):
                 t = time.perf_counter()
                 mc_from_mesh(c.gt_verts, c.gt_faces, voxel_size=c.voxel_size)
                 floor.append(time.perf_counter() - t)
+                t = time.perf_counter()
+                grid, _ = signed_distance_grid(c.gt_verts, c.gt_faces, c.voxel_size, dense=True)
+                marching_cubes(grid, 0.0)
+                floor_dense.append(time.perf_counter() - t)
                 resolutions.append(res)
             else:
                 c = make_coarse(shape, seed=0, resolution=args.resolution, collapse_fraction=None)
@@ -91,15 +101,19 @@ def main(argv=None):
         same = len({tuple(sorted(d.items())) for d in digests.values()}) == 1
         n = len(inputs)
         lines = ["| jobs | cold batch (s) | cold per mesh (s) | warm batch (s) | warm per mesh (s) | "
-                 "peak RSS (GiB) |" + (" cold / floor | warm / floor |" if floor else ""),
+                 "peak RSS (GiB) |" + (" cold / warm per `prs mc` floor | cold / warm per dense floor |"
+                                       if floor else ""),
                  "| ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: | ---: |" if floor else "")]
         for jobs, ((cw, cr), (ww, wr)) in rows:
             lines.append(f"| {jobs} | {cw:.1f} | {cw / n:.1f} | {ww:.1f} | {ww / n:.1f} | {max(cr, wr):.2f} |"
-                         + (f" {cw / sum(floor):.2f}x | {ww / sum(floor):.2f}x |" if floor else ""))
+                         + (f" {cw / sum(floor):.1f}x / {ww / sum(floor):.1f}x | {cw / sum(floor_dense):.1f}x / "
+                            f"{ww / sum(floor_dense):.1f}x |" if floor else ""))
         if floor:
-            lines.append(f"\nThe floor, making the {n} inputs (signed distance grid and MC33, `mc_from_mesh`, in "
-                         f"process, one run each): {sum(floor):.1f} s in all, {sum(floor) / n:.2f} s per mesh "
-                         f"(median {np.median(floor):.2f} s; resolutions {min(resolutions)}-{max(resolutions)}).")
+            lines.append(f"\nThe floors, making the {n} inputs in process (one run each; resolutions "
+                         f"{min(resolutions)}-{max(resolutions)}): `prs mc`'s narrow-band distance grid and MC33 "
+                         f"(`mc_from_mesh`) {sum(floor):.1f} s in all, {sum(floor) / n:.2f} s per mesh; a dense "
+                         f"libigl distance grid and scikit-image's marching cubes {sum(floor_dense):.1f} s in all, "
+                         f"{sum(floor_dense) / n:.2f} s per mesh.")
         where = (f"at {min(resolutions)}-{max(resolutions)} voxels" if floor else f"at {args.resolution} voxels")
         desc = (f"{n} MC33 meshes of test:0-{n - 1} {where} ({min(faces)}-{max(faces)} faces, "
                 f"mean {sum(faces) / n:.0f}); shipped priors, one pass; this machine (2 CPU cores); one run per "
