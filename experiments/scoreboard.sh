@@ -7,7 +7,9 @@
 #   bash experiments/scoreboard.sh [OUT]        # default OUT: experiments/results/scoreboard
 #
 # About 50 minutes on 2 CPU cores. Run it on a clean checkout so that the summary names a
-# commit, not a +dirty one. The meshes are for evaluation only: nothing is tuned on them.
+# commit, not a +dirty one. It resumes: run again after an interrupt, and the rows OUT already
+# holds from the same commit are kept (`prs bench --resume`). The meshes are for evaluation
+# only: nothing is tuned on them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-experiments/results/scoreboard}"
@@ -19,5 +21,5 @@ fi
 prs="${PRS:-.venv/bin/prs}"
 "$prs" bench --gt "$data"/abc/*.stl "$data"/classic/fandisk.obj --resolution 64 96 128 \
   --methods MC33 DC EMC GNF NDC PRS "PRS no-collapse" PRS-oracle "PRS-oracle no-collapse" \
-  --samples 100000 --no-figures --out "$out"
+  --samples 100000 --no-figures --resume --out "$out"
 echo "scoreboard: $out/summary.md"

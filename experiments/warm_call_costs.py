@@ -14,7 +14,8 @@ subprocess, with listeners on ``jax.monitoring``'s events:
 - the compilation cache's retrievals, hits and misses.
 
 The table gives the medians over ``--repeats`` warm calls. Each wall time is the whole
-process's, start-up included.
+process's, start-up included. The backend compile row includes the compilation cache's
+lookups and loads (``compile_or_get_cached``), so the rows above it add up to JAX's share.
 """
 
 from __future__ import annotations
@@ -63,8 +64,8 @@ sys.exit(code)
 EVENTS = {
     "/jax/core/compile/jaxpr_trace_duration": "tracing",
     "/jax/core/compile/jaxpr_to_mlir_module_duration": "lowering",
-    "/jax/core/compile/backend_compile_duration": "backend compile",
-    "/jax/compilation_cache/cache_retrieval_time_sec": "cache retrieval",
+    "/jax/core/compile/backend_compile_duration": "backend compile (cache lookups and loads included)",
+    "/jax/compilation_cache/cache_retrieval_time_sec": "of which: loading cached executables",
 }
 
 
@@ -126,6 +127,8 @@ def main(argv=None):
              f"| warm call, whole process | {med(walls):.2f} | 100% |"]
     for event, name in EVENTS.items():
         lines.append(f"| {name} | {med(per_event[event]):.2f} | {100 * med(per_event[event]) / med(walls):.0f}% |")
+    jax_share = sum(med(per_event[e]) for e in list(EVENTS)[:3])
+    lines.append(f"| JAX in all (tracing, lowering, compiles) | {jax_share:.2f} | {100 * jax_share / med(walls):.0f}% |")
     lines.append(f"\nCold call (empty cache, the run that fills it): {cold:.1f} s. Per warm call: "
                  f"{med(counts['traces']):.0f} traces, {med(counts['/jax/compilation_cache/cache_hits']):.0f} "
                  f"compilation-cache hits, {med(counts['/jax/compilation_cache/cache_misses']):.0f} misses.")

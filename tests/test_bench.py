@@ -75,6 +75,40 @@ def test_run_bench_rows_failures_summary(tmp_path, monkeypatch):
     assert len(list((tmp_path / "figures").glob("*.png"))) == 1
 
 
+def test_run_bench_resume_keeps_finished_rows(tmp_path, monkeypatch):
+    """An interrupted bench goes on where it stopped: --resume keeps the rows of this commit and
+    settings, reruns failed ones and those of another commit, and the summary covers them all."""
+    calls = []
+    real = baselines.BASELINES["MC33"]
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("deliberate failure")
+
+    monkeypatch.setitem(baselines.BASELINES, "Counted", counted)
+    monkeypatch.setitem(baselines.BASELINES, "Broken", broken)
+    quiet = dict(n_samples=3000, figures=False, progress=lambda m: None)
+    first = run_bench(["test:0"], [16, 20], ["Counted", "Broken"], tmp_path, **quiet)
+    assert len(calls) == 2 and [r["status"] for r in first] == ["ok", "failed", "ok", "failed"]
+    lines = []
+    again = run_bench(["test:0"], [16, 20], ["Counted", "Broken"], tmp_path, resume=True,
+                      n_samples=3000, figures=False, progress=lines.append)
+    assert len(calls) == 2                       # both Counted rows kept, not recomputed
+    assert "keeps 2 of the 4 rows" in lines[0]
+    kept = [r for r in again if r["method"] == "Counted"]
+    assert [r["FN_2l"] for r in kept] == pytest.approx([r["FN_2l"] for r in first if r["method"] == "Counted"])
+    assert {r["method"] for r in again if r["status"] == "failed"} == {"Broken"}   # failed rows ran again
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| Counted |" in summary and "## R = 20" in summary
+    # other settings (here the samples) are not resumed
+    run_bench(["test:0"], [16], ["Counted"], tmp_path, resume=True, n_samples=2000, figures=False,
+              progress=lambda m: None)
+    assert len(calls) == 3
+
+
 def test_run_bench_bad_shape_recorded(tmp_path):
     rows = run_bench([str(tmp_path / "missing.stl")], [16], ["MC33"], tmp_path,
                      n_samples=1000, figures=False, progress=lambda m: None)
