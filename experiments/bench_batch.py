@@ -43,15 +43,12 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--out", default="experiments/results/bench_batch.md")
     args = ap.parse_args(argv)
-    import trimesh
-
     import time
 
-    import numpy as np
-
-    from prs_jax.coarse import coarse_with_faces, make_coarse
+    import trimesh
     from skimage.measure import marching_cubes
 
+    from prs_jax.coarse import coarse_with_faces, make_coarse
     from prs_jax.coarse.inputs import mc_from_mesh
     from prs_jax.coarse.sdf import signed_distance_grid
     from prs_jax.results import write_markdown

@@ -163,11 +163,12 @@ def main(argv=None):
              "| --- | --- | ---: | ---: | ---: |"]
     lines += [f"| {p['variant']} | {p['cls']} | {p['near']} | {p['n_good'] / p['near']:.3f} | "
               f"{p['n_bad'] / p['near']:.3f} |" for p in pooled(rows)]
-    lines += ["", "Per mesh:", "", "| mesh | variant | dihedral | near vertices | in the band | good (≤ 0.05λ) | bad (> 0.5λ) | missed "
-             "| median error along the bisector (λ) | far vertices given targets |",
+    lines += ["", "Per mesh:", "",
+              "| mesh | variant | dihedral | near vertices | in the band | good (≤ 0.05λ) | bad (> 0.5λ) | missed "
+              "| median error along the bisector (λ) | far vertices given targets |",
              "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    lines += [f"| {r['mesh']} | {r['variant']} | {r['cls']} | {r['near']} | {r['recall']:.3f} | {r['good']:.3f} | {r['bad']:.3f} "
-              f"| {r['miss']:.3f} | {r['bisector']:+.2f} | {r['far_moved']} |" for r in rows]
+    lines += [f"| {r['mesh']} | {r['variant']} | {r['cls']} | {r['near']} | {r['recall']:.3f} | {r['good']:.3f} "
+              f"| {r['bad']:.3f} | {r['miss']:.3f} | {r['bisector']:+.2f} | {r['far_moved']} |" for r in rows]
     band = ("ground-truth band d <= 2λ" if args.band == "gt"
             else "the shipped priors' band and refined targets (as PRS runs them)")
     text = write_markdown(args.out, f"Refinement quality by feature dihedral ({args.band} band)",

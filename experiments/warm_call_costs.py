@@ -32,7 +32,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from perf_common import REPO, make_input, run_cli  # the perf scripts' shared helpers
 
 # runs `prs` with listeners on jax.monitoring; at exit, the per-event sums go to $PRS_MONITOR_OUT
@@ -128,7 +127,8 @@ def main(argv=None):
     for event, name in EVENTS.items():
         lines.append(f"| {name} | {med(per_event[event]):.2f} | {100 * med(per_event[event]) / med(walls):.0f}% |")
     jax_share = sum(med(per_event[e]) for e in list(EVENTS)[:3])
-    lines.append(f"| JAX in all (tracing, lowering, compiles) | {jax_share:.2f} | {100 * jax_share / med(walls):.0f}% |")
+    lines.append(f"| JAX in all (tracing, lowering, compiles) | {jax_share:.2f} | "
+                 f"{100 * jax_share / med(walls):.0f}% |")
     lines.append(f"\nCold call (empty cache, the run that fills it): {cold:.1f} s. Per warm call: "
                  f"{med(counts['traces']):.0f} traces, {med(counts['/jax/compilation_cache/cache_hits']):.0f} "
                  f"compilation-cache hits, {med(counts['/jax/compilation_cache/cache_misses']):.0f} misses.")

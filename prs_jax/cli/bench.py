@@ -19,7 +19,8 @@ def _cmd_bench(args) -> int:
             from pathlib import Path
 
             if not Path(spec).is_file():
-                raise CLIError(f"GT mesh {spec} does not exist (or use test:N / test:A-B / val:N / val:A-B / val:FAMILY:A-B)")
+                raise CLIError(f"GT mesh {spec} does not exist "
+                               "(or use test:N / test:A-B / val:N / val:A-B / val:FAMILY:A-B)")
     if any(r <= 0 for r in args.resolution):
         raise CLIError("--resolution values must be positive")
     if args.samples <= 0:

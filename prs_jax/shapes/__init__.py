@@ -20,8 +20,15 @@ from prs_jax.shapes.cad_shape import (
     unique_edges,
 )
 from prs_jax.shapes.loaders import load_abc, load_mesh_with_dihedral_features
-from prs_jax.shapes.procedural import (ALL_FAMILIES, EXTRA_FAMILIES, FAMILIES, PROBE_FAMILIES, box_shape, generate_shape,
-                                      split_seed)
+from prs_jax.shapes.procedural import (
+    ALL_FAMILIES,
+    EXTRA_FAMILIES,
+    FAMILIES,
+    PROBE_FAMILIES,
+    box_shape,
+    generate_shape,
+    split_seed,
+)
 
 __all__ = [
     "CADShape",
