@@ -756,6 +756,29 @@ def _family_swept(rng: np.random.Generator) -> Manifold:
     return s
 
 
+def _family_facets(rng: np.random.Generator) -> Manifold:
+    """A block whose edges are rounded by coarse polygonal fillets: 1-3 flat facets each, 0.004-
+    0.03 wide (a quarter of a voxel to two voxels at 64), as a CAD exporter's coarse tessellation
+    leaves them. Its features are creases closer to each other than the near-feature band is wide,
+    the ones that cost the refinement most on real parts."""
+    half = np.array([rng.uniform(0.5, 1.0), rng.uniform(0.4, 0.9), rng.uniform(0.25, 0.7)]) / 2
+    s = _box(*(2 * half))
+    edges = [(axis, (sa, sb)) for axis in range(3) for sa in (-1, 1) for sb in (-1, 1)]
+    for e in rng.permutation(len(edges))[: int(rng.integers(4, 9))]:
+        axis, (sa, sb) = edges[e]
+        a, b = [i for i in range(3) if i != axis]
+        k = int(rng.integers(1, 4))                      # facets of the fillet
+        width = rng.uniform(0.004, 0.03)                 # of one facet
+        r = width / (2 * math.tan(math.pi / (4 * k)))    # the circle the facets are tangent to
+        ea, eb = np.eye(3)[a] * sa, np.eye(3)[b] * sb
+        centre = half[a] * ea + half[b] * eb - r * (ea + eb)
+        for j in range(k):
+            phi = (j + 0.5) * (math.pi / 2) / k
+            m = math.cos(phi) * ea + math.sin(phi) * eb
+            s = s.trim_by_plane(tuple(-m), -float(m @ centre + r))
+    return s
+
+
 _FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "block": _family_block,
     "plate": _family_plate,
@@ -786,6 +809,7 @@ _EXTRA_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = 
 # them is not also fitted by the priors
 _PROBE_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "swept": _family_swept,
+    "facets": _family_facets,
 }
 
 FAMILIES: tuple[str, ...] = tuple(_FAMILY_FUNCTIONS)
