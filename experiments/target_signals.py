@@ -1,0 +1,90 @@
+"""Which cheap signals tell a wrong refined target from a good one: the share of each that a
+withdrawal rule at a threshold would drop.
+
+    .venv/bin/python experiments/target_signals.py --gt val:facets:0-5 --resolution 64 \
+        --out experiments/results/target_signals_facets64.md
+
+With the ground-truth band and the providers' refinement (``RefineConfig()``), every refined
+target is labelled good (within 0.05λ of the true snap target) or bad (more than 0.5λ off).
+Then three signals are measured, each as a rule that withdraws the target:
+
+- the move: how far the target is from its vertex (λ);
+- the 4λ ball: how far the target is from what the refinement in 4λ balls alone finds (λ;
+  no target there counts as infinitely far);
+- the neighbours' line: how far the target is from the line fitted (PCA) to the targets of the
+  targeted vertices within 2.5λ (λ; fewer than 4 of them counts as infinitely far).
+
+For each signal and threshold, the table gives the shares of the bad and of the good targets
+the rule would withdraw. A good rule withdraws many bad targets and few good ones. This is a
+diagnostic on validation shapes; the rule itself must be measured in the pipeline.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from prs_jax.bench import _prepare_case, parse_gt_specs
+from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.params import PAPER
+from prs_jax.priors.refine import RefineConfig, refine_snap_targets
+from prs_jax.results import write_markdown
+
+THRESHOLDS = {"move": (1.0, 1.5, 2.0), "4λ ball": (0.02, 0.05, 0.2), "neighbours' line": (0.2, 0.5, 0.75)}
+
+
+def signals(case) -> tuple[dict, np.ndarray]:
+    v, f, lam = case["mc_verts"], case["mc_faces"], case["lam"]
+    d, r, _ = distance_direction_to_feature(v, feature_segments(case["gt_verts"], case["gt_feature_edges"]), lam)
+    near = d <= PAPER.snap_band
+    truth = snap_targets(v, d, r, lam)
+    kw = RefineConfig().kwargs()
+    tg, ok = refine_snap_targets(v, f, near, lam, **kw)
+    small, ok_small = refine_snap_targets(v, f, near, lam, **dict(kw, radius=4.0, small_radius=None))
+    idx = np.nonzero(ok)[0]
+    err = np.linalg.norm(tg[idx] - truth[idx], axis=1) / lam
+    move = np.linalg.norm(tg[idx] - v[idx], axis=1) / lam
+    ball = np.where(ok_small[idx], np.linalg.norm(tg[idx] - small[idx], axis=1) / lam, np.inf)
+    line = np.full(len(idx), np.inf)
+    for a, nb in enumerate(cKDTree(v[idx]).query_ball_point(v[idx], 2.5 * lam)):
+        if len(nb) >= 4:
+            pts = tg[idx[nb]]
+            mean = pts.mean(0)
+            axis = np.linalg.svd(pts - mean, full_matrices=False)[2][0]
+            x = tg[idx[a]] - mean
+            line[a] = np.linalg.norm(x - (x @ axis) * axis) / lam
+    return {"move": move, "4λ ball": ball, "neighbours' line": line}, err
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gt", nargs="+", required=True, help="files or test:I / val:I / val:FAMILY:A-B")
+    ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    parts, errs = [], []
+    for spec in parse_gt_specs(args.gt):
+        s, e = signals(_prepare_case(spec, args.resolution, 0))
+        parts.append(s)
+        errs.append(e)
+        print(spec, len(e), flush=True)
+    err = np.concatenate(errs)
+    bad, good = err > 0.5, err <= 0.05
+    lines = [f"{len(err)} refined targets: {bad.mean():.3f} bad (more than 0.5λ off), {good.mean():.3f} good "
+             "(within 0.05λ).", "", "| signal | withdrawn above (λ) | share of the bad withdrawn | "
+             "share of the good withdrawn |", "| --- | ---: | ---: | ---: |"]
+    for name, thresholds in THRESHOLDS.items():
+        x = np.concatenate([p[name] for p in parts])
+        for t in thresholds:
+            drop = x > t
+            lines.append(f"| {name} | {t:g} | {drop[bad].mean():.2f} | {drop[good].mean():.2f} |")
+    print(write_markdown(args.out, "Signals of a wrong refined target",
+                         f"MC33 at {args.resolution} voxels, seed-0 rotation, ground-truth band, the providers' "
+                         "refinement settings; shares of the bad and the good targets each rule would withdraw.",
+                         "\n".join(lines), argv=argv))
+
+
+if __name__ == "__main__":
+    main()
