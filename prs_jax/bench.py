@@ -109,6 +109,10 @@ PRS_VARIANTS = {
     # the refinement's second fit in 4λ balls (the default) off: the 8λ ball alone
     "PRS large-ball": Variant("learned", provider=dict(refine=_refine(small_radius=None))),
     "PRS-oracle-band large-ball": Variant("oracle-band", provider=dict(refine=_refine(small_radius=None))),
+    # a refined target stands only where the 4λ ball's fit finds it too (within 0.05λ, or 0.02λ)
+    "PRS two-ball": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0))),
+    "PRS two-ball 0.02": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0, confirm_tol=0.02))),
+    "PRS-oracle-band two-ball": Variant("oracle-band", provider=dict(refine=_refine(confirm_radius=4.0))),
     # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
     "PRS global-sides": Variant("learned", provider=dict(refine=_refine(split_rms=None))),

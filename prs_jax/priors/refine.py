@@ -61,6 +61,9 @@ class RefineConfig:
       max_surface_dist: a target farther than this from the input mesh is withdrawn
         (:data:`REFINE_MAX_SURFACE_DIST`, ``docs/decisions/surface-gate.md``).
       max_side_rms: a side whose fit leaves a larger RMS residual gives no target (None: off).
+      confirm_radius, confirm_tol: a target stands only where the fit in balls of
+        ``confirm_radius`` λ finds one within ``confirm_tol`` λ of it (None: off; the two-ball
+        rule of ``docs/decisions/dense-feature-refinement-attempts.md``).
     None switches a rule off.
     """
 
@@ -69,6 +72,8 @@ class RefineConfig:
     split_rms: float | None = 0.1
     max_surface_dist: float | None = REFINE_MAX_SURFACE_DIST
     max_side_rms: float | None = None
+    confirm_radius: float | None = None
+    confirm_tol: float = 0.05
 
     def kwargs(self) -> dict:
         """These settings as :func:`refine_snap_targets` keywords."""
@@ -115,7 +120,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         max_side_rms: float | None = None, small_radius: float | None = None,
                         rms_switch: float = 0.05, split_rms: float | None = None,
                         split_gain: float = 0.5, split_spread_deg: float | None = 10.0,
-                        max_surface_dist: float | None = None):
+                        max_surface_dist: float | None = None, confirm_radius: float | None = None,
+                        confirm_tol: float = 0.05):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -146,6 +152,10 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         point lies close to the input mesh; two sides that meet well outside it (a chamfer or a
         thin wall's end face that the band covers, so its own side is missing) give a virtual
         edge that is not there.
+      confirm_radius: when set, a target stands only where the fit in balls of this many λ
+        finds one within ``confirm_tol`` λ of it: where the two balls disagree, the sides are
+        not what the large ball took them for (two sides merged, a facet narrower than the
+        band). With ``confirm_radius == small_radius`` the small ball's fits are reused.
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -198,6 +208,15 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     accept = np.isfinite(best)
     if hint is not None:
         accept &= best <= hint_tolerance * lam
+    if confirm_radius is not None and accept.any():
+        conf_b = np.full(len(qi), np.nan)
+        conf_x = np.zeros((len(qi), 3))
+        if small_radius is not None and confirm_radius == small_radius:
+            conf_b[cand], conf_x[cand] = sb, sx       # the small ball's fits, already made
+        todo = np.nonzero(accept & np.isnan(conf_b))[0]
+        conf_b[todo], conf_x[todo], _ = _targets_at(v, vlab, side_idx, tree, qi[todo], ref[todo], lam,
+                                                    confirm_radius, **common)
+        accept &= np.isfinite(conf_b) & (np.linalg.norm(conf_x - best_x, axis=1) <= confirm_tol * lam)
     targets[qi[accept]] = best_x[accept]
     ok[qi[accept]] = True
     return targets, ok
