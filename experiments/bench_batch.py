@@ -6,12 +6,9 @@
 
 With ``--faces LO HI`` the inputs span that many faces instead of one resolution (shape i gets
 about ``LO + i (HI - LO) / (N - 1)`` faces), and the table compares the batch with the floor:
-making the same inputs, in process (so without any start-up), summed over the inputs, two ways:
-
-- what ``prs mc`` runs: the narrow-band signed distance grid and MC33 (``mc_from_mesh`` at each
-  input's λ);
-- a dense signed distance grid (libigl at every grid point) and scikit-image's marching cubes,
-  the way of making an input that needs no code of this project.
+making the same inputs at each input's λ, in process (so without any start-up), summed over the
+inputs, the two ways ``perf_common.input_floor`` times: ``prs mc``'s (a narrow-band distance
+grid and MC33) and a dense libigl grid with scikit-image's marching cubes.
 
 Inputs are MC33 meshes of the first N test-split shapes at the given resolution (what the
 real-mesh table's 96-voxel column feeds PRS; about 50-90k faces each). Each configuration runs
@@ -29,7 +26,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from perf_common import run_cli  # the perf scripts' shared helpers
+from perf_common import input_floor, run_cli  # the perf scripts' shared helpers
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -43,14 +40,9 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--out", default="experiments/results/bench_batch.md")
     args = ap.parse_args(argv)
-    import time
-
     import trimesh
-    from skimage.measure import marching_cubes
 
     from prs_jax.coarse import coarse_with_faces, make_coarse
-    from prs_jax.coarse.inputs import mc_from_mesh
-    from prs_jax.coarse.sdf import signed_distance_grid
     from prs_jax.results import write_markdown
     from prs_jax.shapes import generate_shape, split_seed
 
@@ -63,14 +55,10 @@ def main(argv=None):
                 lo, hi = args.faces
                 want = lo + i * (hi - lo) / max(args.shapes - 1, 1)
                 c, res = coarse_with_faces(shape, int(want))
-                # the floor: making this input from its mesh, as `prs mc` does, at the same λ
-                t = time.perf_counter()
-                mc_from_mesh(c.gt_verts, c.gt_faces, voxel_size=c.voxel_size)
-                floor.append(time.perf_counter() - t)
-                t = time.perf_counter()
-                grid, _ = signed_distance_grid(c.gt_verts, c.gt_faces, c.voxel_size, dense=True)
-                marching_cubes(grid, 0.0)
-                floor_dense.append(time.perf_counter() - t)
+                # the floor: making this input from its mesh at the same λ
+                narrow, dense = input_floor(c.gt_verts, c.gt_faces, c.voxel_size)
+                floor.append(narrow)
+                floor_dense.append(dense)
                 resolutions.append(res)
             else:
                 c = make_coarse(shape, seed=0, resolution=args.resolution, collapse_fraction=None)

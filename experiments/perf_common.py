@@ -1,6 +1,7 @@
 """Helpers shared by the performance scripts of experiments/ (``bench_cli.py``, ``bench_batch.py``,
-``bench_info.py``, ``bench_edit_step.py``, ``cli_overhead.py``): the input meshes and the
-subprocess timer. A script run as ``python experiments/NAME.py`` finds this module beside it.
+``bench_info.py``, ``bench_edit_step.py``, ``cli_overhead.py``, ``input_floor.py``,
+``warm_call_costs.py``): the input meshes, the floor (making an input) and the subprocess timer.
+A script run as ``python experiments/NAME.py`` finds this module beside it.
 """
 
 from __future__ import annotations
@@ -26,6 +27,25 @@ def make_input(folder: Path, faces: int, shape_index: int) -> tuple[Path, int, i
     path = folder / f"mc_{len(c.mc_faces)}.obj"
     trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(path)
     return path, len(c.mc_faces), res
+
+
+def input_floor(gt_verts, gt_faces, voxel_size: float) -> tuple[float, float]:
+    """Seconds to make an MC33 input from its ground-truth mesh at λ = ``voxel_size``, in process,
+    two ways: ``(prs mc's, dense)``. ``prs mc``'s is the narrow-band distance grid and MC33
+    (``mc_from_mesh``); dense is a libigl distance at every grid point and scikit-image's
+    marching cubes, the way that needs no code of this project."""
+    from skimage.measure import marching_cubes
+
+    from prs_jax.coarse.inputs import mc_from_mesh
+    from prs_jax.coarse.sdf import signed_distance_grid
+
+    t = time.perf_counter()
+    mc_from_mesh(gt_verts, gt_faces, voxel_size=voxel_size)
+    narrow = time.perf_counter() - t
+    t = time.perf_counter()
+    grid, _ = signed_distance_grid(gt_verts, gt_faces, voxel_size, dense=True)
+    marching_cubes(grid, 0.0)
+    return narrow, time.perf_counter() - t
 
 
 def run_cli(root: Path, args: list[str], cache: Path, cwd: Path) -> tuple[float, float, int]:

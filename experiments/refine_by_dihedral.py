@@ -11,9 +11,9 @@ settings); ``--band learned`` fits the shipped priors' band instead, as PRS runs
 band" column then says how much of the true band it covers). ``--variant`` compares refinement
 settings (``RefineConfig`` fields, ``'key=value,...'``) on the same inputs; tune them on
 validation shapes only. Inputs
-are built as ``prs bench`` builds them (``--gt``: files or ``test:I`` / ``val:I``, seed-0
-rotation, MC33, no collapse) or, with ``--families``, shapes of any family written by the same
-seeds as ``experiments/export_shapes.py``. For each mesh and each class of the nearest GT
+are built as ``prs bench`` builds them (``--gt``: files or ``test:I`` / ``val:I`` /
+``val:FAMILY:I``, seed-0 rotation, MC33, no collapse); ``--families F --per-family N`` is short
+for ``--gt val:F:0-(N-1)``. For each mesh and each class of the nearest GT
 feature's dihedral angle (the angle between its two faces' normals), the table gives the near
 vertices, the share with a target within 0.05λ of the truth (good), more than 0.5λ off (bad:
 a snap there moves the vertex the wrong way) and with none (missed), and the median error of
@@ -132,7 +132,7 @@ def main(argv=None):
     if not args.gt and not args.families:
         raise SystemExit("give --gt FILES or --families NAMES")
     rows = []
-    from prs_jax.bench import _prepare_case
+    from prs_jax.bench import _prepare_case, parse_gt_specs
 
     learned = None
     if args.band == "learned":
@@ -142,23 +142,12 @@ def main(argv=None):
 
         learned = LearnedProvider(*load_priors_dir()).for_config(RemeshConfig())
 
-    for spec in args.gt:
+    specs = parse_gt_specs(list(args.gt) + [f"val:{fam}:0-{args.per_family - 1}" for fam in args.families])
+    for spec in specs:
         c = _prepare_case(spec, args.resolution, 0)
         rows += measure(c["name"], c["mc_verts"], c["mc_faces"], c["gt_verts"], c["gt_faces"],
                         c["gt_feature_edges"], c["lam"], learned, variants)
         print(rows[-1]["mesh"], flush=True)
-    if args.families:
-        from prs_jax.coarse.pipeline import make_coarse
-        from prs_jax.shapes import generate_shape
-        from prs_jax.shapes.procedural import split_seed
-
-        for fam in args.families:
-            for i in range(args.per_family):
-                seed = split_seed("val", 1000 + i)      # export_shapes.py's seeds
-                c = make_coarse(generate_shape(seed, family=fam), seed=seed, resolution=args.resolution)
-                rows += measure(f"{fam}{i}", c.mc_verts, c.mc_faces, c.gt_verts, c.gt_faces,
-                                c.gt_feature_edges, c.voxel_size, learned, variants)
-                print(rows[-1]["mesh"], flush=True)
     lines = ["Pooled over the meshes:", "", "| variant | dihedral | near vertices | good (≤ 0.05λ) | bad (> 0.5λ) |",
              "| --- | --- | ---: | ---: | ---: |"]
     lines += [f"| {p['variant']} | {p['cls']} | {p['near']} | {p['n_good'] / p['near']:.3f} | "

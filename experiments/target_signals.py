@@ -47,15 +47,24 @@ def signals(case) -> tuple[dict, np.ndarray]:
     err = np.linalg.norm(tg[idx] - truth[idx], axis=1) / lam
     move = np.linalg.norm(tg[idx] - v[idx], axis=1) / lam
     ball = np.where(ok_small[idx], np.linalg.norm(tg[idx] - small[idx], axis=1) / lam, np.inf)
-    line = np.full(len(idx), np.inf)
-    for a, nb in enumerate(cKDTree(v[idx]).query_ball_point(v[idx], 2.5 * lam)):
-        if len(nb) >= 4:
-            pts = tg[idx[nb]]
-            mean = pts.mean(0)
-            axis = np.linalg.svd(pts - mean, full_matrices=False)[2][0]
-            x = tg[idx[a]] - mean
-            line[a] = np.linalg.norm(x - (x @ axis) * axis) / lam
-    return {"move": move, "4λ ball": ball, "neighbours' line": line}, err
+    return {"move": move, "4λ ball": ball, "neighbours' line": _line_residual(v[idx], tg[idx], lam)}, err
+
+
+def _line_residual(points, targets, lam, *, radius: float = 2.5, k: int = 64) -> np.ndarray:
+    """Per target, its distance (λ) from the line fitted (PCA) to the targets of the vertices
+    within ``radius`` λ of its vertex (at most ``k``, itself included); inf with fewer than 4.
+    Vectorised over padded neighbour lists."""
+    dist, nb = cKDTree(points).query(points, k=min(k, len(points)), distance_upper_bound=radius * lam)
+    dist, nb = np.atleast_2d(dist), np.atleast_2d(nb)
+    w = np.isfinite(dist).astype(np.float64)                           # [T, K]
+    pts = targets[np.minimum(nb, len(points) - 1)]                     # [T, K, 3]
+    cnt = w.sum(1)
+    mean = np.einsum("tk,tkd->td", w, pts) / cnt[:, None]
+    cen = (pts - mean[:, None]) * w[..., None]
+    axis = np.linalg.eigh(np.einsum("tki,tkj->tij", cen, cen))[1][:, :, -1]   # the main direction
+    x = targets - mean
+    off = np.linalg.norm(x - np.einsum("td,td->t", x, axis)[:, None] * axis, axis=1) / lam
+    return np.where(cnt >= 4, off, np.inf)
 
 
 def main(argv=None):

@@ -55,9 +55,7 @@ def dump():
 atexit.register(dump)
 from prs_jax.cli import main
 sys.argv[0] = "prs"
-code = main()
-dump()
-sys.exit(code)
+sys.exit(main())
 """
 
 EVENTS = {
@@ -121,7 +119,9 @@ def main(argv=None):
                 f"{EVENTS[e]} {sums[e]:.2f} s" for e in EVENTS) + f"; {n_traces} traces", flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    med = lambda xs: float(np.median(xs)) if xs else 0.0  # noqa: E731
+    def med(xs) -> float:
+        return float(np.median(xs)) if xs else 0.0
+
     lines = ["| what | seconds (median) | share of the warm call |", "| --- | ---: | ---: |",
              f"| warm call, whole process | {med(walls):.2f} | 100% |"]
     for event, name in EVENTS.items():

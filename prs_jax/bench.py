@@ -112,7 +112,6 @@ PRS_VARIANTS = {
     # a refined target stands only where the 4λ ball's fit finds it too (within 0.05λ, or 0.02λ)
     "PRS two-ball": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0))),
     "PRS two-ball 0.02": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0, confirm_tol=0.02))),
-    "PRS-oracle-band two-ball": Variant("oracle-band", provider=dict(refine=_refine(confirm_radius=4.0))),
     # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
     "PRS global-sides": Variant("learned", provider=dict(refine=_refine(split_rms=None))),
@@ -430,7 +429,7 @@ def _resumable_rows(path: Path, run: dict, progress) -> dict:
     for r in table:
         # the settings compare as the text the CSV holds, before any cell becomes a number
         same = all(r.get(k) == str(v) for k, v in run.items())
-        if same and r.get("status") == "ok" and r.get("spec"):
+        if same and r.get("status") == "ok" and r.get("spec") and str(r.get("resolution", "")).isdigit():
             row = {k: _csv_value(v) for k, v in r.items()}
             row.update((k, r[k]) for k in ("spec", "shape", "method", "commit", "priors"))
             keep[(r["spec"], int(r["resolution"]), r["method"])] = row
@@ -461,7 +460,8 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
       resume: keep the rows of an earlier run in ``out_dir/results.csv`` that this run would
         make again (status ok, the same shape spec, resolution and method, and the same commit,
         seed, samples, priors and perceptual setting) and run only the rest; an interrupted run
-        goes on where it stopped. Rows of another commit or setting are run again.
+        goes on where it stopped. Rows of another commit or setting are run again. A case's
+        figure and saved meshes show only the methods run again.
 
     Returns:
       the rows written to ``results.csv`` (dicts: shape, resolution, voxel_size, method,
@@ -490,8 +490,7 @@ def run_bench(gt_specs, resolutions, methods=None, out_dir="bench_out", *, seed:
     for spec in specs:
         for res in resolutions:
             kept = [done[(spec, int(res), m)] for m in methods if (spec, int(res), m) in done]
-            for row in kept:
-                rows.append(row)
+            rows += kept
             if kept and kept[0]["shape"] not in shape_names:
                 shape_names.append(kept[0]["shape"])
             if len(kept) == len(methods):

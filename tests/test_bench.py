@@ -107,6 +107,12 @@ def test_run_bench_resume_keeps_finished_rows(tmp_path, monkeypatch):
     run_bench(["test:0"], [16], ["Counted"], tmp_path, resume=True, n_samples=2000, figures=False,
               progress=lambda m: None)
     assert len(calls) == 3
+    # a damaged results.csv keeps nothing and breaks nothing: every row runs again
+    (tmp_path / "results.csv").write_text("spec,resolution,status\ntest:0,sixteen,ok\n\x00garbage")
+    lines = []
+    run_bench(["test:0"], [16], ["Counted"], tmp_path, resume=True, n_samples=2000, figures=False,
+              progress=lines.append)
+    assert len(calls) == 4 and "keeps 0 of the" in lines[0]
 
 
 def test_run_bench_bad_shape_recorded(tmp_path):

@@ -730,29 +730,29 @@ def _family_blade(rng: np.random.Generator) -> Manifold:
 
 
 def _family_swept(rng: np.random.Generator) -> Manifold:
-    """A curved arm: a convex profile of 7-10 sides (shallow 30-50° creases and a few square
-    ones) swept round an arc of 70-200°, with square end faces and sometimes a boss or a bore at
-    one end. Its features are arcs between curved sides (cones and annuli of revolution), the
-    creases real swept parts have and the straight prisms of ``faceted`` do not."""
+    """A curved arm: a convex profile of 7-10 sides (shallow 30-50° creases, and square ones
+    where the inner side, or both sides, are flat) swept round an arc of 70-200°, with square end
+    faces and sometimes a boss or a bore at one end. Its features are arcs between curved sides
+    (cones and annuli of revolution): the creases real swept parts have and the straight prisms
+    of ``faceted`` do not."""
     n = int(rng.integers(7, 11))
     w, h = rng.uniform(0.08, 0.16), rng.uniform(0.08, 0.2)
     t = np.sort(rng.uniform(0.0, 2 * np.pi, n)) * 0.3 + np.linspace(0.0, 2 * np.pi, n, endpoint=False) * 0.7
     prof = np.stack([w * np.cos(t), h * np.sin(t)], 1)
-    if rng.uniform() < 0.5:   # a flat inner or outer side: square creases beside shallow ones
-        k = 1 if rng.uniform() < 0.5 else -1
-        prof[:, 0] = np.clip(prof[:, 0], -0.8 * w, 0.8 * w) if k > 0 else np.maximum(prof[:, 0], -0.7 * w)
+    if rng.uniform() < 0.5:   # flat sides: square creases beside shallow ones
+        if rng.uniform() < 0.5:
+            prof[:, 0] = np.clip(prof[:, 0], -0.8 * w, 0.8 * w)     # the inner and the outer side
+        else:
+            prof[:, 0] = np.maximum(prof[:, 0], -0.7 * w)            # the inner side
     ring = rng.uniform(0.25, 0.45)
     prof = prof + np.array([ring, 0.0])
-    hull = CrossSection([prof]).hull()
-    sweep = rng.uniform(70.0, 200.0)
-    s = Manifold.revolve(hull, 160, sweep)
+    s = Manifold.revolve(CrossSection([prof]).hull(), 160, rng.uniform(70.0, 200.0))
     if rng.uniform() < 0.6:   # a boss or a bore through the first end
         r = rng.uniform(0.4, 0.8) * min(w, h)
-        at = (ring, 0.0, 0.0)
         if rng.uniform() < 0.5:
             s = s + _cyl_axis(rng.uniform(0.2, 0.4), r, "y", (ring, -0.1, 0.0))
         else:
-            s = s - _cyl_axis(1.0, r * 0.6, "z", at)
+            s = s - _cyl_axis(1.0, r * 0.6, "z", (ring, 0.0, 0.0))
     return s
 
 
