@@ -144,23 +144,34 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
     """``f64[...]``: distance from points ``p`` to triangles ``(a, b, c)`` (all ``[..., 3]``).
     The projection onto the plane when it falls inside the triangle, else the nearest of the
     three edges; a degenerate triangle is measured by its edges."""
+    shape = np.broadcast_shapes(p.shape, a.shape, b.shape, c.shape)[:-1]
+    # by components, each one contiguous row ([3, N]): the arithmetic below reads rows, not strides
+    p, a, b, c = (np.moveaxis(np.broadcast_to(x, shape + (3,)), -1, 0).reshape(3, -1).copy() for x in (p, a, b, c))
     ab, bc, ca = b - a, c - b, a - c
-    n = _cross(ab, -ca)
-    nn = _dot(n, n)
+    n = _cross_rows(ca, ab)
+    nn = _dot_rows(n, n)
     ok = nn > 1e-30
-    t = _dot(p - a, n) / np.where(ok, nn, 1.0)
-    q = p - t[..., None] * n
-    inside = ok & (_dot(_cross(ab, q - a), n) >= 0) & (_dot(_cross(bc, q - b), n) >= 0) \
-        & (_dot(_cross(ca, q - c), n) >= 0)
-    plane = np.abs(t) * np.sqrt(nn)
+    t = _dot_rows(p - a, n) / np.where(ok, nn, 1.0)
+    q = p - t * n
+    inside = ok & (_dot_rows(_cross_rows(ab, q - a), n) >= 0) & (_dot_rows(_cross_rows(bc, q - b), n) >= 0) \
+        & (_dot_rows(_cross_rows(ca, q - c), n) >= 0)
 
     def segment(s0, d):
-        dd = _dot(d, d)
-        s = np.clip(_dot(p - s0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-        return _norm(p - (s0 + s[..., None] * d))
+        dd = _dot_rows(d, d)
+        s = np.clip(_dot_rows(p - s0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        r = p - (s0 + s * d)
+        return np.sqrt(_dot_rows(r, r))
 
     edges = np.minimum(np.minimum(segment(a, ab), segment(b, bc)), segment(c, ca))
-    return np.where(inside, plane, edges)
+    return np.where(inside, np.abs(t) * np.sqrt(nn), edges).reshape(shape)
+
+
+def _dot_rows(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross_rows(a, b):
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _triangle_quality(p0, p1, p2):
@@ -172,6 +183,11 @@ def _triangle_quality(p0, p1, p2):
     # every corner's sine is |c| / (|u| |w|); the angle from atan2(|c|, u.w) as before
     angles = [np.arctan2(n, _dot(e01, -e20)), np.arctan2(n, _dot(e12, -e01)), np.arctan2(n, _dot(e20, -e12))]
     return 0.5 * n, np.minimum(np.minimum(angles[0], angles[1]), angles[2]), normal
+
+
+def _triangle_area(p0, p1, p2):
+    """Areas of triangles, as :func:`_triangle_quality` computes them (without its angles)."""
+    return 0.5 * _norm(_cross(p1 - p0, p2 - p0))
 
 
 def _csr(keys: np.ndarray, n: int):
@@ -238,10 +254,8 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     ok &= ~flip
     # new edges: from the merged vertex to the other corners of its faces
     longest = np.zeros(c)
-    for k in range(3):
-        other = ~moved[:, k]
-        span = np.linalg.norm(old[:, k] - pos[row], axis=1)
-        np.maximum.at(longest, row[other], span[other])
+    span = np.where(moved, 0.0, _norm(old - pos[row][:, None, :]))
+    np.maximum.at(longest, row, np.maximum(np.maximum(span[:, 0], span[:, 1]), span[:, 2]))
     long_edge = longest > config.max_edge * lam
     reasons["long_edge"] += int((ok & long_edge & counted).sum())
     ok &= ~long_edge
@@ -329,10 +343,11 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
     goal = config.face_fraction * f0
     failed = np.zeros(0, np.int64)        # keys of edges that failed and whose star has not changed
     dirty = np.ones(n0, bool)
+    mesh_edges = unique_edges(f)          # of the current faces; each round's end computes the next
     for _ in range(config.max_rounds):
         if len(f) <= goal:
             break
-        edges, _, counts = unique_edges(f)
+        edges, _, counts = mesh_edges
         # vertices of boundary / non-manifold edges, frozen vertices and their neighbours stay
         fixed = np.zeros(n0, bool)
         fixed[edges[counts != 2].ravel()] = True
@@ -353,6 +368,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # link condition: exactly two common neighbours; valences stay >= 3
         nbr = np.concatenate([edges, edges[:, ::-1]])
         n_order, n_starts = _csr(nbr[:, 0], n0)
+        ring_of = nbr[n_order, 1]                     # every vertex's neighbours, grouped by vertex
         degree = n_starts[1:] - n_starts[:-1]
         row, x = _gather(n_order, n_starts, u)
         x = nbr[x, 1]
@@ -388,7 +404,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         vf_order, vf_starts = _csr(f.ravel(), n0)
         vf_csr = (vf_order // 3, vf_starts)
         s_csr = _csr(owner, n0)
-        mean_area = float(np.mean(_triangle_quality(v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])[0]))
+        mean_area = float(np.mean(_triangle_area(v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])))
         err = [np.full(c, np.inf), np.full(c, np.inf)]
         # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
         # sharp edge by up to a few tenths of λ): its own, looser bound
@@ -423,7 +439,10 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 good[np.flatnonzero(plain)[off]] = False
             return good, side_i
 
-        order = np.lexsort((rng.random(c), length[cand_mask]))
+        # shortest first, ties in random order: a stable sort by length of a random permutation
+        # (np.lexsort's order, in half its time)
+        shuffle = np.argsort(rng.random(c))
+        order = shuffle[np.argsort(length[cand_mask][shuffle], kind="stable")]
         prio = np.full(c, np.inf)
         prio[order] = np.arange(c, dtype=np.float64)
         prio[~ok] = np.inf
@@ -441,12 +460,18 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             ends = np.concatenate([lu, lw])
             np.minimum.at(best, lu, lp)
             np.minimum.at(best, lw, lp)
-            row, nb = _gather(n_order, n_starts, ends)
-            grown = best[ends]
-            np.minimum.at(grown, row, best[nbr[nb, 1]])
+            # the smallest priority within one ring of either end: a local minimum wins. While
+            # the live ends' rings are a good part of the mesh, one sorted reduction over every
+            # vertex's ring is cheaper than gathering the rings of the live ends
+            if degree[ends].sum() > len(nbr) // 4:
+                ring = np.minimum(best, _segment_min(best, ring_of, n_starts))
+                reach = np.minimum(ring[lu], ring[lw])
+            else:
+                row, nb = _gather(n_order, n_starts, ends)
+                grown = best[ends]
+                np.minimum.at(grown, row, best[nbr[nb, 1]])
+                reach = np.minimum(grown[:len(lu)], grown[len(lu):])
             best[ends] = np.inf                                  # reset what this step touched
-            # the smallest priority within one ring of either end: a local minimum wins
-            reach = np.minimum(grown[:len(lu)], grown[len(lu):])
             win = live_idx[lp <= reach]
             first_step = first_step or len(win)
             if not len(win) or len(win) < config.min_step_share * first_step:
@@ -478,11 +503,12 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         history.append((keep, gone, v[keep].copy(), tgt[keep].copy(), has[keep].copy()))
         f, owner = _merge(f, owner, keep, gone, n0)
         applied += int(take.sum())
-        if take.sum() < config.min_round_share * len(np.unique(f)):
+        if take.sum() < config.min_round_share * np.count_nonzero(np.bincount(f.ravel(), minlength=n0)):
             break
         moved = np.zeros(n0, bool)
         moved[keep] = True
-        dirty = _dilate(moved, unique_edges(f)[0], 2)
+        mesh_edges = unique_edges(f)
+        dirty = _dilate(moved, mesh_edges[0], 2)
     report = dict(checked=int(checked), applied=int(applied), rounds=int(rounds),
                   input_faces=int(f0), faces=int(len(f)), face_fraction=float(len(f) / max(f0, 1)),
                   rejected={k: int(x) for k, x in reasons.items() if x})
