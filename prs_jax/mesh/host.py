@@ -16,6 +16,8 @@ generated shapes (never on the real evaluation meshes): ``experiments/results/in
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 
 import numpy as np
@@ -191,13 +193,43 @@ def surface_distance(points: np.ndarray, verts: np.ndarray, faces: np.ndarray) -
     return surface_distance_to(verts, faces)(points)
 
 
-def surface_distance_to(verts: np.ndarray, faces: np.ndarray):
-    """:func:`surface_distance` with the AABB tree built once: returns ``points -> f64[P]``, for
-    many queries against one mesh."""
-    import igl  # lazy: 0.26 s to import, and `prs info` / `prs --help` never measure distances
+_SHARED_TREES: contextvars.ContextVar[list | None] = contextvars.ContextVar("shared_surface_trees", default=None)
 
+
+@contextlib.contextmanager
+def shared_surface_trees():
+    """Within this block, :func:`surface_distance_to` builds one tree per distinct mesh: a call
+    on a mesh equal (same arrays, compared element by element) to one already built for returns
+    that query. The pipeline measures distances to its input mesh in the refinement, the
+    collapse and each guard pass (four trees of the same mesh, 0.4 s each at 1M faces). The
+    trees and copies of their meshes are released at the end of the block."""
+    token = _SHARED_TREES.set([])
+    try:
+        yield
+    finally:
+        _SHARED_TREES.reset(token)
+
+
+def surface_distance_to(verts: np.ndarray, faces: np.ndarray, *, shared: bool = True):
+    """:func:`surface_distance` with the AABB tree built once: returns ``points -> f64[P]``, for
+    many queries against one mesh. Within :func:`shared_surface_trees` the tree is kept for
+    later calls on the same mesh unless ``shared`` is False (a mesh measured once)."""
     v = np.ascontiguousarray(verts, np.float64)
     f = np.ascontiguousarray(faces, np.int64)
+    trees = _SHARED_TREES.get() if shared else None
+    if trees is None:
+        return _build_surface_query(v, f)
+    for sv, sf, query in trees:
+        if sv.shape == v.shape and sf.shape == f.shape and np.array_equal(sf, f) and np.array_equal(sv, v):
+            return query
+    v, f = v.copy(), f.copy()             # the kept tree answers for these, whatever the caller does
+    trees.append((v, f, _build_surface_query(v, f)))
+    return trees[-1][2]
+
+
+def _build_surface_query(v: np.ndarray, f: np.ndarray):
+    import igl  # lazy: 0.26 s to import, and `prs info` / `prs --help` never measure distances
+
     tree = igl.AABB()
     tree.init(v, f)
 

@@ -144,7 +144,7 @@ class HarmMeter:
     def __call__(self, out_verts, out_faces, lam: float, config: GuardConfig = GuardConfig()) -> Harm:
         ov = np.asarray(out_verts, np.float64)
         of = np.asarray(out_faces, np.int64)
-        ds = _deviation(self.verts, ov, _used(len(ov), of), lambda: surface_distance_to(ov, of), lam)
+        ds = _deviation(self.verts, ov, _used(len(ov), of), lambda: surface_distance_to(ov, of, shared=False), lam)
         dv = _deviation(ov, self.verts, self._used, self._to_input, lam)
         return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
 

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.mesh import allocate, pad_rows
-from prs_jax.mesh.host import edge_lookup
+from prs_jax.mesh.host import edge_lookup, shared_surface_trees
 from prs_jax.mesh.info import invariant_summary
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.mesh.topology import host_topology
@@ -475,6 +475,13 @@ def remesh(verts, faces, provider: FieldProvider, config: RemeshConfig = RemeshC
     ``checked``: :func:`~prs_jax.mesh.info.check_remesh_input`'s result on ``(verts, faces)``
     when the caller ran it already (see :func:`prepare`).
     """
+    # one AABB tree of the input for the refinement, the collapse and every guard pass
+    with shared_surface_trees():
+        return _remesh(verts, faces, provider, config, log=log, stage_callback=stage_callback, checked=checked)
+
+
+def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log: Callable,
+            stage_callback: Callable | None, checked) -> dict:
     t_all = time.perf_counter()
     ensure_compilation_cache()      # a script is as fast as the CLI (the same cache and switch)
     provider = provider.for_config(config)

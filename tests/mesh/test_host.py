@@ -37,6 +37,28 @@ def test_edge_lookup_finds_undirected_edges_and_reports_missing_ones():
     assert np.allclose(d, [2.0, 1.0, 0.5])
 
 
+def test_shared_surface_trees_build_one_tree_per_mesh_and_follow_no_later_change():
+    """Within mesh.host.shared_surface_trees, an equal mesh (even another array) reuses the
+    tree; a moved vertex, shared=False or leaving the block builds a new one; a kept tree
+    still measures the mesh it was built for after the caller changes its arrays."""
+    from prs_jax.mesh.host import shared_surface_trees, surface_distance_to
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    p = np.array([[0.5, 0.5, 2.0]])
+    with shared_surface_trees():
+        first = surface_distance_to(v, f)
+        assert surface_distance_to(v.copy(), f.astype(np.int32)) is first
+        assert surface_distance_to(v, f, shared=False) is not first
+        moved = v.copy()
+        moved[2, 2] = 0.5
+        assert surface_distance_to(moved, f) is not first
+        v[:, 2] = 1.0                                  # the caller changes its array in place
+        assert np.allclose(first(p), [2.0])            # the kept tree measures the mesh it had
+        assert surface_distance_to(v, f) is not first
+    assert surface_distance_to(v, f) is not surface_distance_to(v, f)
+
+
 def test_edge_face_pairs_gives_each_interior_edge_its_two_faces_and_marks_the_rest():
     from prs_jax.mesh.host import edge_face_pairs
 

@@ -184,8 +184,8 @@ def test_harm_meter_queries_moved_points_and_matches_the_full_distances(monkeypa
     asked = []
     real = guard.surface_distance_to
 
-    def counting(verts, faces):
-        query = real(verts, faces)
+    def counting(verts, faces, **kw):
+        query = real(verts, faces, **kw)
         return lambda pts: (asked.append(len(pts)), query(pts))[1]
 
     monkeypatch.setattr(guard, "surface_distance_to", counting)
