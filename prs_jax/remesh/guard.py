@@ -105,9 +105,10 @@ def _used(n: int, faces) -> np.ndarray:
     return used
 
 
-def _deviation(points, other_verts, other_used, distance_to, lam: float) -> np.ndarray:
+def _deviation(points, other_verts, other_used, distance_to, lam: float, pair=None) -> np.ndarray:
     """``f64[P]`` distance (in λ) from ``points`` to the mesh ``(other_verts, other_faces)``.
-    A point whose same-index vertex of the other mesh is used by a face (``other_used``) and
+    A point whose same-index vertex of the other mesh (or vertex ``pair[i]``, ``i64[P]``, -1 for
+    none, when the two meshes are indexed differently) is used by a face (``other_used``) and
     lies within
     :data:`STAY` λ of it is not queried: that vertex is a point of the other surface, so the
     gap to it bounds the distance from above and is taken instead (exact to 1e-3λ, far below
@@ -116,13 +117,24 @@ def _deviation(points, other_verts, other_used, distance_to, lam: float) -> np.n
     ``distance_to()`` returns the tree's query function (built only when something is left)."""
     p = np.asarray(points, np.float64)
     q = np.asarray(other_verts, np.float64)
-    n = min(len(p), len(q))
+    if pair is None:
+        pair = np.arange(len(p))
+    pair = np.where(np.asarray(pair, np.int64) < len(q), pair, -1)
+    has = pair >= 0
     gap = np.full(len(p), np.inf)
-    gap[:n] = np.where(other_used[:n], np.linalg.norm(p[:n] - q[:n], axis=1), np.inf)
+    gap[has] = np.where(other_used[pair[has]], np.linalg.norm(p[has] - q[pair[has]], axis=1), np.inf)
     out = gap / lam
     ask = ~(out <= STAY)
     if ask.any():
         out[ask] = distance_to()(p[ask]) / lam
+    return out
+
+
+def _padded(index, n: int) -> np.ndarray:
+    """``index`` cut or padded with -1 to ``n`` rows."""
+    out = np.full(n, -1, np.int64)
+    k = min(n, len(index))
+    out[:k] = np.asarray(index, np.int64)[:k]
     return out
 
 
@@ -141,11 +153,17 @@ class HarmMeter:
             self._tree = surface_distance_to(self.verts, self.faces)
         return self._tree
 
-    def __call__(self, out_verts, out_faces, lam: float, config: GuardConfig = GuardConfig()) -> Harm:
+    def __call__(self, out_verts, out_faces, lam: float, config: GuardConfig = GuardConfig(), *,
+                 source=None, owner=None) -> Harm:
+        """``source i64[V]``: the input vertex each output vertex was, ``owner i64[S]``: the output
+        vertex each input vertex became (the collapse's, when it changed the vertex set; None:
+        the same index). Only where they point is a query skipped; the distances are the same."""
         ov = np.asarray(out_verts, np.float64)
         of = np.asarray(out_faces, np.int64)
-        ds = _deviation(self.verts, ov, _used(len(ov), of), lambda: surface_distance_to(ov, of, shared=False), lam)
-        dv = _deviation(ov, self.verts, self._used, self._to_input, lam)
+        ds = _deviation(self.verts, ov, _used(len(ov), of), lambda: surface_distance_to(ov, of, shared=False), lam,
+                        pair=owner)
+        dv = _deviation(ov, self.verts, self._used, self._to_input, lam,
+                        pair=None if source is None else _padded(source, len(ov)))
         return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
 
 
@@ -198,14 +216,16 @@ __all__ = ["GuardConfig", "Harm", "HarmMeter", "STAY", "measure_harm", "harm_reg
 
 
 def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig | None, *, log=print,
-                          suffix: str = ""):
+                          suffix: str = "", source=None, owner=None):
     """The guard's loop. ``run(frozen, first) -> (mesh, snapped, report)`` edits the prepared
     mesh ``v`` with the vertices ``frozen`` (``bool[V]``, None: none) left as prepared. After each
     run the output is measured against the input ``(verts, faces)``; the harmed region
     (:func:`harm_region`, with the earlier rounds' frozen vertices) is frozen for the next run,
     up to ``config.rounds`` times, until no harm is left or the region stops growing. Without a
     config, one run and no measurement. Returns ``(mesh, snapped, report, frozen, log_entries,
-    harm)`` (``harm``: the last measurement, None without a config)."""
+    harm)`` (``harm``: the last measurement, None without a config). ``source``, ``owner``: the
+    correspondence of the edited mesh's vertices and the input's (:meth:`HarmMeter.__call__`),
+    when the collapse made them differ."""
     frozen, entries, harm, meter = None, [], None, None
     rounds = config.rounds if config is not None else 0
     for round_ in range(rounds + 1):
@@ -214,7 +234,7 @@ def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig 
             break
         out_v, out_f = mesh.to_numpy()
         meter = HarmMeter(verts, faces) if meter is None else meter     # the input's tree, built once
-        harm = meter(out_v, out_f, lam, config)
+        harm = meter(out_v, out_f, lam, config, source=source, owner=owner)
         entries.append(dict(round=round_, frozen=int(0 if frozen is None else frozen.sum()), **harm.summary()))
         if harm.count == 0 or round_ == rounds:
             break

@@ -421,11 +421,12 @@ def _allocate(v, f, capacity=None):
 
 
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
-                  suffix, log, stage_callback, ready=None, capacity=None):
+                  suffix, log, stage_callback, ready=None, capacity=None, source=None, owner=None):
     """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
     input ``(verts, faces)``; the loop is :func:`~prs_jax.remesh.guard.freeze_until_harmless`);
-    ``capacity`` as in :func:`_allocate`. Returns ``(mesh, snapped, report, frozen, guard_log,
-    harm)``."""
+    ``capacity`` as in :func:`_allocate`; ``source``, ``owner``: the collapse's correspondence of
+    ``v`` and ``verts`` (:meth:`~prs_jax.remesh.guard.HarmMeter.__call__`). Returns ``(mesh,
+    snapped, report, frozen, guard_log, harm)``."""
     topology = []         # of allocate(v, f), made once: every round starts from it
 
     def run(frozen, first: bool):
@@ -439,7 +440,8 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
                      stage_callback=stage_callback if first else None, corners=corners, suffix=suffix,
                      ready=ready, topology=topology[0] if topology else None, capacity=capacity)
 
-    return freeze_until_harmless(run, verts, faces, v, lam, config.guard, log=log, suffix=suffix)
+    return freeze_until_harmless(run, verts, faces, v, lam, config.guard, log=log, suffix=suffix, source=source,
+                                 owner=owner)
 
 
 def _carried_fields(collapsed: CollapseResult, lam: float) -> FeatureFields:
@@ -543,7 +545,8 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                     stage_callback("collapse", collapsed.verts, collapsed.faces)
                 mesh, snapped, report, frozen, guard_log, harm = _guarded_edit(
                     verts, faces, collapsed.verts, collapsed.faces, lam, _carried_fields(collapsed, lam),
-                    improvement_fn, config, capacity=warmup.capacity, **edit)
+                    improvement_fn, config, capacity=warmup.capacity, source=collapsed.source,
+                    owner=collapsed.owner, **edit)
                 report = {"collapse": dict(collapsed.report, attempts=attempt + 1), **report}
                 if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
                     break

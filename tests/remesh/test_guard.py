@@ -203,3 +203,12 @@ def test_harm_meter_queries_moved_points_and_matches_the_full_distances(monkeypa
     # a second output against the same meter builds no new input tree
     meter(v, f, lam)
     assert meter._tree is not None and len(asked) == 2
+    # the output's vertices in another order: with source / owner the same points are skipped
+    # and the deviations are the same
+    perm = np.random.default_rng(0).permutation(len(ov))
+    inverse = np.argsort(perm)
+    del asked[:]
+    shuffled = meter(ov[perm], inverse[of], lam, source=perm, owner=inverse)
+    assert asked == [moved.sum(), moved.sum()]
+    np.testing.assert_allclose(shuffled.sample_deviation, harm.sample_deviation, atol=1e-12)
+    np.testing.assert_allclose(shuffled.vertex_deviation, harm.vertex_deviation[perm], atol=1e-12)
