@@ -137,7 +137,9 @@ def merge_vertices(verts: np.ndarray, faces: np.ndarray, *, digits: int | None =
             merged = size[group] > 1
             if not merged.any():
                 break
-            g = group[faces]
+            # only the faces at a merged vertex: an edge with a merged end has all its faces
+            # there, and the other edges' counts do not matter (no merged vertex to split)
+            g = group[faces[merged[faces].any(1)]]
             e = np.sort(np.concatenate([g[:, [0, 1]], g[:, [1, 2]], g[:, [2, 0]]]), axis=1)
             ue, _, count = unique_rows(e)
             bad_groups = np.unique(ue[count > 2])
