@@ -299,14 +299,15 @@ class InputProfile:
         return dataclasses.asdict(self)
 
 
-def input_profile(verts: np.ndarray, faces: np.ndarray) -> InputProfile:
+def input_profile(verts: np.ndarray, faces: np.ndarray, *, edges: np.ndarray | None = None) -> InputProfile:
     """Measure whether ``(verts, faces)`` looks like an isotropic marching-cubes mesh.
 
     Invariant to rotation, translation and uniform scale. Host-side numpy; O(F log F).
+    ``edges``: ``unique_edges(faces)[0]`` when the caller has it.
     """
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
-    edges = unique_edges(f)[0]
+    edges = unique_edges(f)[0] if edges is None else edges
     length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
     med = float(np.median(length))
     ratio = float(np.percentile(length, 99) / med) if med > 0 else float("inf")

@@ -56,7 +56,10 @@ def _element_flags(v: np.ndarray, f: np.ndarray):
     zero_area = np.sum(cross32 * cross32, -1) <= TINY_SQ
     u = np.roll(p32, -1, axis=1) - p32
     w = np.roll(p32, -2, axis=1) - p32
-    corner_sin = np.linalg.norm(np.cross(u, w), axis=-1)
+    # np.cross by components (the same float32 products, a third of its time at 1M faces)
+    c0, c1, c2 = (u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1], u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2],
+                  u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0])
+    corner_sin = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     corner_cos = np.sum(u * w, -1)
     zero_corner = np.any(np.arctan2(corner_sin, corner_cos) <= 0.0, axis=1)
     repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
@@ -72,6 +75,11 @@ def invariant_summary(verts: np.ndarray, faces: np.ndarray) -> dict:
     the same keys and counts (tests/mesh/test_info.py checks them on broken meshes), no compilation.
     ``error`` carries the non-manifold bit the padded topology sets (no capacity can overflow
     here). The remeshing pipeline checks its input with this, before jax is imported."""
+    return _invariant_summary(verts, faces)[0]
+
+
+def _invariant_summary(verts, faces) -> tuple[dict, np.ndarray]:
+    """:func:`invariant_summary` and the mesh's unique edges (which the input profile measures)."""
     v, f = validate_arrays(verts, faces)
     edges, _, counts, inconsistent, degenerate, duplicate = _element_flags(v, f)
     used = np.zeros(len(v), bool)
@@ -84,7 +92,7 @@ def invariant_summary(verts: np.ndarray, faces: np.ndarray) -> dict:
     valid = not (out["nonmanifold_edges"] or out["inconsistent_edges"] or out["degenerate_faces"]
                  or out["duplicate_faces"] or error)
     return dict(valid=valid, **out, euler_characteristic=nv - ne + int(len(f)),
-                n_verts=nv, n_edges=ne, n_faces=int(len(f)), error=error)
+                n_verts=nv, n_edges=ne, n_faces=int(len(f)), error=error), edges
 
 
 def check_remesh_input(verts: np.ndarray, faces: np.ndarray, *, require_mc_like: bool = True):
@@ -94,7 +102,7 @@ def check_remesh_input(verts: np.ndarray, faces: np.ndarray, *, require_mc_like:
     ``require_mc_like``, on input that does not look like marching-cubes output
     (:func:`~prs_jax.mesh.host.input_profile`). Numpy only, so that ``prs remesh`` refuses a bad
     mesh in about a second, before it imports jax or loads the priors."""
-    rep = invariant_summary(verts, faces)
+    rep, edges = _invariant_summary(verts, faces)
     if rep["nonmanifold_edges"]:
         raise MeshError(f"input has {rep['nonmanifold_edges']} non-manifold edges (shared by "
                         "more than two faces); repair it first (e.g. split those edges)")
@@ -103,7 +111,7 @@ def check_remesh_input(verts: np.ndarray, faces: np.ndarray, *, require_mc_like:
                         "edges; reorient the faces consistently first")
     if rep["duplicate_faces"]:
         raise MeshError(f"input has {rep['duplicate_faces']} duplicate faces; remove them first")
-    profile = input_profile(np.asarray(verts, np.float64), np.asarray(faces, np.int64))
+    profile = input_profile(np.asarray(verts, np.float64), np.asarray(faces, np.int64), edges=edges)
     if require_mc_like:
         refuse_unless_mc_like(profile)
     return rep, profile
