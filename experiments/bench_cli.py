@@ -89,7 +89,8 @@ def main(argv=None):
             path, n_faces, res = make_input(work, target, args.shape)
             res_by_version = {}
             for rep in range(args.repeats):
-                for name, root, _, extra in versions:      # interleaved: drift hits both alike
+                # interleaved, the order reversed every other run: drift hits both alike
+                for name, root, _, extra in (versions if rep % 2 == 0 else versions[::-1]):
                     cache = work / f"cache_{name.replace(' ', '_')}_{n_faces}_{rep}"
                     shutil.rmtree(cache, ignore_errors=True)
                     out = work / f"out_{name.replace(' ', '_')}_{n_faces}.obj"
@@ -109,7 +110,8 @@ def main(argv=None):
                 r = res_by_version[name]
                 rows.append(dict(faces=n_faces, res=res, version=name, commit=commit,
                                  cold=float(np.median(r["cold"])), warm=float(np.median(r["warm"])),
-                                 rss=float(np.max(r["rss"])), digest=r["digest"]))
+                                 rss=float(np.max(r["rss"])), digest=r["digest"],
+                                 runs=(np.array(r["cold"]), np.array(r["warm"]))))
     finally:
         for _, folder in worktrees:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)],
@@ -117,11 +119,15 @@ def main(argv=None):
         shutil.rmtree(work, ignore_errors=True)
     lines = ["| MC33 faces | res | version | commit | cold call (s) | warm call (s) | peak RSS (GiB) "
              "| speed-up cold / warm | output sha256 (arrays) |", "|" + " --- |" * 9]
+    # the speed-up is the median of the runs' own ratios: each run measures both versions back to
+    # back, so a machine that speeds up or slows down between runs (this one drifts by up to
+    # 1.7x over an hour) moves both sides of a ratio, while it moves one median more than the other
     base_name = "baseline" if args.baseline else "this commit"
     base_rows = {r["faces"]: r for r in rows if r["version"] == base_name}
     for r in rows:
         b = base_rows.get(r["faces"])
-        ratio = "" if b is None or b is r else f"{b['cold'] / r['cold']:.2f}x / {b['warm'] / r['warm']:.2f}x"
+        ratio = "" if b is None or b is r else (f"{np.median(b['runs'][0] / r['runs'][0]):.2f}x / "
+                                                f"{np.median(b['runs'][1] / r['runs'][1]):.2f}x")
         same = "" if b is None or b is r else (
             f" (same as {base_name})" if b["digest"] == r["digest"] else " (differs)")
         lines.append(f"| {r['faces']} | {r['res']} | {r['version']} | `{r['commit']}` | {r['cold']:.1f} | "
@@ -135,8 +141,10 @@ def main(argv=None):
                    f"Shape test:{args.shape}; shipped priors"
                    + (f" (and `--priors {args.priors}` on this commit)" if args.priors else "")
                    + "; this machine (2 CPU cores); medians of "
-                   f"{args.repeats} runs per version, interleaved; cold = empty JAX compilation "
-                   "cache, warm = the second call.", "\n".join(lines), argv=argv,
+                   f"{args.repeats} runs per version, interleaved (the order reversed every other "
+                   "run); speed-up = median over runs of the baseline's time / this version's in "
+                   "the same run; cold = empty JAX compilation cache, warm = the second call.",
+                   "\n".join(lines), argv=argv,
                    prog="experiments/bench_cli.py")
     print("\n".join(lines))
 
