@@ -14,7 +14,9 @@ and the checked-out HEAD, both through ``git worktree``) then runs, ``repeats`` 
 Both versions run in this virtualenv (the baseline through ``PYTHONPATH``), so only the code
 differs. Peak RSS is the child's ``ru_maxrss``. The outputs of the two versions are compared
 byte for byte, so the table also says whether the speed-up changed the result. Medians of the
-repeats are reported.
+repeats are reported, and each speed-up is the median of the runs' own ratios (the order of the
+versions is reversed every other run). ``--floor`` also times making each input in every run
+(``perf_common.input_floor``) and gives each call as a multiple of that floor.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from perf_common import REPO, make_input, run_cli  # the perf scripts' shared helpers (beside this file)
+from perf_common import REPO, input_floor, make_input_case, run_cli  # shared perf helpers (beside this file)
 
 
 def digest(path: Path) -> str:
@@ -54,6 +56,9 @@ def main(argv=None):
     ap.add_argument("--variant", action="append", default=[], metavar="ARGS",
                     help="also run this commit with these extra `prs remesh` arguments (quoted; "
                          "repeatable), e.g. --variant '--no-warmup'")
+    ap.add_argument("--floor", action="store_true",
+                    help="also time making each input (perf_common.input_floor) in every run, and "
+                         "report the calls as multiples of it")
     ap.add_argument("--out", default="experiments/results/bench_remesh_cli.md")
     args = ap.parse_args(argv)
     from prs_jax.results import git_commit, write_markdown
@@ -79,16 +84,19 @@ def main(argv=None):
                          ["--priors", str(Path(args.priors).resolve())]))
     for extra in args.variant:
         versions.append((f"this commit, {extra}", versions[-1][1], versions[-1][2], shlex.split(extra)))
-    rows = []
+    rows, floors = [], {}
     try:
         help_times = {}
         for name, root in worktrees:
             help_times[name] = float(np.median([run_cli(root, ["--help"], work / "c_help", work)[0]
                                                 for _ in range(args.repeats)]))
         for target in args.faces:
-            path, n_faces, res = make_input(work, target, args.shape)
+            path, case, res = make_input_case(work, target, args.shape)
+            n_faces = len(case.mc_faces)
             res_by_version = {}
             for rep in range(args.repeats):
+                if args.floor:      # in this process, between the runs: the same drift as theirs
+                    floors.setdefault(n_faces, []).append(input_floor(case.gt_verts, case.gt_faces, case.voxel_size))
                 # interleaved, the order reversed every other run: drift hits both alike
                 for name, root, _, extra in (versions if rep % 2 == 0 else versions[::-1]):
                     cache = work / f"cache_{name.replace(' ', '_')}_{n_faces}_{rep}"
@@ -132,6 +140,18 @@ def main(argv=None):
             f" (same as {base_name})" if b["digest"] == r["digest"] else " (differs)")
         lines.append(f"| {r['faces']} | {r['res']} | {r['version']} | `{r['commit']}` | {r['cold']:.1f} | "
                      f"{r['warm']:.1f} | {r['rss']:.2f} | {ratio} | `{r['digest']}`{same} |")
+    if floors:
+        lines += ["", "The floor, making the input from the ground-truth mesh in each run (in process): "
+                  "`prs mc`'s narrow-band grid and MC33, and a dense libigl grid with scikit-image's "
+                  "marching cubes; a call's multiple is the median over runs of its time / the run's "
+                  "floor.", "",
+                  "| MC33 faces | version | `prs mc` floor (s) | dense floor (s) | cold / dense floor "
+                  "| warm / dense floor | warm / `prs mc` floor |", "|" + " --- |" * 7]
+        for r in rows:
+            fl = np.array(floors[r["faces"]])
+            lines.append(f"| {r['faces']} | {r['version']} | {np.median(fl[:, 0]):.2f} | {np.median(fl[:, 1]):.2f} | "
+                         f"{np.median(r['runs'][0] / fl[:, 1]):.2f}x | {np.median(r['runs'][1] / fl[:, 1]):.2f}x | "
+                         f"{np.median(r['runs'][1] / fl[:, 0]):.2f}x |")
     ours = [r for r in rows if r["version"] == "this commit"]
     for a, b in zip(ours, ours[1:]):
         lines.append(f"\nGrowth (this commit, warm): {b['warm'] / a['warm']:.2f}x time for "

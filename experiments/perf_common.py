@@ -18,6 +18,13 @@ REPO = Path(__file__).resolve().parents[1]
 def make_input(folder: Path, faces: int, shape_index: int) -> tuple[Path, int, int]:
     """An MC33 mesh of generated test shape ``shape_index`` with about ``faces`` faces, written to
     ``folder``: ``(path, faces, resolution)``."""
+    path, case, res = make_input_case(folder, faces, shape_index)
+    return path, len(case.mc_faces), res
+
+
+def make_input_case(folder: Path, faces: int, shape_index: int):
+    """:func:`make_input`, returning ``(path, case, resolution)``: the case (``coarse_with_faces``'s)
+    holds the ground truth the input was made from, for :func:`input_floor`."""
     import trimesh
 
     from prs_jax.coarse import coarse_with_faces
@@ -26,7 +33,7 @@ def make_input(folder: Path, faces: int, shape_index: int) -> tuple[Path, int, i
     c, res = coarse_with_faces(generate_shape(split_seed("test", shape_index)), faces)
     path = folder / f"mc_{len(c.mc_faces)}.obj"
     trimesh.Trimesh(c.mc_verts, c.mc_faces, process=False).export(path)
-    return path, len(c.mc_faces), res
+    return path, c, res
 
 
 def input_floor(gt_verts, gt_faces, voxel_size: float) -> tuple[float, float]:
