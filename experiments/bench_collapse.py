@@ -42,6 +42,7 @@ def _baseline_module(commit: str):
     path.write_text(source)
     spec = importlib.util.spec_from_file_location("collapse_baseline", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module          # dataclasses look their module up while it loads
     spec.loader.exec_module(module)
     return module
 
