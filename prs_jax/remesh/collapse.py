@@ -167,6 +167,7 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
 
 
 def _dot_rows(a, b):
+    # :func:`_dot` and :func:`_cross` for ``[3, N]`` arrays (one contiguous row per component)
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
