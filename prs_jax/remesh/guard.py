@@ -34,6 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.mesh.host import surface_distance_to
+from prs_jax.mesh.padded import pad_rows
 from prs_jax.mesh.topology import MeshTopology
 
 
@@ -130,14 +131,6 @@ def _deviation(points, other_verts, other_used, distance_to, lam: float, pair=No
     return out
 
 
-def _padded(index, n: int) -> np.ndarray:
-    """``index`` cut or padded with -1 to ``n`` rows."""
-    out = np.full(n, -1, np.int64)
-    k = min(n, len(index))
-    out[:k] = np.asarray(index, np.int64)[:k]
-    return out
-
-
 class HarmMeter:
     """:func:`measure_harm` against one input mesh, its AABB tree built once: the guard measures
     every round's output against the same input. ``meter(out_verts, out_faces, lam, config)``."""
@@ -163,7 +156,7 @@ class HarmMeter:
         ds = _deviation(self.verts, ov, _used(len(ov), of), lambda: surface_distance_to(ov, of, shared=False), lam,
                         pair=owner)
         dv = _deviation(ov, self.verts, self._used, self._to_input, lam,
-                        pair=None if source is None else _padded(source, len(ov)))
+                        pair=None if source is None else pad_rows(np.asarray(source, np.int64), len(ov), -1))
         return Harm(ds, dv, ds > config.tolerance, dv > config.vertex_tolerance)
 
 
