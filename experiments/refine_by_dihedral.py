@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
-from prs_jax.metrics.features import feature_dihedral
+from prs_jax.metrics.features import feature_dihedral, feature_side_width
 from prs_jax.params import PAPER
 from prs_jax.priors.providers import BandOracleProvider
 from prs_jax.priors.refine import RefineConfig
@@ -67,6 +67,9 @@ def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam,
     pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in ts])
     si = cKDTree(pts).query(truth)[1] % len(seg)
     vang = ang[si]
+    # features with a side narrower than a voxel: a facet marching cubes cannot show
+    width = feature_side_width(gt_verts, gt_faces, gt_feature_edges)
+    narrow = np.fmin(width[:, 0], width[:, 1])[si] < lam
     rows = []
     for vname, refine in variants:
         if learned is None:
@@ -94,10 +97,18 @@ def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam,
                 rows.append(dict(mesh=name, variant=vname, cls="all" if (lo, hi) == (0, 180) else f"{lo}-{hi}°",
                                  near=int(k.sum()), n_good=int(good[k].sum()), n_bad=int(bad[k].sum()),
                                  good=float(good[k].mean()), bad=float(bad[k].mean()),
+                                 n_narrow=int(narrow[k].sum()), n_good_wide=int((good & ~narrow)[k].sum()),
+                                 n_bad_wide=int((bad & ~narrow)[k].sum()),
                                  miss=float(miss[k].mean()), recall=float(in_band[k].mean()),
                                  far_moved=int(far_moved.sum()),
                                  bisector=float(np.median(along[k & ok])) if (k & ok).any() else np.nan))
     return rows
+
+
+def _share(row, key) -> str:
+    """``row[key]`` as a share of the near vertices whose feature's sides are at least 1λ wide."""
+    wide = row["near"] - row["n_narrow"]
+    return f"{row[key] / wide:.3f}" if wide else "-"
 
 
 def pooled(rows) -> list[dict]:
@@ -106,10 +117,10 @@ def pooled(rows) -> list[dict]:
     order = ["all"] + [f"{lo}-{hi}°" for lo, hi in CLASSES]
     for r in sorted(rows, key=lambda r: order.index(r["cls"])):
         o = out.setdefault((r["variant"], r["cls"]), dict(variant=r["variant"], cls=r["cls"], near=0,
-                                                           n_good=0, n_bad=0))
-        o["near"] += r["near"]
-        o["n_good"] += r["n_good"]
-        o["n_bad"] += r["n_bad"]
+                                                           n_good=0, n_bad=0, n_narrow=0, n_good_wide=0,
+                                                           n_bad_wide=0))
+        for k in ("near", "n_good", "n_bad", "n_narrow", "n_good_wide", "n_bad_wide"):
+            o[k] += r[k]
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     return sorted(out.values(), key=lambda o: (variants.index(o["variant"]), order.index(o["cls"])))
 
@@ -148,23 +159,30 @@ def main(argv=None):
         rows += measure(c["name"], c["mc_verts"], c["mc_faces"], c["gt_verts"], c["gt_faces"],
                         c["gt_feature_edges"], c["lam"], learned, variants)
         print(rows[-1]["mesh"], flush=True)
-    lines = ["Pooled over the meshes:", "", "| variant | dihedral | near vertices | good (≤ 0.05λ) | bad (> 0.5λ) |",
-             "| --- | --- | ---: | ---: | ---: |"]
+    lines = ["Pooled over the meshes:", "", "| variant | dihedral | near vertices | good (≤ 0.05λ) | bad (> 0.5λ) "
+             "| at a side under 1λ | good, sides ≥ 1λ | bad, sides ≥ 1λ |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     lines += [f"| {p['variant']} | {p['cls']} | {p['near']} | {p['n_good'] / p['near']:.3f} | "
-              f"{p['n_bad'] / p['near']:.3f} |" for p in pooled(rows)]
+              f"{p['n_bad'] / p['near']:.3f} | {p['n_narrow'] / p['near']:.3f} | {_share(p, 'n_good_wide')} "
+              f"| {_share(p, 'n_bad_wide')} |" for p in pooled(rows)]
     lines += ["", "Per mesh:", "",
               "| mesh | variant | dihedral | near vertices | in the band | good (≤ 0.05λ) | bad (> 0.5λ) | missed "
-              "| median error along the bisector (λ) | far vertices given targets |",
-             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+              "| median error along the bisector (λ) | far vertices given targets | at a side under 1λ "
+              "| good, sides ≥ 1λ |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     lines += [f"| {r['mesh']} | {r['variant']} | {r['cls']} | {r['near']} | {r['recall']:.3f} | {r['good']:.3f} "
-              f"| {r['bad']:.3f} | {r['miss']:.3f} | {r['bisector']:+.2f} | {r['far_moved']} |" for r in rows]
+              f"| {r['bad']:.3f} | {r['miss']:.3f} | {r['bisector']:+.2f} | {r['far_moved']} "
+              f"| {r['n_narrow'] / r['near']:.3f} | {_share(r, 'n_good_wide')} |" for r in rows]
     band = ("ground-truth band d <= 2λ" if args.band == "gt"
             else "the shipped priors' band and refined targets (as PRS runs them)")
     text = write_markdown(args.out, f"Refinement quality by feature dihedral ({args.band} band)",
                           f"MC33 at {args.resolution} voxels, no collapse, {band}, the "
                           "providers' refinement settings; near vertices: ground truth d <= 2λ; "
                           "in the band: the share of them the band fitted; shares of the near vertices of each class; "
-                          "bisector error positive: targets beyond the true edge, in the air.",
+                          "bisector error positive: targets beyond the true edge, in the air; at a side under 1λ: "
+                          "the nearest feature has a flat side narrower than a voxel (a facet, "
+                          "prs_jax.metrics.features.feature_side_width); good / bad, sides ≥ 1λ: the shares among "
+                          "the other near vertices.",
                           "\n".join(lines), argv=argv)
     print(text)
 

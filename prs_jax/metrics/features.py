@@ -25,8 +25,9 @@ Two groups of functions live here.
   measures whose denominator is empty are NaN, never a division by zero).
 
 * Feature classes of a GT mesh's feature edges: :func:`feature_dihedral` (the angle between the
-  two faces' normals, and the side the air is on) and :func:`edge_convexity`, for diagnostics
-  by class of edge.
+  two faces' normals, and the side the air is on), :func:`edge_convexity` and
+  :func:`feature_side_width` (how wide the flat sides are: a facet narrower than a voxel is a
+  feature marching cubes cannot show), for diagnostics by class of edge.
 
 Units: λ is the sampling distance (linear voxel size). Distances are in the units of the inputs
 unless a function says it divides by ``voxel_size``.
@@ -37,9 +38,11 @@ from __future__ import annotations
 import igl
 import jax.numpy as jnp
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
+from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_adjacency, face_normals
 
 __all__ = [
     "point_segment_distance",
@@ -471,3 +474,48 @@ def edge_convexity(gt_verts, gt_faces, feature_edges) -> np.ndarray:
     far = np.where((fb != e[:, :1]) & (fb != e[:, 1:]), fb, -1).max(axis=1)
     side = np.einsum("ij,ij->i", gt_verts[np.maximum(far, 0)] - gt_verts[e[:, 0]], n[a])
     return (pos >= 0) & (b >= 0) & (far >= 0) & (side < 0)
+
+
+def feature_side_width(gt_verts, gt_faces, feature_edges, *, max_deg: float = 1.0,
+                       max_pairs: int = 4_000_000) -> np.ndarray:
+    """``f64[E, 2]``: how wide each of a GT feature edge's two sides is, in world units: the
+    largest distance from the edge's line of a vertex of the flat region each of its faces lies
+    in (faces joined across edges whose normals agree within ``max_deg``). A side narrower than a
+    voxel is a facet that marching cubes cannot show (a coarse CAD fillet's strip, a small
+    chamfer): the edge's other feature lies within that width. NaN where the edge does not have
+    two faces. ``max_pairs`` bounds the (edge, region vertex) pairs held at once."""
+    v = np.asarray(gt_verts, np.float64)
+    f = np.asarray(gt_faces, np.int64)
+    e = np.asarray(feature_edges, np.int64).reshape(-1, 2)
+    n, _ = face_normals(v, f)
+    a, b = face_adjacency(f)
+    flat = np.einsum("ij,ij->i", n[a], n[b]) >= np.cos(np.deg2rad(max_deg))
+    region = connected_components(coo_matrix((np.ones(int(flat.sum())), (a[flat], b[flat])),
+                                             shape=(len(f), len(f))), directed=False)[1]
+    # each region's vertices, grouped: unique (region, vertex) keys sorted by region
+    key = np.unique(np.repeat(region, 3) * len(v) + f.ravel())
+    reg_of, vert_of = key // len(v), key % len(v)
+    starts = np.searchsorted(reg_of, np.arange(region.max() + 2))
+    edges, f1, f2 = edge_face_pairs(f)
+    pos = edge_lookup(edges, e)
+    ok = (pos >= 0) & (f1[np.maximum(pos, 0)] >= 0) & (f2[np.maximum(pos, 0)] >= 0)
+    side_face = np.stack([f1[np.maximum(pos, 0)], f2[np.maximum(pos, 0)]], 1).ravel()   # [2E]
+    side_region = region[np.maximum(side_face, 0)]
+    size = starts[side_region + 1] - starts[side_region]
+    width = np.zeros(2 * len(e))
+    p0 = np.repeat(v[e[:, 0]], 2, axis=0)
+    t = np.repeat(v[e[:, 1]] - v[e[:, 0]], 2, axis=0)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
+    # sides in chunks of at most max_pairs (edge side, region vertex) pairs
+    bounds = np.searchsorted(np.cumsum(size), np.arange(0, size.sum() + max_pairs, max_pairs), side="right")
+    for lo, hi in zip(np.r_[0, bounds[:-1]], bounds):
+        if hi <= lo:
+            continue
+        s = np.arange(lo, hi)
+        sz = size[s]
+        row = np.repeat(s, sz)
+        offset = np.arange(len(row)) - np.repeat(np.cumsum(sz) - sz, sz)
+        rel = v[vert_of[starts[side_region[row]] + offset]] - p0[row]
+        dist = np.linalg.norm(rel - np.einsum("pd,pd->p", rel, t[row])[:, None] * t[row], axis=1)
+        np.maximum.at(width, row, dist)
+    return np.where(np.repeat(ok, 2), width, np.nan).reshape(-1, 2)

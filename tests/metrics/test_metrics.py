@@ -355,3 +355,26 @@ def test_feature_classes_of_an_l_prism_name_its_one_concave_edge():
     # every concave piece lies on the inner corner's vertical line x = y = 1
     assert np.allclose(v[concave.ravel()][:, :2], 1.0)
     assert convex.sum() > len(concave)
+
+
+def test_feature_side_width_of_a_plate_is_its_extents_across_each_edge():
+    """A 2 x 1 x 0.1 plate: every edge's two sides are as wide as the plate's two extents
+    across the edge (the 0.1 faces are the facets marching cubes would miss at λ > 0.1)."""
+    import trimesh
+
+    from prs_jax.metrics.features import feature_side_width
+    from prs_jax.shapes.cad_shape import dihedral_feature_edges
+
+    ext = np.array([2.0, 1.0, 0.1])
+    m = trimesh.creation.box(extents=ext)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    edges = np.asarray(dihedral_feature_edges(v, f, 30.0))
+    width = feature_side_width(v, f, edges)
+    along = np.argmax(np.abs(v[edges[:, 1]] - v[edges[:, 0]]), axis=1)     # the axis each edge runs on
+    for axis in range(3):
+        k = along == axis
+        assert k.any()
+        across = np.sort(np.delete(ext, axis))
+        np.testing.assert_allclose(np.sort(width[k], axis=1), np.broadcast_to(across, (k.sum(), 2)), atol=1e-9)
+    # a chunk bound smaller than one side gives the same widths
+    np.testing.assert_allclose(feature_side_width(v, f, edges, max_pairs=3), width)
