@@ -18,7 +18,10 @@ feature's dihedral angle (the angle between its two faces' normals), the table g
 vertices, the share with a target within 0.05λ of the truth (good), more than 0.5λ off (bad:
 a snap there moves the vertex the wrong way) and with none (missed), and the median error of
 the targets along the feature's bisector (the unit sum of its faces' normals; positive: the
-target lies beyond the true edge, in the air).
+target lies beyond the true edge, in the air). The last columns split the near vertices by
+whether their feature has a smooth side narrower than a voxel (a facet, which marching cubes
+cannot show): the shares among the others say what the refinement does where the feature is
+visible.
 """
 
 from __future__ import annotations
@@ -180,7 +183,7 @@ def main(argv=None):
                           "providers' refinement settings; near vertices: ground truth d <= 2λ; "
                           "in the band: the share of them the band fitted; shares of the near vertices of each class; "
                           "bisector error positive: targets beyond the true edge, in the air; at a side under 1λ: "
-                          "the nearest feature has a flat side narrower than a voxel (a facet, "
+                          "the nearest feature has a smooth side narrower than a voxel (a facet, "
                           "prs_jax.metrics.features.feature_side_width); good / bad, sides ≥ 1λ: the shares among "
                           "the other near vertices.",
                           "\n".join(lines), argv=argv)

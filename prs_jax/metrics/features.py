@@ -26,7 +26,7 @@ Two groups of functions live here.
 
 * Feature classes of a GT mesh's feature edges: :func:`feature_dihedral` (the angle between the
   two faces' normals, and the side the air is on), :func:`edge_convexity` and
-  :func:`feature_side_width` (how wide the flat sides are: a facet narrower than a voxel is a
+  :func:`feature_side_width` (how wide the smooth sides are: a facet narrower than a voxel is a
   feature marching cubes cannot show), for diagnostics by class of edge.
 
 Units: λ is the sampling distance (linear voxel size). Distances are in the units of the inputs
@@ -479,8 +479,9 @@ def edge_convexity(gt_verts, gt_faces, feature_edges) -> np.ndarray:
 def feature_side_width(gt_verts, gt_faces, feature_edges, *, max_deg: float = 1.0,
                        max_pairs: int = 4_000_000) -> np.ndarray:
     """``f64[E, 2]``: how wide each of a GT feature edge's two sides is, in world units: the
-    largest distance from the edge's line of a vertex of the flat region each of its faces lies
-    in (faces joined across edges whose normals agree within ``max_deg``). A side narrower than a
+    largest distance from the edge's line of a vertex of the smooth region each of its faces lies
+    in (faces joined across edges whose normals agree within ``max_deg``, so a finely tessellated
+    curved side is one region, and a coarse one's strips are regions of their own). A side narrower than a
     voxel is a facet that marching cubes cannot show (a coarse CAD fillet's strip, a small
     chamfer): the edge's other feature lies within that width. NaN where the edge does not have
     two faces. ``max_pairs`` bounds the (edge, region vertex) pairs held at once."""
