@@ -431,13 +431,17 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             plain = good & ~(hu | hw)[idx]
             if plain.any():
                 # an untargeted merged vertex stays on the input surface (a half-edge collapse
-                # keeps a vertex, which earlier rounds may have moved onto a target)
+                # keeps a vertex, which earlier rounds may have moved onto a target); one still
+                # at its input vertex's position is on it, so only the others are measured
                 nonlocal to_input
-                to_input = to_input or surface_distance_to(iv, ifc)
-                p = np.where(side_i[plain, None] == 1, pos[1][idx[plain]], pos[0][idx[plain]])
-                off = to_input(p) > config.tolerance * lam
-                reasons["surface"] += int(off.sum())
-                good[np.flatnonzero(plain)[off]] = False
+                kept = np.where(side_i[plain] == 1, w[idx[plain]], u[idx[plain]])
+                p = v[kept]
+                away = np.flatnonzero(np.any(p != iv[kept], axis=1))
+                if len(away):
+                    to_input = to_input or surface_distance_to(iv, ifc)
+                    off = away[to_input(p[away]) > config.tolerance * lam]
+                    reasons["surface"] += len(off)
+                    good[np.flatnonzero(plain)[off]] = False
             return good, side_i
 
         # shortest first, ties in random order: a stable sort by length of a random permutation

@@ -8,7 +8,7 @@ import pytest
 
 from prs_jax.coarse import make_coarse
 from prs_jax.mesh import allocate, check_invariants
-from prs_jax.mesh.host import surface_distance
+from prs_jax.mesh.host import surface_distance, surface_distance_to
 from prs_jax.mesh.info import invariant_summary
 from prs_jax.mesh.invariants import output_violations
 from prs_jax.remesh.collapse import CollapseConfig, collapse_edges, point_triangle_distance
@@ -65,6 +65,23 @@ def test_collapse_without_targets_stays_valid_on_the_input_and_keeps_input_verti
     # owner: each input vertex maps to a collapsed vertex within a few λ of it
     assert np.linalg.norm(r.verts[r.owner] - v, axis=1).max() < 3 * lam
     assert r.report["applied"] > 0 and r.report["faces"] == len(r.faces)
+
+
+def test_untargeted_merges_keep_only_vertices_on_the_input_surface(cube):
+    """A mesh whose vertices were moved off the input surface (``input_verts`` the original
+    ones): a merge without targets keeps one end, and only ends still at their input position,
+    or within the tolerance of the input surface, may be kept."""
+    v, f, lam, _, _ = cube
+    rng = np.random.default_rng(3)
+    moved = rng.random(len(v)) < 0.3
+    w = v + np.where(moved[:, None], rng.normal(size=v.shape) * 0.3 * lam, 0.0)
+    r = collapse_edges(w, f, voxel_size=lam, input_verts=v, input_faces=f)
+    assert r.report["applied"] > 0
+    assert r.report["rejected"].get("surface", 0) > 0
+    # every vertex that absorbed another is on the input surface (within the tolerance)
+    absorbed = np.bincount(r.owner, minlength=len(r.verts)) > 1
+    d = surface_distance_to(v, f)(r.verts[absorbed])
+    assert absorbed.sum() > 0 and d.max() <= CollapseConfig().tolerance * lam + 1e-12
 
 
 def test_merged_feature_vertices_land_on_the_feature(cube):
