@@ -220,6 +220,9 @@ class ExportedJit:
         self.static_argnames = tuple(static_argnames)
         self.name = f"{fun.__module__}.{fun.__qualname__}"
         self._calls: dict = {}        # signature -> jitted Exported.call (or the plain jit)
+        # threads that call one signature first at the same time (the priors' batches) load it
+        # once: each load makes a jit of its own, which would compile the program again
+        self._lock = threading.Lock()
         functools.update_wrapper(self, fun)
 
     def __call__(self, *args, **kwargs):
@@ -232,8 +235,11 @@ class ExportedJit:
             return self.jitted(*args, **kwargs)
         call = self._calls.get(key)
         if call is None:
-            call = self._load_or_export(key, args, kwargs)
-            self._calls[key] = call
+            with self._lock:
+                call = self._calls.get(key)
+                if call is None:
+                    call = self._load_or_export(key, args, kwargs)
+                    self._calls[key] = call
         if call is self.jitted:
             return self.jitted(*args, **kwargs)
         # one placement for every call: the exported program's jit otherwise lowers (and looks

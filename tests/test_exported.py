@@ -14,7 +14,7 @@ from prs_jax import runtime
 from prs_jax.remesh.invariants import RemeshLimits
 from tests.support.jax_logs import remesh_logged, write_test_mesh
 
-STAGES = ("snap_vertices", "edit_loop")
+STAGES = ("snap_vertices", "edit_loop", "prior_apply")
 
 def _remesh(tmp_path, cache, out_name):
     result = remesh_logged(tmp_path / "in.obj", tmp_path / out_name, cache)
@@ -101,3 +101,40 @@ def test_an_export_that_fails_when_called_gives_way_to_the_plain_jit(tmp_path, m
     double._calls[key] = broken
     np.testing.assert_array_equal(double(x), 2 * x)     # the same result, from the plain jit
     assert double._calls[key] is double.jitted          # and the plain jit from now on
+
+
+def test_threads_that_call_one_signature_first_load_it_once(tmp_path, monkeypatch):
+    """The priors call the network from several threads: the first calls of one signature wait
+    for one load (each load would make, and compile, a jit of its own)."""
+    import threading
+
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", tmp_path)
+
+    @runtime.exported_jit
+    def triple(x):
+        return 3 * x
+
+    loads = []
+    real = triple._load_or_export
+    gate = threading.Barrier(4)
+
+    def counted(*args):
+        loads.append(threading.get_ident())
+        return real(*args)
+
+    monkeypatch.setattr(triple, "_load_or_export", counted)
+    x = jnp.arange(6.0)
+    out = []
+
+    def call():
+        gate.wait()
+        out.append(np.asarray(triple(x)))
+
+    threads = [threading.Thread(target=call) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(loads) == 1 and len(out) == 4
+    for y in out:
+        np.testing.assert_array_equal(y, 3 * np.arange(6.0))

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
+import json
 import os
 import time
 
@@ -37,12 +39,14 @@ import numpy as np
 from scipy.special import expit
 
 from prs_jax.mesh.host import edge_keys, nonflat_vertices, unique_edges
-from prs_jax.nn.registry import add_masks, apply_model, device_batch, knn_k
+from prs_jax.nn.config import TrainConfig
+from prs_jax.nn.registry import add_masks, apply_model, build_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
 from prs_jax.patches import edge_graph, extract_patches, poisson_disk_seeds
 from prs_jax.patches.inputs import patch_inputs
 from prs_jax.priors.weights import apply_map, card_map
 from prs_jax.progress import track
+from prs_jax.runtime import exported_jit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,16 +127,44 @@ def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
     return patches
 
 
+@functools.lru_cache(maxsize=None)
+def _model_of(spec: str):
+    """The network and config a :func:`_config_spec` names (built once per process)."""
+    config = TrainConfig.from_dict(json.loads(spec))
+    return build_model(config), config
+
+
+def _config_spec(config: TrainConfig) -> str:
+    """A prior's config as a static argument of :func:`prior_apply`: sorted JSON, the same
+    text in every process, so the exported program of one architecture is found again and two
+    architectures never share one."""
+    return json.dumps(config.to_dict(), sort_keys=True)
+
+
+@exported_jit(static_argnames=("spec",))
+def prior_apply(params, batch, *, spec: str):   # named: the compile logs and tests/test_compiles.py say so
+    """One batch through the network of the prior whose config ``spec`` is (its weights
+    ``params``): an exported program, so a warm process loads it instead of tracing the network."""
+    model, config = _model_of(spec)
+    return apply_model(model, params, config, batch)
+
+
 _APPLY_CACHE: dict = {}
 
 
 def _apply_fn(model, config):
-    key = (id(model), config.task)
+    """``(params, batch) -> outputs`` of ``(model, config)``: the exported :func:`prior_apply`
+    where ``model`` is the network its config builds (every loaded prior), else a plain jit of
+    this model."""
+    spec = _config_spec(config)
+    if model == _model_of(spec)[0]:
+        return functools.partial(prior_apply, spec=spec)
+    key = (id(model), spec)
     if key not in _APPLY_CACHE:
-        def prior_apply(params, batch):   # named: the compile logs and tests/test_compiles.py say so
+        def prior_apply_unexported(params, batch):
             return apply_model(model, params, config, batch)
 
-        _APPLY_CACHE[key] = jax.jit(prior_apply)
+        _APPLY_CACHE[key] = jax.jit(prior_apply_unexported)
     return _APPLY_CACHE[key]
 
 

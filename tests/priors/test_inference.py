@@ -1,5 +1,6 @@
 """Prior inference (prs_jax.priors.inference): settings from the model cards, outputs independent of the
-thread count, the flip prior's planar skip, the card's distance calibration, test-time augmentation."""
+thread count, the flip prior's planar skip, the card's distance calibration, test-time augmentation,
+the network as an exported program."""
 
 import numpy as np
 import pytest
@@ -137,3 +138,42 @@ def test_test_time_augmentation_of_the_fields_priors():
     assert LearnedProvider(fields, flip, tta=3).inference.tta == 3
     with pytest.raises(ValueError, match="tta"):
         LearnedProvider(fields, flip, tta=0)
+
+
+def test_the_network_runs_as_an_exported_program_named_by_its_whole_config(tmp_path, monkeypatch):
+    """The priors' network is an exported program (traced once, across processes), keyed by the
+    prior's whole config: another config never reuses it, and a network that its config does
+    not build (a model made by hand) runs as a plain jit of itself. Outputs are the plain jit's."""
+    import jax
+
+    from prs_jax import runtime
+    from prs_jax.nn.registry import build_model
+    from prs_jax.patches.inputs import patch_inputs
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, dense_patches, run_model
+
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", tmp_path)
+    (fields,), _ = load_priors_dir("default")
+    model, params, config = fields
+    c = make_coarse(generate_shape(split_seed("val", 2)), seed=0, resolution=24, collapse_fraction=None)
+    cfg = InferenceConfig.from_cards([fields])
+    inp = patch_inputs(c.mc_verts, dense_patches(c.mc_verts, c.mc_faces, c.voxel_size, cfg),
+                       c.voxel_size, patch_size=cfg.patch_size)
+    exported = run_model(fields, inp, 2, threads=1)
+    assert [p.name.split("-")[0] for p in tmp_path.rglob("*.jaxexport")] == ["prs_jax.priors.inference.prior_apply"]
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", None)            # the plain jit
+    plain = run_model(fields, inp, 2, threads=1)
+    for k in plain:
+        np.testing.assert_array_equal(exported[k], plain[k])
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", tmp_path)
+    other = config.replace(flip_threshold=config.flip_threshold + 0.5)
+    run_model((build_model(other), params, other), inp, 2, threads=1)
+    assert len(list(tmp_path.rglob("*.jaxexport"))) == 2         # its own program
+    # a model its config does not build: not exported, its own outputs
+    wider = build_model(config.replace(model={**config.model, "k": int(config.model.get("k", 16)) + 1}))
+    assert wider != model
+    calls = []
+    monkeypatch.setattr(jax, "jit", lambda fn, **kw: calls.append(fn.__name__) or fn)
+    run_model((wider, params, config), inp, 2, threads=1)
+    assert calls == ["prior_apply_unexported"]
+    assert len(list(tmp_path.rglob("*.jaxexport"))) == 2
