@@ -448,38 +448,54 @@ def _fit_quadrics(rel, starts, size, frames, lam, good, *, gain: float = 0.5,
     Returns ``(coef f64[G, 6], use bool[G], rms f64[G])``: planes are the quadric with
     ``coef = 0``; ``rms`` is the RMS residual (world units) of the model each group uses."""
     G = len(starts)
-    # (u, v, w) = rel in the frame (t1, t2, n), as rows [P]
     fr = frames[:, :, ::-1]                                            # columns t1, t2, n
-    u, v, w = (sum(rel[d] * np.repeat(fr[:, d, k], size) for d in range(3)) for k in range(3))
+    # the plane's residual (w = rel · n) for every group; the quadric only for the groups that
+    # can use it (enough points, a plane residual above plane_tol): on flat sides, about half
+    # the points here, the quadric's sums are never needed
+    w_all = sum(rel[d] * np.repeat(fr[:, d, 2], size) for d in range(3))
+    ww = np.add.reduceat(w_all * w_all, starts)
+    cnt = np.maximum(size, 1)
+    rms_p = np.sqrt(ww / cnt)
+    need = good & (cnt >= 10) & (rms_p > plane_tol * lam)
+    coef = np.zeros((G, 6))
+    use = np.zeros(G, bool)
+    rms = rms_p.copy()
+    gi = np.flatnonzero(need)
+    if len(gi) == 0:
+        return coef, use, rms
+    # (u, v, w) = rel in the frame (t1, t2, n), as rows [P], for those groups' points
+    sz = size[gi]
+    pts = np.repeat(need, size)
+    rel_n = rel[:, pts]
+    u, v = (sum(rel_n[d] * np.repeat(fr[gi, d, k], sz) for d in range(3)) for k in range(2))
+    w = w_all[pts]
     scale = np.array([1 / lam ** 2, 1 / lam ** 2, 1 / lam ** 2, 1 / lam, 1 / lam, 1.0])
     bs = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)]) * scale[:, None]   # [6, P], well conditioned
     iu = np.triu_indices(6)
-    # the normal equations' upper triangle, the right-hand side and w·w: one segment sum
-    rows = np.empty((28, len(u)))
+    # the normal equations' upper triangle and the right-hand side: one segment sum
+    rows = np.empty((27, len(u)))
     for r, (i, j) in enumerate(zip(*iu)):
         np.multiply(bs[i], bs[j], out=rows[r])
     np.multiply(bs, w, out=rows[21:27])
-    np.multiply(w, w, out=rows[27])
-    sums = np.add.reduceat(rows, starts, axis=1).T                     # [G, 28]
-    A = np.zeros((G, 6, 6))
+    sums = np.add.reduceat(rows, np.r_[0, np.cumsum(sz)[:-1]], axis=1).T   # [G', 27]
+    A = np.zeros((len(gi), 6, 6))
     A[:, iu[0], iu[1]] = sums[:, :21]
     A[:, iu[1], iu[0]] = sums[:, :21]
     rhs = sums[:, 21:27]
     normal_eq = A.copy()                                               # BᵀB, for the residual
     A += 1e-9 * np.eye(6)
-    cnt = np.maximum(size, 1)
-    enough = good & (cnt >= 10)
-    A[~enough] = np.eye(6)
     sol_s = np.linalg.solve(A, rhs[..., None])[..., 0]
     sol = sol_s * scale
     # the quadric's residual sum of squares from the same sums: |w - B x|² = w·w - 2 x·Bᵀw + xᵀ BᵀB x
     # (in the scaled basis), without another pass over the points
-    sse = sums[:, 27] - 2 * np.einsum("gk,gk->g", sol_s, rhs) + np.einsum("gk,gkl,gl->g", sol_s, normal_eq, sol_s)
-    rms_q = np.sqrt(np.maximum(sse, 0.0) / cnt)
-    rms_p = np.sqrt(sums[:, 27] / cnt)
-    use = enough & (rms_p > plane_tol * lam) & (rms_q < gain * rms_p)
-    coef = np.where(use[:, None], sol, 0.0)
-    return coef, use, np.where(use, rms_q, rms_p)
+    sse = ww[gi] - 2 * np.einsum("gk,gk->g", sol_s, rhs) + np.einsum("gk,gkl,gl->g", sol_s, normal_eq, sol_s)
+    rms_q = np.sqrt(np.maximum(sse, 0.0) / cnt[gi])
+    better = rms_q < gain * rms_p[gi]
+    take = gi[better]
+    use[take] = True
+    coef[take] = sol[better]
+    rms[take] = rms_q[better]
+    return coef, use, rms
 
 
 def _surface_eval(x, mean, frames, coef):
