@@ -25,13 +25,14 @@ import argparse
 import hashlib
 import shlex
 import shutil
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from perf_common import REPO, input_floor, make_input_case, run_cli  # shared perf helpers (beside this file)
+
+# the perf scripts' shared helpers, beside this file
+from perf_common import checkouts, input_floor, make_input_case, remove_checkouts, run_cli
 
 
 def digest(path: Path) -> str:
@@ -68,17 +69,8 @@ def main(argv=None):
     if commit.endswith("+dirty"):
         print("bench_cli: uncommitted changes are not measured (both versions are checked-out "
               "commits, so edits made while this runs cannot leak in)", file=sys.stderr)
-    versions, worktrees = [], []
-    for name, rev in (("baseline", args.baseline), ("this commit", "HEAD")):
-        if rev is None:
-            continue
-        folder = work / name.replace(" ", "_")
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-f", str(folder),
-                        rev], check=True, capture_output=True)
-        short = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev],
-                               check=True, capture_output=True, text=True).stdout.strip()
-        versions.append((name, folder, short, []))
-        worktrees.append((name, folder))
+    worktrees = checkouts(work, args.baseline)
+    versions = [(name, folder, short, []) for name, folder, short in worktrees]
     if args.priors:
         versions.append(("this commit, --priors", versions[-1][1], versions[-1][2],
                          ["--priors", str(Path(args.priors).resolve())]))
@@ -87,7 +79,7 @@ def main(argv=None):
     rows, floors = [], {}
     try:
         help_times = {}
-        for name, root in worktrees:
+        for name, root, _ in worktrees:
             help_times[name] = float(np.median([run_cli(root, ["--help"], work / "c_help", work)[0]
                                                 for _ in range(args.repeats)]))
         for target in args.faces:
@@ -121,9 +113,7 @@ def main(argv=None):
                                  rss=float(np.max(r["rss"])), digest=r["digest"],
                                  runs=(np.array(r["cold"]), np.array(r["warm"]))))
     finally:
-        for _, folder in worktrees:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)],
-                           capture_output=True)
+        remove_checkouts(worktrees)
         shutil.rmtree(work, ignore_errors=True)
     lines = ["| MC33 faces | res | version | commit | cold call (s) | warm call (s) | peak RSS (GiB) "
              "| speed-up cold / warm | output sha256 (arrays) |", "|" + " --- |" * 9]

@@ -70,3 +70,26 @@ def run_cli(root: Path, args: list[str], cache: Path, cwd: Path) -> tuple[float,
     if code != 0:
         print(err[-2000:], file=sys.stderr)
     return wall, usage.ru_maxrss / 2**20, code
+
+
+def checkouts(work: Path, baseline: str | None) -> list[tuple[str, Path, str]]:
+    """``(name, folder, short commit)`` of the versions a benchmark compares: the baseline commit
+    (when given) and HEAD, each checked out with ``git worktree`` under ``work``, so edits made
+    while it runs cannot leak in. :func:`remove_checkouts` takes them away again."""
+    out = []
+    for name, rev in (("baseline", baseline), ("this commit", "HEAD")):
+        if rev is None:
+            continue
+        folder = work / name.replace(" ", "_")
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-f", str(folder), rev],
+                       check=True, capture_output=True)
+        short = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev],
+                               check=True, capture_output=True, text=True).stdout.strip()
+        out.append((name, folder, short))
+    return out
+
+
+def remove_checkouts(versions) -> None:
+    """Remove the worktrees of :func:`checkouts`."""
+    for _, folder, *_ in versions:
+        subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)], capture_output=True)
