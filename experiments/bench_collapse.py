@@ -18,33 +18,14 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import importlib.util
 import json
-import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
+from perf_common import module_at, stage_cases  # the perf scripts' shared helpers, beside this file
 
 from prs_jax.results import write_markdown
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _baseline_module(commit: str):
-    """The collapse module of ``commit``, loaded from its source (it imports the rest of prs_jax
-    from this checkout)."""
-    source = subprocess.run(["git", "-C", str(REPO), "show", f"{commit}:prs_jax/remesh/collapse.py"],
-                            check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp(prefix="prs_collapse_")) / "collapse_baseline.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("collapse_baseline", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module          # dataclasses look their module up while it loads
-    spec.loader.exec_module(module)
-    return module
 
 
 def _digest(module, v, f, kw) -> tuple[str, dict]:
@@ -59,20 +40,6 @@ def _digest(module, v, f, kw) -> tuple[str, dict]:
             h.update(np.ascontiguousarray(a).tobytes())
         h.update(json.dumps(res.report, sort_keys=True).encode())
     return h.hexdigest()[:12], first.report
-
-
-def _cases(args):
-    from prs_jax.bench import _prepare_case
-    from prs_jax.coarse import coarse_with_faces
-    from prs_jax.shapes import generate_shape, split_seed
-
-    if args.faces:
-        for target in args.faces:
-            c, res = coarse_with_faces(generate_shape(split_seed("test", args.shape)), target)
-            yield f"test:{args.shape} at {res} voxels", c.mc_verts, c.mc_faces, c.voxel_size
-    else:
-        case = _prepare_case(args.gt, args.resolution, 0)
-        yield f"{args.gt} at {args.resolution} voxels", case["mc_verts"], case["mc_faces"], case["lam"]
 
 
 def main(argv=None):
@@ -93,10 +60,10 @@ def main(argv=None):
     fields, flip = load_priors_dir("default")
     versions = [("this checkout", current)]
     if args.baseline:
-        versions.insert(0, (f"baseline `{args.baseline}`", _baseline_module(args.baseline)))
+        versions.insert(0, (f"baseline `{args.baseline}`", module_at(args.baseline, "prs_jax/remesh/collapse.py")))
     lines = ["| input | faces in / out | collapses | rounds | version | median s | all s | speed-up | result |",
              "|" + " --- |" * 9]
-    for label, v, f, lam in _cases(args):
+    for label, v, f, lam in stage_cases(args.gt, args.resolution, args.faces, args.shape):
         ff = LearnedProvider(fields, flip).fields(v, f, lam)
         target, near = _snap_targets(v, ff, lam, RemeshConfig(voxel_size=lam))
         kw = dict(voxel_size=lam, target=target, has_target=near)

@@ -93,3 +93,38 @@ def remove_checkouts(versions) -> None:
     """Remove the worktrees of :func:`checkouts`."""
     for _, folder, *_ in versions:
         subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)], capture_output=True)
+
+
+def module_at(commit: str, relpath: str):
+    """The module ``relpath`` (e.g. ``prs_jax/remesh/collapse.py``) as it is at ``commit``,
+    loaded from that commit's source; it imports the rest of prs_jax from this checkout."""
+    import importlib.util
+    import tempfile
+
+    source = subprocess.run(["git", "-C", str(REPO), "show", f"{commit}:{relpath}"],
+                            check=True, capture_output=True, text=True).stdout
+    name = Path(relpath).stem + "_baseline"
+    path = Path(tempfile.mkdtemp(prefix="prs_baseline_")) / f"{name}.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module          # dataclasses look their module up while it loads
+    spec.loader.exec_module(module)
+    return module
+
+
+def stage_cases(gt: str, resolution: int, faces, shape: int):
+    """The inputs of the single-stage benchmarks: ``(label, verts, faces, λ)`` for generated test
+    shape ``shape`` at about each of ``faces`` faces, or for the bench spec ``gt`` at
+    ``resolution`` voxels when ``faces`` is empty."""
+    from prs_jax.bench import _prepare_case
+    from prs_jax.coarse import coarse_with_faces
+    from prs_jax.shapes import generate_shape, split_seed
+
+    if faces:
+        for target in faces:
+            c, res = coarse_with_faces(generate_shape(split_seed("test", shape)), target)
+            yield f"test:{shape} at {res} voxels", c.mc_verts, c.mc_faces, c.voxel_size
+    else:
+        case = _prepare_case(gt, resolution, 0)
+        yield f"{gt} at {resolution} voxels", case["mc_verts"], case["mc_faces"], case["lam"]
