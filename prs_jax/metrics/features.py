@@ -481,10 +481,10 @@ def feature_side_width(gt_verts, gt_faces, feature_edges, *, max_deg: float = 1.
     """``f64[E, 2]``: how wide each of a GT feature edge's two sides is, in world units: the
     largest distance from the edge's line of a vertex of the smooth region each of its faces lies
     in (faces joined across edges whose normals agree within ``max_deg``, so a finely tessellated
-    curved side is one region, and a coarse one's strips are regions of their own). A side narrower than a
-    voxel is a facet that marching cubes cannot show (a coarse CAD fillet's strip, a small
-    chamfer): the edge's other feature lies within that width. NaN where the edge does not have
-    two faces. ``max_pairs`` bounds the (edge, region vertex) pairs held at once."""
+    curved side is one region, and a coarse one's strips are regions of their own). A side
+    narrower than a voxel is a facet that marching cubes cannot show (a coarse CAD fillet's
+    strip, a small chamfer): the edge's other feature lies within that width. NaN where the edge
+    does not have two faces. ``max_pairs`` bounds the (edge, region vertex) pairs held at once."""
     v = np.asarray(gt_verts, np.float64)
     f = np.asarray(gt_faces, np.int64)
     e = np.asarray(feature_edges, np.int64).reshape(-1, 2)
