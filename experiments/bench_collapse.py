@@ -16,14 +16,11 @@ are the same.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
-import sys
-import time
 
 import numpy as np
-from perf_common import module_at, stage_cases  # the perf scripts' shared helpers, beside this file
+from perf_common import interleaved, module_at, speed_cells, stage_arguments, stage_cases  # shared perf helpers
 
 from prs_jax.results import write_markdown
 
@@ -43,15 +40,7 @@ def _digest(module, v, f, kw) -> tuple[str, dict]:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--gt", default="val:0")
-    ap.add_argument("--resolution", type=int, default=96)
-    ap.add_argument("--faces", type=int, nargs="+", help="generated test-shape inputs of about these face counts")
-    ap.add_argument("--shape", type=int, default=0)
-    ap.add_argument("--baseline", help="commit whose collapse runs beside this checkout's")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", required=True)
-    args = ap.parse_args(argv)
+    args = stage_arguments(__doc__.splitlines()[0], "collapse").parse_args(argv)
     from prs_jax.priors import load_priors_dir
     from prs_jax.priors.providers import LearnedProvider
     from prs_jax.remesh import collapse as current
@@ -67,23 +56,13 @@ def main(argv=None):
         ff = LearnedProvider(fields, flip).fields(v, f, lam)
         target, near = _snap_targets(v, ff, lam, RemeshConfig(voxel_size=lam))
         kw = dict(voxel_size=lam, target=target, has_target=near)
-        times = {name: [] for name, _ in versions}
-        for _ in range(args.repeats):
-            for name, module in versions:          # interleaved: drift hits both alike
-                t0 = time.perf_counter()
-                module.collapse_edges(v, f, **kw)
-                times[name].append(time.perf_counter() - t0)
-                print(f"{label}, {name}: {times[name][-1]:.2f} s", file=sys.stderr, flush=True)
-        digests = {name: _digest(module, v, f, kw) for name, module in versions}
-        base = versions[0][0]
+        times, _ = interleaved(versions, args.repeats, label, lambda module: module.collapse_edges(v, f, **kw))
+        results = {name: _digest(module, v, f, kw) for name, module in versions}
+        digests = {name: d for name, (d, _) in results.items()}
         for name, _ in versions:
-            ts = np.array(times[name])
-            rep = digests[name][1]
-            ratio = "" if name == base else f"{np.median(np.array(times[base]) / ts):.2f}x"
-            same = "" if name == base else ("same as baseline" if digests[name][0] == digests[base][0] else "differs")
+            rep = results[name][1]
             lines.append(f"| {label} | {rep['input_faces']} / {rep['faces']} | {rep['applied']} | {rep['rounds']} | "
-                         f"{name} | {np.median(ts):.2f} | {', '.join(f'{t:.2f}' for t in ts)} | {ratio} | "
-                         f"`{digests[name][0]}` {same} |")
+                         f"{name} | {speed_cells(times, digests, name, versions[0][0])} |")
         print(lines[-1], flush=True)
     print(write_markdown(args.out, "Feature-aware collapse alone",
                          "CollapseConfig defaults, shipped priors' snap targets, in process on this machine's "

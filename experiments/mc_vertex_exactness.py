@@ -19,12 +19,11 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from prs_jax.bench import _prepare_case, parse_gt_specs
-from prs_jax.fields import distance_direction_to_feature, feature_segments
+from prs_jax.fields import feature_segments
 from prs_jax.mesh.host import surface_distance_to
-from prs_jax.metrics.features import edge_convexity, feature_dihedral
+from prs_jax.metrics.features import edge_convexity, feature_dihedral, point_segment_distance_auto
 from prs_jax.results import write_markdown
 
 CLASSES = [(0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, np.inf)]
@@ -38,16 +37,14 @@ KINDS = [(0, 100, True, "convex, under 100°"), (0, 100, False, "concave, under 
 def measure(case, by_dihedral: bool = False) -> list[dict]:
     v, lam = case["mc_verts"], case["lam"]
     seg = feature_segments(case["gt_verts"], case["gt_feature_edges"])
-    d, r, _ = distance_direction_to_feature(v, seg, lam)
+    # the distance to the nearest feature segment (λ) and that segment (one per feature edge)
+    dist, _, si = point_segment_distance_auto(v, seg)
+    d = dist / lam
     off = surface_distance_to(case["gt_verts"], case["gt_faces"])(v) / lam
     kinds = [(None, np.ones(len(v), bool))]
     if by_dihedral:
         ang, _ = feature_dihedral(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
         convex = edge_convexity(case["gt_verts"], case["gt_faces"], case["gt_feature_edges"])
-        # the feature edge nearest each vertex's closest feature point (segments sampled at 11 points)
-        ts = np.linspace(0.0, 1.0, 11)
-        pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in ts])
-        si = cKDTree(pts).query(v + d[:, None] * lam * r)[1] % len(seg)
         kinds = [(name, (ang[si] >= lo) & (ang[si] < hi) & (convex[si] == cvx)) for lo, hi, cvx, name in KINDS]
     rows = []
     for name, sel in kinds:

@@ -128,3 +128,44 @@ def stage_cases(gt: str, resolution: int, faces, shape: int):
     else:
         case = _prepare_case(gt, resolution, 0)
         yield f"{gt} at {resolution} voxels", case["mc_verts"], case["mc_faces"], case["lam"]
+
+
+def stage_arguments(description: str, stage: str):
+    """The command line of the single-stage benchmarks (``bench_collapse.py``, ``bench_refine.py``):
+    inputs (:func:`stage_cases`), ``--baseline``, ``--repeats`` and ``--out``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--gt", default="val:0")
+    ap.add_argument("--resolution", type=int, default=96)
+    ap.add_argument("--faces", type=int, nargs="+", help="generated test-shape inputs of about these face counts")
+    ap.add_argument("--shape", type=int, default=0)
+    ap.add_argument("--baseline", help=f"commit whose {stage} runs beside this checkout's")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", required=True)
+    return ap
+
+
+def interleaved(versions, repeats: int, label: str, call) -> tuple[dict, dict]:
+    """``call(module)`` for each ``(name, module)`` of ``versions``, ``repeats`` times, the versions
+    interleaved so that drift hits them alike. Returns ``(seconds, last result)`` by name."""
+    times = {name: [] for name, _ in versions}
+    last = {}
+    for _ in range(repeats):
+        for name, module in versions:
+            t0 = time.perf_counter()
+            last[name] = call(module)
+            times[name].append(time.perf_counter() - t0)
+            print(f"{label}, {name}: {times[name][-1]:.2f} s", file=sys.stderr, flush=True)
+    return times, last
+
+
+def speed_cells(times: dict, digests: dict, name: str, base: str) -> str:
+    """The table cells ``median s | all s | speed-up | result`` of version ``name`` against ``base``
+    (the speed-up: the median over repeats of the base's time / this one's in the same repeat)."""
+    import numpy as np
+
+    ts = np.array(times[name])
+    ratio = "" if name == base else f"{np.median(np.array(times[base]) / ts):.2f}x"
+    same = "" if name == base else ("same as baseline" if digests[name] == digests[base] else "differs")
+    return f"{np.median(ts):.2f} | {', '.join(f'{t:.2f}' for t in ts)} | {ratio} | `{digests[name]}` {same}"

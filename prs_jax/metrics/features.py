@@ -42,7 +42,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_adjacency, face_normals
+from prs_jax.mesh.host import edge_face_pairs, edge_lookup, face_normals
 
 __all__ = [
     "point_segment_distance",
@@ -489,7 +489,9 @@ def feature_side_width(gt_verts, gt_faces, feature_edges, *, max_deg: float = 1.
     f = np.asarray(gt_faces, np.int64)
     e = np.asarray(feature_edges, np.int64).reshape(-1, 2)
     n, _ = face_normals(v, f)
-    a, b = face_adjacency(f)
+    edges, f1, f2 = edge_face_pairs(f)
+    two = f2 >= 0                                   # the face pairs across manifold edges
+    a, b = f1[two], f2[two]
     flat = np.einsum("ij,ij->i", n[a], n[b]) >= np.cos(np.deg2rad(max_deg))
     region = connected_components(coo_matrix((np.ones(int(flat.sum())), (a[flat], b[flat])),
                                              shape=(len(f), len(f))), directed=False)[1]
@@ -497,7 +499,6 @@ def feature_side_width(gt_verts, gt_faces, feature_edges, *, max_deg: float = 1.
     key = np.unique(np.repeat(region, 3) * len(v) + f.ravel())
     reg_of, vert_of = key // len(v), key % len(v)
     starts = np.searchsorted(reg_of, np.arange(region.max() + 2))
-    edges, f1, f2 = edge_face_pairs(f)
     pos = edge_lookup(edges, e)
     ok = (pos >= 0) & (f1[np.maximum(pos, 0)] >= 0) & (f2[np.maximum(pos, 0)] >= 0)
     side_face = np.stack([f1[np.maximum(pos, 0)], f2[np.maximum(pos, 0)]], 1).ravel()   # [2E]
@@ -518,5 +519,5 @@ def feature_side_width(gt_verts, gt_faces, feature_edges, *, max_deg: float = 1.
         offset = np.arange(len(row)) - np.repeat(np.cumsum(sz) - sz, sz)
         rel = v[vert_of[starts[side_region[row]] + offset]] - p0[row]
         dist = np.linalg.norm(rel - np.einsum("pd,pd->p", rel, t[row])[:, None] * t[row], axis=1)
-        np.maximum.at(width, row, dist)
+        width[s] = np.maximum.reduceat(dist, np.cumsum(sz) - sz)     # every region has vertices
     return np.where(np.repeat(ok, 2), width, np.nan).reshape(-1, 2)
