@@ -77,6 +77,37 @@ SLIVER_ANGLE_DEG = 20.0
 MIN_GRID_ALIGNED_FRACTION = 0.5
 
 
+def rows_at(a: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``a[index]`` along the first axis, by ``np.take``: the same rows, 3-8x faster than fancy
+    indexing for arrays of rows (``f[F, 3]``, ``i[F, 3]``) and 1.1-1.3x for flat ones from 10k
+    indices on (slower below 1k; numpy 2.4, ``experiments/results/bench_numpy_gathers.md``)."""
+    return np.take(a, index, axis=0)
+
+
+def rows_where(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``a[mask]`` along the first axis for a ``bool`` mask, by ``np.compress``: the same rows,
+    2.6-6x faster than boolean indexing for arrays of rows and 1.2-6x for flat ones from 10k on
+    (numpy 2.4, ``experiments/results/bench_numpy_gathers.md``). A mask shorter than ``a``
+    counts as False past its end (boolean indexing raises)."""
+    return np.compress(mask, a, axis=0)
+
+
+def sorted_contains(keys: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """``bool[Q]``: whether each of ``query`` is in the sorted ``keys`` (``np.isin`` for sorted
+    keys). The queries are searched in sorted order: ``np.searchsorted`` then walks the keys
+    forwards instead of jumping at random: 2.5-2.8x faster from 10k queries on, the argsort
+    included (``experiments/results/bench_numpy_gathers.md``)."""
+    query = np.asarray(query)
+    out = np.zeros(len(query), bool)
+    if len(keys) == 0 or len(query) == 0:
+        return out
+    order = np.argsort(query)
+    q = rows_at(query, order)
+    at = np.minimum(np.searchsorted(keys, q), len(keys) - 1)
+    out[order] = rows_at(keys, at) == q
+    return out
+
+
 def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unique undirected edges of a triangle mesh.
 

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from prs_jax.mesh.host import rows_at, rows_where
 from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh
 from prs_jax.runtime import exported_jit, register_pytree_class
 
@@ -266,7 +267,7 @@ def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, erro
     # stable, as lexsort_pairs: one int64 key per half-edge, the order of lexsort((hi, lo)) in
     # 0.6 of its time (0.8 s of 1.4 s at 1M faces)
     order = np.argsort(lo.astype(np.int64) * (vc + 1) + hi, kind="stable")
-    slo, shi, svalid = lo[order], hi[order], valid[order]
+    slo, shi, svalid = rows_at(lo, order), rows_at(hi, order), rows_at(valid, order)
     new_group = np.concatenate([[True], (slo[1:] != slo[:-1]) | (shi[1:] != shi[:-1])])
     is_start = new_group & svalid
     sedge = np.cumsum(is_start, dtype=i32) - 1
@@ -279,7 +280,7 @@ def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, erro
     edges[sedge[keep]] = np.stack([slo[keep], shi[keep]], -1)
     count = np.bincount(sedge[keep], minlength=ec).astype(i32)
 
-    sface, scorner, ssrc = face_id[order], corner[order], src[order]
+    sface, scorner, ssrc = rows_at(face_id, order), rows_at(corner, order), rows_at(src, order)
     forward = ssrc == slo
     slot = keep & (rank < 2)
     e_s, r_s = sedge[slot], rank[slot]
@@ -302,12 +303,14 @@ def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, erro
     faces_fill = np.concatenate([faces, np.full((1, 3), vc, i32)], 0)
     face_edges_fill = np.concatenate([face_edges, np.full((1, 3), ec, i32)], 0)
     has_face = edge_faces < fc
-    edge_opposite = np.where(has_face, faces_fill[edge_faces, (edge_corner + 2) % 3], vc).astype(i32)
-    n1 = np.where(has_face, face_edges_fill[edge_faces, (edge_corner + 1) % 3], ec)
-    n2 = np.where(has_face, face_edges_fill[edge_faces, (edge_corner + 2) % 3], ec)
+    # (face, corner) lookups as flat takes: [face, corner] advanced indexing costs several times more
+    next_corner, prev_corner = edge_faces * 3 + (edge_corner + 1) % 3, edge_faces * 3 + (edge_corner + 2) % 3
+    edge_opposite = np.where(has_face, np.take(faces_fill, prev_corner), vc).astype(i32)
+    n1 = np.where(has_face, np.take(face_edges_fill, next_corner), ec)
+    n2 = np.where(has_face, np.take(face_edges_fill, prev_corner), ec)
     edge_neighbors = np.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1).astype(i32)
     emask = np.arange(ec) < n_edges_total
-    real = edges[emask]
+    real = rows_where(edges, emask)
     valence = (np.bincount(real[:, 0][real[:, 0] < vc], minlength=vc)[:vc]
                + np.bincount(real[:, 1][real[:, 1] < vc], minlength=vc)[:vc]).astype(i32)
     error = mesh_error

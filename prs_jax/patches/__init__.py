@@ -24,7 +24,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import face_areas, unique_edges
+from prs_jax.mesh.host import face_areas, rows_at, unique_edges
 
 PATCH_CAPACITIES = {
     # n_v: (vertex, face, edge) capacities
@@ -125,7 +125,8 @@ def _nearest_vertices(v, g, seeds, limit: float, max_verts: int, chunk: int) -> 
         # x-sorted vertices, then y and z
         lo, hi = v[block].min(0) - pad, v[block].max(0) + pad
         slab = by_x[np.searchsorted(xs, lo[0]):np.searchsorted(xs, hi[0], side="right")]
-        inside = np.all((v[slab, 1:] >= lo[1:]) & (v[slab, 1:] <= hi[1:]), axis=1)
+        yz = rows_at(v, slab)[:, 1:]
+        inside = np.all((yz >= lo[1:]) & (yz <= hi[1:]), axis=1)
         sub = np.sort(slab[inside])
         local_seed = np.searchsorted(sub, block)
         dist = dijkstra(g[sub][:, sub], indices=local_seed, limit=limit)
@@ -174,13 +175,14 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
         keep[cand] = True
         lo, hi = vf_start[cand], vf_start[cand + 1]
         touching = np.unique(corner_face[_ranges(lo, hi)])
-        face_ids = touching[keep[f[touching]].all(1)]
+        face_ids = touching[keep[rows_at(f, touching)].all(1)]
         keep[cand] = False
         if len(face_ids) < 3:
             continue
-        used = np.unique(f[face_ids])
+        pf = rows_at(f, face_ids)
+        used = np.unique(pf)
         # local ids by binary search in the sorted ``used`` (a V-sized lookup table per
         # patch made the covering quadratic in the mesh size)
         patches.append(Patch(seed_vertex=int(s), vert_ids=used, face_ids=face_ids,
-                             faces=np.searchsorted(used, f[face_ids])))
+                             faces=np.searchsorted(used, pf)))
     return patches                # in the order of the seeds

@@ -14,6 +14,7 @@ import numpy as np
 from prs_jax.mesh.geometry import TINY_SQ
 from prs_jax.mesh.host import (
     edge_keys,  # noqa: F401 - re-exported for old callers
+    rows_at,
     vertex_normals,
 )
 from prs_jax.mesh.topology import topology_arrays
@@ -38,7 +39,7 @@ def patch_geometry(pv: np.ndarray, pf: np.ndarray, n_verts: int, n_faces: int, e
         pf, n_faces, nv_cap, edge_capacity)
     pvp = np.concatenate([pv, np.zeros((1, 3), np.float32)], 0)   # sentinel row
     # cotangent weights: 0.5 (cot α + cot β) over the edge's (one or two) faces
-    a, b, o = pvp[edges[:, 0]][:, None, :], pvp[edges[:, 1]][:, None, :], pvp[opp]
+    a, b, o = rows_at(pvp, edges[:, 0])[:, None, :], rows_at(pvp, edges[:, 1])[:, None, :], rows_at(pvp, opp)
     u, w = a - o, b - o
     cos_num = np.sum(u * w, -1)
     sin_num = _safe_norm(np.cross(u, w))
@@ -72,7 +73,7 @@ def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: 
             continue
         centre = v[p.seed_vertex]
         pv = np.zeros((nv_cap, 3), np.float32)
-        pv[:n] = (v[p.vert_ids] - centre) / lam
+        pv[:n] = (rows_at(v, p.vert_ids) - centre) / lam
         pf = np.full((nf_cap, 3), nv_cap, np.int32)
         pf[:m] = p.faces
         edges, n_edges, opp, nbr, count, cot, normals, err = patch_geometry(pv, pf, n, m, ne_cap)
@@ -81,7 +82,7 @@ def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: 
         ne = int(n_edges)
         edges = np.asarray(edges)
         eg = np.full((ne_cap, 2), -1, np.int64)
-        eg[:ne] = p.vert_ids[edges[:ne]]
+        eg[:ne] = np.take(p.vert_ids, edges[:ne])
         interior = np.zeros(ne_cap, bool)
         interior[:ne] = np.asarray(count[:ne]) == 2
         vid = np.full(nv_cap, -1, np.int32)

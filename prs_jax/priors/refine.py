@@ -34,7 +34,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import face_adjacency, face_areas, face_normals, surface_distance_to, vertex_normals
+from prs_jax.mesh.host import (
+    face_adjacency,
+    face_areas,
+    face_normals,
+    rows_at,
+    rows_where,
+    surface_distance_to,
+    vertex_normals,
+)
 from prs_jax.params import TRUNCATION
 from prs_jax.priors.inference import inference_threads
 
@@ -265,13 +273,13 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points, vn=None):
     ``normal``, ``offset``, ``mean``, ``frames``, ``coef``, ``use_quad``, ``rms``, ``good``) and
     of the sorted pairs (``pair_q``, ``pair_p``, ``dist``, ``size``)."""
     order = np.argsort(gkey, kind="stable")
-    gkey, pair_q, pair_p, dist = gkey[order], pair_q[order], pair_p[order], dist[order]
+    gkey, pair_q, pair_p, dist = (rows_at(x, order) for x in (gkey, pair_q, pair_p, dist))
     starts = np.flatnonzero(np.r_[True, gkey[1:] != gkey[:-1]])
     G = len(starts)
     size = np.diff(np.r_[starts, len(gkey)])
     cnt = size.astype(np.float64)
     # point data as rows ([3, P], contiguous): segment sums along rows are one fast pass
-    pts = np.ascontiguousarray(v[pair_p].T)
+    pts = np.ascontiguousarray(rows_at(v, pair_p).T)
     mean = (np.add.reduceat(pts, starts, axis=1) / cnt).T              # [G, 3]
     cen = pts - np.repeat(mean.T, size, axis=1)
     iu = np.triu_indices(3)
@@ -283,11 +291,11 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points, vn=None):
     if vn is not None:
         # outward, as the side points' normals say (the angle between two sides is then the
         # dihedral's, not its supplement)
-        nsum = np.add.reduceat(np.ascontiguousarray(vn[pair_p].T), starts, axis=1).T
+        nsum = np.add.reduceat(np.ascontiguousarray(rows_at(vn, pair_p).T), starts, axis=1).T
         normal = np.where((np.einsum("gk,gk->g", normal, nsum) < 0)[:, None], -normal, normal)
     good = cnt >= min_points
     coef, use_quad, rms = _fit_quadrics(cen, starts, size, evec, lam, good)   # frames: n, t2, t1
-    return dict(gq=pair_q[starts], gmin=np.minimum.reduceat(dist, starts), normal=normal,
+    return dict(gq=rows_at(pair_q, starts), gmin=np.minimum.reduceat(dist, starts), normal=normal,
                 offset=np.einsum("gk,gk->g", normal, mean), mean=mean, frames=evec, coef=coef,
                 use_quad=use_quad, rms=rms, good=good,
                 pair_q=pair_q, pair_p=pair_p, dist=dist, size=size)
@@ -344,11 +352,11 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
     if n_cand == 0:
         return fit
     sel = np.repeat(cand, fit["size"])
-    pair_p = fit["pair_p"][sel]
+    pair_p = rows_where(fit["pair_p"], sel)
     seg = np.repeat(np.arange(n_cand), fit["size"][cand_idx])
-    second, spread = _two_normal_clusters(vn[pair_p], seg, n_cand)
+    second, spread = _two_normal_clusters(rows_at(vn, pair_p), seg, n_cand)
     key = seg * 2 + second
-    sub = _fit_groups(v, fit["pair_q"][sel], pair_p, fit["dist"][sel], key, lam, min_points, vn)
+    sub = _fit_groups(v, rows_where(fit["pair_q"], sel), pair_p, rows_where(fit["dist"], sel), key, lam, min_points, vn)
     parent = np.unique(key) // 2      # the sub groups' parents (sub groups come sorted by key)
     both = np.bincount(parent, weights=sub["good"].astype(np.float64), minlength=n_cand) == 2
     worst = np.zeros(n_cand)
@@ -466,9 +474,9 @@ def _fit_quadrics(rel, starts, size, frames, lam, good, *, gain: float = 0.5,
     # (u, v, w) = rel in the frame (t1, t2, n), as rows [P], for those groups' points
     sz = size[gi]
     pts = np.repeat(need, size)
-    rel_n = rel[:, pts]
+    rel_n = np.compress(pts, rel, axis=1)
     u, v = (sum(rel_n[d] * np.repeat(fr[gi, d, k], sz) for d in range(3)) for k in range(2))
-    w = w_all[pts]
+    w = rows_where(w_all, pts)
     scale = np.array([1 / lam ** 2, 1 / lam ** 2, 1 / lam ** 2, 1 / lam, 1 / lam, 1.0])
     bs = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)]) * scale[:, None]   # [6, P], well conditioned
     iu = np.triu_indices(6)

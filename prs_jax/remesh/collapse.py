@@ -44,7 +44,7 @@ import dataclasses
 
 import numpy as np
 
-from prs_jax.mesh.host import surface_distance_to, unique_edges
+from prs_jax.mesh.host import rows_at, rows_where, sorted_contains, surface_distance_to, unique_edges
 from prs_jax.remesh.invariants import RemeshLimits
 
 __all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "replay_collapse", "point_triangle_distance"]
@@ -201,13 +201,20 @@ def _csr(keys: np.ndarray, n: int):
 
 def _gather(order, starts, rows: np.ndarray):
     """For each of ``rows``, its group's members: ``(row_of_pair i64[P], member i64[P])``."""
-    counts = starts[rows + 1] - starts[rows]
+    first = rows_at(starts, rows)
+    counts = rows_at(starts, rows + 1) - first
     row_of = np.repeat(np.arange(len(rows)), counts)
-    offset = np.arange(len(row_of)) - np.repeat(np.cumsum(counts) - counts, counts)
-    return row_of, order[starts[rows][row_of] + offset]
+    # each member's position: its group's first slot plus its rank (one repeat, no gather)
+    at = np.arange(len(row_of)) + np.repeat(first - (np.cumsum(counts) - counts), counts)
+    return row_of, rows_at(order, at)
 
 
 # ------------------------------------------------------------------------------------- the round
+# candidates checked per call of :func:`_check` (the answer does not depend on it): 1.2-1.35x
+# faster at 1M faces than one call per step, by fewer page faults
+# (experiments/results/bench_collapse_speed_*.md)
+CHECK_CHUNK = 8192
+
 REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "error", "surface")
 
 
@@ -228,14 +235,15 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     row_v, fv = _gather(vf_order, vf_starts, v)
     row = np.concatenate([row_u, row_v])
     face = np.concatenate([fu, fv])
-    fvs = faces[face]
-    has_u = np.any(fvs == u[row][:, None], axis=1)
-    has_v = np.any(fvs == v[row][:, None], axis=1)
-    survive = ~(has_u & has_v)
-    row, face, fvs = row[survive], face[survive], fvs[survive]
-    moved = (fvs == u[row][:, None]) | (fvs == v[row][:, None])
-    old = verts[fvs]
-    new = np.where(moved[..., None], pos[row][:, None, :], old)
+    fvs = rows_at(faces, face)
+    at_u = fvs == rows_at(u, row)[:, None]
+    at_v = fvs == rows_at(v, row)[:, None]
+    survive = ~(np.any(at_u, axis=1) & np.any(at_v, axis=1))
+    row, fvs = rows_where(row, survive), rows_where(fvs, survive)
+    moved = rows_where(at_u, survive) | rows_where(at_v, survive)
+    old = rows_at(verts, fvs)
+    pos_row = rows_at(pos, row)
+    new = np.where(moved[..., None], pos_row[:, None, :], old)
     a0, t0, n0 = _triangle_quality(old[:, 0], old[:, 1], old[:, 2])
     a1, t1, n1 = _triangle_quality(new[:, 0], new[:, 1], new[:, 2])
     min_area = limits.min_area_rel * mean_area
@@ -243,7 +251,7 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     old_worst = np.full(c, np.pi)
     np.minimum.at(old_worst, row, t0)
     floor = np.minimum(np.deg2rad(max(config.min_angle_deg, limits.min_angle_deg)), old_worst)
-    bad_angle = t1 < floor[row] - 1e-9
+    bad_angle = t1 < rows_at(floor, row) - 1e-9
     quality = np.zeros(c, bool)
     np.logical_or.at(quality, row, bad_area | bad_angle)
     reasons["quality"] += int((ok & quality & counted).sum())
@@ -255,7 +263,7 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     ok &= ~flip
     # new edges: from the merged vertex to the other corners of its faces
     longest = np.zeros(c)
-    span = np.where(moved, 0.0, _norm(old - pos[row][:, None, :]))
+    span = np.where(moved, 0.0, _norm(old - pos_row[:, None, :]))
     np.maximum.at(longest, row, np.maximum(np.maximum(span[:, 0], span[:, 1]), span[:, 2]))
     long_edge = longest > config.max_edge * lam
     reasons["long_edge"] += int((ok & long_edge & counted).sum())
@@ -266,16 +274,16 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     live = np.flatnonzero(ok)
     if len(live):
         s_order, s_starts = samples_csr
-        srow_u, su = _gather(s_order, s_starts, u[live])
-        srow_v, sv = _gather(s_order, s_starts, v[live])
-        srow = live[np.concatenate([srow_u, srow_v])]
+        srow_u, su = _gather(s_order, s_starts, rows_at(u, live))
+        srow_v, sv = _gather(s_order, s_starts, rows_at(v, live))
+        srow = rows_at(live, np.concatenate([srow_u, srow_v]))
         sample = np.concatenate([su, sv])
         # pairs (sample, face of the same candidate)
-        keep_face = ok[row]
-        f_order, f_starts = _csr(row[keep_face], c)
+        keep_face = rows_at(ok, row)
+        f_order, f_starts = _csr(rows_where(row, keep_face), c)
         pair_s, pair_f = _gather(f_order, f_starts, srow)
-        tri = new[keep_face][pair_f]
-        d = point_triangle_distance(input_points[sample[pair_s]], tri[:, 0], tri[:, 1], tri[:, 2])
+        tri = rows_at(rows_where(new, keep_face), pair_f)
+        d = point_triangle_distance(rows_at(input_points, rows_at(sample, pair_s)), tri[:, 0], tri[:, 1], tri[:, 2])
         s_ord, s_st = _csr(pair_s, len(sample))
         nearest = _segment_min(d, s_ord, s_st)
         err_live = np.zeros(c)
@@ -291,8 +299,8 @@ def _dilate(mask, edges, hops: int):
     """``mask`` grown by ``hops`` rings over ``edges``: both ends of every edge that touches it."""
     out = mask.copy()
     for _ in range(hops):
-        touch = out[edges[:, 0]] | out[edges[:, 1]]
-        out[edges[touch].ravel()] = True
+        touch = rows_at(out, edges[:, 0]) | rows_at(out, edges[:, 1])
+        out[rows_where(edges, touch).ravel()] = True
     return out
 
 
@@ -302,7 +310,7 @@ def _segment_min(values, order, starts):
     out = np.full(len(starts) - 1, np.inf)
     filled = starts[1:] > starts[:-1]
     if len(order):
-        out[filled] = np.minimum.reduceat(values[order], starts[:-1][filled])
+        out[filled] = np.minimum.reduceat(rows_at(values, order), rows_where(starts[:-1], filled))
     return out
 
 
@@ -353,13 +361,13 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         fixed = np.zeros(n0, bool)
         fixed[edges[counts != 2].ravel()] = True
         near_stay = _dilate(fixed | blocked, edges, 1)
-        length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+        length = np.linalg.norm(rows_at(v, edges[:, 0]) - rows_at(v, edges[:, 1]), axis=1)
         cand_mask = (counts == 2) & (length < config.max_length * lam) & ~near_stay[edges].any(1)
         keys_all = edges[:, 0] * n0 + edges[:, 1]
         stale = np.isin(keys_all, failed) & ~dirty[edges[:, 0]] & ~dirty[edges[:, 1]]
         failed = keys_all[stale & cand_mask]
         cand_mask &= ~stale
-        cand = edges[cand_mask]
+        cand = rows_where(edges, cand_mask)
         if len(cand) == 0:
             break
         checked += len(cand)
@@ -369,43 +377,46 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # link condition: exactly two common neighbours; valences stay >= 3
         nbr = np.concatenate([edges, edges[:, ::-1]])
         n_order, n_starts = _csr(nbr[:, 0], n0)
-        ring_of = nbr[n_order, 1]                     # every vertex's neighbours, grouped by vertex
+        other = nbr[:, 1].copy()                      # each half of nbr's other end
+        ring_of = rows_at(other, n_order)             # every vertex's neighbours, grouped by vertex
         degree = n_starts[1:] - n_starts[:-1]
         row, x = _gather(n_order, n_starts, u)
-        x = nbr[x, 1]
-        qk = np.minimum(x, w[row]) * n0 + np.maximum(x, w[row])
+        x = rows_at(other, x)
+        w_row = rows_at(w, row)
+        qk = np.minimum(x, w_row) * n0 + np.maximum(x, w_row)
         # keys_all is sorted (unique_edges sorts its rows): a search, not np.isin's sort
-        at = np.minimum(np.searchsorted(keys_all, qk), len(keys_all) - 1)
-        hit = keys_all[at] == qk
-        common = np.bincount(row[hit], minlength=c)
+        hit = sorted_contains(keys_all, qk)
+        hit_rows, hit_x = rows_where(row, hit), rows_where(x, hit)
+        common = np.bincount(hit_rows, minlength=c)
         ok = common == 2
         reasons["link"] += int((~ok).sum())
         opp = np.zeros((c, 2), np.int64)
-        hit_rows, hit_x = row[hit], x[hit]
         first = np.ones(len(hit_rows), bool)
         first[1:] = hit_rows[1:] != hit_rows[:-1]
         opp[hit_rows[first], 0] = hit_x[first]
         opp[hit_rows[~first], 1] = hit_x[~first]
-        valence_ok = (degree[u] + degree[w] - 4 >= max(limits.min_valence, 3)) \
-            & (degree[opp[:, 0]] > 3) & (degree[opp[:, 1]] > 3)
+        valence_ok = (rows_at(degree, u) + rows_at(degree, w) - 4 >= max(limits.min_valence, 3)) \
+            & (rows_at(degree, opp[:, 0]) > 3) & (rows_at(degree, opp[:, 1]) > 3)
         reasons["valence"] += int((ok & ~valence_ok).sum())
         ok &= valence_ok
-        hu, hw = has[u], has[w]
+        hu, hw = rows_at(has, u), rows_at(has, w)
+        tu, tw = rows_at(tgt, u), rows_at(tgt, w)
         both = hu & hw
         # two targeted ends merge when their targets lie on one feature: the targets are no
         # farther apart than the ends are (plus the agreement slack); a corner or two features
         # pull the targets apart
-        spread = np.linalg.norm(tgt[u] - tgt[w], axis=1) - length[cand_mask]
+        cand_length = rows_where(length, cand_mask)
+        spread = np.linalg.norm(tu - tw, axis=1) - cand_length
         disagree = both & (spread > config.target_agreement * lam)
         reasons["targets"] += int((ok & disagree).sum())
         ok &= ~disagree
         # two orientations: keep end 0 (u) or end 1 (w); the position each gives
-        mean_target = 0.5 * (tgt[u] + tgt[w])
-        pos = [np.where(both[:, None], mean_target, v[u]), np.where(both[:, None], mean_target, v[w])]
+        mean_target = 0.5 * (tu + tw)
+        pos = [np.where(both[:, None], mean_target, rows_at(v, u)), np.where(both[:, None], mean_target, rows_at(v, w))]
         vf_order, vf_starts = _csr(f.ravel(), n0)
         vf_csr = (vf_order // 3, vf_starts)
         s_csr = _csr(owner, n0)
-        mean_area = float(np.mean(_triangle_area(v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])))
+        mean_area = float(np.mean(_triangle_area(rows_at(v, f[:, 0]), rows_at(v, f[:, 1]), rows_at(v, f[:, 2]))))
         err = [np.full(c, np.inf), np.full(c, np.inf)]
         # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
         # sharp edge by up to a few tenths of λ): its own, looser bound
@@ -420,9 +431,16 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             # kept only where keeping u fails, and only u's refusals are counted
             na = len(a)
             if na + len(b):
-                g, e = _check(v, f, cand[np.concatenate([a, b])], np.concatenate([pos[0][a], pos[1][b]]),
-                              bound[np.concatenate([a, b])], s_csr, iv, lam, config, limits, vf_csr,
-                              mean_area, reasons, count=np.arange(na + len(b)) < na)
+                ab = np.concatenate([a, b])
+                cand_ab, pos_ab = rows_at(cand, ab), np.concatenate([rows_at(pos[0], a), rows_at(pos[1], b)])
+                bound_ab, count_ab = rows_at(bound, ab), np.arange(len(ab)) < na
+                # in chunks: each chunk's temporaries (about 30 star faces per row) stay in memory
+                # the allocator reuses, where one call's would be fresh pages every step
+                parts = [_check(v, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
+                                bound_ab[s:s + CHECK_CHUNK], s_csr, iv, lam, config, limits, vf_csr,
+                                mean_area, reasons, count=count_ab[s:s + CHECK_CHUNK])
+                         for s in range(0, len(ab), CHECK_CHUNK)]
+                g, e = (np.concatenate(x) for x in zip(*parts))
                 err[0][a[g[:na]]] = e[:na][g[:na]]
                 gb = g[na:] & ~np.isfinite(err[0][b])
                 err[1][b[gb]] = e[na:][gb]
@@ -447,7 +465,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # shortest first, ties in random order: a stable sort by length of a random permutation
         # (np.lexsort's order, in half its time)
         shuffle = np.argsort(rng.random(c))
-        order = shuffle[np.argsort(length[cand_mask][shuffle], kind="stable")]
+        order = shuffle[np.argsort(rows_at(cand_length, shuffle), kind="stable")]
         prio = np.full(c, np.inf)
         prio[order] = np.arange(c, dtype=np.float64)
         prio[~ok] = np.inf
@@ -461,7 +479,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         best = np.full(n0, np.inf)
         first_step = 0
         while len(live_idx):
-            lu, lw, lp = u[live_idx], w[live_idx], prio[live_idx]
+            lu, lw, lp = rows_at(u, live_idx), rows_at(w, live_idx), rows_at(prio, live_idx)
             ends = np.concatenate([lu, lw])
             np.minimum.at(best, lu, lp)
             np.minimum.at(best, lw, lp)
@@ -474,7 +492,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             else:
                 row, nb = _gather(n_order, n_starts, ends)
                 grown = best[ends]
-                np.minimum.at(grown, row, best[nbr[nb, 1]])
+                np.minimum.at(grown, row, rows_at(best, rows_at(other, nb)))
                 reach = np.minimum(grown[:len(lu)], grown[len(lu):])
             best[ends] = np.inf                                  # reset what this step touched
             win = live_idx[lp <= reach]
@@ -489,7 +507,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             near = np.zeros(n0, bool)
             won_ends = np.concatenate([u[won], w[won]])
             near[won_ends] = True
-            near[nbr[_gather(n_order, n_starts, won_ends)[1], 1]] = True
+            near[rows_at(other, _gather(n_order, n_starts, won_ends)[1])] = True
             live_idx = live_idx[(lp > reach) & ~near[lu] & ~near[lw]]
         chosen = np.where(side[:, None] == 1, pos[1], pos[0])
         # two collapses may share an opposite vertex (each takes one from its valence)
@@ -527,17 +545,18 @@ def _merge(f, owner, keep, gone, n: int):
     """Faces and owners after merging each ``gone`` vertex into its ``keep`` vertex."""
     relabel = np.arange(n)
     relabel[gone] = keep
-    f = relabel[f]
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
-    return f, relabel[owner]
+    f = np.take(relabel, f)
+    f = rows_where(f, (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0]))
+    return f, np.take(relabel, owner)
 
 
 def _result(v, f, owner, tgt, has, report, history) -> CollapseResult:
     used = np.zeros(len(v), bool)
     used[f.ravel()] = True
     new_index = np.cumsum(used) - 1
-    return CollapseResult(verts=v[used], faces=new_index[f], owner=new_index[owner], source=np.flatnonzero(used),
-                          target=tgt[used], has_target=has[used], report=report, history=history)
+    return CollapseResult(verts=rows_where(v, used), faces=np.take(new_index, f), owner=np.take(new_index, owner),
+                          source=np.flatnonzero(used), target=rows_where(tgt, used), has_target=rows_where(has, used),
+                          report=report, history=history)
 
 
 def replay_collapse(verts, faces, first: CollapseResult, *, target=None, has_target=None, frozen=None,

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import surface_distance_to
+from prs_jax.mesh.host import rows_at, rows_where, surface_distance_to
 from prs_jax.mesh.padded import pad_rows
 from prs_jax.mesh.topology import MeshTopology
 
@@ -123,11 +123,12 @@ def _deviation(points, other_verts, other_used, distance_to, lam: float, pair=No
     pair = np.where(np.asarray(pair, np.int64) < len(q), pair, -1)
     has = pair >= 0
     gap = np.full(len(p), np.inf)
-    gap[has] = np.where(other_used[pair[has]], np.linalg.norm(p[has] - q[pair[has]], axis=1), np.inf)
+    to = rows_where(pair, has)
+    gap[has] = np.where(rows_at(other_used, to), np.linalg.norm(rows_where(p, has) - rows_at(q, to), axis=1), np.inf)
     out = gap / lam
     ask = ~(out <= STAY)
     if ask.any():
-        out[ask] = distance_to()(p[ask]) / lam
+        out[ask] = distance_to()(rows_where(p, ask)) / lam
     return out
 
 
@@ -179,7 +180,7 @@ def harm_region(harm: Harm, input_verts, prepared_verts, out_verts, lam: float,
     out_verts = np.asarray(out_verts)
     owner = np.arange(n) if owner is None else np.asarray(owner, np.int64)
     bad_prepared = harm.bad_vertices[owner]          # prepared vertices that became a bad vertex
-    went = out_verts[owner]
+    went = rows_at(out_verts, owner)
     points = np.concatenate([np.asarray(input_verts)[harm.bad_samples],
                              np.asarray(prepared_verts)[bad_prepared],
                              out_verts[harm.bad_vertices]], 0)

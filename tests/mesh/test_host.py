@@ -2,6 +2,7 @@
 unique."""
 
 import numpy as np
+import pytest
 
 from tests.support import meshes
 
@@ -91,3 +92,28 @@ def test_unique_rows_is_numpys_row_unique():
         assert np.array_equal(u, u2) and np.array_equal(inv.reshape(-1), inv2)
         assert np.array_equal(cnt, cnt2)
     assert len(unique_rows(cases[1])[0]) == 2
+
+
+def test_row_gathers_and_sorted_search_equal_numpy_indexing():
+    """rows_at, rows_where and sorted_contains give what fancy indexing, boolean indexing and
+    np.isin give, for rows and flat arrays, repeated and negative indices, and empty inputs."""
+    from prs_jax.mesh.host import rows_at, rows_where, sorted_contains
+
+    rng = np.random.default_rng(3)
+    faces = rng.integers(0, 50, (200, 3))
+    verts = rng.random((50, 3))
+    index = np.concatenate([rng.integers(-200, 200, 300), [0, 0, -1]])
+    np.testing.assert_array_equal(rows_at(faces, index), faces[index])
+    np.testing.assert_array_equal(rows_at(verts, faces), verts[faces])        # [F, 3, 3] corners
+    np.testing.assert_array_equal(rows_at(verts[:, 0], faces[:, 0]), verts[faces[:, 0], 0])
+    mask = rng.random(200) < 0.3
+    np.testing.assert_array_equal(rows_where(faces, mask), faces[mask])
+    np.testing.assert_array_equal(rows_where(faces[:, 1], mask), faces[mask, 1])
+    assert rows_at(faces, np.zeros(0, np.int64)).shape == (0, 3)
+    assert rows_where(verts, np.zeros(50, bool)).shape == (0, 3)
+    keys = np.unique(rng.integers(0, 1000, 300))
+    query = rng.integers(-5, 1005, 2000)
+    np.testing.assert_array_equal(sorted_contains(keys, query), np.isin(query, keys))
+    assert sorted_contains(keys[:0], query).sum() == 0 and len(sorted_contains(keys, query[:0])) == 0
+    with pytest.raises(IndexError):
+        rows_at(faces, np.array([200]))

@@ -149,10 +149,13 @@ def test_the_network_runs_as_an_exported_program_named_by_its_whole_config(tmp_p
     from prs_jax import runtime
     from prs_jax.nn.registry import build_model
     from prs_jax.patches.inputs import patch_inputs
-    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors import inference, load_priors_dir
     from prs_jax.priors.inference import InferenceConfig, dense_patches, run_model
 
     monkeypatch.setattr(runtime, "_EXPORT_DIR", tmp_path)
+    # the programs this process loaded already (another test in this worker ran the network)
+    # would answer from memory and write nothing to tmp_path
+    monkeypatch.setattr(inference.prior_apply, "_calls", {})
     (fields,), _ = load_priors_dir("default")
     model, params, config = fields
     c = make_coarse(generate_shape(split_seed("val", 2)), seed=0, resolution=24, collapse_fraction=None)
