@@ -231,14 +231,16 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
 
 
 # query vertices fitted at once: every query's fit is its own, so chunks give the same answer,
-# and a chunk's temporaries (about 300 ball points per query, 28 sums each) stay near 150 MB
-# instead of growing with the mesh (page faults on fresh GBs cost more than the arithmetic)
-QUERY_CHUNK = 2048
+# and a chunk's temporaries (about 300 ball points per query, 28 sums each) stay near 75 MB
+# instead of growing with the mesh (page faults on fresh memory cost more than the arithmetic:
+# at 100k faces, 2048 queries a chunk spent 2.2 s of system time in a process's refinements
+# against 0.6 s with 1024, and its first call took 1.5-1.7 s against 1.1-1.3 s)
+QUERY_CHUNK = 1024
 
 
 def refine_threads() -> int:
     """Query chunks fitted at once: :func:`~prs_jax.priors.inference.inference_threads`
-    (``$PRS_INFERENCE_THREADS``, else the usable cores), at most 4 (a chunk holds about 150 MB)."""
+    (``$PRS_INFERENCE_THREADS``, else the usable cores), at most 4 (a chunk holds about 75 MB)."""
     return min(inference_threads(), 4)
 
 
