@@ -19,7 +19,7 @@ import igl
 import numpy as np
 
 from prs_jax.mesh import allocate
-from prs_jax.mesh.host import edge_lookup
+from prs_jax.mesh.host import edge_lookup, rows_at
 from prs_jax.mesh.topology import host_topology
 from prs_jax.metrics.sampling import closest_points, sample_surface
 
@@ -130,9 +130,8 @@ def flipped_triangles(verts, edges, opposite) -> np.ndarray:
     v = np.asarray(verts, np.float64)
     a, b = edges[:, 0], edges[:, 1]
     c, d = np.maximum(opposite[:, 0], 0), np.maximum(opposite[:, 1], 0)
-    t0 = np.stack([v[a], v[d], v[c]], 1)
-    t1 = np.stack([v[d], v[b], v[c]], 1)
-    return np.stack([t0, t1], 1)
+    # one gather of the six corners: stacking gathered corners copies each twice
+    return rows_at(v, np.stack([a, d, c, d, b, c], 1)).reshape(len(a), 2, 3, 3)
 
 
 def surface_improvement(verts, faces, gt_verts, gt_faces, *, k: int = 3, quads=None,

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from prs_jax.fields.improvement import edge_flip_quads, flip_folds_or_shrinks, flipped_triangles, triangle_normals_areas
-from prs_jax.mesh.host import edge_lookup
+from prs_jax.mesh.host import edge_lookup, rows_at
 
 __all__ = ["bending_improvement"]
 
@@ -51,36 +51,38 @@ def bending_improvement(verts, faces, voxel_size: float, *, min_area_rel: float 
     idx = np.nonzero(q["valid"])[0]
     if len(idx) == 0:
         return edges, score
-    fn, fa = triangle_normals_areas(v[f])
-
-    a, b = edges[idx, 0], edges[idx, 1]
-    c, d = opp[idx, 0], opp[idx, 1]
-    f0, f1 = ef[idx, 0], ef[idx, 1]        # f0 = (a, b, c), f1 = (b, a, d)
+    fn, fa = triangle_normals_areas(rows_at(v, f))
+    # row gathers (mesh.host.rows_at): x[i, 0] on a [N, 2] array is numpy's slow indexing path
+    e_idx, o_idx, f_idx = rows_at(edges, idx), rows_at(opp, idx), rows_at(ef, idx)
+    a, b = e_idx[:, 0], e_idx[:, 1]
+    c, d = o_idx[:, 0], o_idx[:, 1]
+    f0, f1 = f_idx[:, 0], f_idx[:, 1]      # f0 = (a, b, c), f1 = (b, a, d)
     sides = q.get("sides")
     if sides is not None:
-        side_edges = sides[idx].T          # (b c), (c a) of f0; (a d), (d b) of f1
+        side_edges = rows_at(sides, idx).T  # (b c), (c a) of f0; (a d), (d b) of f1
     else:
         side_edges = [edge_lookup(edges, np.stack([x, y], 1)) for x, y in ((b, c), (c, a), (a, d), (d, b))]
 
     def other_face(pos, face):
         """The face across side edge ``pos`` from ``face`` (-1: boundary or unknown)."""
-        g0, g1 = ef[np.maximum(pos, 0), 0], ef[np.maximum(pos, 0), 1]
+        g = rows_at(ef, np.maximum(pos, 0))
+        g0, g1 = g[:, 0], g[:, 1]
         return np.where(pos >= 0, np.where(g0 == face, g1, g0), -1)
 
     def length(x, y):
-        return np.linalg.norm(v[x] - v[y], axis=1)
+        return np.linalg.norm(rows_at(v, x) - rows_at(v, y), axis=1)
 
     def bend(nf, g, side_length):
         """|side| * angle between the normal ``nf`` and face ``g``'s (0 across a boundary)."""
-        return np.where(g >= 0, side_length * _angle(nf, fn[np.maximum(g, 0)]), 0.0)
+        return np.where(g >= 0, side_length * _angle(nf, rows_at(fn, np.maximum(g, 0))), 0.0)
 
     g_bc, g_ca = other_face(side_edges[0], f0), other_face(side_edges[1], f0)
     g_ad, g_db = other_face(side_edges[2], f1), other_face(side_edges[3], f1)
     l_bc, l_ca, l_ad, l_db = length(b, c), length(c, a), length(a, d), length(d, b)
-    n0, n1 = fn[f0], fn[f1]
+    n0, n1 = rows_at(fn, f0), rows_at(fn, f1)
     before = (length(a, b) * _angle(n0, n1)
               + bend(n0, g_bc, l_bc) + bend(n0, g_ca, l_ca) + bend(n1, g_ad, l_ad) + bend(n1, g_db, l_db))
-    tris = flipped_triangles(v, edges[idx], opp[idx])        # t0 = (a, d, c), t1 = (d, b, c)
+    tris = flipped_triangles(v, e_idx, o_idx)                # t0 = (a, d, c), t1 = (d, b, c)
     nt, at = triangle_normals_areas(tris)
     t0, t1 = nt[:, 0], nt[:, 1]
     after = (length(c, d) * _angle(t0, t1)
