@@ -210,9 +210,9 @@ def _gather(order, starts, rows: np.ndarray):
 
 
 # ------------------------------------------------------------------------------------- the round
-# candidates checked per call of :func:`_check` (the answer does not depend on it): 1.2-1.35x
-# faster at 1M faces than one call per step, by fewer page faults
-# (experiments/results/bench_collapse_speed_*.md)
+# candidates checked per call of :func:`_check` (the answer does not depend on it, tested): one
+# call per Luby step made its temporaries fresh pages at 1M faces (system time 3.6 -> 1.5 s of
+# the call; docs/decisions/cpu-performance.md)
 CHECK_CHUNK = 8192
 
 REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "error", "surface")

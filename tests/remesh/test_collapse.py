@@ -180,3 +180,17 @@ def test_replay_reproduces_the_first_run_and_keeps_frozen_vertices(cube):
     assert renumbered <= present
     # away from the frozen region the replay made the first run's collapses
     assert again.report["applied"] > 0.5 * first.report["applied"] and again.report["skipped"] > 0
+
+
+def test_the_collapse_does_not_depend_on_its_check_chunk(cube, monkeypatch):
+    """The checks run CHECK_CHUNK candidates at a time; every candidate is checked alone, so any
+    chunk size gives the same collapses, targets and refusal counts."""
+    from prs_jax.remesh import collapse
+
+    v, f, lam, q, near = cube
+    whole = collapse_edges(v, f, voxel_size=lam, target=q, has_target=near)
+    monkeypatch.setattr(collapse, "CHECK_CHUNK", 37)
+    chunked = collapse_edges(v, f, voxel_size=lam, target=q, has_target=near)
+    for name in ("verts", "faces", "owner", "source", "target", "has_target"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+    assert chunked.report == whole.report and whole.report["applied"] > 0
