@@ -82,7 +82,7 @@ def patch_inputs(verts, patches: list[Patch], voxel_size: float, *, patch_size: 
         ne = int(n_edges)
         edges = np.asarray(edges)
         eg = np.full((ne_cap, 2), -1, np.int64)
-        eg[:ne] = np.take(p.vert_ids, edges[:ne])
+        eg[:ne] = rows_at(p.vert_ids, edges[:ne])
         interior = np.zeros(ne_cap, bool)
         interior[:ne] = np.asarray(count[:ne]) == 2
         vid = np.full(nv_cap, -1, np.int32)

@@ -545,16 +545,16 @@ def _merge(f, owner, keep, gone, n: int):
     """Faces and owners after merging each ``gone`` vertex into its ``keep`` vertex."""
     relabel = np.arange(n)
     relabel[gone] = keep
-    f = np.take(relabel, f)
+    f = rows_at(relabel, f)
     f = rows_where(f, (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0]))
-    return f, np.take(relabel, owner)
+    return f, rows_at(relabel, owner)
 
 
 def _result(v, f, owner, tgt, has, report, history) -> CollapseResult:
     used = np.zeros(len(v), bool)
     used[f.ravel()] = True
     new_index = np.cumsum(used) - 1
-    return CollapseResult(verts=rows_where(v, used), faces=np.take(new_index, f), owner=np.take(new_index, owner),
+    return CollapseResult(verts=rows_where(v, used), faces=rows_at(new_index, f), owner=rows_at(new_index, owner),
                           source=np.flatnonzero(used), target=rows_where(tgt, used), has_target=rows_where(has, used),
                           report=report, history=history)
 
