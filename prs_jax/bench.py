@@ -112,6 +112,9 @@ PRS_VARIANTS = {
     # a refined target stands only where the 4λ ball's fit finds it too (within 0.05λ, or 0.02λ)
     "PRS two-ball": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0))),
     "PRS two-ball 0.02": Variant("learned", provider=dict(refine=_refine(confirm_radius=4.0, confirm_tol=0.02))),
+    # the facet rule (the default) off: targets of two plane sides stand even where the input's
+    # vertices lie past both planes between them (a facet narrower than the band)
+    "PRS no-facet-rule": Variant("learned", provider=dict(refine=_refine(facet_radius=None))),
     # the refinement's local split of badly fitting sides (the default since fb026bc) off:
     # sides are the global components of the faces off the band alone
     "PRS global-sides": Variant("learned", provider=dict(refine=_refine(split_rms=None))),

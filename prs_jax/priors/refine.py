@@ -72,6 +72,9 @@ class RefineConfig:
       confirm_radius, confirm_tol: a target stands only where the fit in balls of
         ``confirm_radius`` λ finds one within ``confirm_tol`` λ of it (None: off; the two-ball
         rule of ``docs/decisions/dense-feature-refinement-attempts.md``).
+      facet_radius: a target of two plane sides is withdrawn where the input's vertices within
+        this many λ of it show a facet between the sides (:func:`_facet_doubts`,
+        ``docs/decisions/facet-rule.md``).
     None switches a rule off.
     """
 
@@ -82,6 +85,7 @@ class RefineConfig:
     max_side_rms: float | None = None
     confirm_radius: float | None = None
     confirm_tol: float = 0.05
+    facet_radius: float | None = 2.0
 
     def kwargs(self) -> dict:
         """These settings as :func:`refine_snap_targets` keywords."""
@@ -129,7 +133,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         rms_switch: float = 0.05, split_rms: float | None = None,
                         split_gain: float = 0.5, split_spread_deg: float | None = 10.0,
                         max_surface_dist: float | None = None, confirm_radius: float | None = None,
-                        confirm_tol: float = 0.05):
+                        confirm_tol: float = 0.05, facet_radius: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -164,6 +168,10 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         finds one within ``confirm_tol`` λ of it: where the two balls disagree, the sides are
         not what the large ball took them for (two sides merged, a facet narrower than the
         band). With ``confirm_radius == small_radius`` the small ball's fits are reused.
+      facet_radius: when set, the pair of plane sides that wins a vertex gives it no target
+        where the input's vertices within this many λ of the target lie past both planes, as
+        on a facet narrower than the band between them (:func:`_facet_doubts`): the planes'
+        intersection is a virtual edge, and no other pair is a better guess.
       hint: optional ``f[V, 3]`` rough targets (the learned ``v + d̂ r̂``): the pair of sides whose
         target is nearest the hint wins, and a target farther than ``hint_tolerance`` λ from its
         hint is rejected. Without a hint the pair nearest the vertex wins.
@@ -201,7 +209,8 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
                   n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
                   split_gain=split_gain, split_spread_deg=split_spread_deg,
-                  surface=None if max_surface_dist is None else (surface_distance_to(v, f), max_surface_dist * lam))
+                  surface=None if max_surface_dist is None else (surface_distance_to(v, f), max_surface_dist * lam),
+                  facets=None if facet_radius is None else (cKDTree(v), facet_radius * lam))
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
     if small_radius is not None and len(qi):
         # a second fit in a smaller ball, taken where the large ball's sides fit badly (a hole
@@ -376,11 +385,12 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
 
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
                    max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
-                   split_spread_deg=None, surface=None):
+                   split_spread_deg=None, surface=None, facets=None):
     """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
     best_rms = np.full(len(qi), np.inf)
+    best_doubt = np.zeros(len(qi), bool)
     # every (query vertex, side point) pair within the ball, with its distance, as arrays
     pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
     if len(pairs) == 0:
@@ -431,6 +441,11 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
                     p[quad], x[quad], [(mean[aa][quad], frames[aa][quad], coef[aa][quad]),
                                        (mean[bb][quad], frames[bb][quad], coef[bb][quad])])
                 valid &= np.all(np.isfinite(x), axis=1)
+            doubt = np.zeros(len(qi), bool)
+            if facets is not None:
+                idx = np.nonzero(valid & ~quad)[0]
+                if len(idx):
+                    doubt[idx] = _facet_doubts(v, *facets, x[idx], n1[idx], n2[idx], lam)
             d = np.linalg.norm(x - ref, axis=1)
             valid &= np.linalg.norm(x - p, axis=1) <= max_move * lam
             if surface is not None and valid.any():
@@ -444,7 +459,55 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
             best[better] = d[better]
             best_x[better] = x[better]
             best_rms[better] = np.maximum(rms[aa], rms[bb])[better]
+            best_doubt[better] = doubt[better]
+    # a pair that wins where a facet lies between its sides gives no target (another pair,
+    # farther from the reference, is no better a guess)
+    best[best_doubt] = np.inf
     return best, best_x, best_rms
+
+
+# the facet rule (:func:`_facet_doubts`), lengths in λ: evidence of a facet between two plane
+# sides is at least FACET_MIN_POINTS input vertices deeper than FACET_DEPTH past both planes (on
+# the same side of both), within FACET_SLAB of the target along the edge and spread over at least
+# FACET_MIN_SPREAD along it: a third side at a corner of the part crosses the edge line, a facet
+# runs with it (chosen on validation shapes, docs/decisions/facet-rule.md)
+FACET_DEPTH = 0.1
+FACET_MIN_POINTS = 3
+FACET_SLAB = 1.0
+FACET_MIN_SPREAD = 0.5
+
+
+def _facet_doubts(v, vtree, radius, x, n1, n2, lam):
+    """Which targets of two plane sides have a facet between the sides, narrower than the band.
+
+    A chamfer or a coarse polygonal fillet narrower than the near-feature band has no side of
+    its own: the band's faces cover it, and the two wide sides' planes meet at a virtual edge
+    ``x`` off the surface, where no target belongs. The input's vertices within ``radius`` of
+    ``x`` that lie past both planes (inside a convex edge, outside a concave one) show it: at a
+    sharp edge marching cubes leaves almost none there (it interpolates the distance field along
+    grid edges, and the sides' vertices lie on their planes).
+
+    Args: ``x, n1, n2 f64[Q, 3]`` the targets and the sides' outward unit normals; ``vtree`` a
+    KD-tree of the input's vertices ``v``; ``radius`` in world units.
+    Returns ``bool[Q]``: True where the vertices are evidence of a facet."""
+    Q = len(x)
+    pairs = cKDTree(x).sparse_distance_matrix(vtree, radius, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros(Q, bool)
+    qi = pairs["i"].astype(np.int64)
+    t = np.cross(n1, n2)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    rel = (rows_at(v, pairs["j"].astype(np.int64)) - rows_at(x, qi)) / lam
+    a = np.einsum("pd,pd->p", rel, rows_at(n1, qi))
+    c = np.einsum("pd,pd->p", rel, rows_at(n2, qi))
+    along = np.einsum("pd,pd->p", rel, rows_at(t, qi))
+    deep = (a * c > 0) & (np.minimum(np.abs(a), np.abs(c)) > FACET_DEPTH) & (np.abs(along) <= FACET_SLAB)
+    qd, ad = qi[deep], along[deep]
+    lo = np.full(Q, np.inf)
+    hi = np.full(Q, -np.inf)
+    np.minimum.at(lo, qd, ad)
+    np.maximum.at(hi, qd, ad)
+    return (np.bincount(qd, minlength=Q) >= FACET_MIN_POINTS) & (hi - lo >= FACET_MIN_SPREAD)
 
 
 def _fit_quadrics(rel, starts, size, frames, lam, good, *, gain: float = 0.5,

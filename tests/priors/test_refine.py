@@ -5,7 +5,7 @@ from manifold3d import Manifold
 
 from prs_jax.coarse import make_coarse
 from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
-from prs_jax.priors.refine import refine_snap_targets
+from prs_jax.priors.refine import RefineConfig, refine_snap_targets
 from prs_jax.shapes import box_shape
 from prs_jax.shapes.procedural import shape_from_manifold
 
@@ -239,3 +239,56 @@ def test_surface_gate_withdraws_virtual_edges_over_a_narrow_cone_chamfer():
     assert bad_any >= 50 and bad_gate <= 0.6 * bad_any      # measured 116 -> 59
     good = lambda ok, err: np.mean(ok[near] & (err[near] <= 0.05))     # noqa: E731
     assert good(ok_gate, err_gate) >= good(ok_any, err_any) - 0.01   # measured 0.673 -> 0.675
+
+
+def _wedge_points(chamfer: float | None, third_side: bool = False):
+    """Input vertices around a convex right-angled edge along z (the solid is x < 0, y < 0; λ = 1):
+    the two sides, and either a chamfer ``x + y = -chamfer`` between them or nothing (a sharp
+    edge); ``third_side`` adds a face across the edge (z = 0.3), as at a corner of the part."""
+    s = np.linspace(0.05, 1.9, 12)
+    z = np.linspace(-0.9, 0.9, 7)
+    pts = [np.c_[np.zeros_like(s), -s, zz * np.ones_like(s)] for zz in z]          # side x = 0
+    pts += [np.c_[-s, np.zeros_like(s), zz * np.ones_like(s)] for zz in z]         # side y = 0
+    if chamfer is not None:
+        u = np.linspace(0.1, 0.9, 5) * chamfer
+        pts = [p[np.abs(p[:, 0] + p[:, 1]) > chamfer] for p in pts]               # sides end at the creases
+        pts += [np.c_[-u, -(chamfer - u), zz * np.ones_like(u)] for zz in z]
+    if third_side:
+        g = -np.linspace(0.15, 1.2, 5)
+        pts.append(np.array([[a, b, 0.3] for a in g for b in g]))
+    return np.concatenate(pts)
+
+
+def test_facet_rule_withdraws_targets_over_a_narrow_chamfer_only():
+    """Two plane sides meet at a virtual edge; input vertices past both planes between them are
+    a facet the band covers, and the target is doubted; a sharp edge and a third side across
+    the edge (a corner of the part) are not."""
+    from scipy.spatial import cKDTree
+
+    from prs_jax.priors.refine import _facet_doubts
+
+    x = np.zeros((1, 3))
+    n1, n2 = np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]])
+    for chamfer, third, doubted in ((None, False, False), (None, True, False), (0.9, False, True),
+                                    (0.3, False, True)):
+        v = _wedge_points(chamfer, third)
+        assert _facet_doubts(v, cKDTree(v), 2.0, x, n1, n2, 1.0)[0] == doubted, (chamfer, third)
+        # the same edge concave (the solid on the other side): the facet lies outside both planes
+        assert _facet_doubts(v, cKDTree(v), 2.0, x, -n1, -n2, 1.0)[0] == doubted, (chamfer, third)
+
+
+def test_facet_rule_withdraws_wrong_targets_over_facets_narrower_than_the_band():
+    """Blocks whose edges are coarse polygonal fillets a fraction of a voxel wide (the `facets`
+    probe family): MC33 cannot show the facets, so the sides meet at the corner they cut off.
+    The facet rule withdraws many of those wrong targets and keeps the good ones."""
+    from prs_jax.shapes.procedural import generate_shape
+
+    bad, good = np.zeros(2), np.zeros(2)
+    for seed in (1, 2, 5):
+        c = make_coarse(generate_shape(seed, family="facets"), seed=seed, resolution=40, collapse_fraction=None)
+        for k, facet_radius in enumerate((None, 2.0)):
+            near, ok, err = _targets(c, **{**RefineConfig().kwargs(), "facet_radius": facet_radius})
+            bad[k] += np.sum(near & ok & (err > 0.5))
+            good[k] += np.mean(ok[near] & (err[near] <= 0.05)) / 3
+    assert bad[0] >= 100 and bad[1] <= 0.75 * bad[0]            # measured 225 -> 142
+    assert good[1] >= good[0] - 0.005                           # measured 0.152 -> 0.152
