@@ -4,15 +4,18 @@ withdrawal rule at a threshold would drop.
     .venv/bin/python experiments/target_signals.py --gt val:facets:0-5 --resolution 64 \
         --out experiments/results/target_signals_facets64.md
 
-With the ground-truth band and the providers' refinement (``RefineConfig()``), every refined
-target is labelled good (within 0.05λ of the true snap target) or bad (more than 0.5λ off).
-Then three signals are measured, each as a rule that withdraws the target:
+With the ground-truth band and the providers' refinement without its facet rule
+(``RefineConfig(facet_radius=None)``), every refined target is labelled good (within 0.05λ of
+the true snap target) or bad (more than 0.5λ off). Then four signals are measured, each as a
+rule that withdraws the target:
 
 - the move: how far the target is from its vertex (λ);
 - the 4λ ball: how far the target is from what the refinement in 4λ balls alone finds (λ;
   no target there counts as infinitely far);
 - the neighbours' line: how far the target is from the line fitted (PCA) to the targets of the
-  targeted vertices within 2.5λ (λ; fewer than 4 of them counts as infinitely far).
+  targeted vertices within 2.5λ (λ; fewer than 4 of them counts as infinitely far);
+- the facet rule: whether the refinement with ``facet_radius`` (λ) withdraws the target or gives
+  another one (input vertices past both side planes between them, ``docs/decisions/facet-rule.md``).
 
 For each signal and threshold, the table gives the shares of the bad and of the good targets
 the rule would withdraw. A good rule withdraws many bad targets and few good ones. This is a
@@ -32,7 +35,9 @@ from prs_jax.params import PAPER
 from prs_jax.priors.refine import RefineConfig, refine_snap_targets
 from prs_jax.results import write_markdown
 
-THRESHOLDS = {"move": (1.0, 1.5, 2.0), "4λ ball": (0.02, 0.05, 0.2), "neighbours' line": (0.2, 0.5, 0.75)}
+THRESHOLDS = {"move": (1.0, 1.5, 2.0), "4λ ball": (0.02, 0.05, 0.2), "neighbours' line": (0.2, 0.5, 0.75),
+              "facet rule": (0.0,)}
+FACET_RADII = (1.5, 2.0, 3.0)
 
 
 def signals(case) -> tuple[dict, np.ndarray]:
@@ -40,14 +45,19 @@ def signals(case) -> tuple[dict, np.ndarray]:
     d, r, _ = distance_direction_to_feature(v, feature_segments(case["gt_verts"], case["gt_feature_edges"]), lam)
     near = d <= PAPER.snap_band
     truth = snap_targets(v, d, r, lam)
-    kw = RefineConfig().kwargs()
+    kw = RefineConfig(facet_radius=None).kwargs()
     tg, ok = refine_snap_targets(v, f, near, lam, **kw)
     small, ok_small = refine_snap_targets(v, f, near, lam, **dict(kw, radius=4.0, small_radius=None))
     idx = np.nonzero(ok)[0]
     err = np.linalg.norm(tg[idx] - truth[idx], axis=1) / lam
     move = np.linalg.norm(tg[idx] - v[idx], axis=1) / lam
     ball = np.where(ok_small[idx], np.linalg.norm(tg[idx] - small[idx], axis=1) / lam, np.inf)
-    return {"move": move, "4λ ball": ball, "neighbours' line": _line_residual(v[idx], tg[idx], lam)}, err
+    out = {"move": move, "4λ ball": ball, "neighbours' line": _line_residual(v[idx], tg[idx], lam)}
+    for radius in FACET_RADII:
+        tf, okf = refine_snap_targets(v, f, near, lam, **dict(kw, facet_radius=radius))
+        changed = ~okf[idx] | (np.linalg.norm(tf[idx] - tg[idx], axis=1) > 1e-9 * lam)
+        out[f"facet rule {radius:g}λ"] = changed.astype(np.float64)
+    return out, err
 
 
 def _line_residual(points, targets, lam, *, radius: float = 2.5, k: int = 64) -> np.ndarray:
@@ -85,13 +95,14 @@ def main(argv=None):
              "(within 0.05λ).", "", "| signal | withdrawn above (λ) | share of the bad withdrawn | "
              "share of the good withdrawn |", "| --- | ---: | ---: | ---: |"]
     for name, thresholds in THRESHOLDS.items():
-        x = np.concatenate([p[name] for p in parts])
-        for t in thresholds:
-            drop = x > t
-            lines.append(f"| {name} | {t:g} | {drop[bad].mean():.2f} | {drop[good].mean():.2f} |")
+        for key in [k for k in parts[0] if k.startswith(name)]:
+            x = np.concatenate([p[key] for p in parts])
+            for t in thresholds:
+                drop = x > t
+                lines.append(f"| {key} | {t:g} | {drop[bad].mean():.2f} | {drop[good].mean():.2f} |")
     print(write_markdown(args.out, "Signals of a wrong refined target",
                          f"MC33 at {args.resolution} voxels, seed-0 rotation, ground-truth band, the providers' "
-                         "refinement settings; shares of the bad and the good targets each rule would withdraw.",
+                         "refinement settings without the facet rule; shares of the bad and the good targets each rule would withdraw.",
                          "\n".join(lines), argv=argv))
 
 
