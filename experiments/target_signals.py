@@ -102,7 +102,8 @@ def main(argv=None):
                 lines.append(f"| {key} | {t:g} | {drop[bad].mean():.2f} | {drop[good].mean():.2f} |")
     print(write_markdown(args.out, "Signals of a wrong refined target",
                          f"MC33 at {args.resolution} voxels, seed-0 rotation, ground-truth band, the providers' "
-                         "refinement settings without the facet rule; shares of the bad and the good targets each rule would withdraw.",
+                         "refinement settings without the facet rule; shares of the bad and the good targets "
+                         "each rule would withdraw.",
                          "\n".join(lines), argv=argv))
 
 
