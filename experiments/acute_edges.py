@@ -27,9 +27,8 @@ import argparse
 import numpy as np
 from scipy.spatial import cKDTree
 
-from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.fields import ground_truth_snap
 from prs_jax.metrics.features import edge_convexity, feature_dihedral
-from prs_jax.params import PAPER
 from prs_jax.results import write_markdown
 
 VARIANTS = {
@@ -46,10 +45,7 @@ def measure(case, min_dihedral: float) -> list[dict]:
 
     v, f, lam = case["mc_verts"], case["mc_faces"], case["lam"]
     gv, gf, ge = case["gt_verts"], case["gt_faces"], case["gt_feature_edges"]
-    seg = feature_segments(gv, ge)
-    d, r, _ = distance_direction_to_feature(v, seg, lam)
-    near = d <= PAPER.snap_band
-    truth = snap_targets(v, d, r, lam)
+    d, near, truth, seg = ground_truth_snap(v, gv, ge, lam)
     ang, _ = feature_dihedral(gv, gf, ge)
     convex = edge_convexity(gv, gf, ge)
     pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in np.linspace(0.0, 1.0, 11)])

@@ -25,8 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.bench import _prepare_case, parse_gt_specs
-from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
-from prs_jax.params import PAPER
+from prs_jax.fields import ground_truth_snap
 from prs_jax.priors.refine import RefineConfig, refine_snap_targets
 from prs_jax.results import command_line, git_commit
 
@@ -48,10 +47,7 @@ def main(argv=None):
     c = _prepare_case(parse_gt_specs([args.gt])[0], args.resolution, 0)
     v, f, lam = c["mc_verts"], c["mc_faces"], c["lam"]
     gv, gf, fe = c["gt_verts"], c["gt_faces"], c["gt_feature_edges"]
-    seg = feature_segments(gv, fe)
-    d, r, _ = distance_direction_to_feature(v, seg, lam)
-    near = d <= PAPER.snap_band
-    truth = snap_targets(v, d, r, lam)
+    _, near, truth, seg = ground_truth_snap(v, gv, fe, lam)
     off, ok_off = refine_snap_targets(v, f, near, lam, **RefineConfig(facet_radius=None).kwargs())
     _, ok_on = refine_snap_targets(v, f, near, lam, **RefineConfig().kwargs())
     err = np.linalg.norm(off - truth, axis=1) / lam

@@ -30,8 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from prs_jax.bench import _prepare_case, parse_gt_specs
-from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
-from prs_jax.params import PAPER
+from prs_jax.fields import ground_truth_snap
 from prs_jax.priors.refine import RefineConfig, refine_snap_targets
 from prs_jax.results import write_markdown
 
@@ -42,9 +41,7 @@ FACET_RADII = (1.5, 2.0, 3.0)
 
 def signals(case) -> tuple[dict, np.ndarray]:
     v, f, lam = case["mc_verts"], case["mc_faces"], case["lam"]
-    d, r, _ = distance_direction_to_feature(v, feature_segments(case["gt_verts"], case["gt_feature_edges"]), lam)
-    near = d <= PAPER.snap_band
-    truth = snap_targets(v, d, r, lam)
+    _, near, truth, _ = ground_truth_snap(v, case["gt_verts"], case["gt_feature_edges"], lam)
     kw = RefineConfig(facet_radius=None).kwargs()
     tg, ok = refine_snap_targets(v, f, near, lam, **kw)
     small, ok_small = refine_snap_targets(v, f, near, lam, **dict(kw, radius=4.0, small_radius=None))

@@ -9,7 +9,12 @@
 Host side (numpy + libigl AABB queries), vectorised over elements (no per-edge Python loops).
 """
 
-from prs_jax.fields.feature_fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.fields.feature_fields import (
+    distance_direction_to_feature,
+    feature_segments,
+    ground_truth_snap,
+    snap_targets,
+)
 from prs_jax.fields.improvement import (
                                            correspondence_maps,
                                            edge_flip_quads,
@@ -19,7 +24,7 @@ from prs_jax.fields.improvement import (
 )
 
 __all__ = [
-    "distance_direction_to_feature", "feature_segments", "snap_targets", "correspondence_maps",
+    "distance_direction_to_feature", "feature_segments", "ground_truth_snap", "snap_targets", "correspondence_maps",
     "edge_flip_quads", "face_normal_consistency", "surface_improvement",
     "surface_improvement_reference",
 ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from prs_jax.metrics.features import point_segment_distance_auto
-from prs_jax.params import TRUNCATION
+from prs_jax.params import PAPER, TRUNCATION
 
 
 def feature_segments(verts: np.ndarray, feature_edges: np.ndarray) -> np.ndarray:
@@ -48,3 +48,13 @@ def snap_targets(points: np.ndarray, distance: np.ndarray, direction: np.ndarray
     """``v + d·λ·r``: where the snap rule moves each vertex (world units)."""
     return (np.asarray(points, np.float64)
             + np.asarray(distance, np.float64)[:, None] * voxel_size * np.asarray(direction))
+
+
+def ground_truth_snap(points: np.ndarray, gt_verts: np.ndarray, gt_feature_edges: np.ndarray,
+                      voxel_size: float, *, band: float = PAPER.snap_band):
+    """The ground truth's snap, as the oracle and the diagnostics use it: ``(distance f32[N] λ,
+    near bool[N] (distance <= band λ, the paper's snap band), truth f64[N, 3] (the exact snap
+    targets), segments f64[K, 2, 3])`` for ``points`` against the feature edges of the GT mesh."""
+    seg = feature_segments(gt_verts, gt_feature_edges)
+    d, r, _ = distance_direction_to_feature(points, seg, voxel_size)
+    return d, d <= band, snap_targets(points, d, r, voxel_size), seg

@@ -32,3 +32,22 @@ def test_distance_field_on_a_cube_matches_the_analytic_distance(rotate):
     assert on_edge.max() < 1e-4 * lam + 1e-9
     assert np.all(r[~near & (d >= 4)] == 0)
     np.testing.assert_allclose(np.linalg.norm(r[d < 4], axis=1), 1.0, atol=1e-5)
+
+
+def test_ground_truth_snap_puts_band_vertices_on_the_cube_edges():
+    """The oracle's snap: the vertices within 2λ of an edge (the snap band) get targets on the
+    cube's edges, at the distance the field gives."""
+    from prs_jax.fields import ground_truth_snap
+
+    box = box_shape((1.0, 1.0, 1.0))
+    c = make_coarse(box, seed=5, resolution=24, collapse_fraction=None)
+    lam = c.voxel_size
+    d, near, truth, seg = ground_truth_snap(c.mc_verts, c.gt_verts, c.gt_feature_edges, lam)
+    assert seg.shape == (len(c.gt_feature_edges), 2, 3)
+    np.testing.assert_array_equal(near, d <= 2.0)
+    assert 0.1 < near.mean() < 0.9
+    centre = 0.5 * (box.verts.min(0) + box.verts.max(0))
+    h = 0.5 * (box.verts.max(0) - box.verts.min(0))[0]
+    on_edge, _ = cube_edge_distance((truth[near] - centre) @ c.rotation, h)
+    assert on_edge.max() < 1e-4 * lam
+    np.testing.assert_allclose(np.linalg.norm(truth - c.mc_verts, axis=1)[near] / lam, d[near], atol=1e-4)
