@@ -19,6 +19,9 @@ refinement prototype):
 3. Among the (up to three) nearest sides, take the pair whose intersection line passes closest
    to the vertex; the target is the closest point on that line. Pairs that meet at less than
    ``min_angle_deg`` are not a feature (e.g. the two faces of a thin wall) and give no target.
+4. With ``facet_radius`` (the providers' default, 2λ), a vertex whose winning pair of plane
+   sides has input vertices past both planes between them gets no target: a facet narrower
+   than the band lies there, and the planes meet at the corner it cuts off.
 
 Everything is vectorised numpy over (vertex, side) groups; no per-vertex Python loop. Host side,
 not jittable. Units: world units; ``voxel_size`` is λ.
@@ -502,7 +505,7 @@ def _facet_doubts(v, vtree, radius, x, n1, n2, lam):
     c = np.einsum("pd,pd->p", rel, rows_at(n2, qi))
     along = np.einsum("pd,pd->p", rel, rows_at(t, qi))
     deep = (a * c > 0) & (np.minimum(np.abs(a), np.abs(c)) > FACET_DEPTH) & (np.abs(along) <= FACET_SLAB)
-    qd, ad = qi[deep], along[deep]
+    qd, ad = rows_where(qi, deep), rows_where(along, deep)
     lo = np.full(Q, np.inf)
     hi = np.full(Q, -np.inf)
     np.minimum.at(lo, qd, ad)
