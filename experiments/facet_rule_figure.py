@@ -22,10 +22,10 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from prs_jax.bench import _prepare_case, parse_gt_specs
 from prs_jax.fields import ground_truth_snap
+from prs_jax.metrics.features import point_segment_distance_auto
 from prs_jax.priors.refine import RefineConfig, refine_snap_targets
 from prs_jax.results import command_line, git_commit
 
@@ -55,10 +55,7 @@ def main(argv=None):
     if len(cand) == 0:
         raise SystemExit(f"{args.gt}: the facet rule withdraws no wrong target at {args.resolution} voxels")
     picks = np.random.default_rng(args.seed).choice(cand, min(args.panels, len(cand)), replace=False)
-    # the nearest feature edge of each truth point (segments sampled at 11 points)
-    ts = np.linspace(0.0, 1.0, 11)
-    pts = np.concatenate([seg[:, 0] * (1 - t) + seg[:, 1] * t for t in ts])
-    edge = cKDTree(pts).query(truth[picks])[1] % len(seg)
+    edge = point_segment_distance_auto(truth[picks], seg)[2]      # the feature edge each truth lies on
     band_vertex = np.zeros(len(v), bool)
     band_vertex[f[near[f].any(1)].ravel()] = True
     gt = trimesh.Trimesh(gv, gf, process=False)

@@ -393,7 +393,8 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
     best_rms = np.full(len(qi), np.inf)
-    best_doubt = np.zeros(len(qi), bool)
+    best_n = np.zeros((len(qi), 2, 3))        # the winning pair's outward normals
+    best_plane = np.zeros(len(qi), bool)      # ... and whether both are planes
     # every (query vertex, side point) pair within the ball, with its distance, as arrays
     pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
     if len(pairs) == 0:
@@ -444,11 +445,6 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
                     p[quad], x[quad], [(mean[aa][quad], frames[aa][quad], coef[aa][quad]),
                                        (mean[bb][quad], frames[bb][quad], coef[bb][quad])])
                 valid &= np.all(np.isfinite(x), axis=1)
-            doubt = np.zeros(len(qi), bool)
-            if facets is not None:
-                idx = np.nonzero(valid & ~quad)[0]
-                if len(idx):
-                    doubt[idx] = _facet_doubts(v, *facets, x[idx], n1[idx], n2[idx], lam)
             d = np.linalg.norm(x - ref, axis=1)
             valid &= np.linalg.norm(x - p, axis=1) <= max_move * lam
             if surface is not None and valid.any():
@@ -462,10 +458,16 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
             best[better] = d[better]
             best_x[better] = x[better]
             best_rms[better] = np.maximum(rms[aa], rms[bb])[better]
-            best_doubt[better] = doubt[better]
-    # a pair that wins where a facet lies between its sides gives no target (another pair,
-    # farther from the reference, is no better a guess)
-    best[best_doubt] = np.inf
+            best_n[better] = np.stack([n1, n2], 1)[better]
+            best_plane[better] = ~quad[better]
+    if facets is not None:
+        # a pair of plane sides that wins where a facet lies between them gives no target
+        # (another pair, farther from the reference, is no better a guess); each vertex's doubt
+        # is its own, so only the winners are looked at
+        idx = np.nonzero(np.isfinite(best) & best_plane)[0]
+        if len(idx):
+            doubt = _facet_doubts(v, *facets, best_x[idx], best_n[idx, 0], best_n[idx, 1], lam)
+            best[idx[doubt]] = np.inf
     return best, best_x, best_rms
 
 
