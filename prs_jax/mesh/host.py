@@ -124,7 +124,7 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     half = np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)  # [3F, 2]
     # one int64 key per undirected edge (edge_keys: the order of the keys is the lexicographic
     # order of the sorted pairs); np.unique on rows (axis=0) is several times slower
-    keys, inverse, counts = np.unique(edge_keys(half), return_inverse=True, return_counts=True)
+    keys, inverse, counts = unique_keys(edge_keys(half))
     edges = np.stack([keys >> 31, keys & ((1 << 31) - 1)], 1)
     return edges, inverse.reshape(-1), counts
 
@@ -171,8 +171,25 @@ def edge_face_pairs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def edge_keys(edges: np.ndarray) -> np.ndarray:
     """``i64`` keys of undirected edges (order independent), for searchsorted lookups."""
-    e = np.sort(np.asarray(edges, np.int64), axis=1)
-    return e[:, 0] * (1 << 31) + e[:, 1]
+    e = np.asarray(edges, np.int64)
+    # the smaller end by np.minimum: np.sort along an axis of 2 is 3-8x slower for the same keys
+    return np.minimum(e[:, 0], e[:, 1]) * (1 << 31) + np.maximum(e[:, 0], e[:, 1])
+
+
+def unique_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_inverse=True, return_counts=True)`` for a flat integer array, by
+    one argsort and a run-length pass: the same three arrays, about twice as fast for millions of
+    keys (numpy 2.4's ``np.unique`` does more work per key to support every option)."""
+    keys = np.asarray(keys)
+    order = np.argsort(keys)
+    ordered = rows_at(keys, order)
+    new = np.empty(len(keys), bool)
+    new[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=new[1:])
+    inverse = np.empty(len(keys), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    starts = np.flatnonzero(new)
+    return rows_at(ordered, starts), inverse, np.diff(starts, append=len(keys))
 
 
 def edge_lookup(edges: np.ndarray, query: np.ndarray) -> np.ndarray:
@@ -375,7 +392,7 @@ def grid_aligned_fraction(verts: np.ndarray, *, spacing_hint: float | None = Non
     on_lattice = np.zeros(v.shape, bool)
     for axis in range(3):
         key = np.round((v[:, axis] - v[:, axis].min()) * scale).astype(np.int64)
-        values, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        values, inverse, counts = unique_keys(key)
         shared = counts >= min_shared
         planes = values[shared]
         if len(planes) < 3:

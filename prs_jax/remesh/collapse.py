@@ -238,7 +238,7 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     fvs = rows_at(faces, face)
     at_u = fvs == rows_at(u, row)[:, None]
     at_v = fvs == rows_at(v, row)[:, None]
-    survive = ~(np.any(at_u, axis=1) & np.any(at_v, axis=1))
+    survive = ~((at_u[:, 0] | at_u[:, 1] | at_u[:, 2]) & (at_v[:, 0] | at_v[:, 1] | at_v[:, 2]))
     row, fvs = rows_where(row, survive), rows_where(fvs, survive)
     moved = rows_where(at_u, survive) | rows_where(at_v, survive)
     old = rows_at(verts, fvs)
@@ -293,6 +293,49 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     reasons["error"] += int((ok & far & counted).sum())
     ok &= ~far
     return ok, error
+
+
+# the link condition's rings are compared as padded rows of this width (wider rows in a group of
+# their own) and this many candidates at a time (each chunk's temporaries stay small)
+LINK_WIDTH = 12
+LINK_CHUNK = 65536
+
+
+def _padded_rings(ring_of, starts, degree, verts, width: int, pad: int) -> np.ndarray:
+    """``i64[len(verts), width]``: each vertex's neighbours (``ring_of`` grouped by ``starts``) in
+    their grouped order, then ``pad``."""
+    slots = np.arange(width)
+    at = np.minimum(rows_at(starts, verts)[:, None] + slots, len(ring_of) - 1)
+    return np.where(slots < rows_at(degree, verts)[:, None], np.take(ring_of, at), pad)
+
+
+def _common_neighbours(u, w, ring_of, starts, degree):
+    """For each edge ``(u, w)``: how many neighbours its ends share (``i64[C]``) and the first two
+    in ``u``'s ring order (``i64[C, 2]``, meaningful where there are exactly two). The two rings
+    are compared as padded rows, one column of ``w``'s against all of ``u``'s at a time: a few
+    dozen comparisons per edge, several times cheaper than searching each (neighbour, ``w``) pair
+    among the sorted edge keys (``docs/decisions/cpu-performance.md``)."""
+    c = len(u)
+    common = np.zeros(c, np.int64)
+    opp = np.zeros((c, 2), np.int64)
+    widest = np.maximum(rows_at(degree, u), rows_at(degree, w))
+    wide = widest > LINK_WIDTH
+    for group in (np.flatnonzero(~wide), np.flatnonzero(wide)):
+        if not len(group):
+            continue
+        width = int(widest[group].max())
+        for s in range(0, len(group), LINK_CHUNK):
+            rows = group[s:s + LINK_CHUNK]
+            ru = _padded_rings(ring_of, starts, degree, rows_at(u, rows), width, -1)
+            rw = _padded_rings(ring_of, starts, degree, rows_at(w, rows), width, -2)
+            hit = ru == rw[:, :1]
+            for j in range(1, width):
+                hit |= ru == rw[:, j:j + 1]
+            count = hit.sum(1)
+            common[rows] = count
+            two = count == 2
+            opp[rows[two]] = rows_where(ru, two)[rows_where(hit, two)].reshape(-1, 2)
+    return common, opp
 
 
 def _dilate(mask, edges, hops: int):
@@ -364,7 +407,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         length = np.linalg.norm(rows_at(v, edges[:, 0]) - rows_at(v, edges[:, 1]), axis=1)
         cand_mask = (counts == 2) & (length < config.max_length * lam) & ~near_stay[edges].any(1)
         keys_all = edges[:, 0] * n0 + edges[:, 1]
-        stale = np.isin(keys_all, failed) & ~dirty[edges[:, 0]] & ~dirty[edges[:, 1]]
+        stale = sorted_contains(np.sort(failed), keys_all) & ~dirty[edges[:, 0]] & ~dirty[edges[:, 1]]
         failed = keys_all[stale & cand_mask]
         cand_mask &= ~stale
         cand = rows_where(edges, cand_mask)
@@ -380,21 +423,9 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         other = nbr[:, 1].copy()                      # each half of nbr's other end
         ring_of = rows_at(other, n_order)             # every vertex's neighbours, grouped by vertex
         degree = n_starts[1:] - n_starts[:-1]
-        row, x = _gather(n_order, n_starts, u)
-        x = rows_at(other, x)
-        w_row = rows_at(w, row)
-        qk = np.minimum(x, w_row) * n0 + np.maximum(x, w_row)
-        # keys_all is sorted (unique_edges sorts its rows): a search, not np.isin's sort
-        hit = sorted_contains(keys_all, qk)
-        hit_rows, hit_x = rows_where(row, hit), rows_where(x, hit)
-        common = np.bincount(hit_rows, minlength=c)
+        common, opp = _common_neighbours(u, w, ring_of, n_starts, degree)
         ok = common == 2
         reasons["link"] += int((~ok).sum())
-        opp = np.zeros((c, 2), np.int64)
-        first = np.ones(len(hit_rows), bool)
-        first[1:] = hit_rows[1:] != hit_rows[:-1]
-        opp[hit_rows[first], 0] = hit_x[first]
-        opp[hit_rows[~first], 1] = hit_x[~first]
         valence_ok = (rows_at(degree, u) + rows_at(degree, w) - 4 >= max(limits.min_valence, 3)) \
             & (rows_at(degree, opp[:, 0]) > 3) & (rows_at(degree, opp[:, 1]) > 3)
         reasons["valence"] += int((ok & ~valence_ok).sum())
@@ -406,8 +437,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # farther apart than the ends are (plus the agreement slack); a corner or two features
         # pull the targets apart
         cand_length = rows_where(length, cand_mask)
-        spread = np.linalg.norm(tu - tw, axis=1) - cand_length
-        disagree = both & (spread > config.target_agreement * lam)
+        disagree = np.zeros(c, bool)
+        disagree[both] = np.linalg.norm(tu[both] - tw[both], axis=1) - cand_length[both] > config.target_agreement * lam
         reasons["targets"] += int((ok & disagree).sum())
         ok &= ~disagree
         # two orientations: keep end 0 (u) or end 1 (w); the position each gives

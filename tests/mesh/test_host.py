@@ -117,3 +117,23 @@ def test_row_gathers_and_sorted_search_equal_numpy_indexing():
     assert sorted_contains(keys[:0], query).sum() == 0 and len(sorted_contains(keys, query[:0])) == 0
     with pytest.raises(IndexError):
         rows_at(faces, np.array([200]))
+
+
+def test_unique_keys_and_edge_keys_equal_numpy():
+    """unique_keys gives np.unique's values, inverse and counts (sorted, with repeats, one key,
+    none); edge_keys gives the same key to both orientations of an edge and orders the keys as
+    the sorted pairs."""
+    from prs_jax.mesh.host import edge_keys, unique_keys
+
+    rng = np.random.default_rng(5)
+    for keys in (rng.integers(-40, 40, 500), np.arange(7), np.array([3]), np.zeros(0, np.int64),
+                 np.repeat(rng.integers(0, 10**12, 50), 4)):
+        expected = np.unique(keys, return_inverse=True, return_counts=True)
+        for got, want in zip(unique_keys(keys), expected):
+            np.testing.assert_array_equal(got, want)
+            assert got.dtype == want.dtype
+    pairs = rng.integers(0, 1 << 30, (400, 2))
+    np.testing.assert_array_equal(edge_keys(pairs), edge_keys(pairs[:, ::-1]))
+    ordered = np.sort(pairs, axis=1)
+    lex = np.lexsort((ordered[:, 1], ordered[:, 0]))
+    assert np.all(np.diff(edge_keys(pairs)[lex]) >= 0)

@@ -194,3 +194,48 @@ def test_the_collapse_does_not_depend_on_its_check_chunk(cube, monkeypatch):
     for name in ("verts", "faces", "owner", "source", "target", "has_target"):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
     assert chunked.report == whole.report and whole.report["applied"] > 0
+
+
+def _bipyramid(n: int):
+    """A closed bipyramid over an n-gon: apexes of degree n; with n = 3 every ring edge's ends
+    share three neighbours (the link condition fails)."""
+    ring = np.stack([np.cos(2 * np.pi * np.arange(n) / n), np.sin(2 * np.pi * np.arange(n) / n), np.zeros(n)], 1)
+    verts = np.concatenate([ring, [[0, 0, 1.0], [0, 0, -1.0]]])
+    i, j = np.arange(n), (np.arange(n) + 1) % n
+    faces = np.concatenate([np.stack([i, j, np.full(n, n)], 1), np.stack([j, i, np.full(n, n + 1)], 1)])
+    return verts, faces
+
+
+def _rings_of(edges, n: int):
+    """Every vertex's neighbours grouped as the collapse groups them: ``(ring_of, starts, degree)``."""
+    from prs_jax.remesh import collapse
+
+    nbr = np.concatenate([edges, edges[:, ::-1]])
+    order, starts = collapse._csr(nbr[:, 0], n)
+    return nbr[order, 1], starts, starts[1:] - starts[:-1]
+
+
+@pytest.mark.parametrize("chunk", [65536, 5])
+def test_common_neighbours_match_set_intersections(cube, monkeypatch, chunk):
+    """The link condition's padded-ring comparison counts the same shared neighbours as set
+    intersection, for rows narrower and wider than LINK_WIDTH and in any chunking, and returns
+    the two shared ones where there are exactly two."""
+    from prs_jax.mesh.host import unique_edges
+    from prs_jax.remesh import collapse
+
+    monkeypatch.setattr(collapse, "LINK_CHUNK", chunk)
+    counts = []
+    for faces in (cube[1], _bipyramid(3)[1], _bipyramid(20)[1]):
+        edges = unique_edges(faces)[0]
+        ring_of, starts, degree = _rings_of(edges, int(faces.max()) + 1)
+        common, opp = collapse._common_neighbours(edges[:, 0], edges[:, 1], ring_of, starts, degree)
+        rings = [set(ring_of[a:b]) for a, b in zip(starts[:-1], starts[1:])]
+        shared = [rings[a] & rings[b] for a, b in edges]
+        np.testing.assert_array_equal(common, [len(x) for x in shared])
+        for k in np.flatnonzero(common == 2):
+            assert set(opp[k]) == shared[k]
+        counts.append((int(degree.max()), np.bincount(common).tolist()))
+    # the triangular bipyramid's three ring edges share three neighbours; the 20-gon's apexes
+    # are wider than LINK_WIDTH
+    assert counts[1][1] == [0, 0, 6, 3]
+    assert counts[2][0] == 20 > collapse.LINK_WIDTH
