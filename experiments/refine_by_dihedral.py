@@ -32,9 +32,8 @@ import dataclasses
 import numpy as np
 from scipy.spatial import cKDTree
 
-from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.fields import ground_truth_snap, snap_targets
 from prs_jax.metrics.features import feature_dihedral, feature_side_width
-from prs_jax.params import PAPER
 from prs_jax.priors.providers import BandOracleProvider
 from prs_jax.priors.refine import RefineConfig
 from prs_jax.results import write_markdown
@@ -60,10 +59,7 @@ def parse_variant(spec: str) -> tuple[str, RefineConfig]:
 
 def measure(name, mc_verts, mc_faces, gt_verts, gt_faces, gt_feature_edges, lam, learned=None,
             variants=(("default", RefineConfig()),)) -> list[dict]:
-    seg = feature_segments(gt_verts, gt_feature_edges)
-    d, r, _ = distance_direction_to_feature(mc_verts, seg, lam)
-    near = d <= PAPER.snap_band
-    truth = snap_targets(mc_verts, d, r, lam)
+    _, near, truth, seg = ground_truth_snap(mc_verts, gt_verts, gt_feature_edges, lam)
     # the dihedral of the feature edge nearest each truth point (segments sampled at 11 points)
     ang, bis = feature_dihedral(gt_verts, gt_faces, gt_feature_edges)
     ts = np.linspace(0.0, 1.0, 11)

@@ -20,8 +20,7 @@ import time
 import numpy as np
 
 from prs_jax.coarse import split_cases
-from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
-from prs_jax.params import PAPER
+from prs_jax.fields import ground_truth_snap
 from prs_jax.priors.refine import refine_snap_targets
 from prs_jax.results import write_markdown
 
@@ -96,9 +95,7 @@ def main(argv=None):
     fams = ALL_FAMILIES if args.families == "all" else None
     for shape, c in split_cases(args.split, args.shapes, resolution=args.resolution, families=fams):
         lam = c.voxel_size
-        d, r, _ = distance_direction_to_feature(c.mc_verts, feature_segments(c.gt_verts, c.gt_feature_edges), lam)
-        near_true = d <= PAPER.snap_band
-        truth = snap_targets(c.mc_verts, d, r, lam)
+        _, near_true, truth, _ = ground_truth_snap(c.mc_verts, c.gt_verts, c.gt_feature_edges, lam)
         kw, near = {}, near_true
         if fields is not None:
             from prs_jax.priors.providers import LearnedProvider

@@ -19,9 +19,8 @@ import argparse
 import numpy as np
 
 from prs_jax.coarse import split_cases
-from prs_jax.fields import distance_direction_to_feature, feature_segments, snap_targets
+from prs_jax.fields import ground_truth_snap
 from prs_jax.mesh.host import surface_distance
-from prs_jax.params import PAPER
 from prs_jax.priors.refine import refine_snap_targets
 from prs_jax.results import write_markdown
 from prs_jax.shapes import ALL_FAMILIES
@@ -40,9 +39,7 @@ def main(argv=None):
         err_all, dist_all, truth_all, names = [], [], [], []
         for shape, c in split_cases(args.split, args.shapes, resolution=res, families=ALL_FAMILIES):
             v, f, lam = c.mc_verts, np.asarray(c.mc_faces, np.int64), c.voxel_size
-            d, r, _ = distance_direction_to_feature(v, feature_segments(c.gt_verts, c.gt_feature_edges), lam)
-            near = d <= PAPER.snap_band
-            truth = snap_targets(v, d, r, lam)
+            _, near, truth, _ = ground_truth_snap(v, c.gt_verts, c.gt_feature_edges, lam)
             # the providers' refinement settings, without the gate
             tg, ok = refine_snap_targets(v, f, near, lam, side_normal_deg=3.0, small_radius=4.0, split_rms=0.1)
             sel = np.nonzero(near & ok)[0]
