@@ -779,6 +779,32 @@ def _family_facets(rng: np.random.Generator) -> Manifold:
     return s
 
 
+def _family_slots(rng: np.random.Generator) -> Manifold:
+    """A block with narrow slots cut into its faces, 0.003-0.02 wide (a fifth of a voxel to just
+    over one at 64), in rows of one to four with ribs as thin between them: the sub-voxel slots
+    and walls inside real housings, which marching cubes fills in or leaves out. Their creases
+    lie closer to each other than the near-feature band is wide, and some cannot be seen in the
+    input at all."""
+    half = np.array([rng.uniform(0.5, 1.0), rng.uniform(0.4, 0.9), rng.uniform(0.3, 0.7)]) / 2
+    s = _box(*(2 * half))
+    for _ in range(int(rng.integers(2, 5))):
+        axis = int(rng.integers(0, 3))                             # the normal of the cut face
+        across = (axis + 1 + int(rng.integers(0, 2))) % 3          # the slots' narrow direction
+        along = 3 - axis - across
+        width, rib = rng.uniform(0.003, 0.02), rng.uniform(0.003, 0.02)
+        depth = rng.uniform(0.1, 0.5) * 2 * half[axis]
+        size = np.zeros(3)
+        size[axis], size[across], size[along] = 2 * depth, width, rng.uniform(0.4, 0.8) * 2 * half[along]
+        at = np.zeros(3)
+        at[axis] = rng.choice([-1.0, 1.0]) * half[axis]
+        at[along] = rng.uniform(-0.1, 0.1) * 2 * half[along]
+        first = rng.uniform(-0.3, 0.3) * 2 * half[across]
+        for k in range(int(rng.integers(1, 5))):
+            at[across] = first + k * (width + rib)
+            s = s - _box(*size, at=at)
+    return s
+
+
 _FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "block": _family_block,
     "plate": _family_plate,
@@ -810,6 +836,7 @@ _EXTRA_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = 
 _PROBE_FAMILY_FUNCTIONS: dict[str, Callable[[np.random.Generator], Manifold]] = {
     "swept": _family_swept,
     "facets": _family_facets,
+    "slots": _family_slots,
 }
 
 FAMILIES: tuple[str, ...] = tuple(_FAMILY_FUNCTIONS)
