@@ -219,12 +219,14 @@ REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "erro
 
 
 def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, config: CollapseConfig,
-           limits: RemeshLimits, vf_csr, mean_area, reasons, count=None):
+           limits: RemeshLimits, vf_csr, face_quality, mean_area, reasons, count=None):
     """Check the collapses of the candidate edges ``cand i64[C, 2]`` onto end ``keep_end`` (0/1
     per candidate) at ``pos f64[C, 3]`` (everything but the link condition and the targets).
     Returns ``(ok bool[C], error f64[C])``: the largest distance, in λ, from the input vertices
-    the two ends own to the new faces around the merged vertex. ``count bool[C]``: the rows whose
-    refusals are added to ``reasons`` (default: all)."""
+    the two ends own to the new faces around the merged vertex. ``face_quality``: the
+    :func:`_triangle_quality` of every face of ``faces`` (computed once a round: each face is in
+    the stars of a dozen candidates). ``count bool[C]``: the rows whose refusals are added to
+    ``reasons`` (default: all)."""
     c = len(cand)
     u, v = cand[:, 0], cand[:, 1]
     vf_order, vf_starts = vf_csr
@@ -239,12 +241,12 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     at_u = fvs == rows_at(u, row)[:, None]
     at_v = fvs == rows_at(v, row)[:, None]
     survive = ~((at_u[:, 0] | at_u[:, 1] | at_u[:, 2]) & (at_v[:, 0] | at_v[:, 1] | at_v[:, 2]))
-    row, fvs = rows_where(row, survive), rows_where(fvs, survive)
+    row, fvs, face = rows_where(row, survive), rows_where(fvs, survive), rows_where(face, survive)
     moved = rows_where(at_u, survive) | rows_where(at_v, survive)
     old = rows_at(verts, fvs)
     pos_row = rows_at(pos, row)
     new = np.where(moved[..., None], pos_row[:, None, :], old)
-    a0, t0, n0 = _triangle_quality(old[:, 0], old[:, 1], old[:, 2])
+    a0, t0, n0 = (rows_at(x, face) for x in face_quality)
     a1, t1, n1 = _triangle_quality(new[:, 0], new[:, 1], new[:, 2])
     min_area = limits.min_area_rel * mean_area
     bad_area = (a1 <= min_area) & ~((a0 <= min_area) & (a1 >= a0))
@@ -447,7 +449,9 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         vf_order, vf_starts = _csr(f.ravel(), n0)
         vf_csr = (vf_order // 3, vf_starts)
         s_csr = _csr(owner, n0)
-        mean_area = float(np.mean(_triangle_area(rows_at(v, f[:, 0]), rows_at(v, f[:, 1]), rows_at(v, f[:, 2]))))
+        corners = [rows_at(v, f[:, k]) for k in range(3)]
+        mean_area = float(np.mean(_triangle_area(*corners)))
+        face_quality = _triangle_quality(*corners)
         err = [np.full(c, np.inf), np.full(c, np.inf)]
         # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
         # sharp edge by up to a few tenths of λ): its own, looser bound
@@ -469,7 +473,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 # the allocator reuses, where one call's would be fresh pages every step
                 parts = [_check(v, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
                                 bound_ab[s:s + CHECK_CHUNK], s_csr, iv, lam, config, limits, vf_csr,
-                                mean_area, reasons, count=count_ab[s:s + CHECK_CHUNK])
+                                face_quality, mean_area, reasons, count=count_ab[s:s + CHECK_CHUNK])
                          for s in range(0, len(ab), CHECK_CHUNK)]
                 g, e = (np.concatenate(x) for x in zip(*parts))
                 err[0][a[g[:na]]] = e[:na][g[:na]]
