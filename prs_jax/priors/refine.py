@@ -458,7 +458,7 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
             best[better] = d[better]
             best_x[better] = x[better]
             best_rms[better] = np.maximum(rms[aa], rms[bb])[better]
-            best_n[better] = np.stack([n1, n2], 1)[better]
+            best_n[better] = np.stack([n1[better], n2[better]], 1)
             best_plane[better] = ~quad[better]
     if facets is not None:
         # a pair of plane sides that wins where a facet lies between them gives no target

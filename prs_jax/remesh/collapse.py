@@ -186,11 +186,6 @@ def _triangle_quality(p0, p1, p2):
     return 0.5 * n, np.minimum(np.minimum(angles[0], angles[1]), angles[2]), normal
 
 
-def _triangle_area(p0, p1, p2):
-    """Areas of triangles, as :func:`_triangle_quality` computes them (without its angles)."""
-    return 0.5 * _norm(_cross(p1 - p0, p2 - p0))
-
-
 def _csr(keys: np.ndarray, n: int):
     """``(order, starts)``: the rows of ``keys`` grouped by key (``order[starts[k]:starts[k+1]]``)."""
     order = np.argsort(keys, kind="stable")
@@ -301,6 +296,17 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
 # their own) and this many candidates at a time (each chunk's temporaries stay small)
 LINK_WIDTH = 12
 LINK_CHUNK = 65536
+
+
+def _rings(edges, n: int):
+    """Every vertex's neighbours over ``edges``: ``(order, starts, other, ring_of, degree)``, the
+    :func:`_csr` grouping of both halves of every edge by their first end, each half's other
+    end, those other ends in grouped order (``ring_of[starts[k]:starts[k+1]]``: vertex k's
+    neighbours) and each vertex's degree."""
+    halves = np.concatenate([edges, edges[:, ::-1]])
+    order, starts = _csr(halves[:, 0], n)
+    other = halves[:, 1].copy()
+    return order, starts, other, rows_at(other, order), starts[1:] - starts[:-1]
 
 
 def _padded_rings(ring_of, starts, degree, verts, width: int, pad: int) -> np.ndarray:
@@ -420,11 +426,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         c = len(cand)
         u, w = cand[:, 0], cand[:, 1]
         # link condition: exactly two common neighbours; valences stay >= 3
-        nbr = np.concatenate([edges, edges[:, ::-1]])
-        n_order, n_starts = _csr(nbr[:, 0], n0)
-        other = nbr[:, 1].copy()                      # each half of nbr's other end
-        ring_of = rows_at(other, n_order)             # every vertex's neighbours, grouped by vertex
-        degree = n_starts[1:] - n_starts[:-1]
+        n_order, n_starts, other, ring_of, degree = _rings(edges, n0)
         common, opp = _common_neighbours(u, w, ring_of, n_starts, degree)
         ok = common == 2
         reasons["link"] += int((~ok).sum())
@@ -449,9 +451,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         vf_order, vf_starts = _csr(f.ravel(), n0)
         vf_csr = (vf_order // 3, vf_starts)
         s_csr = _csr(owner, n0)
-        corners = [rows_at(v, f[:, k]) for k in range(3)]
-        mean_area = float(np.mean(_triangle_area(*corners)))
-        face_quality = _triangle_quality(*corners)
+        face_quality = _triangle_quality(*(rows_at(v, f[:, k]) for k in range(3)))
+        mean_area = float(np.mean(face_quality[0]))
         err = [np.full(c, np.inf), np.full(c, np.inf)]
         # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
         # sharp edge by up to a few tenths of λ): its own, looser bound
@@ -521,7 +522,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             # the smallest priority within one ring of either end: a local minimum wins. While
             # the live ends' rings are a good part of the mesh, one sorted reduction over every
             # vertex's ring is cheaper than gathering the rings of the live ends
-            if degree[ends].sum() > len(nbr) // 4:
+            if degree[ends].sum() > len(ring_of) // 4:
                 ring = np.minimum(best, _segment_min(best, ring_of, n_starts))
                 reach = np.minimum(ring[lu], ring[lw])
             else:

@@ -206,15 +206,6 @@ def _bipyramid(n: int):
     return verts, faces
 
 
-def _rings_of(edges, n: int):
-    """Every vertex's neighbours grouped as the collapse groups them: ``(ring_of, starts, degree)``."""
-    from prs_jax.remesh import collapse
-
-    nbr = np.concatenate([edges, edges[:, ::-1]])
-    order, starts = collapse._csr(nbr[:, 0], n)
-    return nbr[order, 1], starts, starts[1:] - starts[:-1]
-
-
 @pytest.mark.parametrize("chunk", [65536, 5])
 def test_common_neighbours_match_set_intersections(cube, monkeypatch, chunk):
     """The link condition's padded-ring comparison counts the same shared neighbours as set
@@ -227,7 +218,7 @@ def test_common_neighbours_match_set_intersections(cube, monkeypatch, chunk):
     counts = []
     for faces in (cube[1], _bipyramid(3)[1], _bipyramid(20)[1]):
         edges = unique_edges(faces)[0]
-        ring_of, starts, degree = _rings_of(edges, int(faces.max()) + 1)
+        _, starts, _, ring_of, degree = collapse._rings(edges, int(faces.max()) + 1)
         common, opp = collapse._common_neighbours(edges[:, 0], edges[:, 1], ring_of, starts, degree)
         rings = [set(ring_of[a:b]) for a, b in zip(starts[:-1], starts[1:])]
         shared = [rings[a] & rings[b] for a, b in edges]
