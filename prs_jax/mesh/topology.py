@@ -27,7 +27,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prs_jax.mesh.host import rows_at, rows_where
 from prs_jax.mesh.padded import ERROR_EDGE_OVERFLOW, ERROR_NONMANIFOLD_EDGE, PaddedMesh
 from prs_jax.runtime import exported_jit, register_pytree_class
 
@@ -250,76 +249,97 @@ def topology_arrays(faces, n_faces, vert_capacity: int, edge_capacity: int, erro
     """:func:`compute_topology` in numpy: the :class:`MeshTopology` fields, in order, as host
     arrays, of padded ``faces i32[Fc, 3]`` (the first ``n_faces`` real, the sentinel
     ``vert_capacity`` in the rest) with the mesh's ``error`` bits. :func:`host_topology` puts
-    them on the device; the patch inputs (:mod:`prs_jax.patches.inputs`) use them as they are."""
+    them on the device. One mesh of :func:`topology_arrays_batch`."""
+    out = topology_arrays_batch(np.asarray(faces, np.int32)[None], np.asarray([n_faces]), vert_capacity,
+                                edge_capacity, np.asarray([error]))
+    return tuple(x[0] for x in out)
+
+
+def topology_arrays_batch(faces, n_faces, vert_capacity: int, edge_capacity: int, error=0) -> tuple:
+    """:func:`topology_arrays` of a batch of padded meshes at one capacity (``faces i32[P, Fc, 3]``,
+    ``n_faces int[P]``, ``error int[P]`` or one for all): each field stacked over the meshes,
+    each mesh's rows exactly what it gives alone. The patch inputs
+    (:mod:`prs_jax.patches.inputs`) compute every patch's topology in one call: per patch, the
+    hundred numpy calls cost more than the work in them. Every step is row-wise along the
+    meshes (a stable sort per row, scatters at flat indices ``mesh * capacity + slot``)."""
     faces = np.asarray(faces, np.int32)
-    fc, ec = faces.shape[0], int(edge_capacity)
-    vc, n_faces, mesh_error = int(vert_capacity), int(n_faces), int(error)
+    p, fc = faces.shape[0], faces.shape[1]
+    ec, vc = int(edge_capacity), int(vert_capacity)
     if ec <= 0:
         raise ValueError("PaddedMesh.edge_capacity must be positive; build meshes with allocate()")
     i32 = np.int32
-    src = faces.reshape(-1)
-    dst = np.roll(faces, -1, axis=1).reshape(-1)
+    n_faces = np.asarray(n_faces, np.int64).reshape(-1)
+    mesh_error = np.broadcast_to(np.asarray(error, np.int64), (p,))
+    src = faces.reshape(p, -1)
+    dst = np.roll(faces, -1, axis=2).reshape(p, -1)
     face_id = np.repeat(np.arange(fc, dtype=i32), 3)
     corner = np.tile(np.arange(3, dtype=i32), fc)
-    valid = np.repeat(np.arange(fc) < n_faces, 3) & (src != dst)
+    valid = np.repeat(np.arange(fc)[None] < n_faces[:, None], 3, axis=1) & (src != dst)
     lo = np.where(valid, np.minimum(src, dst), vc).astype(i32)
     hi = np.where(valid, np.maximum(src, dst), vc).astype(i32)
     # stable, as lexsort_pairs: one int64 key per half-edge, the order of lexsort((hi, lo)) in
     # 0.6 of its time (0.8 s of 1.4 s at 1M faces)
-    order = np.argsort(lo.astype(np.int64) * (vc + 1) + hi, kind="stable")
-    slo, shi, svalid = rows_at(lo, order), rows_at(hi, order), rows_at(valid, order)
-    new_group = np.concatenate([[True], (slo[1:] != slo[:-1]) | (shi[1:] != shi[:-1])])
+    order = np.argsort(lo.astype(np.int64) * (vc + 1) + hi, axis=1, kind="stable")
+    if p > 1:                                              # as flat indices (np.take flattens)
+        order += (np.arange(p) * (3 * fc))[:, None]
+    slo, shi, svalid = np.take(lo, order), np.take(hi, order), np.take(valid, order)
+    new_group = np.concatenate([np.ones((p, 1), bool), (slo[:, 1:] != slo[:, :-1]) | (shi[:, 1:] != shi[:, :-1])], 1)
     is_start = new_group & svalid
-    sedge = np.cumsum(is_start, dtype=i32) - 1
-    n_edges_total = int(is_start.sum())
+    sedge = np.cumsum(is_start, axis=1, dtype=i32) - 1
+    n_edges_total = is_start.sum(1)
     pos = np.arange(3 * fc, dtype=i32)
-    rank = pos - np.maximum.accumulate(np.where(new_group, pos, 0))
+    rank = pos - np.maximum.accumulate(np.where(new_group, pos, 0), axis=1)
     keep = svalid & (sedge < ec)                           # the rest is dropped (overflow, padding)
+    mesh_of = np.broadcast_to(np.arange(p)[:, None], keep.shape)
+    flat_edge = (mesh_of * ec + sedge)[keep]               # (mesh, edge) slots of the kept half-edges
 
-    edges = np.full((ec, 2), vc, i32)
-    edges[sedge[keep]] = np.stack([slo[keep], shi[keep]], -1)
-    count = np.bincount(sedge[keep], minlength=ec).astype(i32)
+    edges = np.full((p * ec, 2), vc, i32)
+    edges[flat_edge] = np.stack([slo[keep], shi[keep]], -1)
+    count = np.bincount(flat_edge, minlength=p * ec).astype(i32).reshape(p, ec)
 
-    sface, scorner, ssrc = rows_at(face_id, order), rows_at(corner, order), rows_at(src, order)
-    forward = ssrc == slo
+    local = order % (3 * fc) if p > 1 else order           # each half-edge's place in its mesh
+    sface, scorner = np.take(face_id, local), np.take(corner, local)
+    forward = np.take(src, order) == slo
     slot = keep & (rank < 2)
-    e_s, r_s = sedge[slot], rank[slot]
-    raw_faces = np.full((ec, 2), fc, i32)
-    raw_faces[e_s, r_s] = sface[slot]
-    raw_corner = np.zeros((ec, 2), i32)
-    raw_corner[e_s, r_s] = scorner[slot]
-    raw_fwd = np.zeros((ec, 2), bool)
-    raw_fwd[e_s, r_s] = forward[slot]
-    swap = (~raw_fwd[:, 0]) & (raw_faces[:, 1] < fc) & raw_fwd[:, 1]
-    edge_faces = np.where(swap[:, None], raw_faces[:, ::-1], raw_faces)
-    edge_corner = np.where(swap[:, None], raw_corner[:, ::-1], raw_corner)
-    fwd = np.where(swap[:, None], raw_fwd[:, ::-1], raw_fwd)
-    same_direction = (count >= 2) & (fwd[:, 0] == fwd[:, 1])
+    at = ((mesh_of * ec + sedge) * 2 + rank)[slot]        # (mesh, edge, rank) slots
+    raw_faces = np.full(p * ec * 2, fc, i32)
+    raw_faces[at] = sface[slot]
+    raw_corner = np.zeros(p * ec * 2, i32)
+    raw_corner[at] = scorner[slot]
+    raw_fwd = np.zeros(p * ec * 2, bool)
+    raw_fwd[at] = forward[slot]
+    raw_faces, raw_corner, raw_fwd = (x.reshape(p, ec, 2) for x in (raw_faces, raw_corner, raw_fwd))
+    swap = (~raw_fwd[..., 0]) & (raw_faces[..., 1] < fc) & raw_fwd[..., 1]
+    edge_faces = np.where(swap[..., None], raw_faces[..., ::-1], raw_faces)
+    edge_corner = np.where(swap[..., None], raw_corner[..., ::-1], raw_corner)
+    fwd = np.where(swap[..., None], raw_fwd[..., ::-1], raw_fwd)
+    same_direction = (count >= 2) & (fwd[..., 0] == fwd[..., 1])
+    edges = edges.reshape(p, ec, 2)
 
-    face_edges = np.full((fc, 3), ec, i32)
-    face_edges[sface, scorner] = np.where(keep, sedge, ec)
+    face_edges = np.full(p * fc * 3, ec, i32)
+    face_edges[((mesh_of * fc + sface) * 3 + scorner).ravel()] = np.where(keep, sedge, ec).ravel()
+    face_edges = face_edges.reshape(p, fc, 3)
 
     # finish_topology
-    faces_fill = np.concatenate([faces, np.full((1, 3), vc, i32)], 0)
-    face_edges_fill = np.concatenate([face_edges, np.full((1, 3), ec, i32)], 0)
+    faces_fill = np.concatenate([faces, np.full((p, 1, 3), vc, i32)], 1)
+    face_edges_fill = np.concatenate([face_edges, np.full((p, 1, 3), ec, i32)], 1)
     has_face = edge_faces < fc
     # (face, corner) lookups as flat takes: [face, corner] advanced indexing costs several times more
-    next_corner, prev_corner = edge_faces * 3 + (edge_corner + 1) % 3, edge_faces * 3 + (edge_corner + 2) % 3
+    base = (np.arange(p) * (fc + 1) * 3)[:, None, None]
+    next_corner = base + edge_faces * 3 + (edge_corner + 1) % 3
+    prev_corner = base + edge_faces * 3 + (edge_corner + 2) % 3
     edge_opposite = np.where(has_face, np.take(faces_fill, prev_corner), vc).astype(i32)
     n1 = np.where(has_face, np.take(face_edges_fill, next_corner), ec)
     n2 = np.where(has_face, np.take(face_edges_fill, prev_corner), ec)
-    edge_neighbors = np.stack([n1[:, 0], n2[:, 0], n1[:, 1], n2[:, 1]], -1).astype(i32)
-    emask = np.arange(ec) < n_edges_total
-    real = rows_where(edges, emask)
-    valence = (np.bincount(real[:, 0][real[:, 0] < vc], minlength=vc)[:vc]
-               + np.bincount(real[:, 1][real[:, 1] < vc], minlength=vc)[:vc]).astype(i32)
-    error = mesh_error
-    if n_edges_total > ec:
-        error |= ERROR_EDGE_OVERFLOW
-    if np.any(emask & (count > 2)):
-        error |= ERROR_NONMANIFOLD_EDGE
-    return (edges, i32(min(n_edges_total, ec)), edge_faces.astype(i32), edge_corner.astype(i32),
-            edge_opposite, face_edges, edge_neighbors, count, same_direction, valence, i32(error))
+    edge_neighbors = np.stack([n1[..., 0], n2[..., 0], n1[..., 1], n2[..., 1]], -1).astype(i32)
+    emask = np.arange(ec)[None] < n_edges_total[:, None]
+    ends = np.where(emask[..., None] & (edges < vc), edges.astype(np.int64) + (np.arange(p) * vc)[:, None, None], -1)
+    ends = ends[ends >= 0]
+    valence = np.bincount(ends, minlength=p * vc).astype(i32).reshape(p, vc)
+    err = mesh_error | np.where(n_edges_total > ec, ERROR_EDGE_OVERFLOW, 0) \
+        | np.where(np.any(emask & (count > 2), axis=1), ERROR_NONMANIFOLD_EDGE, 0)
+    return (edges, np.minimum(n_edges_total, ec).astype(i32), edge_faces.astype(i32), edge_corner.astype(i32),
+            edge_opposite, face_edges, edge_neighbors, count, same_direction, valence, err.astype(i32))
 
 
 def host_topology(mesh: PaddedMesh) -> MeshTopology:

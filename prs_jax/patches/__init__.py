@@ -95,7 +95,7 @@ class Patch:
     faces: np.ndarray      # i64[m, 3] local indices
 
 
-def _search_radius(v, f, max_verts: int, margin: float = 1.5) -> float:
+def first_search_radius(v, f, max_verts: int, margin: float = 1.5) -> float:
     """``margin`` times the radius of a flat disc holding ``max_verts`` vertices at the mesh's mean
     area per vertex: the nearest ``max_verts`` vertices of a seed almost always lie inside it."""
     if not len(f) or not len(v):
@@ -138,24 +138,35 @@ def _nearest_vertices(v, g, seeds, limit: float, max_verts: int, chunk: int) -> 
     return out
 
 
+def vertex_faces(faces, n_verts: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(corner_face, start)``: the faces around each of ``n_verts`` vertices as a CSR grouping
+    of the corners (vertex ``k``'s faces are ``corner_face[start[k]:start[k + 1]]``, ascending)."""
+    f = np.asarray(faces, np.int64).reshape(-1)
+    by_vertex = np.argsort(f, kind="stable")
+    return by_vertex // 3, np.searchsorted(f[by_vertex], np.arange(n_verts + 1))
+
+
 def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
-                    chunk: int = 64, graph=None, search_radius: float | None = None) -> list[Patch]:
+                    chunk: int = 64, graph=None, search_radius: float | None = None,
+                    faces_of=None) -> list[Patch]:
     """Connected sub-meshes within ``radius`` (edge-path distance) of each seed, capped at
     ``max_verts`` vertices (the nearest ones). Returns one :class:`Patch` per seed (patches with
     fewer than 3 faces are skipped). ``graph``: the mesh's :func:`edge_graph`, when the caller
     extracts several batches from one mesh.
 
-    The search first runs to ``search_radius`` (default :func:`_search_radius`, about 15λ for
+    The search first runs to ``search_radius`` (default :func:`first_search_radius`, about 15λ for
     500-vertex patches on a marching-cubes mesh, where ``radius`` is 32λ): a seed that finds
     ``max_verts`` vertices there has found its nearest ones, exactly; the others search again
     to ``radius``. The patches are those of a single search to ``radius``
-    (tests/patches/test_data_pipeline.py), for about a fifth of the ball."""
+    (tests/patches/test_data_pipeline.py), for about a fifth of the ball. ``faces_of``: the
+    mesh's :func:`vertex_faces` (with ``graph`` and ``search_radius``, what a caller that
+    extracts several batches from one mesh computes once)."""
 
     v = np.asarray(verts, np.float64)
     f = np.asarray(faces, np.int64)
     g = edge_graph(v, f) if graph is None else graph
     seeds = np.asarray(seeds, np.int64)
-    first = _search_radius(v, f, max_verts) if search_radius is None else float(search_radius)
+    first = first_search_radius(v, f, max_verts) if search_radius is None else float(search_radius)
     first = min(first, float(radius))
     near = _nearest_vertices(v, g, seeds, first, max_verts, chunk)
     if first < radius:
@@ -166,17 +177,13 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     # vertex -> incident faces (CSR), so a patch's faces are found from its own vertices: the
     # cost per patch is its size, not the mesh's (a full face scan per patch made the covering
     # quadratic in the mesh size)
-    by_vertex = np.argsort(f.reshape(-1), kind="stable")
-    corner_face = by_vertex // 3
-    vf_start = np.searchsorted(f.reshape(-1)[by_vertex], np.arange(len(v) + 1))
-    keep = np.zeros(len(v), bool)
+    corner_face, vf_start = vertex_faces(f, len(v)) if faces_of is None else faces_of
     patches = []
     for s, cand in zip(seeds, near):
-        keep[cand] = True
-        lo, hi = vf_start[cand], vf_start[cand + 1]
-        touching = np.unique(corner_face[_ranges(lo, hi)])
-        face_ids = touching[keep[rows_at(f, touching)].all(1)]
-        keep[cand] = False
+        # a face is listed once per corner at a kept vertex: the faces listed three times are
+        # those with every corner kept (after one sort, a run of three)
+        listed = np.sort(corner_face[_ranges(vf_start[cand], vf_start[cand + 1])])
+        face_ids = listed[2:][listed[2:] == listed[:-2]]
         if len(face_ids) < 3:
             continue
         pf = rows_at(f, face_ids)

@@ -42,7 +42,7 @@ from prs_jax.mesh.host import edge_keys, nonflat_vertices, unique_edges
 from prs_jax.nn.config import TrainConfig
 from prs_jax.nn.registry import add_masks, apply_model, build_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
-from prs_jax.patches import edge_graph, extract_patches, poisson_disk_seeds
+from prs_jax.patches import edge_graph, extract_patches, first_search_radius, poisson_disk_seeds, vertex_faces
 from prs_jax.patches.inputs import patch_inputs
 from prs_jax.priors.weights import apply_map, card_map
 from prs_jax.progress import track
@@ -103,9 +103,10 @@ def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
     v = np.asarray(verts, np.float64)
     lam = float(voxel_size)
     seeds = poisson_disk_seeds(v, cfg.spacing * lam, seed=cfg.seed, max_seeds=1 << 30)
-    graph = edge_graph(v, faces)
-    patches = extract_patches(v, faces, seeds, radius=cfg.radius * lam, max_verts=cfg.patch_size,
-                              graph=graph)
+    # what every covering round's extraction needs of the mesh, computed once
+    shared = dict(graph=edge_graph(v, faces), faces_of=vertex_faces(faces, len(v)),
+                  search_radius=first_search_radius(v, faces, cfg.patch_size))
+    patches = extract_patches(v, faces, seeds, radius=cfg.radius * lam, max_verts=cfg.patch_size, **shared)
     covered = np.zeros(len(v), bool)
     for p in patches:
         covered[p.vert_ids] = True
@@ -114,8 +115,7 @@ def dense_patches(verts, faces, voxel_size: float, cfg: InferenceConfig):
         missing = np.nonzero(~covered)[0]
         extra = missing[poisson_disk_seeds(v[missing], cfg.spacing * lam, seed=cfg.seed + rounds,
                                            max_seeds=1 << 30)]
-        more = extract_patches(v, faces, extra, radius=cfg.radius * lam,
-                               max_verts=cfg.patch_size, graph=graph)
+        more = extract_patches(v, faces, extra, radius=cfg.radius * lam, max_verts=cfg.patch_size, **shared)
         for p in more:
             covered[p.vert_ids] = True
         newly = covered[extra]

@@ -161,3 +161,32 @@ def test_host_topology_of_a_marching_cubes_mesh_matches_after_the_radix_sort():
     for field in dataclasses.fields(want):
         np.testing.assert_array_equal(np.asarray(getattr(got, field.name)),
                                       np.asarray(getattr(want, field.name)), err_msg=field.name)
+
+
+def test_batched_host_topology_gives_each_mesh_what_it_gets_alone():
+    # the patch inputs compute all patches' topology in one call: every mesh's rows (fins,
+    # collapsed faces, open and overflowing meshes among them) must be its own result
+    from prs_jax.mesh.topology import topology_arrays, topology_arrays_batch
+
+    small = [(name, m) for name, m in _bad_meshes() if int(m.n_faces) <= 60]
+    vc = max(int(m.n_verts) for _, m in small)
+    fc = max(int(m.n_faces) for _, m in small) + 3
+    ec = 30                                       # the open grid overflows, the cubes fit
+    faces, counts, errors = [], [], []
+    for _, m in small:
+        f = np.full((fc, 3), vc, np.int32)
+        n = int(m.n_faces)
+        f[:n] = np.asarray(m.faces)[:n]
+        faces.append(f)
+        counts.append(n)
+        errors.append(int(m.error))
+    batch = topology_arrays_batch(np.stack(faces), counts, vc, ec, errors)
+    overflowed = 0
+    for i, (name, _) in enumerate(small):
+        alone = topology_arrays(faces[i], counts[i], vc, ec, errors[i])
+        for a, b in zip(alone, batch):
+            assert np.asarray(a).dtype == b.dtype, name
+            np.testing.assert_array_equal(b[i], a, err_msg=name)
+        overflowed += bool(int(alone[-1]) & M.ERROR_EDGE_OVERFLOW)
+    assert 0 < overflowed < len(small)
+    assert any(int(batch[-1][i]) & M.ERROR_NONMANIFOLD_EDGE for i in range(len(small)))

@@ -71,14 +71,14 @@ def test_patches_of_the_short_first_search_equal_the_full_radius_ones():
     """extract_patches searches to a short radius first and only the seeds that find fewer than
     max_verts vertices there search to the full radius: the patches must be those of one search
     to the full radius, with no seed falling back (the default), some, or all of them."""
-    from prs_jax.patches import _nearest_vertices, _search_radius, edge_graph
+    from prs_jax.patches import _nearest_vertices, edge_graph, first_search_radius
 
     c = make_coarse(generate_shape(3), seed=3, resolution=64)
     lam = c.voxel_size
     seeds = poisson_disk_seeds(c.verts, 6 * lam, seed=1)[:60]
     full = extract_patches(c.verts, c.faces, seeds, radius=32 * lam, max_verts=300, search_radius=np.inf)
     g = edge_graph(c.verts, c.faces)
-    default = _search_radius(c.verts, c.faces, 300)
+    default = first_search_radius(c.verts, c.faces, 300)
     assert default < 32 * lam
     for first in (None, 0.75 * default, 2 * lam):
         got = extract_patches(c.verts, c.faces, seeds, radius=32 * lam, max_verts=300, search_radius=first)
@@ -212,20 +212,29 @@ def test_numpy_patch_geometry_equals_the_jitted_mesh_core():
         return (topo.edges, topo.n_edges, topo.edge_opposite, topo.edge_neighbors,
                 topo.edge_face_count, cotangent_weights(mesh, topo), vertex_normals(mesh), topo.error)
 
-    open_patches = 0
+    # every patch alone against the core, and all of them in one batch
+    rows = []
     for p in patches:
         n, m = len(p.vert_ids), len(p.faces)
         pv = np.zeros((nv_cap, 3), np.float32)
         pv[:n] = (c.verts[p.vert_ids] - c.verts[p.seed_vertex]) / c.voxel_size
         pf = np.full((nf_cap, 3), nv_cap, np.int32)
         pf[:m] = p.faces
+        rows.append((pv, pf, n, m))
+    batch = patch_geometry(*(np.stack(x) for x in zip(*rows)), ne_cap)
+    open_patches = 0
+    for i, (pv, pf, n, m) in enumerate(rows):
         want = [np.asarray(x) for x in core(pv, pf, np.int32(n), np.int32(m))]
-        got = patch_geometry(pv, pf, n, m, ne_cap)
-        for name, a, b in zip(("edges", "n_edges", "opposite", "neighbors", "count"), want[:5], got[:5]):
-            np.testing.assert_array_equal(b, a, err_msg=name)
-        np.testing.assert_allclose(got[5], want[5], rtol=1e-4, atol=1e-5, err_msg="cot weights")
-        np.testing.assert_allclose(got[6], want[6], rtol=1e-5, atol=1e-6, err_msg="normals")
-        assert int(got[7]) == int(want[7])
-        assert got[5].dtype == np.float32 and got[6].dtype == np.float32
+        alone = patch_geometry(pv[None], pf[None], [n], [m], ne_cap)
+        for got in ([x[0] for x in alone], [x[i] for x in batch]):
+            for name, a, b in zip(("edges", "n_edges", "opposite", "neighbors", "count"), want[:5], got[:5]):
+                np.testing.assert_array_equal(b, a, err_msg=name)
+            np.testing.assert_allclose(got[5], want[5], rtol=1e-4, atol=1e-5, err_msg="cot weights")
+            np.testing.assert_allclose(got[6], want[6], rtol=1e-5, atol=1e-6, err_msg="normals")
+            assert int(got[7]) == int(want[7])
+            assert got[5].dtype == np.float32 and got[6].dtype == np.float32
+        # a patch's rows in the batch are the bits it gets alone
+        for a, b in zip(alone, batch):
+            np.testing.assert_array_equal(b[i], a[0])
         open_patches += int(np.sum(want[4][: int(want[1])] == 1) > 0)
     assert open_patches > 0      # patches have a boundary: the one-face edges are exercised
