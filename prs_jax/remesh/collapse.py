@@ -23,13 +23,15 @@ dense mesh they were computed on, and accepts each collapse on its own merits:
   into) lie within ``tolerance`` λ of the new faces around the merged vertex, the bound the
   do-no-harm guard checks on the whole output. An untargeted merged vertex must also lie within
   ``tolerance`` λ of the input surface.
-* **How the collapses run.** In rounds. Each round checks every candidate edge (shorter than
-  ``max_length`` λ, no end frozen or next to a frozen vertex, no boundary vertex) at once, as
-  vectorised numpy over the candidates, then keeps an independent set of the passing ones,
-  shortest first: an edge is taken when it is the shortest passing edge with an end within two
-  rings of its ends, so the stars (ends and their one-rings) of the collapses of one round are
-  disjoint and each collapse's checks still hold after the others. Rounds stop at the face
-  target, when a round finds nothing, or after ``max_rounds``.
+* **How the collapses run.** In rounds. Each round takes an independent set of the candidate
+  edges (shorter than ``max_length`` λ, no end frozen or next to a frozen vertex, no boundary
+  vertex) that pass their checks, shortest first: an edge is taken when it is the shortest
+  passing edge with an end within two rings of its ends, so the stars (ends and their
+  one-rings) of the collapses of one round are disjoint and each collapse's checks still hold
+  after the others. The set is built in Luby steps, and only each step's winners (the local
+  minima of the length order) are checked, link condition included, as vectorised numpy over
+  those candidates; a winner that fails drops out. Rounds stop at the face target, when a round
+  finds nothing, or after ``max_rounds``.
 
 Host side, not jitted: the face count changes every round (padded arrays would either re-trace
 per round or carry two thirds of dead rows through every later stage), and the topology is
@@ -425,29 +427,41 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         rounds += 1
         c = len(cand)
         u, w = cand[:, 0], cand[:, 1]
-        # link condition: exactly two common neighbours; valences stay >= 3
         n_order, n_starts, other, ring_of, degree = _rings(edges, n0)
-        common, opp = _common_neighbours(u, w, ring_of, n_starts, degree)
-        ok = common == 2
-        reasons["link"] += int((~ok).sum())
-        valence_ok = (rows_at(degree, u) + rows_at(degree, w) - 4 >= max(limits.min_valence, 3)) \
-            & (rows_at(degree, opp[:, 0]) > 3) & (rows_at(degree, opp[:, 1]) > 3)
-        reasons["valence"] += int((ok & ~valence_ok).sum())
-        ok &= valence_ok
         hu, hw = rows_at(has, u), rows_at(has, w)
-        tu, tw = rows_at(tgt, u), rows_at(tgt, w)
         both = hu & hw
         # two targeted ends merge when their targets lie on one feature: the targets are no
         # farther apart than the ends are (plus the agreement slack); a corner or two features
         # pull the targets apart
         cand_length = rows_where(length, cand_mask)
         disagree = np.zeros(c, bool)
-        disagree[both] = np.linalg.norm(tu[both] - tw[both], axis=1) - cand_length[both] > config.target_agreement * lam
-        reasons["targets"] += int((ok & disagree).sum())
-        ok &= ~disagree
-        # two orientations: keep end 0 (u) or end 1 (w); the position each gives
-        mean_target = 0.5 * (tu + tw)
-        pos = [np.where(both[:, None], mean_target, rows_at(v, u)), np.where(both[:, None], mean_target, rows_at(v, w))]
+        bi = np.flatnonzero(both)
+        disagree[bi] = np.linalg.norm(rows_at(tgt, u[bi]) - rows_at(tgt, w[bi]), axis=1) - cand_length[bi] \
+            > config.target_agreement * lam
+        reasons["targets"] += int(disagree.sum())
+        ok = ~disagree
+        # the link condition (exactly two common neighbours) and the valences (>= 3) are checked
+        # on each step's winners only (most candidates never win a step); ``opp`` holds the two
+        # common neighbours of the rows checked
+        opp = np.zeros((c, 2), np.int64)
+
+        def position(idx, end):
+            """Where the collapse of candidates ``idx`` keeping end ``end`` (0: u, 1: w) puts the
+            merged vertex: the mean target when both ends have one, else the kept end."""
+            keep_end = rows_at(cand[:, end], idx)
+            pair = both[idx][:, None]
+            return np.where(pair, 0.5 * (rows_at(tgt, u[idx]) + rows_at(tgt, w[idx])), rows_at(v, keep_end))
+
+        def linked(idx):
+            """The link condition and valences of candidates ``idx`` (fills ``opp``)."""
+            common, opp_idx = _common_neighbours(u[idx], w[idx], ring_of, n_starts, degree)
+            opp[idx] = opp_idx
+            link = common == 2
+            reasons["link"] += int((~link).sum())
+            valence = (rows_at(degree, u[idx]) + rows_at(degree, w[idx]) - 4 >= max(limits.min_valence, 3)) \
+                & (rows_at(degree, opp_idx[:, 0]) > 3) & (rows_at(degree, opp_idx[:, 1]) > 3)
+            reasons["valence"] += int((link & ~valence).sum())
+            return link & valence
         vf_order, vf_starts = _csr(f.ravel(), n0)
         vf_csr = (vf_order // 3, vf_starts)
         s_csr = _csr(owner, n0)
@@ -468,7 +482,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             na = len(a)
             if na + len(b):
                 ab = np.concatenate([a, b])
-                cand_ab, pos_ab = rows_at(cand, ab), np.concatenate([rows_at(pos[0], a), rows_at(pos[1], b)])
+                cand_ab, pos_ab = rows_at(cand, ab), np.concatenate([position(a, 0), position(b, 1)])
                 bound_ab, count_ab = rows_at(bound, ab), np.arange(len(ab)) < na
                 # in chunks: each chunk's temporaries (about 30 star faces per row) stay in memory
                 # the allocator reuses, where one call's would be fresh pages every step
@@ -535,7 +549,12 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             first_step = first_step or len(win)
             if not len(win) or len(win) < config.min_step_share * first_step:
                 break
-            good, side_w = evaluate(win)
+            link = linked(win)
+            good = np.zeros(len(win), bool)
+            side_w = np.zeros(len(win), np.int64)
+            good[link], side_w[link] = evaluate(win[link])
+            # what fails here fails again until its star changes (the link and valences too:
+            # they depend on the ends' rings, inside the two rings that a change marks dirty)
             failed = np.concatenate([failed, (u * n0 + w)[win[~good]]])
             won = win[good]
             take[won] = True
@@ -545,19 +564,20 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             near[won_ends] = True
             near[rows_at(other, _gather(n_order, n_starts, won_ends)[1])] = True
             live_idx = live_idx[(lp > reach) & ~near[lu] & ~near[lw]]
-        chosen = np.where(side[:, None] == 1, pos[1], pos[0])
         # two collapses may share an opposite vertex (each takes one from its valence)
         loss = np.bincount(opp[take].ravel(), minlength=n0)
         crowded = take & ((degree[opp[:, 0]] - loss[opp[:, 0]] < 3) | (degree[opp[:, 1]] - loss[opp[:, 1]] < 3))
         take &= ~crowded
         if not take.any():
             break
+        taken = np.flatnonzero(take)
+        chosen = np.where(side[taken][:, None] == 1, position(taken, 1), position(taken, 0))
         keep = np.where(side[take] == 1, w[take], u[take])
         gone = np.where(side[take] == 1, u[take], w[take])
-        v[keep] = chosen[take]
         both_t = both[take]
         # targets: a merged vertex on the mean target is on the feature; one target is carried
-        tgt[keep] = np.where(both_t[:, None], chosen[take], np.where(has[keep][:, None], tgt[keep], tgt[gone]))
+        tgt[keep] = np.where(both_t[:, None], chosen, np.where(has[keep][:, None], tgt[keep], tgt[gone]))
+        v[keep] = chosen
         has[keep] = has[keep] | has[gone]
         history.append((keep, gone, v[keep].copy(), tgt[keep].copy(), has[keep].copy()))
         f, owner = _merge(f, owner, keep, gone, n0)
