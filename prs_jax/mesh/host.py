@@ -291,9 +291,8 @@ def _build_surface_query(v: np.ndarray, f: np.ndarray):
 def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
     f = np.asarray(faces, np.int64)
-    he = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    key = edge_keys(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]))
     owner = np.tile(np.arange(len(f)), 3)
-    key = he[:, 0] * (int(he.max()) + 1) + he[:, 1]
     order = np.argsort(key, kind="stable")
     key, owner = key[order], owner[order]
     same = key[1:] == key[:-1]

@@ -1,5 +1,5 @@
 """Host-side numpy mesh helpers (prs_jax.mesh.host): vertex normals, edge lookup, edge-face pairs, row
-unique."""
+unique, face adjacency."""
 
 import numpy as np
 import pytest
@@ -137,3 +137,21 @@ def test_unique_keys_and_edge_keys_equal_numpy():
     ordered = np.sort(pairs, axis=1)
     lex = np.lexsort((ordered[:, 1], ordered[:, 0]))
     assert np.all(np.diff(edge_keys(pairs)[lex]) >= 0)
+
+
+def test_face_adjacency_pairs_every_shared_edge_once():
+    """mesh.host.face_adjacency on an icosphere (every edge in two faces) and on an open grid:
+    the pairs are trimesh's face adjacency, each once, and the faces of a pair share two
+    vertices."""
+    import trimesh
+
+    from prs_jax.mesh.host import face_adjacency
+
+    for v, f in (meshes.icosphere(2), meshes.grid(6, 5)):
+        a, b = face_adjacency(f)
+        got = {tuple(sorted(p)) for p in zip(a.tolist(), b.tolist())}
+        assert len(got) == len(a)
+        want = {tuple(sorted(p)) for p in trimesh.Trimesh(v, f, process=False).face_adjacency.tolist()}
+        assert got == want
+        shared = [len(set(f[i]) & set(f[j])) for i, j in zip(a, b)]
+        assert set(shared) == {2}
