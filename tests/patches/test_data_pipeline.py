@@ -238,3 +238,36 @@ def test_numpy_patch_geometry_equals_the_jitted_mesh_core():
             np.testing.assert_array_equal(b[i], a[0])
         open_patches += int(np.sum(want[4][: int(want[1])] == 1) > 0)
     assert open_patches > 0      # patches have a boundary: the one-face edges are exercised
+
+
+def test_patch_inputs_drop_oversized_and_broken_patches_and_keep_the_rest_as_they_are():
+    """patch_inputs in chunks: a patch over the capacities and a non-manifold one (a fin of
+    three faces on one edge) are dropped, ``kept`` names the others, and their rows are what
+    they get without the dropped patches, across a chunk boundary."""
+    from prs_jax.patches import Patch
+    from prs_jax.patches import inputs as I
+
+    c = make_coarse(generate_shape(2), seed=2, resolution=48)
+    lam = c.voxel_size
+    seeds = poisson_disk_seeds(c.verts, 16 * lam, seed=0)
+    good = extract_patches(c.verts, c.faces, seeds[:5], radius=32 * lam, max_verts=500)
+    big = Patch(seed_vertex=int(c.faces[0, 0]), vert_ids=np.arange(600), face_ids=np.zeros(0, np.int64),
+                faces=np.zeros((0, 3), np.int64))
+    p = good[0]
+    a, b = p.faces[0, 0], p.faces[0, 1]
+    fin = Patch(seed_vertex=p.seed_vertex, vert_ids=p.vert_ids, face_ids=p.face_ids,
+                faces=np.concatenate([p.faces, [[a, b, p.faces[1, 2]], [b, a, p.faces[2, 2]]]]))
+    assert len(fin.faces) <= I.capacities_for(500)[1]      # dropped by its topology, not its size
+    mixed = [good[0], big, good[1], fin, *good[2:]]
+    chunk = I.GEOMETRY_CHUNK
+    try:
+        I.GEOMETRY_CHUNK = 3                     # the broken patch and a good one share a chunk
+        got = I.patch_inputs(c.verts, mixed, lam, patch_size=500)
+    finally:
+        I.GEOMETRY_CHUNK = chunk
+    want = I.patch_inputs(c.verts, good, lam, patch_size=500)
+    np.testing.assert_array_equal(got["kept"], [0, 2, 4, 5, 6])
+    assert set(got) == set(want)
+    for k in want:
+        if k != "kept":
+            np.testing.assert_array_equal(got[k], want[k], err_msg=k)
