@@ -288,6 +288,14 @@ def _build_surface_query(v: np.ndarray, f: np.ndarray):
     return query
 
 
+def vertex_faces(faces, n_verts: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(corner_face, start)``: the faces around each of ``n_verts`` vertices as a CSR grouping
+    of the corners (vertex ``k``'s faces are ``corner_face[start[k]:start[k + 1]]``, ascending)."""
+    f = np.asarray(faces, np.int64).reshape(-1)
+    by_vertex = np.argsort(f, kind="stable")
+    return by_vertex // 3, np.searchsorted(rows_at(f, by_vertex), np.arange(n_verts + 1))
+
+
 def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs ``(a, b)`` of faces that share an edge (each shared edge once per pair of its faces)."""
     f = np.asarray(faces, np.int64)

@@ -2,8 +2,8 @@
 
 Paper Section 3.1 ("Patch and Feature Selection") and the appendix parameters: seeds at mean
 spacing ``16 λ``, patches within ``32 λ`` of each seed capped at ``n_v`` vertices (500 or 2000).
-Host side (numpy/scipy); the per-patch topology is computed by the jitted mesh core at one fixed
-capacity, so a whole dataset compiles once per patch size.
+Host side (numpy/scipy); the per-patch topology, at one fixed capacity per patch size, is the
+mesh core's computed in numpy for many patches at once (:mod:`prs_jax.patches.inputs`).
 
 Choices (documented here, tested in tests/patches/test_data_pipeline.py):
 
@@ -24,7 +24,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from prs_jax.mesh.host import face_areas, rows_at, unique_edges
+from prs_jax.mesh.host import face_areas, rows_at, unique_edges, vertex_faces
 
 PATCH_CAPACITIES = {
     # n_v: (vertex, face, edge) capacities
@@ -138,14 +138,6 @@ def _nearest_vertices(v, g, seeds, limit: float, max_verts: int, chunk: int) -> 
     return out
 
 
-def vertex_faces(faces, n_verts: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(corner_face, start)``: the faces around each of ``n_verts`` vertices as a CSR grouping
-    of the corners (vertex ``k``'s faces are ``corner_face[start[k]:start[k + 1]]``, ascending)."""
-    f = np.asarray(faces, np.int64).reshape(-1)
-    by_vertex = np.argsort(f, kind="stable")
-    return by_vertex // 3, np.searchsorted(f[by_vertex], np.arange(n_verts + 1))
-
-
 def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
                     chunk: int = 64, graph=None, search_radius: float | None = None,
                     faces_of=None) -> list[Patch]:
@@ -159,7 +151,7 @@ def extract_patches(verts, faces, seeds, *, radius: float, max_verts: int,
     ``max_verts`` vertices there has found its nearest ones, exactly; the others search again
     to ``radius``. The patches are those of a single search to ``radius``
     (tests/patches/test_data_pipeline.py), for about a fifth of the ball. ``faces_of``: the
-    mesh's :func:`vertex_faces` (with ``graph`` and ``search_radius``, what a caller that
+    mesh's :func:`~prs_jax.mesh.host.vertex_faces` (with ``graph`` and ``search_radius``, what a caller that
     extracts several batches from one mesh computes once)."""
 
     v = np.asarray(verts, np.float64)

@@ -38,11 +38,11 @@ import jax
 import numpy as np
 from scipy.special import expit
 
-from prs_jax.mesh.host import edge_keys, nonflat_vertices, unique_edges
+from prs_jax.mesh.host import edge_keys, nonflat_vertices, unique_edges, vertex_faces
 from prs_jax.nn.config import TrainConfig
 from prs_jax.nn.registry import add_masks, apply_model, build_model, device_batch, knn_k
 from prs_jax.params import TRUNCATION
-from prs_jax.patches import edge_graph, extract_patches, first_search_radius, poisson_disk_seeds, vertex_faces
+from prs_jax.patches import edge_graph, extract_patches, first_search_radius, poisson_disk_seeds
 from prs_jax.patches.inputs import patch_inputs
 from prs_jax.priors.weights import apply_map, card_map
 from prs_jax.progress import track

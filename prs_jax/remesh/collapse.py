@@ -46,7 +46,7 @@ import dataclasses
 
 import numpy as np
 
-from prs_jax.mesh.host import rows_at, rows_where, sorted_contains, surface_distance_to, unique_edges
+from prs_jax.mesh.host import rows_at, rows_where, sorted_contains, surface_distance_to, unique_edges, vertex_faces
 from prs_jax.remesh.invariants import RemeshLimits
 
 __all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "replay_collapse", "point_triangle_distance"]
@@ -445,12 +445,12 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # common neighbours of the rows checked
         opp = np.zeros((c, 2), np.int64)
 
-        def position(idx, end):
-            """Where the collapse of candidates ``idx`` keeping end ``end`` (0: u, 1: w) puts the
-            merged vertex: the mean target when both ends have one, else the kept end."""
-            keep_end = rows_at(cand[:, end], idx)
+        def position(idx, kept):
+            """Where the collapse of candidates ``idx`` keeping vertices ``kept`` (one of each
+            candidate's ends) puts the merged vertex: the mean target when both ends have one,
+            else the kept end."""
             pair = both[idx][:, None]
-            return np.where(pair, 0.5 * (rows_at(tgt, u[idx]) + rows_at(tgt, w[idx])), rows_at(v, keep_end))
+            return np.where(pair, 0.5 * (rows_at(tgt, u[idx]) + rows_at(tgt, w[idx])), rows_at(v, kept))
 
         def linked(idx):
             """The link condition and valences of candidates ``idx`` (fills ``opp``)."""
@@ -462,8 +462,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 & (rows_at(degree, opp_idx[:, 0]) > 3) & (rows_at(degree, opp_idx[:, 1]) > 3)
             reasons["valence"] += int((link & ~valence).sum())
             return link & valence
-        vf_order, vf_starts = _csr(f.ravel(), n0)
-        vf_csr = (vf_order // 3, vf_starts)
+        vf_csr = vertex_faces(f, n0)
         s_csr = _csr(owner, n0)
         face_quality = _triangle_quality(*(rows_at(v, f[:, k]) for k in range(3)))
         mean_area = float(np.mean(face_quality[0]))
@@ -482,7 +481,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             na = len(a)
             if na + len(b):
                 ab = np.concatenate([a, b])
-                cand_ab, pos_ab = rows_at(cand, ab), np.concatenate([position(a, 0), position(b, 1)])
+                cand_ab, pos_ab = rows_at(cand, ab), np.concatenate([position(a, u[a]), position(b, w[b])])
                 bound_ab, count_ab = rows_at(bound, ab), np.arange(len(ab)) < na
                 # in chunks: each chunk's temporaries (about 30 star faces per row) stay in memory
                 # the allocator reuses, where one call's would be fresh pages every step
@@ -565,15 +564,17 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             near[rows_at(other, _gather(n_order, n_starts, won_ends)[1])] = True
             live_idx = live_idx[(lp > reach) & ~near[lu] & ~near[lw]]
         # two collapses may share an opposite vertex (each takes one from its valence)
-        loss = np.bincount(opp[take].ravel(), minlength=n0)
-        crowded = take & ((degree[opp[:, 0]] - loss[opp[:, 0]] < 3) | (degree[opp[:, 1]] - loss[opp[:, 1]] < 3))
-        take &= ~crowded
-        if not take.any():
-            break
         taken = np.flatnonzero(take)
-        chosen = np.where(side[taken][:, None] == 1, position(taken, 1), position(taken, 0))
+        opp_t = opp[taken]
+        loss = np.bincount(opp_t.ravel(), minlength=n0)
+        taken = taken[(degree[opp_t] - loss[opp_t] >= 3).all(1)]
+        if not len(taken):
+            break
+        take = np.zeros(c, bool)
+        take[taken] = True
         keep = np.where(side[take] == 1, w[take], u[take])
         gone = np.where(side[take] == 1, u[take], w[take])
+        chosen = position(taken, keep)
         both_t = both[take]
         # targets: a merged vertex on the mean target is on the feature; one target is carried
         tgt[keep] = np.where(both_t[:, None], chosen, np.where(has[keep][:, None], tgt[keep], tgt[gone]))

@@ -155,3 +155,17 @@ def test_face_adjacency_pairs_every_shared_edge_once():
         assert got == want
         shared = [len(set(f[i]) & set(f[j])) for i, j in zip(a, b)]
         assert set(shared) == {2}
+
+
+def test_vertex_faces_lists_each_vertexs_faces_in_order():
+    """mesh.host.vertex_faces: vertex k's slice holds exactly the faces with k as a corner, in
+    ascending order; a vertex after the last used one gets an empty slice."""
+    from prs_jax.mesh.host import vertex_faces
+
+    v, f = meshes.icosphere(1)
+    corner_face, start = vertex_faces(f, len(v) + 2)
+    assert len(start) == len(v) + 3
+    for k in range(len(v) + 2):
+        got = corner_face[start[k]:start[k + 1]]
+        want = np.flatnonzero((f == k).any(1))
+        np.testing.assert_array_equal(got, want)
