@@ -147,8 +147,13 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
     The projection onto the plane when it falls inside the triangle, else the nearest of the
     three edges; a degenerate triangle is measured by its edges."""
     shape = np.broadcast_shapes(p.shape, a.shape, b.shape, c.shape)[:-1]
-    # by components, each one contiguous row ([3, N]): the arithmetic below reads rows, not strides
+    # by components, each one contiguous row ([3, N]): the arithmetic reads rows, not strides
     p, a, b, c = (np.moveaxis(np.broadcast_to(x, shape + (3,)), -1, 0).reshape(3, -1).copy() for x in (p, a, b, c))
+    return _point_triangle_distance_rows(p, a, b, c).reshape(shape)
+
+
+def _point_triangle_distance_rows(p, a, b, c) -> np.ndarray:
+    """:func:`point_triangle_distance` of ``[3, N]`` arrays (one row per component)."""
     ab, bc, ca = b - a, c - b, a - c
     n = _cross_rows(ca, ab)
     nn = _dot_rows(n, n)
@@ -159,13 +164,14 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
         & (_dot_rows(_cross_rows(ca, q - c), n) >= 0)
 
     def segment(s0, d):
+        # the squared distance to the segment (one square root for the nearest of the three)
         dd = _dot_rows(d, d)
         s = np.clip(_dot_rows(p - s0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
         r = p - (s0 + s * d)
-        return np.sqrt(_dot_rows(r, r))
+        return _dot_rows(r, r)
 
-    edges = np.minimum(np.minimum(segment(a, ab), segment(b, bc)), segment(c, ca))
-    return np.where(inside, np.abs(t) * np.sqrt(nn), edges).reshape(shape)
+    edges = np.sqrt(np.minimum(np.minimum(segment(a, ab), segment(b, bc)), segment(c, ca)))
+    return np.where(inside, np.abs(t) * np.sqrt(nn), edges)
 
 
 def _dot_rows(a, b):
@@ -178,14 +184,19 @@ def _cross_rows(a, b):
 
 
 def _triangle_quality(p0, p1, p2):
-    """Area, smallest corner angle (radians) and unit normal of triangles (host numpy)."""
+    """Area, sine of the smallest corner angle and unit normal of triangles given as ``[3, N]``
+    corner arrays (one row per component; the normal is ``[3, N]`` too). The smallest corner is
+    the one opposite the shortest edge, at most 60°, so its sine orders the triangles as its
+    angle does: ``2 A / (b c)``, with ``b, c`` the two longer edges (no arctangent per corner)."""
     e01, e12, e20 = p1 - p0, p2 - p1, p0 - p2
-    c = _cross(e01, -e20)
-    n = _norm(c)
-    normal = c / np.where(n > 0, n, 1.0)[..., None]
-    # every corner's sine is |c| / (|u| |w|); the angle from atan2(|c|, u.w) as before
-    angles = [np.arctan2(n, _dot(e01, -e20)), np.arctan2(n, _dot(e12, -e01)), np.arctan2(n, _dot(e20, -e12))]
-    return 0.5 * n, np.minimum(np.minimum(angles[0], angles[1]), angles[2]), normal
+    c = _cross_rows(e01, -e20)
+    n = np.sqrt(_dot_rows(c, c))
+    normal = c / np.where(n > 0, n, 1.0)
+    l0, l1, l2 = _dot_rows(e01, e01), _dot_rows(e12, e12), _dot_rows(e20, e20)
+    longest = np.maximum(np.maximum(l0, l1), l2)
+    product = longest * (l0 + l1 + l2 - longest - np.minimum(np.minimum(l0, l1), l2))
+    root = np.sqrt(product)
+    return 0.5 * n, np.where(product > 0, n / np.where(product > 0, root, 1.0), 0.0), normal
 
 
 def _csr(keys: np.ndarray, n: int):
@@ -217,8 +228,9 @@ REASONS = ("link", "valence", "targets", "quality", "normal", "long_edge", "erro
 
 def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, config: CollapseConfig,
            limits: RemeshLimits, vf_csr, face_quality, mean_area, reasons, count=None):
-    """Check the collapses of the candidate edges ``cand i64[C, 2]`` onto end ``keep_end`` (0/1
-    per candidate) at ``pos f64[C, 3]`` (everything but the link condition and the targets).
+    """Check the collapses of the candidate edges ``cand i64[C, 2]`` with the merged vertex at
+    ``pos f64[C, 3]`` (everything but the link condition and the targets). ``verts`` and
+    ``input_points`` come as ``[3, V]`` rows (one per component).
     Returns ``(ok bool[C], error f64[C])``: the largest distance, in λ, from the input vertices
     the two ends own to the new faces around the merged vertex. ``face_quality``: the
     :func:`_triangle_quality` of every face of ``faces`` (computed once a round: each face is in
@@ -239,32 +251,36 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
     at_v = fvs == rows_at(v, row)[:, None]
     survive = ~((at_u[:, 0] | at_u[:, 1] | at_u[:, 2]) & (at_v[:, 0] | at_v[:, 1] | at_v[:, 2]))
     row, fvs, face = rows_where(row, survive), rows_where(fvs, survive), rows_where(face, survive)
-    moved = rows_where(at_u, survive) | rows_where(at_v, survive)
-    old = rows_at(verts, fvs)
-    pos_row = rows_at(pos, row)
-    new = np.where(moved[..., None], pos_row[:, None, :], old)
-    a0, t0, n0 = (rows_at(x, face) for x in face_quality)
-    a1, t1, n1 = _triangle_quality(new[:, 0], new[:, 1], new[:, 2])
+    moved = (rows_where(at_u, survive) | rows_where(at_v, survive)).T          # [corner, S]
+    # the star's corners as [component, corner, S] rows
+    old = np.take(verts, fvs.T, axis=1)
+    pos_row = np.take(pos.T, row, axis=1)                                        # [3, S]
+    new = np.where(moved[None], pos_row[:, None, :], old)
+    a0, s0 = rows_at(face_quality[0], face), rows_at(face_quality[1], face)
+    n0 = np.take(face_quality[2], face, axis=1)
+    a1, s1, n1 = _triangle_quality(new[:, 0], new[:, 1], new[:, 2])
     min_area = limits.min_area_rel * mean_area
     bad_area = (a1 <= min_area) & ~((a0 <= min_area) & (a1 >= a0))
-    old_worst = np.full(c, np.pi)
-    np.minimum.at(old_worst, row, t0)
-    floor = np.minimum(np.deg2rad(max(config.min_angle_deg, limits.min_angle_deg)), old_worst)
-    bad_angle = t1 < rows_at(floor, row) - 1e-9
+    # no corner smaller than the floor, nor than the old star's smallest (by their sines)
+    old_worst = np.ones(c)
+    np.minimum.at(old_worst, row, s0)
+    floor = np.minimum(np.sin(np.deg2rad(max(config.min_angle_deg, limits.min_angle_deg))), old_worst)
+    bad_angle = s1 < rows_at(floor, row) - 1e-9
     quality = np.zeros(c, bool)
     np.logical_or.at(quality, row, bad_area | bad_angle)
     reasons["quality"] += int((ok & quality & counted).sum())
     ok &= ~quality
-    rotated = (_dot(n1, n0) < np.cos(np.deg2rad(limits.max_normal_rotation_deg))) & (a0 > min_area)
+    rotated = (_dot_rows(n1, n0) < np.cos(np.deg2rad(limits.max_normal_rotation_deg))) & (a0 > min_area)
     flip = np.zeros(c, bool)
     np.logical_or.at(flip, row, rotated)
     reasons["normal"] += int((ok & flip & counted).sum())
     ok &= ~flip
-    # new edges: from the merged vertex to the other corners of its faces
+    # new edges: from the merged vertex to the other corners of its faces (squared lengths)
     longest = np.zeros(c)
-    span = np.where(moved, 0.0, _norm(old - pos_row[:, None, :]))
-    np.maximum.at(longest, row, np.maximum(np.maximum(span[:, 0], span[:, 1]), span[:, 2]))
-    long_edge = longest > config.max_edge * lam
+    rel = old - pos_row[:, None, :]
+    span = np.where(moved, 0.0, rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
+    np.maximum.at(longest, row, np.maximum(np.maximum(span[0], span[1]), span[2]))
+    long_edge = longest > (config.max_edge * lam) ** 2
     reasons["long_edge"] += int((ok & long_edge & counted).sum())
     ok &= ~long_edge
     # the input vertices the ends own, against the new faces: measured only for the candidates
@@ -281,8 +297,9 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
         keep_face = rows_at(ok, row)
         f_order, f_starts = _csr(rows_where(row, keep_face), c)
         pair_s, pair_f = _gather(f_order, f_starts, srow)
-        tri = rows_at(rows_where(new, keep_face), pair_f)
-        d = point_triangle_distance(rows_at(input_points, rows_at(sample, pair_s)), tri[:, 0], tri[:, 1], tri[:, 2])
+        tri = np.take(new, rows_at(np.flatnonzero(keep_face), pair_f), axis=2)
+        d = _point_triangle_distance_rows(np.take(input_points, rows_at(sample, pair_s), axis=1),
+                                          tri[:, 0], tri[:, 1], tri[:, 2])
         s_ord, s_st = _csr(pair_s, len(sample))
         nearest = _segment_min(d, s_ord, s_st)
         err_live = np.zeros(c)
@@ -395,6 +412,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
     ifc = f if input_faces is None else np.asarray(input_faces, np.int64)
     if len(iv) != n0:
         raise ValueError("input_verts must have one row per vertex of the mesh being collapsed")
+    iv_rows = np.ascontiguousarray(iv.T)        # the checks read coordinates as rows
     owner = np.arange(n0)
     blocked = np.zeros(n0, bool) if frozen is None else np.array(frozen, bool)
     rng = np.random.default_rng(config.seed)
@@ -403,8 +421,12 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
     rounds = checked = applied = 0
     history = []                          # per round: keep, gone, and the kept vertices' new state
     goal = config.face_fraction * f0
-    failed = np.zeros(0, np.int64)        # keys of edges that failed and whose star has not changed
-    dirty = np.ones(n0, bool)
+    # keys of edges that failed and whose checks' inputs have not changed since: a check reads the
+    # ends' one-rings (positions, faces, owners, targets), so a failure stands until a collapse
+    # reaches the ring; a valence failure also reads the opposite vertices' degrees, two rings out
+    failed = np.zeros(0, np.int64)
+    failed_valence = np.zeros(0, np.int64)
+    dirty = dirty2 = np.ones(n0, bool)    # within one / two rings of a vertex a collapse moved
     mesh_edges = unique_edges(f)          # of the current faces; each round's end computes the next
     for _ in range(config.max_rounds):
         if len(f) <= goal:
@@ -418,8 +440,11 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         cand_mask = (counts == 2) & (length < config.max_length * lam) & ~near_stay[edges].any(1)
         keys_all = edges[:, 0] * n0 + edges[:, 1]
         stale = sorted_contains(np.sort(failed), keys_all) & ~dirty[edges[:, 0]] & ~dirty[edges[:, 1]]
+        stale_valence = sorted_contains(np.sort(failed_valence), keys_all) & ~dirty2[edges[:, 0]] \
+            & ~dirty2[edges[:, 1]]
         failed = keys_all[stale & cand_mask]
-        cand_mask &= ~stale
+        failed_valence = keys_all[stale_valence & cand_mask]
+        cand_mask &= ~(stale | stale_valence)
         cand = rows_where(edges, cand_mask)
         if len(cand) == 0:
             break
@@ -453,7 +478,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             return np.where(pair, 0.5 * (rows_at(tgt, u[idx]) + rows_at(tgt, w[idx])), rows_at(v, kept))
 
         def linked(idx):
-            """The link condition and valences of candidates ``idx`` (fills ``opp``)."""
+            """The link condition and valences of candidates ``idx`` (fills ``opp``): ``(ok, by
+            valence)``, which pass both and which fail the valences only."""
             common, opp_idx = _common_neighbours(u[idx], w[idx], ring_of, n_starts, degree)
             opp[idx] = opp_idx
             link = common == 2
@@ -461,10 +487,11 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             valence = (rows_at(degree, u[idx]) + rows_at(degree, w[idx]) - 4 >= max(limits.min_valence, 3)) \
                 & (rows_at(degree, opp_idx[:, 0]) > 3) & (rows_at(degree, opp_idx[:, 1]) > 3)
             reasons["valence"] += int((link & ~valence).sum())
-            return link & valence
+            return link & valence, link & ~valence
         vf_csr = vertex_faces(f, n0)
         s_csr = _csr(owner, n0)
-        face_quality = _triangle_quality(*(rows_at(v, f[:, k]) for k in range(3)))
+        v_rows = np.ascontiguousarray(v.T)
+        face_quality = _triangle_quality(*(np.take(v_rows, f[:, k], axis=1) for k in range(3)))
         mean_area = float(np.mean(face_quality[0]))
         err = [np.full(c, np.inf), np.full(c, np.inf)]
         # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
@@ -485,8 +512,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 bound_ab, count_ab = rows_at(bound, ab), np.arange(len(ab)) < na
                 # in chunks: each chunk's temporaries (about 30 star faces per row) stay in memory
                 # the allocator reuses, where one call's would be fresh pages every step
-                parts = [_check(v, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
-                                bound_ab[s:s + CHECK_CHUNK], s_csr, iv, lam, config, limits, vf_csr,
+                parts = [_check(v_rows, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
+                                bound_ab[s:s + CHECK_CHUNK], s_csr, iv_rows, lam, config, limits, vf_csr,
                                 face_quality, mean_area, reasons, count=count_ab[s:s + CHECK_CHUNK])
                          for s in range(0, len(ab), CHECK_CHUNK)]
                 g, e = (np.concatenate(x) for x in zip(*parts))
@@ -548,13 +575,13 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             first_step = first_step or len(win)
             if not len(win) or len(win) < config.min_step_share * first_step:
                 break
-            link = linked(win)
+            link, by_valence = linked(win)
             good = np.zeros(len(win), bool)
             side_w = np.zeros(len(win), np.int64)
             good[link], side_w[link] = evaluate(win[link])
-            # what fails here fails again until its star changes (the link and valences too:
-            # they depend on the ends' rings, inside the two rings that a change marks dirty)
-            failed = np.concatenate([failed, (u * n0 + w)[win[~good]]])
+            # what fails here fails again until a collapse reaches its inputs (``dirty``)
+            failed = np.concatenate([failed, (u * n0 + w)[win[~good & ~by_valence]]])
+            failed_valence = np.concatenate([failed_valence, (u * n0 + w)[win[by_valence]]])
             won = win[good]
             take[won] = True
             side[won] = side_w[good]
@@ -588,7 +615,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         moved = np.zeros(n0, bool)
         moved[keep] = True
         mesh_edges = unique_edges(f)
-        dirty = _dilate(moved, mesh_edges[0], 2)
+        dirty = _dilate(moved, mesh_edges[0], 1)
+        dirty2 = _dilate(dirty, mesh_edges[0], 1)
     report = dict(checked=int(checked), applied=int(applied), rounds=int(rounds),
                   input_faces=int(f0), faces=int(len(f)), face_fraction=float(len(f) / max(f0, 1)),
                   rejected={k: int(x) for k, x in reasons.items() if x})

@@ -52,6 +52,31 @@ def test_point_triangle_distance_matches_a_dense_sampling():
     assert z[0] == pytest.approx(1.0)
 
 
+def test_triangle_quality_gives_the_smallest_corner_angles_sine():
+    from prs_jax.remesh.collapse import _triangle_quality
+    rng = np.random.default_rng(1)
+    tri = rng.normal(size=(200, 3, 3))
+    tri[0] = [[0, 0, 0], [1, 0, 0], [2, 0, 0]]            # collinear: a zero angle
+    tri[1] = [[0, 0, 0], [0, 0, 0], [1, 1, 0]]            # two corners at one point
+    tri[2] = [[0, 0, 0], [1, 0, 0], [0.5, 1e-4, 0]]       # a needle
+    rows = [np.ascontiguousarray(tri[:, k].T) for k in range(3)]
+    area, sine, normal = _triangle_quality(*rows)
+
+    def corner(a, b, c):
+        u, w = b - a, c - a
+        cos = np.einsum("ij,ij->i", u, w) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300)
+        return np.arccos(np.clip(cos, -1, 1))
+
+    smallest = np.minimum(np.minimum(corner(tri[:, 0], tri[:, 1], tri[:, 2]), corner(tri[:, 1], tri[:, 2], tri[:, 0])),
+                          corner(tri[:, 2], tri[:, 0], tri[:, 1]))
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    np.testing.assert_allclose(area, 0.5 * np.linalg.norm(cross, axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(sine[3:], np.sin(smallest[3:]), rtol=1e-9)
+    assert sine[0] == 0 and sine[1] == 0 and sine[2] == pytest.approx(np.sin(smallest[2]), rel=1e-6)
+    unit = cross[3:] / np.linalg.norm(cross[3:], axis=1, keepdims=True)
+    np.testing.assert_allclose(normal[:, 3:].T, unit, atol=1e-12)
+
+
 def test_collapse_without_targets_stays_valid_on_the_input_and_keeps_input_vertices(cube):
     v, f, lam, _, _ = cube
     r = collapse_edges(v, f, voxel_size=lam)
