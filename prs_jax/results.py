@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import datetime
 import io
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -49,7 +50,7 @@ def write_csv(path, rows: list[dict]) -> None:
 def command_line(argv=None, prog: str | None = None) -> str:
     """How the running script was invoked (``python script.py args``); ``prog`` replaces
     ``sys.argv[0]`` (for a ``main(argv)`` called in-process, e.g. from a test)."""
-    return "python " + " ".join([prog or sys.argv[0]] + list(sys.argv[1:] if argv is None else argv))
+    return "python " + shlex.join([prog or sys.argv[0]] + list(sys.argv[1:] if argv is None else argv))
 
 
 def write_markdown(path, title: str, description: str, body: str, *, argv=None, prog: str | None = None) -> str:
