@@ -384,6 +384,22 @@ def _segment_min(values, order, starts):
     return out
 
 
+def _length_order(length, tiebreak) -> np.ndarray:
+    """The indices that sort ``length``, equal lengths in the order of ``tiebreak``:
+    ``np.lexsort((tiebreak, length))``. One unstable argsort, then a sort of the tied rows only
+    (exact ties are rare: a sixth of the time of the lexsort, a third of a stable sort by length
+    of a shuffle)."""
+    order = np.argsort(length)
+    ranked = rows_at(length, order)
+    tie = ranked[1:] == ranked[:-1]
+    if tie.any():
+        group = np.cumsum(np.r_[True, ~tie])             # runs of equal lengths share a number
+        at = np.flatnonzero(np.r_[tie, False] | np.r_[False, tie])
+        rows = order[at]
+        order[at] = rows[np.lexsort((rows_at(tiebreak, rows), group[at]))]
+    return order
+
+
 def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=None,
                    frozen=None, input_verts=None, input_faces=None,
                    config: CollapseConfig = CollapseConfig(), limits: RemeshLimits = RemeshLimits(),
@@ -538,10 +554,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                     good[np.flatnonzero(plain)[off]] = False
             return good, side_i
 
-        # shortest first, ties in random order: a stable sort by length of a random permutation
-        # (np.lexsort's order, in half its time)
-        shuffle = np.argsort(rng.random(c))
-        order = shuffle[np.argsort(rows_at(cand_length, shuffle), kind="stable")]
+        # shortest first, ties in random order
+        order = _length_order(cand_length, rng.random(c))
         prio = np.full(c, np.inf)
         prio[order] = np.arange(c, dtype=np.float64)
         prio[~ok] = np.inf

@@ -77,6 +77,17 @@ def test_triangle_quality_gives_the_smallest_corner_angles_sine():
     np.testing.assert_allclose(normal[:, 3:].T, unit, atol=1e-12)
 
 
+def test_length_order_is_lexsorts_with_ties_broken_by_the_second_key():
+    from prs_jax.remesh.collapse import _length_order
+    rng = np.random.default_rng(2)
+    for n in (0, 1, 2, 50, 5000):
+        length = np.round(rng.random(n) * 8) / 8          # many exact ties
+        tiebreak = rng.random(n)
+        np.testing.assert_array_equal(_length_order(length, tiebreak), np.lexsort((tiebreak, length)))
+    distinct = rng.random(300)
+    np.testing.assert_array_equal(_length_order(distinct, rng.random(300)), np.argsort(distinct))
+
+
 def test_collapse_without_targets_stays_valid_on_the_input_and_keeps_input_vertices(cube):
     v, f, lam, _, _ = cube
     r = collapse_edges(v, f, voxel_size=lam)
