@@ -212,3 +212,44 @@ def test_harm_meter_queries_moved_points_and_matches_the_full_distances(monkeypa
     assert asked == [moved.sum(), moved.sum()]
     np.testing.assert_allclose(shuffled.sample_deviation, harm.sample_deviation, atol=1e-12)
     np.testing.assert_allclose(shuffled.vertex_deviation, harm.vertex_deviation[perm], atol=1e-12)
+
+
+def test_guard_loop_starts_from_the_given_frozen_vertices_and_grows_them():
+    """``freeze_until_harmless(frozen=...)``: the first run already has those vertices frozen
+    (the collapse's second attempt starts from what the first froze), and the loop adds the
+    harmed region to them."""
+    from prs_jax.remesh.guard import freeze_until_harmless
+
+    c = _box()
+    v, f = np.asarray(c.mc_verts, np.float64), np.asarray(c.mc_faces, np.int64)
+    lam = c.voxel_size
+    pushed = v.copy()
+    far = v[:, 0] > v[:, 0].max() - 2 * lam
+    pushed[far, 0] += 1.5 * lam                    # harm where x is largest
+    start = v[:, 0] < v[:, 0].min() + lam
+    seen = []
+
+    class Mesh:
+        def __init__(self, p):
+            self.p = p
+
+        def to_numpy(self):
+            return self.p, f
+
+    def run(frozen, first):
+        seen.append(None if frozen is None else frozen.copy())
+        out = pushed.copy()
+        if frozen is not None:
+            out[frozen] = v[frozen]
+        return Mesh(out), np.zeros(len(v), bool), {}
+
+    _, _, _, frozen, entries, harm = freeze_until_harmless(run, v, f, v, lam, GuardConfig(), log=quiet,
+                                                           frozen=start)
+    assert np.array_equal(seen[0], start)          # the first run, frozen as given
+    assert entries[0]["frozen"] == int(start.sum())
+    assert harm.count == 0 and len(seen) == 2
+    assert np.all(frozen[start]) and np.all(frozen[far])
+    # without a start: the first run has nothing frozen, and the result does not keep `start`
+    seen.clear()
+    _, _, _, frozen_plain, _, _ = freeze_until_harmless(run, v, f, v, lam, GuardConfig(), log=quiet)
+    assert seen[0] is None and not np.all(frozen_plain[start])
