@@ -210,7 +210,7 @@ __all__ = ["GuardConfig", "Harm", "HarmMeter", "STAY", "measure_harm", "harm_reg
 
 
 def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig | None, *, log=print,
-                          suffix: str = "", source=None, owner=None, frozen=None):
+                          suffix: str = "", source=None, owner=None):
     """The guard's loop. ``run(frozen, first) -> (mesh, snapped, report)`` edits the prepared
     mesh ``v`` with the vertices ``frozen`` (``bool[V]``, None: none) left as prepared. After each
     run the output is measured against the input ``(verts, faces)``; the harmed region
@@ -219,10 +219,8 @@ def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig 
     config, one run and no measurement. Returns ``(mesh, snapped, report, frozen, log_entries,
     harm)`` (``harm``: the last measurement, None without a config). ``source``, ``owner``: the
     correspondence of the edited mesh's vertices and the input's (:meth:`HarmMeter.__call__`),
-    when the collapse made them differ. ``frozen``: vertices frozen from the first run on (an
-    earlier attempt's region; None: none)."""
-    frozen = None if frozen is None or not np.any(frozen) else np.asarray(frozen, bool).copy()
-    entries, harm, meter = [], None, None
+    when the collapse made them differ."""
+    frozen, entries, harm, meter = None, [], None, None
     rounds = config.rounds if config is not None else 0
     for round_ in range(rounds + 1):
         mesh, snapped, report = run(frozen, round_ == 0)

@@ -421,13 +421,12 @@ def _allocate(v, f, capacity=None):
 
 
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
-                  suffix, log, stage_callback, ready=None, capacity=None, source=None, owner=None, frozen_first=None):
+                  suffix, log, stage_callback, ready=None, capacity=None, source=None, owner=None):
     """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
     input ``(verts, faces)``; the loop is :func:`~prs_jax.remesh.guard.freeze_until_harmless`);
     ``capacity`` as in :func:`_allocate`; ``source``, ``owner``: the collapse's correspondence of
-    ``v`` and ``verts`` (:meth:`~prs_jax.remesh.guard.HarmMeter.__call__`); ``frozen_first``: the
-    vertices of ``v`` frozen from the first run on. Returns ``(mesh, snapped, report, frozen,
-    guard_log, harm)``."""
+    ``v`` and ``verts`` (:meth:`~prs_jax.remesh.guard.HarmMeter.__call__`). Returns ``(mesh,
+    snapped, report, frozen, guard_log, harm)``."""
     topology = []         # of allocate(v, f), made once: every round starts from it
 
     def run(frozen, first: bool):
@@ -442,7 +441,7 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
                      ready=ready, topology=topology[0] if topology else None, capacity=capacity)
 
     return freeze_until_harmless(run, verts, faces, v, lam, config.guard, log=log, suffix=suffix, source=source,
-                                 owner=owner, frozen=frozen_first)
+                                 owner=owner)
 
 
 def _carried_fields(collapsed: CollapseResult, lam: float) -> FeatureFields:
@@ -531,7 +530,7 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
             # on the collapsed mesh. Where harm is left that the guard could not remove (frozen
             # vertices keep their collapsed places), the collapse is replayed once with the
             # prepared vertices around it left alone (remesh.collapse.replay_collapse)
-            collapse_frozen = guard_frozen = None
+            collapse_frozen = None
             target, near = _snap_targets(pv, fields_p, lam, config)     # carried to the merged vertices
             for attempt in range(2):
                 t0 = time.perf_counter()
@@ -541,17 +540,13 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                 else:
                     collapsed = replay_collapse(pv, pf, collapsed, target=target, has_target=near,
                                                 frozen=collapse_frozen, log=log)
-                    if guard_frozen is not None:
-                        # what the guard froze in the first attempt, on the replayed mesh: the
-                        # edits harmed there once, and the second attempt's guard starts with it
-                        guard_frozen = np.bincount(collapsed.owner[guard_frozen], minlength=len(collapsed.verts)) > 0
                 collapsed.report["seconds"] = time.perf_counter() - t0
                 if stage_callback and attempt == 0:
                     stage_callback("collapse", collapsed.verts, collapsed.faces)
                 mesh, snapped, report, frozen, guard_log, harm = _guarded_edit(
                     verts, faces, collapsed.verts, collapsed.faces, lam, _carried_fields(collapsed, lam),
                     improvement_fn, config, capacity=warmup.capacity, source=collapsed.source,
-                    owner=collapsed.owner, frozen_first=guard_frozen, **edit)
+                    owner=collapsed.owner, **edit)
                 report = {"collapse": dict(collapsed.report, attempts=attempt + 1), **report}
                 if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
                     break
@@ -559,8 +554,6 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                 region = harm_region(harm, verts, pv, out_v[:len(collapsed.verts)], lam, config.guard,
                                      owner=collapsed.owner)
                 collapse_frozen = region
-                if frozen is not None:
-                    guard_frozen = np.flatnonzero(frozen[collapsed.owner])     # prepared vertices
                 log(f"collapse: {harm.count} deviations left; collapsing again with {int(region.sum())} "
                     "vertices around them kept")
                 if improvement_fn is not None:
