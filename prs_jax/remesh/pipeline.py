@@ -35,7 +35,7 @@ from prs_jax.remesh.collapse import CollapseResult, collapse_edges, replay_colla
 from prs_jax.remesh.config import RemeshConfig
 from prs_jax.remesh.fields import FeatureFields, FieldProvider
 from prs_jax.remesh.flip import flip_sets
-from prs_jax.remesh.guard import freeze_until_harmless, frozen_edge_mask, harm_region
+from prs_jax.remesh.guard import HarmMeter, freeze_until_harmless, frozen_edge_mask, harm_region
 from prs_jax.remesh.postprocess import postprocess
 from prs_jax.remesh.prepare import estimate_voxel_size, prepare
 from prs_jax.remesh.report import StageReport
@@ -531,12 +531,26 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
             # vertices keep their collapsed places), the collapse is replayed once with the
             # prepared vertices around it left alone (remesh.collapse.replay_collapse)
             collapse_frozen = None
+            replayed = False
             target, near = _snap_targets(pv, fields_p, lam, config)     # carried to the merged vertices
             for attempt in range(2):
                 t0 = time.perf_counter()
                 if attempt == 0:
                     collapsed = collapse_edges(pv, pf, voxel_size=lam, target=target, has_target=near,
                                                config=config.collapse, limits=config.limits, log=log)
+                    if config.guard is not None:
+                        # harm the collapse itself made (a merge onto a wrong target) stays where
+                        # the guard freezes it: the collapse is replayed around it before any edit
+                        pre = HarmMeter(verts, faces)(collapsed.verts, collapsed.faces, lam, config.guard,
+                                                      source=collapsed.source, owner=collapsed.owner)
+                        if pre.count:
+                            collapse_frozen = harm_region(pre, verts, pv, collapsed.verts, lam, config.guard,
+                                                          owner=collapsed.owner)
+                            log(f"collapse: {pre.count} deviations; collapsing again with "
+                                f"{int(collapse_frozen.sum())} vertices around them kept")
+                            collapsed = replay_collapse(pv, pf, collapsed, target=target, has_target=near,
+                                                        frozen=collapse_frozen, log=log)
+                            replayed = True
                 else:
                     collapsed = replay_collapse(pv, pf, collapsed, target=target, has_target=near,
                                                 frozen=collapse_frozen, log=log)
@@ -548,7 +562,7 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                     improvement_fn, config, capacity=warmup.capacity, source=collapsed.source,
                     owner=collapsed.owner, **edit)
                 report = {"collapse": dict(collapsed.report, attempts=attempt + 1), **report}
-                if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
+                if harm is None or harm.count == 0 or attempt == 1 or config.guard is None or replayed:
                     break
                 out_v = mesh.to_numpy()[0]
                 region = harm_region(harm, verts, pv, out_v[:len(collapsed.verts)], lam, config.guard,
