@@ -527,9 +527,11 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
         collapsed = None
         if pass_ == 0 and feature_collapse and fields_p is not None:
             # the feature-aware collapse, once, on the mesh the priors saw; the guard then works
-            # on the collapsed mesh. Where harm is left that the guard could not remove (frozen
-            # vertices keep their collapsed places), the collapse is replayed once with the
-            # prepared vertices around it left alone (remesh.collapse.replay_collapse)
+            # on the collapsed mesh. A frozen vertex keeps its collapsed place, so the guard cannot
+            # remove harm that the collapse itself made: that harm is measured on the collapsed
+            # mesh before any edit, and the collapse is replayed once with the prepared vertices
+            # around it left alone (remesh.collapse.replay_collapse). Where the guarded edit still
+            # leaves harm, the collapse is replayed once more around that, and edited again
             collapse_frozen = None
             replayed = False
             target, near = _snap_targets(pv, fields_p, lam, config)     # carried to the merged vertices
@@ -561,8 +563,8 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                     verts, faces, collapsed.verts, collapsed.faces, lam, _carried_fields(collapsed, lam),
                     improvement_fn, config, capacity=warmup.capacity, source=collapsed.source,
                     owner=collapsed.owner, **edit)
-                report = {"collapse": dict(collapsed.report, attempts=attempt + 1), **report}
-                if harm is None or harm.count == 0 or attempt == 1 or config.guard is None or replayed:
+                report = {"collapse": dict(collapsed.report, attempts=attempt + 1 + int(replayed)), **report}
+                if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
                     break
                 out_v = mesh.to_numpy()[0]
                 region = harm_region(harm, verts, pv, out_v[:len(collapsed.verts)], lam, config.guard,

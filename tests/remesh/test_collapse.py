@@ -194,6 +194,44 @@ def test_pipeline_collapse_is_valid_sharp_and_smaller(cube):
     assert len(on["snapped"]) == len(on["verts"]) and on["owner"].max() < len(on["verts"])
 
 
+def test_harm_the_collapse_made_is_replayed_before_any_edit(cube, monkeypatch):
+    """A merged vertex off the surface is harm the guard cannot remove (a frozen vertex keeps
+    its collapsed place): it is measured on the collapsed mesh, and the collapse is replayed
+    around it before the first edit runs."""
+    import prs_jax.remesh.pipeline as P
+    from prs_jax.priors.providers import OracleProvider
+
+    shape = box_shape((1.0, 1.0, 1.0))
+    v, f, lam, _, _ = cube
+    calls = []
+    real_collapse, real_replay, real_edit = P.collapse_edges, P.replay_collapse, P._edit
+
+    def harmful_collapse(*a, **k):
+        r = real_collapse(*a, **k)
+        merged = np.flatnonzero(np.bincount(r.owner, minlength=len(r.verts)) > 1)
+        r.verts = r.verts.copy()
+        r.verts[merged[len(merged) // 2]] *= 1.0 + 3.0 * lam      # pushed 1.5λ out of the cube
+        calls.append("collapse")
+        return r
+
+    def replay(*a, **k):
+        calls.append("replay")
+        return real_replay(*a, **k)
+
+    def edit(*a, **k):
+        calls.append("edit")
+        return real_edit(*a, **k)
+
+    monkeypatch.setattr(P, "collapse_edges", harmful_collapse)
+    monkeypatch.setattr(P, "replay_collapse", replay)
+    monkeypatch.setattr(P, "_edit", edit)
+    provider = OracleProvider(shape.verts, shape.faces, shape.feature_edges)
+    out = P.remesh(v, f, provider, P.RemeshConfig(voxel_size=lam, collapse=CollapseConfig()), log=lambda *a, **k: None)
+    assert calls[:3] == ["collapse", "replay", "edit"] and calls.count("replay") == 1
+    guard = out["report"]["guard"]
+    assert guard["remaining_bad_samples"] == 0 and guard["remaining_bad_vertices"] == 0
+
+
 def test_replay_reproduces_the_first_run_and_keeps_frozen_vertices(cube):
     from prs_jax.remesh.collapse import replay_collapse
 
