@@ -125,23 +125,6 @@ class CollapseResult:
 
 
 # ------------------------------------------------------------------------------ geometry helpers
-def _dot(a, b):
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
-def _cross(a, b):
-    # by components: np.cross moves axes and costs several times more on these small arrays
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
-def _norm(a):
-    return np.sqrt(_dot(a, a))
-
-
 def point_triangle_distance(p, a, b, c) -> np.ndarray:
     """``f64[...]``: distance from points ``p`` to triangles ``(a, b, c)`` (all ``[..., 3]``).
     The projection onto the plane when it falls inside the triangle, else the nearest of the
@@ -175,7 +158,8 @@ def _point_triangle_distance_rows(p, a, b, c) -> np.ndarray:
 
 
 def _dot_rows(a, b):
-    # :func:`_dot` and :func:`_cross` for ``[3, N]`` arrays (one contiguous row per component)
+    # dot and cross products of ``[3, N]`` arrays, one contiguous row per component (np.cross and
+    # np.einsum move axes and cost several times more on these small arrays)
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
