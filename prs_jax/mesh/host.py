@@ -288,12 +288,20 @@ def _build_surface_query(v: np.ndarray, f: np.ndarray):
     return query
 
 
+def csr_groups(keys: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(order, starts)``: the rows of ``keys`` (ints in ``[0, n)``) grouped by key, in their
+    order within a group: key ``k``'s rows are ``order[starts[k]:starts[k + 1]]``."""
+    order = np.argsort(keys, kind="stable")
+    starts = np.zeros(n + 1, np.int64)
+    starts[1:] = np.cumsum(np.bincount(keys, minlength=n))
+    return order, starts
+
+
 def vertex_faces(faces, n_verts: int) -> tuple[np.ndarray, np.ndarray]:
     """``(corner_face, start)``: the faces around each of ``n_verts`` vertices as a CSR grouping
     of the corners (vertex ``k``'s faces are ``corner_face[start[k]:start[k + 1]]``, ascending)."""
-    f = np.asarray(faces, np.int64).reshape(-1)
-    by_vertex = np.argsort(f, kind="stable")
-    return by_vertex // 3, np.searchsorted(rows_at(f, by_vertex), np.arange(n_verts + 1))
+    by_vertex, start = csr_groups(np.asarray(faces, np.int64).reshape(-1), n_verts)
+    return by_vertex // 3, start
 
 
 def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -46,7 +46,15 @@ import dataclasses
 
 import numpy as np
 
-from prs_jax.mesh.host import rows_at, rows_where, sorted_contains, surface_distance_to, unique_edges, vertex_faces
+from prs_jax.mesh.host import (
+    csr_groups,
+    rows_at,
+    rows_where,
+    sorted_contains,
+    surface_distance_to,
+    unique_edges,
+    vertex_faces,
+)
 from prs_jax.remesh.invariants import RemeshLimits
 
 __all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "replay_collapse", "point_triangle_distance"]
@@ -183,14 +191,6 @@ def _triangle_quality(p0, p1, p2):
     return 0.5 * n, np.where(product > 0, n / np.where(product > 0, root, 1.0), 0.0), normal
 
 
-def _csr(keys: np.ndarray, n: int):
-    """``(order, starts)``: the rows of ``keys`` grouped by key (``order[starts[k]:starts[k+1]]``)."""
-    order = np.argsort(keys, kind="stable")
-    starts = np.zeros(n + 1, np.int64)
-    starts[1:] = np.cumsum(np.bincount(keys, minlength=n))
-    return order, starts
-
-
 def _gather(order, starts, rows: np.ndarray):
     """For each of ``rows``, its group's members: ``(row_of_pair i64[P], member i64[P])``."""
     first = rows_at(starts, rows)
@@ -279,12 +279,12 @@ def _check(verts, faces, cand, pos, bound, samples_csr, input_points, lam, confi
         sample = np.concatenate([su, sv])
         # pairs (sample, face of the same candidate)
         keep_face = rows_at(ok, row)
-        f_order, f_starts = _csr(rows_where(row, keep_face), c)
+        f_order, f_starts = csr_groups(rows_where(row, keep_face), c)
         pair_s, pair_f = _gather(f_order, f_starts, srow)
         tri = np.take(new, rows_at(np.flatnonzero(keep_face), pair_f), axis=2)
         d = _point_triangle_distance_rows(np.take(input_points, rows_at(sample, pair_s), axis=1),
                                           tri[:, 0], tri[:, 1], tri[:, 2])
-        s_ord, s_st = _csr(pair_s, len(sample))
+        s_ord, s_st = csr_groups(pair_s, len(sample))
         nearest = _segment_min(d, s_ord, s_st)
         err_live = np.zeros(c)
         np.maximum.at(err_live, srow, nearest / lam)
@@ -303,11 +303,11 @@ LINK_CHUNK = 65536
 
 def _rings(edges, n: int):
     """Every vertex's neighbours over ``edges``: ``(order, starts, other, ring_of, degree)``, the
-    :func:`_csr` grouping of both halves of every edge by their first end, each half's other
-    end, those other ends in grouped order (``ring_of[starts[k]:starts[k+1]]``: vertex k's
-    neighbours) and each vertex's degree."""
+    :func:`~prs_jax.mesh.host.csr_groups` grouping of both halves of every edge by their first end,
+    each half's other end, those other ends in grouped order (``ring_of[starts[k]:starts[k+1]]``:
+    vertex k's neighbours) and each vertex's degree."""
     halves = np.concatenate([edges, edges[:, ::-1]])
-    order, starts = _csr(halves[:, 0], n)
+    order, starts = csr_groups(halves[:, 0], n)
     other = halves[:, 1].copy()
     return order, starts, other, rows_at(other, order), starts[1:] - starts[:-1]
 
@@ -359,8 +359,9 @@ def _dilate(mask, edges, hops: int):
 
 
 def _segment_min(values, order, starts):
-    """Per group of a :func:`_csr` grouping, the smallest of ``values[order]`` (inf if empty):
-    one sorted segment reduction, several times faster than ``np.minimum.at``."""
+    """Per group of a :func:`~prs_jax.mesh.host.csr_groups` grouping, the smallest of
+    ``values[order]`` (inf if empty): one sorted segment reduction, several times faster than
+    ``np.minimum.at``."""
     out = np.full(len(starts) - 1, np.inf)
     filled = starts[1:] > starts[:-1]
     if len(order):
@@ -489,7 +490,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             reasons["valence"] += int((link & ~valence).sum())
             return link & valence, link & ~valence
         vf_csr = vertex_faces(f, n0)
-        s_csr = _csr(owner, n0)
+        s_csr = csr_groups(owner, n0)
         v_rows = np.ascontiguousarray(v.T)
         face_quality = _triangle_quality(*(np.take(v_rows, f[:, k], axis=1) for k in range(3)))
         mean_area = float(np.mean(face_quality[0]))

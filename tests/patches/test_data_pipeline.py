@@ -240,7 +240,7 @@ def test_numpy_patch_geometry_equals_the_jitted_mesh_core():
     assert open_patches > 0      # patches have a boundary: the one-face edges are exercised
 
 
-def test_patch_inputs_drop_oversized_and_broken_patches_and_keep_the_rest_as_they_are():
+def test_patch_inputs_drop_oversized_and_broken_patches_and_keep_the_rest_as_they_are(monkeypatch):
     """patch_inputs in chunks: a patch over the capacities and a non-manifold one (a fin of
     three faces on one edge) are dropped, ``kept`` names the others, and their rows are what
     they get without the dropped patches, across a chunk boundary."""
@@ -259,12 +259,9 @@ def test_patch_inputs_drop_oversized_and_broken_patches_and_keep_the_rest_as_the
                 faces=np.concatenate([p.faces, [[a, b, p.faces[1, 2]], [b, a, p.faces[2, 2]]]]))
     assert len(fin.faces) <= I.capacities_for(500)[1]      # dropped by its topology, not its size
     mixed = [good[0], big, good[1], fin, *good[2:]]
-    chunk = I.GEOMETRY_CHUNK
-    try:
-        I.GEOMETRY_CHUNK = 3                     # the broken patch and a good one share a chunk
-        got = I.patch_inputs(c.verts, mixed, lam, patch_size=500)
-    finally:
-        I.GEOMETRY_CHUNK = chunk
+    monkeypatch.setattr(I, "GEOMETRY_CHUNK", 3)  # the broken patch and a good one share a chunk
+    got = I.patch_inputs(c.verts, mixed, lam, patch_size=500)
+    monkeypatch.undo()
     want = I.patch_inputs(c.verts, good, lam, patch_size=500)
     np.testing.assert_array_equal(got["kept"], [0, 2, 4, 5, 6])
     assert set(got) == set(want)
