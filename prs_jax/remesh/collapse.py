@@ -358,6 +358,14 @@ def _dilate(mask, edges, hops: int):
     return out
 
 
+def _dilate_faces(mask, faces):
+    """``mask`` grown by one ring over the edges of ``faces``: every vertex of a face that holds a
+    marked vertex (the same as :func:`_dilate` over the faces' edges, without finding them)."""
+    out = mask.copy()
+    out[rows_where(faces, mask[faces].any(1)).ravel()] = True
+    return out
+
+
 def _segment_min(values, order, starts):
     """Per group of a :func:`~prs_jax.mesh.host.csr_groups` grouping, the smallest of
     ``values[order]`` (inf if empty): one sorted segment reduction, several times faster than
@@ -447,6 +455,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         failed_valence = keys_all[stale_valence & cand_mask]
         cand_mask &= ~(stale | stale_valence)
         cand = rows_where(edges, cand_mask)
+        cand_keys = rows_where(keys_all, cand_mask)
         if len(cand) == 0:
             break
         checked += len(cand)
@@ -579,8 +588,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             side_w = np.zeros(len(win), np.int64)
             good[link], side_w[link] = evaluate(win[link])
             # what fails here fails again until a collapse reaches its inputs (``dirty``)
-            failed = np.concatenate([failed, (u * n0 + w)[win[~good & ~by_valence]]])
-            failed_valence = np.concatenate([failed_valence, (u * n0 + w)[win[by_valence]]])
+            failed = np.concatenate([failed, cand_keys[win[~good & ~by_valence]]])
+            failed_valence = np.concatenate([failed_valence, cand_keys[win[by_valence]]])
             won = win[good]
             take[won] = True
             side[won] = side_w[good]
@@ -661,13 +670,14 @@ def replay_collapse(verts, faces, first: CollapseResult, *, target=None, has_tar
     differs = np.zeros(n0, bool) if frozen is None else np.array(frozen, bool)
     history, applied, skipped = [], 0, 0
     for keep, gone, pos, tk, hk in first.history:
-        edges = unique_edges(f)[0]
-        near = _dilate(differs, edges, 1)
+        # one ring over the faces' edges, found from the faces (a sort of the edges per round
+        # was most of a replay's time)
+        near = _dilate_faces(differs, f)
         skip = near[keep] | near[gone]
         if skip.any():
             ends = np.zeros(n0, bool)
             ends[keep[skip]] = ends[gone[skip]] = True
-            differs |= _dilate(ends, edges, 1)
+            differs |= _dilate_faces(ends, f)
         ok = ~skip
         keep, gone = keep[ok], gone[ok]
         v[keep], tgt[keep], has[keep] = pos[ok], tk[ok], hk[ok]

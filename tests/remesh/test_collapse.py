@@ -88,6 +88,25 @@ def test_length_order_is_lexsorts_with_ties_broken_by_the_second_key():
     np.testing.assert_array_equal(_length_order(distinct, rng.random(300)), np.argsort(distinct))
 
 
+def test_one_ring_from_faces_is_the_one_ring_over_their_edges(cube):
+    """The replay's face-based dilation marks exactly the vertices one edge away (or marked),
+    counted from the edge list by brute force."""
+    from prs_jax.mesh.host import unique_edges
+    from prs_jax.remesh.collapse import _dilate_faces
+
+    rng = np.random.default_rng(4)
+    faces = cube[1]
+    edges = unique_edges(faces)[0]
+    n = int(faces.max()) + 1
+    for share in (0.0, 0.01, 0.2):
+        mask = rng.random(n) < share
+        expected = mask.copy()
+        for a, b in edges:
+            if mask[a] or mask[b]:
+                expected[a] = expected[b] = True
+        np.testing.assert_array_equal(_dilate_faces(mask, faces), expected)
+
+
 def test_collapse_without_targets_stays_valid_on_the_input_and_keeps_input_vertices(cube):
     v, f, lam, _, _ = cube
     r = collapse_edges(v, f, voxel_size=lam)
