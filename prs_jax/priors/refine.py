@@ -78,9 +78,6 @@ class RefineConfig:
       facet_radius: a target of two plane sides is withdrawn where the input's vertices within
         this many λ of it show a facet between the sides (:func:`_facet_doubts`,
         ``docs/decisions/facet-rule.md``).
-      split_gap: a split whose halves are too wide for ``split_spread_deg`` is kept where the
-        halves' normals are this far apart along the axis between their means (a crease between
-        two curved sides; a smooth wall's normals fill the gap; None: off).
     None switches a rule off.
     """
 
@@ -92,7 +89,6 @@ class RefineConfig:
     confirm_radius: float | None = None
     confirm_tol: float = 0.05
     facet_radius: float | None = 2.0
-    split_gap: float | None = None
 
     def kwargs(self) -> dict:
         """These settings as :func:`refine_snap_targets` keywords."""
@@ -140,8 +136,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         rms_switch: float = 0.05, split_rms: float | None = None,
                         split_gain: float = 0.5, split_spread_deg: float | None = 10.0,
                         max_surface_dist: float | None = None, confirm_radius: float | None = None,
-                        confirm_tol: float = 0.05, facet_radius: float | None = None,
-                        split_gap: float | None = None):
+                        confirm_tol: float = 0.05, facet_radius: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -216,7 +211,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
                   n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
-                  split_gain=split_gain, split_spread_deg=split_spread_deg, split_gap=split_gap,
+                  split_gain=split_gain, split_spread_deg=split_spread_deg,
                   surface=None if max_surface_dist is None else (surface_distance_to(v, f), max_surface_dist * lam),
                   facets=None if facet_radius is None else (cKDTree(v), facet_radius * lam))
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
@@ -327,10 +322,8 @@ def _two_normal_clusters(n, seg, n_seg, iters: int = 3):
     """Per segment (``seg`` sorted, ``n_seg`` segments), a split of the unit normals ``n f64[P, 3]``
     into two clusters by 2-means on the sphere, seeded with the normal farthest from the
     segment's mean and the normal farthest from that one. Returns ``second bool[P]`` (True: the
-    second cluster), ``spread f64[n_seg, 2]``: each cluster's mean angle (radians) from its
-    mean normal (0 for an empty cluster), and ``gap f64[n_seg]``: how far apart the clusters'
-    normals lie along the unit axis from the first's mean to the second's (the second's smallest
-    projection minus the first's largest; -inf for an empty cluster)."""
+    second cluster) and ``spread f64[n_seg, 2]``: each cluster's mean angle (radians) from its
+    mean normal (0 for an empty cluster)."""
     first = np.searchsorted(seg, np.arange(n_seg))
 
     def seg_mean(w):
@@ -355,18 +348,10 @@ def _two_normal_clusters(n, seg, n_seg, iters: int = 3):
     key = seg * 2 + second
     spread = (np.bincount(key, weights=ang, minlength=2 * n_seg)
               / np.maximum(np.bincount(key, minlength=2 * n_seg), 1)).reshape(n_seg, 2)
-    axis = cb - ca
-    axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
-    proj = np.einsum("pk,pk->p", n, axis[seg])
-    low = np.full(n_seg, -np.inf)       # the first cluster's largest projection
-    high = np.full(n_seg, np.inf)       # the second's smallest
-    np.maximum.at(low, rows_where(seg, ~second), rows_where(proj, ~second))
-    np.minimum.at(high, rows_where(seg, second), rows_where(proj, second))
-    gap = np.where(np.isfinite(low) & np.isfinite(high), high - low, -np.inf)
-    return second, spread, gap
+    return second, spread
 
 
-def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg=None, split_gap=None):
+def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg=None):
     """Sides split locally: a (query, side) group that no plane or quadric fits (RMS residual
     above ``split_rms`` λ: typically two sides joined through a hole in the predicted band) is
     split in two by its points' normals; the split is kept when both halves can be fitted, each
@@ -383,7 +368,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
     sel = np.repeat(cand, fit["size"])
     pair_p = rows_where(fit["pair_p"], sel)
     seg = np.repeat(np.arange(n_cand), fit["size"][cand_idx])
-    second, spread, gap = _two_normal_clusters(rows_at(vn, pair_p), seg, n_cand)
+    second, spread = _two_normal_clusters(rows_at(vn, pair_p), seg, n_cand)
     key = seg * 2 + second
     sub = _fit_groups(v, rows_where(fit["pair_q"], sel), pair_p, rows_where(fit["dist"], sel), key, lam, min_points, vn)
     parent = np.unique(key) // 2      # the sub groups' parents (sub groups come sorted by key)
@@ -392,11 +377,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
     np.maximum.at(worst, parent, sub["rms"])
     take = both & (worst < split_gain * fit["rms"][cand_idx])
     if split_spread_deg is not None:
-        tight = spread.max(axis=1) <= np.deg2rad(split_spread_deg)
-        if split_gap is not None:
-            # two curved sides meeting at a crease: wide halves whose normals do not overlap
-            tight |= gap >= split_gap
-        take &= tight
+        take &= spread.max(axis=1) <= np.deg2rad(split_spread_deg)
     if not take.any():
         return fit
     keep_old = np.ones(len(cand), bool)
@@ -407,7 +388,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
 
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
                    max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
-                   split_spread_deg=None, split_gap=None, surface=None, facets=None):
+                   split_spread_deg=None, surface=None, facets=None):
     """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
@@ -424,7 +405,7 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     # one (query vertex, side) group per distinct key
     fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points, vn)
     if split_rms is not None:
-        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg, split_gap)
+        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
     gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
     G = len(gq)
     if max_side_rms is not None:
