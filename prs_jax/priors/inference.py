@@ -70,6 +70,13 @@ class InferenceConfig:
     # predict. Such patches are a growing share at high resolution (18-57% of the patches of
     # test:0/1 at 320 voxels). None runs the flip prior on every patch.
     flip_skip_flat_deg: float | None = 1.0
+    # The fields prior skips the patches in which no two adjacent faces differ by more than this
+    # angle: a patch with no feature is excluded from the fusion (exclude_threshold), and on every
+    # such patch measured (validation shapes, 1M faces, the real meshes at 128 voxels) the
+    # network's q10 is 3.93λ or more, far above the 2λ threshold, so the fields are the same
+    # without running it there (docs/decisions/flat-patch-skip.md). A 30° feature would need six
+    # faces across its bevel to hide under 5°. None runs the fields prior on every patch.
+    fields_skip_flat_deg: float | None = 5.0
     # Test-time augmentation of the fields priors: every patch also in tta - 1 random rotations
     # about its seed vertex (tta_rotations, seeded by tta_seed), averaged (average_rotated).
     # 1 = off (the default: it multiplies the networks' time by tta).
@@ -323,6 +330,13 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     v = np.asarray(verts, np.float64)
     lam = float(voxel_size)
     patches = dense_patches(v, faces, lam, cfg) if patches is None else patches
+    skipped = 0
+    if cfg.fields_skip_flat_deg is not None and len(patches):
+        bent = nonflat_vertices(v, np.asarray(faces, np.int64), cfg.fields_skip_flat_deg)
+        nonflat = [p for p in patches if bent[p.vert_ids].any()]
+        if nonflat:                     # a mesh of planar patches only runs them all, as before
+            skipped = len(patches) - len(nonflat)
+            patches = nonflat
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     if len(inp["kept"]) == 0:
         raise ValueError("no patch could be built from this mesh")
@@ -373,11 +387,12 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
         extra = dict(band=np.where(count > 0, np.clip(b[:, 0], 0.0, 1.0), 0.0).astype(np.float32),
                      band_spread=b_spread.astype(np.float32))
     if progress:
-        progress(f"priors: {len(inp['kept'])} patches, {int((~use).sum())} excluded (no feature)")
+        progress(f"priors: {len(inp['kept']) + skipped} patches, {int((~use).sum()) + skipped} excluded "
+                 f"(no feature; {skipped} of them planar, not run)")
     return dict(distance=d.astype(np.float32), direction=r.astype(np.float32),
                 distance_spread=d_spread.astype(np.float32),
                 direction_spread=r_spread.astype(np.float32), count=count,
-                patches=int(len(inp["kept"])), excluded=int((~use).sum()),
+                patches=int(len(inp["kept"])) + skipped, excluded=int((~use).sum()) + skipped, skipped=skipped,
                 seconds=time.perf_counter() - t0, **extra)
 
 

@@ -81,6 +81,28 @@ def test_flip_prior_skips_planar_patches_only():
     assert agree.mean() > 0.97
 
 
+def test_the_fields_prior_skips_planar_patches_with_the_same_fields():
+    """A planar patch is excluded from the fusion by what the network says there (no feature),
+    so predict_fields skips it without changing any fused value: on a rotated flat box at 80
+    voxels some patches are skipped and every output equals that of the run without the skip."""
+    import dataclasses
+
+    from prs_jax.priors import load_priors_dir
+    from prs_jax.priors.inference import InferenceConfig, predict_fields
+    from prs_jax.shapes import box_shape
+
+    fields, _ = load_priors_dir("default")
+    c = make_coarse(box_shape((1.0, 0.9, 0.2)), seed=3, resolution=80, collapse_fraction=None)
+    cfg = InferenceConfig.from_cards(fields)
+    skip = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size, cfg)
+    full = predict_fields(fields, c.mc_verts, c.mc_faces, c.voxel_size,
+                          dataclasses.replace(cfg, fields_skip_flat_deg=None))
+    assert skip["skipped"] > 0 and full["skipped"] == 0
+    assert (skip["patches"], skip["excluded"]) == (full["patches"], full["excluded"])
+    for key in ("distance", "direction", "distance_spread", "direction_spread", "count", "band", "band_spread"):
+        np.testing.assert_array_equal(skip[key], full[key], err_msg=key)
+
+
 def test_the_card_distance_calibration_maps_each_patch_before_fusion():
     """predict_fields applies the card's distance map to every patch's d̂ before fusing (a linear
     map commutes with the weighted fusion, so halving the map halves the fused distances), and a
