@@ -19,9 +19,11 @@ imported then. tests/mesh/test_io.py checks that both paths give the same arrays
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -74,12 +76,29 @@ _OBJ_OTHER_LINE = re.compile(
     rb"|#[^\n]*|)[ \t\r]*$)[^\n]*", re.MULTILINE)
 
 
+_OBJ_FIRST_FACE = re.compile(rb"^f", re.MULTILINE)
+
+
 def _read_plain_obj(path: Path):
     """``(verts f64[V, 3], faces i64[F, 3])`` of an OBJ holding only vertex and triangle lines,
     or None when the file has anything else (or a number does not parse): trimesh reads it."""
     data = path.read_bytes()
     if _OBJ_OTHER_LINE.search(data):
         return None
+    first_f = _OBJ_FIRST_FACE.search(data)
+    last_v = data.rfind(b"\nv")
+    if first_f is not None and (data.startswith(b"v") or last_v >= 0) and last_v < first_f.start():
+        # the usual layout, every vertex line before every face line: each run is one call of
+        # numpy's C reader (0.5 s for a 1M-face mesh, against 2 s for the line lists below)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)          # loadtxt: "input contained no data"
+                verts = np.loadtxt(io.BytesIO(data[:first_f.start()]), usecols=(1, 2, 3), ndmin=2)
+                faces = np.loadtxt(io.BytesIO(data[first_f.start():]), usecols=(1, 2, 3), dtype=np.int64,
+                                   ndmin=2)
+        except ValueError:       # a token that is not a number: trimesh's message
+            return None
+        return verts.reshape(-1, 3), faces.reshape(-1, 3) - 1
     lines = data.split(b"\n")
     vlines = [line[1:] for line in lines if line.startswith(b"v")]
     flines = [line[1:] for line in lines if line.startswith(b"f")]

@@ -92,6 +92,10 @@ def _trimesh_load(path):
     ("negative.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -2 -3\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
     ("slashes.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1//1 3//1 2//1\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
     ("group.obj", "o part\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", False),
+    # vertex lines after face lines: read line by line instead of as two blocks
+    ("interleaved.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 3 2\nv 0 0 1\nf 1 2 4\nf 2 3 4\nf 1 4 3\n", True),
+    ("comments.obj", "v 0 0 0\n# a note\nv 1 0 0\nv 0 1 0\nv 0 0 1\n\n# faces\nf 1 3 2\nf 1 2 4\n\n"
+                     "f 2 3 4\nf 1 4 3", True),
 ])
 def test_the_plain_obj_reader_takes_only_plain_files_and_agrees_with_trimesh(tmp_path, name, text, plain):
     from prs_jax.mesh import io
