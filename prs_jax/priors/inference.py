@@ -73,7 +73,7 @@ class InferenceConfig:
     # The fields prior skips the patches in which no two adjacent faces differ by more than this
     # angle: a patch with no feature is excluded from the fusion (exclude_threshold), and on every
     # such patch measured (validation shapes, 1M faces, the real meshes at 128 voxels) the
-    # network's q10 is 3.93λ or more, far above the 2λ threshold, so the fields are the same
+    # network's q10 is 3.95λ or more, far above the 2λ threshold, so the fields are the same
     # without running it there (docs/decisions/flat-patch-skip.md). A 30° feature would need six
     # faces across its bevel to hide under 5°. None runs the fields prior on every patch.
     fields_skip_flat_deg: float | None = 5.0
@@ -315,6 +315,16 @@ def fuse_vertex_values(values, vert_ids, weights_sigma, n_verts: int, *, fusion:
     return fused, spread, count
 
 
+def _nonflat_patches(verts, faces, patches, max_deg: float | None) -> list:
+    """The patches holding two adjacent faces whose normals differ by more than ``max_deg``
+    (all of them when ``max_deg`` is None): the others are flat, and both priors know their
+    answer there without the network (``docs/decisions/flat-patch-skip.md``)."""
+    if max_deg is None or not len(patches):
+        return list(patches)
+    bent = nonflat_vertices(verts, np.asarray(faces, np.int64), max_deg)
+    return [p for p in patches if bent[p.vert_ids].any()]
+
+
 def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig = InferenceConfig(),
                    *, patches=None, progress=None, show_progress: bool = False) -> dict:
     """Fused distance (λ) and direction fields of a full mesh from the field priors.
@@ -330,13 +340,9 @@ def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig
     v = np.asarray(verts, np.float64)
     lam = float(voxel_size)
     patches = dense_patches(v, faces, lam, cfg) if patches is None else patches
-    skipped = 0
-    if cfg.fields_skip_flat_deg is not None and len(patches):
-        bent = nonflat_vertices(v, np.asarray(faces, np.int64), cfg.fields_skip_flat_deg)
-        nonflat = [p for p in patches if bent[p.vert_ids].any()]
-        if nonflat:                     # a mesh of planar patches only runs them all, as before
-            skipped = len(patches) - len(nonflat)
-            patches = nonflat
+    nonflat = _nonflat_patches(v, faces, patches, cfg.fields_skip_flat_deg)
+    skipped = len(patches) - len(nonflat) if nonflat else 0
+    patches = nonflat or patches        # a mesh of flat patches only runs them all, as before
     inp = patch_inputs(v, patches, lam, patch_size=cfg.patch_size)
     if len(inp["kept"]) == 0:
         raise ValueError("no patch could be built from this mesh")
@@ -407,12 +413,8 @@ def predict_improvement(prior, verts, faces, voxel_size: float,
     f = np.asarray(faces, np.int64)
     lam = float(voxel_size)
     patches = dense_patches(v, f, lam, cfg) if patches is None else patches
-    skipped = 0
-    if cfg.flip_skip_flat_deg is not None and len(patches):
-        bent = nonflat_vertices(v, f, cfg.flip_skip_flat_deg)
-        kept = [p for p in patches if bent[p.vert_ids].any()]
-        skipped = len(patches) - len(kept)
-        patches = kept
+    kept = _nonflat_patches(v, f, patches, cfg.flip_skip_flat_deg)
+    skipped, patches = len(patches) - len(kept), kept
     edges = unique_edges(f)[0]
     if not patches:             # a planar mesh: nothing can improve
         return dict(edges=edges, probability=np.zeros(len(edges), np.float32),
