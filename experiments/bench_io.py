@@ -5,8 +5,9 @@ process, optionally against a baseline commit's ``io.py``.
         --out experiments/results/bench_io.md
 
 The inputs are ``stage_cases``'s MC33 meshes, written once as OBJ (this checkout's writer) and as
-binary PLY. Each version loads each file (welding included, as ``prs remesh`` reads its input)
-and writes it back, ``--repeats`` times, the versions interleaved. The result column is the
+binary PLY. Each version loads each file once untimed (the first PLY load imports trimesh), then
+loads it (welding included, as ``prs remesh`` reads its input) and writes it back, ``--repeats``
+times, the versions interleaved. The result column is the
 sha256 of the loaded arrays and of the bytes written, so a version that reads or writes
 differently says so.
 """
@@ -19,7 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from perf_common import module_at, stage_arguments, stage_cases  # shared perf helpers
+from perf_common import module_at, speed_cells, stage_arguments, stage_cases  # shared perf helpers
 
 from prs_jax.results import write_markdown
 
@@ -31,8 +32,8 @@ def main(argv=None):
     versions = [("this checkout", current)]
     if args.baseline:
         versions.insert(0, (f"baseline `{args.baseline}`", module_at(args.baseline, "prs_jax/mesh/io.py")))
-    lines = ["| input | faces | format | version | load median s | save median s | load speed-up | result |",
-             "|" + " --- |" * 8]
+    lines = ["| input | faces | format | version | save median s | load median s | load, all s | load speed-up "
+             "| result |", "|" + " --- |" * 9]
     work = Path(tempfile.mkdtemp(prefix="prs_bench_io_"))
     for label, v, f, _ in stage_cases(args.gt, args.resolution, args.faces, args.shape):
         for fmt in ("obj", "ply"):
@@ -41,6 +42,8 @@ def main(argv=None):
             loads = {name: [] for name, _ in versions}
             saves = {name: [] for name, _ in versions}
             digest = {}
+            for _, module in versions:          # warm-up: the first PLY load imports trimesh
+                module.load_mesh(path)
             for _ in range(args.repeats):
                 for name, module in versions:
                     t0 = time.perf_counter()
@@ -54,12 +57,9 @@ def main(argv=None):
                     h = hashlib.sha256(np.ascontiguousarray(lv).tobytes() + np.ascontiguousarray(lf).tobytes())
                     h.update(out.with_suffix(f".{fmt}").read_bytes())
                     digest[name] = h.hexdigest()[:12]
-            base = versions[0][0]
             for name, _ in versions:
-                ratio = "" if name == base else f"{np.median(np.array(loads[base]) / np.array(loads[name])):.2f}x"
-                same = "" if name == base else (" same as baseline" if digest[name] == digest[base] else " differs")
-                lines.append(f"| {label} | {len(f)} | {fmt} | {name} | {np.median(loads[name]):.2f} | "
-                             f"{np.median(saves[name]):.2f} | {ratio} | `{digest[name]}`{same} |")
+                lines.append(f"| {label} | {len(f)} | {fmt} | {name} | {np.median(saves[name]):.2f} | "
+                             + speed_cells(loads, digest, name, versions[0][0]) + " |")
                 print(lines[-1], flush=True)
     text = write_markdown(args.out, "Reading and writing mesh files",
                           f"In process on this machine's CPU, medians of {args.repeats} interleaved repeats; load = "

@@ -22,8 +22,7 @@ from prs_jax.results import write_markdown
 
 
 def exclusion_rows(label, verts, faces, lam, fields, cfg, angles) -> list[str]:
-    from prs_jax.mesh.host import nonflat_vertices
-    from prs_jax.priors.inference import dense_patches, patch_inputs, run_model
+    from prs_jax.priors.inference import dense_patches, flat_patches, patch_inputs, run_model
 
     patches = dense_patches(verts, faces, lam, cfg)
     inp = patch_inputs(verts, patches, lam, patch_size=cfg.patch_size)
@@ -36,8 +35,7 @@ def exclusion_rows(label, verts, faces, lam, fields, cfg, angles) -> list[str]:
     kept = np.asarray(inp["kept"])
     rows = []
     for deg in angles:
-        bent = nonflat_vertices(verts, faces, deg)
-        flat = np.array([not bent[p.vert_ids].any() for p in patches])[kept]
+        flat = flat_patches(verts, faces, patches, deg)[kept]
         low = f"{q[flat].min():.2f}" if flat.any() else "-"
         rows.append(f"| {label} | {len(faces)} | {len(kept)} | {int((~used).sum())} | {deg:g}° | {int(flat.sum())} | "
                     f"{int((flat & used).sum())} | {low} |")

@@ -35,19 +35,11 @@ def fit_able_sides(verts, faces, near, lam, refine: R.RefineConfig) -> tuple[np.
     inner = R._targets_chunk
 
     def counting(v, vlab, side_idx, tree, qi, ref, lam_, radius, **kw):
-        pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam_, output_type="ndarray")
+        fit = R._side_groups(v, vlab, side_idx, tree, qi, lam_, radius, min_points=kw["min_points"], vn=kw["vn"],
+                             split_rms=kw["split_rms"], split_gain=kw["split_gain"],
+                             split_spread_deg=kw["split_spread_deg"])
         out = counts.setdefault(radius, np.full(len(v), -1, np.int64))
-        out[qi] = 0
-        if len(pairs):
-            pair_p = side_idx[pairs["j"]]
-            lab = vlab[pair_p]
-            pair_q = pairs["i"].astype(np.int64)
-            fit = R._fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam_,
-                                kw["min_points"], kw["vn"])
-            if kw["split_rms"] is not None:
-                fit = R._split_groups(v, kw["vn"], fit, lam_, kw["min_points"], kw["split_rms"], kw["split_gain"],
-                                      kw["split_spread_deg"])
-            out[qi] = np.bincount(fit["gq"][fit["good"]], minlength=len(qi))
+        out[qi] = 0 if fit is None else np.bincount(fit["gq"][fit["good"]], minlength=len(qi))
         return inner(v, vlab, side_idx, tree, qi, ref, lam_, radius, **kw)
 
     R._targets_chunk = counting

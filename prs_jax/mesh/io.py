@@ -23,7 +23,6 @@ import io
 import os
 import re
 import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -90,12 +89,10 @@ def _read_plain_obj(path: Path):
     if first_f is not None and (data.startswith(b"v") or last_v >= 0) and last_v < first_f.start():
         # the usual layout, every vertex line before every face line: each run is one call of
         # numpy's C reader (0.5 s for a 1M-face mesh, against 2 s for the line lists below)
+        # (each block holds at least one line of its kind, so loadtxt never finds it empty)
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)          # loadtxt: "input contained no data"
-                verts = np.loadtxt(io.BytesIO(data[:first_f.start()]), usecols=(1, 2, 3), ndmin=2)
-                faces = np.loadtxt(io.BytesIO(data[first_f.start():]), usecols=(1, 2, 3), dtype=np.int64,
-                                   ndmin=2)
+            verts = np.loadtxt(io.BytesIO(data[:first_f.start()]), usecols=(1, 2, 3), ndmin=2)
+            faces = np.loadtxt(io.BytesIO(data[first_f.start():]), usecols=(1, 2, 3), dtype=np.int64, ndmin=2)
         except ValueError:       # a token that is not a number: trimesh's message
             return None
         return verts.reshape(-1, 3), faces.reshape(-1, 3) - 1

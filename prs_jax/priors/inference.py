@@ -315,14 +315,20 @@ def fuse_vertex_values(values, vert_ids, weights_sigma, n_verts: int, *, fusion:
     return fused, spread, count
 
 
-def _nonflat_patches(verts, faces, patches, max_deg: float | None) -> list:
-    """The patches holding two adjacent faces whose normals differ by more than ``max_deg``
-    (all of them when ``max_deg`` is None): the others are flat, and both priors know their
-    answer there without the network (``docs/decisions/flat-patch-skip.md``)."""
+def flat_patches(verts, faces, patches, max_deg: float | None) -> np.ndarray:
+    """``bool[P]``: the patches in which no two adjacent faces' normals differ by more than
+    ``max_deg`` (none when ``max_deg`` is None). Both priors know their answer there without
+    the network (``docs/decisions/flat-patch-skip.md``)."""
     if max_deg is None or not len(patches):
-        return list(patches)
+        return np.zeros(len(patches), bool)
     bent = nonflat_vertices(verts, np.asarray(faces, np.int64), max_deg)
-    return [p for p in patches if bent[p.vert_ids].any()]
+    return np.array([not bent[p.vert_ids].any() for p in patches])
+
+
+def _nonflat_patches(verts, faces, patches, max_deg: float | None) -> list:
+    """The patches that :func:`flat_patches` does not call flat."""
+    flat = flat_patches(verts, faces, patches, max_deg)
+    return [p for p, skip in zip(patches, flat) if not skip]
 
 
 def predict_fields(priors, verts, faces, voxel_size: float, cfg: InferenceConfig = InferenceConfig(),

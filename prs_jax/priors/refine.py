@@ -386,6 +386,25 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
     return {k: np.concatenate([fit[k][keep_old], sub[k][keep_sub]]) for k in _GROUP_KEYS}
 
 
+def _side_groups(v, vlab, side_idx, tree, qi, lam, radius, *, min_points, vn=None, split_rms=None,
+                 split_gain=0.5, split_spread_deg=None):
+    """The (query vertex, side) groups of the side points within ``radius`` λ of the query
+    vertices ``qi``, fitted (:func:`_fit_groups`) and, with ``split_rms``, split inside the ball
+    (:func:`_split_groups`); None when no side point is that close."""
+    # every (query vertex, side point) pair within the ball, with its distance, as arrays
+    pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    pair_q = pairs["i"].astype(np.int64)
+    pair_p = side_idx[pairs["j"]]
+    lab = vlab[pair_p]
+    # one (query vertex, side) group per distinct key
+    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points, vn)
+    if split_rms is not None:
+        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
+    return fit
+
+
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
                    max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
                    split_spread_deg=None, surface=None, facets=None):
@@ -395,17 +414,10 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     best_rms = np.full(len(qi), np.inf)
     best_n = np.zeros((len(qi), 2, 3))        # the winning pair's outward normals
     best_plane = np.zeros(len(qi), bool)      # ... and whether both are planes
-    # every (query vertex, side point) pair within the ball, with its distance, as arrays
-    pairs = cKDTree(v[qi]).sparse_distance_matrix(tree, radius * lam, output_type="ndarray")
-    if len(pairs) == 0:
+    fit = _side_groups(v, vlab, side_idx, tree, qi, lam, radius, min_points=min_points, vn=vn, split_rms=split_rms,
+                       split_gain=split_gain, split_spread_deg=split_spread_deg)
+    if fit is None:
         return best, best_x, best_rms
-    pair_q = pairs["i"].astype(np.int64)
-    pair_p = side_idx[pairs["j"]]
-    lab = vlab[pair_p]
-    # one (query vertex, side) group per distinct key
-    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points, vn)
-    if split_rms is not None:
-        fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
     gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
     G = len(gq)
     if max_side_rms is not None:

@@ -349,20 +349,12 @@ def _common_neighbours(u, w, ring_of, starts, degree):
     return common, opp
 
 
-def _dilate(mask, edges, hops: int):
-    """``mask`` grown by ``hops`` rings over ``edges``: both ends of every edge that touches it."""
+def _dilate(mask, faces, hops: int = 1):
+    """``mask`` grown by ``hops`` rings over the edges of ``faces``: every vertex of a face that
+    holds a marked vertex (the faces' edges need not be found: the replay has no edge list)."""
     out = mask.copy()
     for _ in range(hops):
-        touch = rows_at(out, edges[:, 0]) | rows_at(out, edges[:, 1])
-        out[rows_where(edges, touch).ravel()] = True
-    return out
-
-
-def _dilate_faces(mask, faces):
-    """``mask`` grown by one ring over the edges of ``faces``: every vertex of a face that holds a
-    marked vertex (the same as :func:`_dilate` over the faces' edges, without finding them)."""
-    out = mask.copy()
-    out[rows_where(faces, mask[faces].any(1)).ravel()] = True
+        out[rows_where(faces, out[faces].any(1)).ravel()] = True
     return out
 
 
@@ -444,7 +436,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         # vertices of boundary / non-manifold edges, frozen vertices and their neighbours stay
         fixed = np.zeros(n0, bool)
         fixed[edges[counts != 2].ravel()] = True
-        near_stay = _dilate(fixed | blocked, edges, 1)
+        near_stay = _dilate(fixed | blocked, f)
         length = np.linalg.norm(rows_at(v, edges[:, 0]) - rows_at(v, edges[:, 1]), axis=1)
         cand_mask = (counts == 2) & (length < config.max_length * lam) & ~near_stay[edges].any(1)
         keys_all = edges[:, 0] * n0 + edges[:, 1]
@@ -623,8 +615,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         moved = np.zeros(n0, bool)
         moved[keep] = True
         mesh_edges = unique_edges(f)
-        dirty = _dilate(moved, mesh_edges[0], 1)
-        dirty2 = _dilate(dirty, mesh_edges[0], 1)
+        dirty = _dilate(moved, f)
+        dirty2 = _dilate(dirty, f)
     report = dict(checked=int(checked), applied=int(applied), rounds=int(rounds),
                   input_faces=int(f0), faces=int(len(f)), face_fraction=float(len(f) / max(f0, 1)),
                   rejected={k: int(x) for k, x in reasons.items() if x})
@@ -670,14 +662,13 @@ def replay_collapse(verts, faces, first: CollapseResult, *, target=None, has_tar
     differs = np.zeros(n0, bool) if frozen is None else np.array(frozen, bool)
     history, applied, skipped = [], 0, 0
     for keep, gone, pos, tk, hk in first.history:
-        # one ring over the faces' edges, found from the faces (a sort of the edges per round
-        # was most of a replay's time)
-        near = _dilate_faces(differs, f)
+        # the ring from the faces: sorting the edges each round was most of a replay's time
+        near = _dilate(differs, f)
         skip = near[keep] | near[gone]
         if skip.any():
             ends = np.zeros(n0, bool)
             ends[keep[skip]] = ends[gone[skip]] = True
-            differs |= _dilate_faces(ends, f)
+            differs |= _dilate(ends, f)
         ok = ~skip
         keep, gone = keep[ok], gone[ok]
         v[keep], tgt[keep], has[keep] = pos[ok], tk[ok], hk[ok]

@@ -210,7 +210,7 @@ __all__ = ["GuardConfig", "Harm", "HarmMeter", "STAY", "measure_harm", "harm_reg
 
 
 def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig | None, *, log=print,
-                          suffix: str = "", source=None, owner=None):
+                          suffix: str = "", source=None, owner=None, meter: HarmMeter | None = None):
     """The guard's loop. ``run(frozen, first) -> (mesh, snapped, report)`` edits the prepared
     mesh ``v`` with the vertices ``frozen`` (``bool[V]``, None: none) left as prepared. After each
     run the output is measured against the input ``(verts, faces)``; the harmed region
@@ -219,8 +219,9 @@ def freeze_until_harmless(run, verts, faces, v, lam: float, config: GuardConfig 
     config, one run and no measurement. Returns ``(mesh, snapped, report, frozen, log_entries,
     harm)`` (``harm``: the last measurement, None without a config). ``source``, ``owner``: the
     correspondence of the edited mesh's vertices and the input's (:meth:`HarmMeter.__call__`),
-    when the collapse made them differ."""
-    frozen, entries, harm, meter = None, [], None, None
+    when the collapse made them differ. ``meter``: a :class:`HarmMeter` of ``(verts, faces)`` the
+    caller already measures with (default: a new one)."""
+    frozen, entries, harm = None, [], None
     rounds = config.rounds if config is not None else 0
     for round_ in range(rounds + 1):
         mesh, snapped, report = run(frozen, round_ == 0)

@@ -421,11 +421,12 @@ def _allocate(v, f, capacity=None):
 
 
 def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: RemeshConfig, *, corners,
-                  suffix, log, stage_callback, ready=None, capacity=None, source=None, owner=None):
+                  suffix, log, stage_callback, ready=None, capacity=None, source=None, owner=None, meter=None):
     """One pass of :func:`_edit` on ``(v, f)`` under the do-no-harm guard (measured against the
     input ``(verts, faces)``; the loop is :func:`~prs_jax.remesh.guard.freeze_until_harmless`);
     ``capacity`` as in :func:`_allocate`; ``source``, ``owner``: the collapse's correspondence of
-    ``v`` and ``verts`` (:meth:`~prs_jax.remesh.guard.HarmMeter.__call__`). Returns ``(mesh,
+    ``v`` and ``verts`` (:meth:`~prs_jax.remesh.guard.HarmMeter.__call__`); ``meter``: a
+    :class:`~prs_jax.remesh.guard.HarmMeter` of ``(verts, faces)`` to measure with. Returns ``(mesh,
     snapped, report, frozen, guard_log, harm)``."""
     topology = []         # of allocate(v, f), made once: every round starts from it
 
@@ -441,7 +442,7 @@ def _guarded_edit(verts, faces, v, f, lam, fields, improvement_fn, config: Remes
                      ready=ready, topology=topology[0] if topology else None, capacity=capacity)
 
     return freeze_until_harmless(run, verts, faces, v, lam, config.guard, log=log, suffix=suffix, source=source,
-                                 owner=owner)
+                                 owner=owner, meter=meter)
 
 
 def _carried_fields(collapsed: CollapseResult, lam: float) -> FeatureFields:
@@ -534,6 +535,7 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
             # leaves harm, the collapse is replayed once more around that, and edited again
             collapse_frozen = None
             replayed = False
+            meter = HarmMeter(verts, faces) if config.guard is not None else None   # one for every measurement
             target, near = _snap_targets(pv, fields_p, lam, config)     # carried to the merged vertices
             for attempt in range(2):
                 t0 = time.perf_counter()
@@ -543,8 +545,8 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                     if config.guard is not None:
                         # harm the collapse itself made (a merge onto a wrong target) stays where
                         # the guard freezes it: the collapse is replayed around it before any edit
-                        pre = HarmMeter(verts, faces)(collapsed.verts, collapsed.faces, lam, config.guard,
-                                                      source=collapsed.source, owner=collapsed.owner)
+                        pre = meter(collapsed.verts, collapsed.faces, lam, config.guard, source=collapsed.source,
+                                    owner=collapsed.owner)
                         if pre.count:
                             collapse_frozen = harm_region(pre, verts, pv, collapsed.verts, lam, config.guard,
                                                           owner=collapsed.owner)
@@ -562,7 +564,7 @@ def _remesh(verts, faces, provider: FieldProvider, config: RemeshConfig, *, log:
                 mesh, snapped, report, frozen, guard_log, harm = _guarded_edit(
                     verts, faces, collapsed.verts, collapsed.faces, lam, _carried_fields(collapsed, lam),
                     improvement_fn, config, capacity=warmup.capacity, source=collapsed.source,
-                    owner=collapsed.owner, **edit)
+                    owner=collapsed.owner, meter=meter, **edit)
                 report = {"collapse": dict(collapsed.report, attempts=attempt + 1 + int(replayed)), **report}
                 if harm is None or harm.count == 0 or attempt == 1 or config.guard is None:
                     break

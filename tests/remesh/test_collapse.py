@@ -89,10 +89,10 @@ def test_length_order_is_lexsorts_with_ties_broken_by_the_second_key():
 
 
 def test_one_ring_from_faces_is_the_one_ring_over_their_edges(cube):
-    """The replay's face-based dilation marks exactly the vertices one edge away (or marked),
-    counted from the edge list by brute force."""
+    """The collapse's face-based dilation marks exactly the vertices one edge away (or marked),
+    counted from the edge list by brute force, and two hops are two such rings."""
     from prs_jax.mesh.host import unique_edges
-    from prs_jax.remesh.collapse import _dilate_faces
+    from prs_jax.remesh.collapse import _dilate
 
     rng = np.random.default_rng(4)
     faces = cube[1]
@@ -100,11 +100,15 @@ def test_one_ring_from_faces_is_the_one_ring_over_their_edges(cube):
     n = int(faces.max()) + 1
     for share in (0.0, 0.01, 0.2):
         mask = rng.random(n) < share
-        expected = mask.copy()
-        for a, b in edges:
-            if mask[a] or mask[b]:
-                expected[a] = expected[b] = True
-        np.testing.assert_array_equal(_dilate_faces(mask, faces), expected)
+        rings = [mask]
+        for _ in range(2):
+            grown = rings[-1].copy()
+            for a, b in edges:
+                if rings[-1][a] or rings[-1][b]:
+                    grown[a] = grown[b] = True
+            rings.append(grown)
+        np.testing.assert_array_equal(_dilate(mask, faces), rings[1])
+        np.testing.assert_array_equal(_dilate(mask, faces, 2), rings[2])
 
 
 def test_collapse_without_targets_stays_valid_on_the_input_and_keeps_input_vertices(cube):
