@@ -33,6 +33,7 @@ import argparse
 import hashlib
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -45,11 +46,15 @@ def main(argv=None):
     ap.add_argument("--resolution", type=int, default=96)
     ap.add_argument("--faces", type=int, nargs=2, metavar=("LO", "HI"),
                     help="inputs from LO to HI faces (instead of one --resolution), timed against the floor")
-    ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--jobs", nargs="+", default=["1", "2"],
+                    help="job counts to compare: whole numbers or auto (what prs remesh chooses)")
     ap.add_argument("--baseline", help="commit whose batches run beside this checkout's, interleaved")
     ap.add_argument("--repeats", type=int, default=1, help="runs per configuration (medians are reported)")
     ap.add_argument("--out", default="experiments/results/bench_batch.md")
     args = ap.parse_args(argv)
+    bad = [j for j in args.jobs if j != "auto" and not (j.isdigit() and int(j) >= 1)]
+    if bad:
+        ap.error(f"--jobs takes whole numbers >= 1 or auto, not {' '.join(bad)}")
     import trimesh
 
     from prs_jax.coarse import coarse_with_faces, make_coarse
@@ -78,10 +83,13 @@ def main(argv=None):
         n = len(inputs)
         times = {}          # (jobs, version) -> {"cold": [...], "warm": [...], "rss": [...]}
         floors = []         # per run: (prs mc's, dense) summed over the inputs
+        floor_cores = []    # per run: the floor's CPU seconds per wall second (the cores it kept busy)
         digests = {}
         for rep in range(args.repeats):
             if cases:       # the floor, making the inputs from their meshes at their λ, in this run
+                cpu, wall = time.process_time(), time.perf_counter()
                 runs = [input_floor(c.gt_verts, c.gt_faces, c.voxel_size) for c in cases]
+                floor_cores.append((time.process_time() - cpu) / (time.perf_counter() - wall))
                 floors.append((sum(r[0] for r in runs), sum(r[1] for r in runs)))
             for jobs in args.jobs:
                 for name, root, _ in (versions if rep % 2 == 0 else versions[::-1]):
@@ -126,7 +134,8 @@ def main(argv=None):
                          f"resolutions {min(resolutions)}-{max(resolutions)}): `prs mc`'s narrow-band distance grid "
                          f"and MC33 (`mc_from_mesh`) {med[0]:.1f} s in all, {med[0] / n:.2f} s per mesh; a dense "
                          f"libigl distance grid and scikit-image's marching cubes {med[1]:.1f} s in all, "
-                         f"{med[1] / n:.2f} s per mesh. A multiple is the median over runs of the batch's time / "
+                         f"{med[1] / n:.2f} s per mesh; the floors kept {np.median(floor_cores):.2f} cores busy "
+                         "(CPU seconds per wall second). A multiple is the median over runs of the batch's time / "
                          "that run's floor.")
         where = (f"at {min(resolutions)}-{max(resolutions)} voxels" if cases else f"at {args.resolution} voxels")
         desc = (f"{n} MC33 meshes of test:0-{n - 1} {where} ({min(faces)}-{max(faces)} faces, "

@@ -39,6 +39,76 @@ def _pin_batch_worker(counter, jobs: int, marks: str | None = None) -> None:
     os.sched_setaffinity(0, mine)
 
 
+# ``--jobs auto`` (auto_jobs): a file's bytes per face in each format, low enough that a face count
+# from the file size is an upper bound for the usual encodings (binary STL: 50 bytes a face;
+# binary PLY: 13 per face and 12 per vertex, about 19; OBJ and OFF text: about 15 per vertex
+# line and 22 per face line, about 37; text encodings are larger, so their counts come out high)
+BYTES_PER_FACE = {".stl": 50.0, ".ply": 19.0, ".obj": 30.0, ".off": 30.0}
+BYTES_PER_FACE_OTHER = 16.0
+AUTO_FACES_PER_JOB = 200_000
+"""Faces of the batch per extra worker under ``--jobs auto``. A worker's start-up (imports, loading
+the compiled stages: about 3 s warm, 15 s with an empty compilation cache) costs what remeshing
+about 50k faces costs (``experiments/results/profile_remesh*.md``), so a worker starts only where it
+has at least four times that to do: a batch of a few small meshes runs in one process."""
+JOB_MEMORY_BASE = 1.0 * 2**30
+JOB_MEMORY_PER_FACE = 1500.0
+"""Peak memory of one worker, bytes: base plus this per face of its largest input (measured: 1.35
+GiB for inputs of 30k-150k faces, 2.35 GiB at 1M faces; ``docs/decisions/speed-at-scale-and-batches.md``)."""
+
+
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _available_memory() -> float | None:
+    """Bytes of memory available to new processes (``MemAvailable``), or None where unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def estimated_faces(path) -> float:
+    """An upper bound on the faces of the mesh file ``path`` from its size (:data:`BYTES_PER_FACE`)."""
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError:
+        return 0.0
+    return size / BYTES_PER_FACE.get(p.suffix.lower(), BYTES_PER_FACE_OTHER)
+
+
+def auto_jobs(paths, *, cores: int | None = None, available: float | None = None) -> tuple[int, str]:
+    """The worker count of ``--jobs auto`` for the mesh files ``paths``, and why, in words: one
+    worker per usable core, no more than the files, than the batch's faces pay for
+    (:data:`AUTO_FACES_PER_JOB`), or than the available memory holds (:data:`JOB_MEMORY_BASE`
+    plus :data:`JOB_MEMORY_PER_FACE` per face of the largest file). On 2 cores two workers
+    remesh a batch of 20 meshes of 30k-150k faces 1.64x faster than one
+    (``docs/decisions/speed-at-scale-and-batches.md``); every count writes the same outputs."""
+    cores = _usable_cores() if cores is None else int(cores)
+    available = _available_memory() if available is None else available
+    faces = [estimated_faces(p) for p in paths]
+    total = float(sum(faces))
+    limits = {"cores": cores, "inputs": len(faces), "faces": max(1, int(total // AUTO_FACES_PER_JOB))}
+    if available is not None and faces:
+        limits["memory"] = max(1, int(available // (JOB_MEMORY_BASE + JOB_MEMORY_PER_FACE * max(faces))))
+    jobs = max(1, min(limits.values()))
+    binding = min(limits, key=lambda k: limits[k])
+    why = (f"{cores} usable cores, {len(faces)} inputs of about {total / 1e6:.2g}M faces in all"
+           + (f", {available / 2**30:.1f} GiB of memory available" if "memory" in limits else "")
+           + f"; bound by the {binding}")
+    return jobs, why
+
+
 FAULT_KILL_WORKER = "PRS_FAULT_KILL_WORKER"
 """Fault injection for the fault tests (``tests/cli/test_faults.py``): a batch worker that takes the
 input named ``STEM`` kills itself with SIGKILL, once per batch (``STEM:always``: every time)."""
@@ -201,6 +271,11 @@ def _remesh_batch(args, inputs, out) -> int:
         else:
             todo.append(k)
     written = 0
+    if args.jobs == "auto" and not getattr(args, "ray", None):
+        args.jobs, why = auto_jobs([jobs[k][1] for k in todo])
+        if not args.quiet:
+            print(f"remesh: {args.jobs} job{'s' if args.jobs > 1 else ''} (--jobs auto: {why})",
+                  file=sys.stderr, flush=True)
 
     def record(k, row):
         nonlocal written

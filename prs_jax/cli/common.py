@@ -65,6 +65,13 @@ def _remesh_collapse(args):
     return CollapseConfig(face_fraction=float(args.collapse))
 
 
+def _jobs_arg(text: str):
+    """argparse type of ``--jobs``: ``auto`` or an integer >= 1."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    return _positive_int(text)
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (one-line usage error otherwise)."""
     import argparse

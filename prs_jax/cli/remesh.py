@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from prs_jax.cli.batch import _remesh_batch
-from prs_jax.cli.common import _check_output_path, _collapse_fraction, _expand_inputs, _positive_int
+from prs_jax.cli.common import _check_output_path, _collapse_fraction, _expand_inputs, _jobs_arg, _positive_int
 from prs_jax.cli.errors import CLIError
 from prs_jax.cli.single import _remesh_one
 
@@ -13,8 +13,6 @@ def _cmd_remesh(args) -> int:
 
     if args.flip_sets < 0:
         raise CLIError("--flip-sets must be >= 0")
-    if args.jobs < 1:
-        raise CLIError("--jobs must be >= 1")
     if args.tta < 1:
         raise CLIError(f"--tta must be at least 1 (1 = no test-time augmentation), not {args.tta}")
     inputs = _expand_inputs(args.input)
@@ -42,8 +40,10 @@ def register(sub) -> None:
     r.add_argument("--skip-existing", action="store_true",
                    help="batch: skip inputs that OUTDIR/summary.csv lists as done with the same settings "
                         "and priors and whose output exists (resume an interrupted batch)")
-    r.add_argument("--jobs", type=int, default=1,
-                   help="batch: meshes remeshed in parallel, one process each on its share of the cores")
+    r.add_argument("--jobs", type=_jobs_arg, default="auto",
+                   help="batch: meshes remeshed in parallel, one process each on its share of the cores "
+                        "(default auto: one per core, as far as the batch's size and the free memory "
+                        "pay for one; the outputs are the same for every count)")
     r.add_argument("--ray", metavar="ADDRESS",
                    help="batch: run each mesh as a task on this Ray cluster (host:port; optional extra "
                         "[ray]; inputs and outputs travel as bytes, so no shared file system is needed)")

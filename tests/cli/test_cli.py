@@ -245,6 +245,7 @@ def test_batch_remesh_skips_a_bad_file_and_writes_a_summary(tmp_path, capsys):
     out = tmp_path / "out"
     code, stdout, err = run_cli(["remesh", folder, "-o", out, "--priors", "oracle", "--gt", gt], capsys)
     assert code == 2
+    assert "remesh: 1 job (--jobs auto:" in err      # a few small meshes: a worker would not pay its start-up
     assert "1 of 3 inputs failed" in err and "broken.stl" in err
     assert "box20.ply: prepare:" in err and "box24.ply: snap:" in err     # each log line names its file
     assert (out / "box20.ply").exists() and (out / "box24.ply").exists() and not (out / "broken.ply").exists()
@@ -273,7 +274,8 @@ def test_batch_remesh_skips_a_bad_file_and_writes_a_summary(tmp_path, capsys):
 def test_batch_with_two_jobs_gives_the_same_bytes(tmp_path, capsys):
     folder, gt = _batch_inputs(tmp_path)
     (folder / "broken.stl").unlink()
-    code1, _, _ = run_cli(["remesh", folder, "-o", tmp_path / "a", "--priors", "oracle", "--gt", gt, "-q"], capsys)
+    code1, _, _ = run_cli(["remesh", folder, "-o", tmp_path / "a", "--priors", "oracle", "--gt", gt, "-q",
+                           "--jobs", "1"], capsys)
     code2, _, _ = run_cli(["remesh", folder, "-o", tmp_path / "b", "--priors", "oracle", "--gt", gt, "-q",
                            "--jobs", "2"], capsys)
     assert code1 == 0 and code2 == 0
@@ -326,6 +328,56 @@ def test_batch_on_a_local_ray_cluster_gives_the_same_bytes(tmp_path, capsys, mon
     # a cluster that is not there: one line, nothing written
     code, _, err = run_cli(["remesh", folder, "-o", tmp_path / "none", "--ray", "127.0.0.1:1", *common], capsys)
     assert_one_line_error(code, err, "Ray cluster")
+
+
+def _sized_files(folder, sizes: dict):
+    """Files of the given byte sizes (sparse: nothing is written), by name."""
+    folder.mkdir(exist_ok=True)
+    for name, size in sizes.items():
+        with open(folder / name, "wb") as fh:
+            fh.truncate(int(size))
+    return [folder / name for name in sizes]
+
+
+def test_auto_jobs_takes_a_worker_per_core_where_the_batch_and_memory_pay_for_it(tmp_path):
+    from prs_jax.cli.batch import (
+        AUTO_FACES_PER_JOB,
+        BYTES_PER_FACE,
+        JOB_MEMORY_BASE,
+        JOB_MEMORY_PER_FACE,
+        auto_jobs,
+        estimated_faces,
+    )
+
+    big = 4 * AUTO_FACES_PER_JOB * BYTES_PER_FACE[".ply"]          # each file alone pays for 4 workers
+    many = _sized_files(tmp_path / "many", {f"m{i}.ply": big for i in range(6)})
+    jobs, why = auto_jobs(many, cores=4, available=None)
+    assert jobs == 4 and "bound by the cores" in why
+    jobs, why = auto_jobs(many[:2], cores=8, available=None)
+    assert jobs == 2 and "bound by the inputs" in why
+    # a few small meshes: one process (a worker's start-up would cost more than it saves)
+    small = _sized_files(tmp_path / "small", {"a.stl": 50 * 3000, "b.obj": 30 * 4000, "c.off": 30 * 1000})
+    jobs, why = auto_jobs(small, cores=8, available=None)
+    assert jobs == 1 and "bound by the faces" in why
+    # memory for two workers of the largest file, not three
+    per_job = JOB_MEMORY_BASE + JOB_MEMORY_PER_FACE * 4 * AUTO_FACES_PER_JOB
+    jobs, why = auto_jobs(many, cores=8, available=2.5 * per_job)
+    assert jobs == 2 and "bound by the memory" in why and "GiB of memory available" in why
+    jobs, _ = auto_jobs(many, cores=8, available=0.5 * per_job)
+    assert jobs == 1                                     # never fewer than one
+    # faces from bytes by format (binary STL spends 50 bytes a face, binary PLY about 19), any case
+    stl, ply = _sized_files(tmp_path / "fmt", {"x.STL": 5_000_000, "y.ply": 5_000_000})
+    assert estimated_faces(stl) == 100_000 and estimated_faces(ply) > 2.5 * estimated_faces(stl)
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two"])
+def test_remesh_refuses_a_bad_job_count_in_one_line(tmp_path, capsys, value):
+    # a usage error (argparse's usage and one error line), and nothing is written
+    with pytest.raises(SystemExit) as exc:
+        run_cli(["remesh", tmp_path / "a.ply", tmp_path / "b.ply", "-o", tmp_path / "out", "--jobs", value], capsys)
+    errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
+    assert exc.value.code == 2 and len(errors) == 1 and "argument --jobs" in errors[0]
+    assert not (tmp_path / "out").exists()
 
 
 def _affinity_after_a_pause(_):
