@@ -195,6 +195,17 @@ def code_version() -> str:
     return _VERSION
 
 
+def cache_is_cold() -> bool:
+    """Whether the cache is on (:func:`enable_compilation_cache`) but holds no exported program of
+    this code version (:func:`code_version`): a fresh cache, or the first run after an upgrade.
+    A process that starts then compiles every stage it runs; one that starts after another has
+    run loads them."""
+    if _EXPORT_DIR is None:
+        return False
+    folder = _EXPORT_DIR / code_version()
+    return not (folder.is_dir() and any(folder.glob("*.jaxexport")))
+
+
 def _signature(name, args, dynamic, static) -> str | None:
     import jax  # lazy: `prs --help` imports this module and must not pay for jax
 

@@ -138,3 +138,22 @@ def test_threads_that_call_one_signature_first_load_it_once(tmp_path, monkeypatc
     assert len(loads) == 1 and len(out) == 4
     for y in out:
         np.testing.assert_array_equal(y, 3 * np.arange(6.0))
+
+
+def test_cache_is_cold_until_a_program_of_this_code_version_is_exported(tmp_path, monkeypatch):
+    """A batch runs its first file alone where the cache is cold (prs_jax.cli.batch): cold means
+    the cache is on and holds no exported program of this code version."""
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", None)
+    assert not runtime.cache_is_cold()                                  # off: nothing to share
+    monkeypatch.setattr(runtime, "_EXPORT_DIR", tmp_path)
+    assert runtime.cache_is_cold()                                      # on, empty
+    (tmp_path / "0123456789abcdef").mkdir()
+    (tmp_path / "0123456789abcdef" / "old.jaxexport").write_bytes(b"x")
+    assert runtime.cache_is_cold()                                      # another version's only
+
+    @runtime.exported_jit
+    def double(x):
+        return 2 * x
+
+    np.testing.assert_array_equal(double(jnp.arange(3.0)), jnp.arange(3.0) * 2)
+    assert not runtime.cache_is_cold()

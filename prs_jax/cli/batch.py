@@ -296,6 +296,17 @@ def _remesh_batch(args, inputs, out) -> int:
             for k in todo:
                 record(k, _batch_worker(jobs[k]))
         else:
+            from prs_jax.runtime import cache_is_cold
+
+            if len(todo) > 1 and cache_is_cold():
+                # an empty cache: the first file here, so that the workers load its programs
+                # instead of each compiling them on its one core at the same time
+                if not args.quiet:
+                    print("remesh: the compilation cache is empty; the first input runs before the "
+                          f"{args.jobs} workers start, which then load its compiled stages",
+                          file=sys.stderr, flush=True)
+                record(todo[0], _batch_worker(jobs[todo[0]]))
+                todo = todo[1:]
             _pool_batch(args, jobs, todo, record)
     except KeyboardInterrupt:
         finished = sum(r is not None for r in rows)
