@@ -78,11 +78,6 @@ class RefineConfig:
       facet_radius: a target of two plane sides is withdrawn where the input's vertices within
         this many λ of it show a facet between the sides (:func:`_facet_doubts`,
         ``docs/decisions/facet-rule.md``).
-      curved_side_deg, curved_min_width: band faces that join no side form curved sides of their
-        own where adjacent normals agree within ``curved_side_deg`` (a fillet inside the band,
-        whose faces turn by more than ``side_normal_deg``); such a side is used in a ball only
-        where its points there span at least ``curved_min_width`` λ across (the bevel strip that
-        marching cubes cuts along a crease is narrower) (:func:`_curved_sides`).
     None switches a rule off.
     """
 
@@ -94,8 +89,6 @@ class RefineConfig:
     confirm_radius: float | None = None
     confirm_tol: float = 0.05
     facet_radius: float | None = 2.0
-    curved_side_deg: float | None = None
-    curved_min_width: float = 1.5
 
     def kwargs(self) -> dict:
         """These settings as :func:`refine_snap_targets` keywords."""
@@ -135,30 +128,6 @@ def _coplanar_components(verts, faces, keep, max_deg: float, min_faces: int = 3)
     return np.where(keep | (size[lab] >= min_faces), lab, -1)
 
 
-def _curved_sides(verts, faces, flab, max_deg: float, min_faces: int = 6) -> tuple[np.ndarray, int]:
-    """Side labels with curved sides added: the faces of no side (label -1) are linked where
-    adjacent normals agree within ``max_deg``; components of at least ``min_faces`` faces become
-    sides, labelled from the returned first curved label on (every other face keeps its label)."""
-    f = np.asarray(faces, np.int64)
-    free = flab < 0
-    start = int(flab.max()) + 1 if len(flab) else 0
-    if not free.any():
-        return flab, start
-    n, _ = face_normals(verts, f)
-    area = face_areas(verts, f)
-    ok_area = area > 1e-12 * np.median(area)
-    a, b = face_adjacency(f)
-    link = free[a] & free[b] & ok_area[a] & ok_area[b] & \
-        (np.einsum("ij,ij->i", n[a], n[b]) >= np.cos(np.deg2rad(max_deg)))
-    lab = _components(len(f), a[link], b[link])
-    size = np.bincount(lab)
-    take = free & (size[lab] >= min_faces)
-    _, comp = np.unique(lab[take], return_inverse=True)
-    out = flab.copy()
-    out[take] = start + comp
-    return out, start
-
-
 def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         radius: float = 8.0, min_points: int = 6, min_angle_deg: float = 20.0,
                         max_move: float = 2.5, n_sides: int = 3, hint=None,
@@ -167,8 +136,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
                         rms_switch: float = 0.05, split_rms: float | None = None,
                         split_gain: float = 0.5, split_spread_deg: float | None = 10.0,
                         max_surface_dist: float | None = None, confirm_radius: float | None = None,
-                        confirm_tol: float = 0.05, facet_radius: float | None = None,
-                        curved_side_deg: float | None = None, curved_min_width: float = 1.5):
+                        confirm_tol: float = 0.05, facet_radius: float | None = None):
     """Snap targets for the ``near`` vertices from planes fitted to the sides of the feature.
 
     Args:
@@ -227,10 +195,6 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
         flab = _face_components(f, keep)
     else:
         flab = _coplanar_components(v, f, keep, side_normal_deg)
-    curved = None
-    if curved_side_deg is not None:
-        flab, first_curved = _curved_sides(v, f, flab, curved_side_deg)
-        curved = (first_curved, curved_min_width)
     vlab = np.full(len(v), np.iinfo(np.int64).max)
     kept = np.nonzero(flab >= 0)[0]
     for c in range(3):
@@ -247,7 +211,7 @@ def refine_snap_targets(verts, faces, near: np.ndarray, voxel_size: float, *,
     ref = v[qi] if hint is None else np.asarray(hint, np.float64)[qi]
     common = dict(min_points=min_points, min_angle_deg=min_angle_deg, max_move=max_move,
                   n_sides=n_sides, max_side_rms=max_side_rms, vn=vn, split_rms=split_rms,
-                  split_gain=split_gain, split_spread_deg=split_spread_deg, curved=curved,
+                  split_gain=split_gain, split_spread_deg=split_spread_deg,
                   surface=None if max_surface_dist is None else (surface_distance_to(v, f), max_surface_dist * lam),
                   facets=None if facet_radius is None else (cKDTree(v), facet_radius * lam))
     best, best_x, best_rms = _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **common)
@@ -320,9 +284,8 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points, vn=None):
     sorted by key once, so every per-group sum is a contiguous segment (np.add.reduceat) instead
     of a scattered bincount, and per-group values reach their points by np.repeat, not a gather.
     Returns a dict of per-group arrays (``gq`` query index, ``gmin`` nearest point distance,
-    ``normal``, ``offset``, ``mean``, ``frames``, ``coef``, ``use_quad``, ``rms``, ``good``; ``across``,
-    the points' extent across the group's longest direction, and ``gkey``, its key) and of the sorted
-    pairs (``pair_q``, ``pair_p``, ``dist``, ``size``)."""
+    ``normal``, ``offset``, ``mean``, ``frames``, ``coef``, ``use_quad``, ``rms``, ``good``) and
+    of the sorted pairs (``pair_q``, ``pair_p``, ``dist``, ``size``)."""
     order = np.argsort(gkey, kind="stable")
     gkey, pair_q, pair_p, dist = (rows_at(x, order) for x in (gkey, pair_q, pair_p, dist))
     starts = np.flatnonzero(np.r_[True, gkey[1:] != gkey[:-1]])
@@ -337,7 +300,7 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points, vn=None):
     cov = np.zeros((G, 3, 3))
     cov[:, iu[0], iu[1]] = (np.add.reduceat(cen[iu[0]] * cen[iu[1]], starts, axis=1) / cnt).T
     cov[:, iu[1], iu[0]] = cov[:, iu[0], iu[1]]
-    evals, evec = np.linalg.eigh(cov)
+    _, evec = np.linalg.eigh(cov)
     normal = evec[:, :, 0]                                    # smallest-variance direction
     if vn is not None:
         # outward, as the side points' normals say (the angle between two sides is then the
@@ -348,8 +311,8 @@ def _fit_groups(v, pair_q, pair_p, dist, gkey, lam, min_points, vn=None):
     coef, use_quad, rms = _fit_quadrics(cen, starts, size, evec, lam, good)   # frames: n, t2, t1
     return dict(gq=rows_at(pair_q, starts), gmin=np.minimum.reduceat(dist, starts), normal=normal,
                 offset=np.einsum("gk,gk->g", normal, mean), mean=mean, frames=evec, coef=coef,
-                use_quad=use_quad, rms=rms, good=good, across=np.sqrt(12.0 * np.maximum(evals[:, 1], 0.0)),
-                gkey=rows_at(gkey, starts), pair_q=pair_q, pair_p=pair_p, dist=dist, size=size)
+                use_quad=use_quad, rms=rms, good=good,
+                pair_q=pair_q, pair_p=pair_p, dist=dist, size=size)
 
 
 _GROUP_KEYS = ("gq", "gmin", "normal", "offset", "mean", "frames", "coef", "use_quad", "rms", "good")
@@ -424,7 +387,7 @@ def _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spre
 
 
 def _side_groups(v, vlab, side_idx, tree, qi, lam, radius, *, min_points, vn=None, split_rms=None,
-                 split_gain=0.5, split_spread_deg=None, curved=None):
+                 split_gain=0.5, split_spread_deg=None):
     """The (query vertex, side) groups of the side points within ``radius`` λ of the query
     vertices ``qi``, fitted (:func:`_fit_groups`) and, with ``split_rms``, split inside the ball
     (:func:`_split_groups`); None when no side point is that close."""
@@ -436,12 +399,7 @@ def _side_groups(v, vlab, side_idx, tree, qi, lam, radius, *, min_points, vn=Non
     pair_p = side_idx[pairs["j"]]
     lab = vlab[pair_p]
     # one (query vertex, side) group per distinct key
-    n_lab = int(lab.max()) + 1
-    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * n_lab + lab, lam, min_points, vn)
-    if curved is not None:
-        # a curved side too narrow across inside the ball is the bevel along a crease, not a side
-        first, min_width = curved
-        fit["good"] = fit["good"] & ~((fit["gkey"] % n_lab >= first) & (fit["across"] < min_width * lam))
+    fit = _fit_groups(v, pair_q, pair_p, pairs["v"], pair_q * (int(lab.max()) + 1) + lab, lam, min_points, vn)
     if split_rms is not None:
         fit = _split_groups(v, vn, fit, lam, min_points, split_rms, split_gain, split_spread_deg)
     return fit
@@ -449,7 +407,7 @@ def _side_groups(v, vlab, side_idx, tree, qi, lam, radius, *, min_points, vn=Non
 
 def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points, min_angle_deg,
                    max_move, n_sides, max_side_rms, vn=None, split_rms=None, split_gain=0.5,
-                   split_spread_deg=None, surface=None, facets=None, curved=None):
+                   split_spread_deg=None, surface=None, facets=None):
     """:func:`_targets_at` for one chunk of query vertices."""
     best = np.full(len(qi), np.inf)
     best_x = v[qi].copy()
@@ -457,7 +415,7 @@ def _targets_chunk(v, vlab, side_idx, tree, qi, ref, lam, radius, *, min_points,
     best_n = np.zeros((len(qi), 2, 3))        # the winning pair's outward normals
     best_plane = np.zeros(len(qi), bool)      # ... and whether both are planes
     fit = _side_groups(v, vlab, side_idx, tree, qi, lam, radius, min_points=min_points, vn=vn, split_rms=split_rms,
-                       split_gain=split_gain, split_spread_deg=split_spread_deg, curved=curved)
+                       split_gain=split_gain, split_spread_deg=split_spread_deg)
     if fit is None:
         return best, best_x, best_rms
     gq, gmin, normal, offset, mean, frames, coef, use_quad, rms, good = (fit[k] for k in _GROUP_KEYS)
