@@ -195,6 +195,30 @@ def code_version() -> str:
     return _VERSION
 
 
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):     # not Linux
+        return os.cpu_count() or 1
+
+
+def host_threads() -> int:
+    """Threads for the work a process splits across cores (the priors' batches, the refinement's
+    and the collapse's chunks): ``$PRS_INFERENCE_THREADS``, else :func:`usable_cores`, at most 8.
+    A batch worker pinned to one core (``prs remesh --jobs N``) gets 1."""
+    env = os.environ.get("PRS_INFERENCE_THREADS")
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"PRS_INFERENCE_THREADS must be a positive integer, not {env!r}") from None
+        if n < 1:
+            raise ValueError(f"PRS_INFERENCE_THREADS must be a positive integer, not {env!r}")
+        return n
+    return max(1, min(usable_cores(), 8))
+
+
 def cache_is_cold() -> bool:
     """Whether the cache is on (:func:`enable_compilation_cache`) but holds no exported program of
     this code version (:func:`code_version`): a fresh cache, or the first run after an upgrade.

@@ -56,13 +56,6 @@ JOB_MEMORY_PER_FACE = 1500.0
 GiB for inputs of 30k-150k faces, 2.35 GiB at 1M faces; ``docs/decisions/speed-at-scale-and-batches.md``)."""
 
 
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
 def _available_memory() -> float | None:
     """Bytes of memory available to new processes (``MemAvailable``), or None where unknown."""
     try:
@@ -94,7 +87,9 @@ def auto_jobs(paths, *, cores: int | None = None, available: float | None = None
     plus :data:`JOB_MEMORY_PER_FACE` per face of the largest file). On 2 cores two workers
     remesh a batch of 20 meshes of 30k-150k faces 1.64x faster than one
     (``docs/decisions/speed-at-scale-and-batches.md``); every count writes the same outputs."""
-    cores = _usable_cores() if cores is None else int(cores)
+    from prs_jax.runtime import usable_cores
+
+    cores = usable_cores() if cores is None else int(cores)
     available = _available_memory() if available is None else available
     faces = [estimated_faces(p) for p in paths]
     total = float(sum(faces))

@@ -31,7 +31,6 @@ import concurrent.futures
 import dataclasses
 import functools
 import json
-import os
 import time
 
 import jax
@@ -46,7 +45,7 @@ from prs_jax.patches import edge_graph, extract_patches, first_search_radius, po
 from prs_jax.patches.inputs import patch_inputs
 from prs_jax.priors.weights import apply_map, card_map
 from prs_jax.progress import track
-from prs_jax.runtime import exported_jit
+from prs_jax.runtime import exported_jit, host_threads
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,24 +185,11 @@ def _batches(inp: dict, batch_size: int):
 
 
 def inference_threads() -> int:
-    """Batches run concurrently by :func:`run_model`: ``$PRS_INFERENCE_THREADS``, else the
-    number of CPU cores this process may use (at most 8). On the CPU backend one compiled call
-    runs its loops (MeshCNN pooling) on one core, and JAX runs calls made from different
-    threads at the same time, so two threads on two cores are about 1.8x faster."""
-    env = os.environ.get("PRS_INFERENCE_THREADS")
-    if env:
-        try:
-            n = int(env)
-        except ValueError:
-            raise ValueError(f"PRS_INFERENCE_THREADS must be a positive integer, not {env!r}") from None
-        if n < 1:
-            raise ValueError(f"PRS_INFERENCE_THREADS must be a positive integer, not {env!r}")
-        return n
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:     # not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, 8))
+    """Batches run concurrently by :func:`run_model`: :func:`prs_jax.runtime.host_threads`
+    (``$PRS_INFERENCE_THREADS``, else the usable cores, at most 8). On the CPU backend one
+    compiled call runs its loops (MeshCNN pooling) on one core, and JAX runs calls made from
+    different threads at the same time, so two threads on two cores are about 1.8x faster."""
+    return host_threads()
 
 
 def tta_rotations(n: int, seed: int = 0) -> np.ndarray:

@@ -42,7 +42,9 @@ edges or vertices.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -56,6 +58,7 @@ from prs_jax.mesh.host import (
     vertex_faces,
 )
 from prs_jax.remesh.invariants import RemeshLimits
+from prs_jax.runtime import host_threads
 
 __all__ = ["CollapseConfig", "CollapseResult", "collapse_edges", "replay_collapse", "point_triangle_distance"]
 
@@ -385,6 +388,15 @@ def _length_order(length, tiebreak) -> np.ndarray:
     return order
 
 
+@functools.cache
+def _check_pool():
+    """Threads for the chunks of a step's checks (None: one core). numpy releases the GIL in the
+    large gathers and arithmetic of a chunk, so two chunks run on two cores; every chunk is
+    checked alone, so the collapses do not depend on the thread count."""
+    n = host_threads()
+    return concurrent.futures.ThreadPoolExecutor(n) if n > 1 else None
+
+
 def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=None,
                    frozen=None, input_verts=None, input_faces=None,
                    config: CollapseConfig = CollapseConfig(), limits: RemeshLimits = RemeshLimits(),
@@ -454,6 +466,14 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         rounds += 1
         c = len(cand)
         u, w = cand[:, 0], cand[:, 1]
+        def star_data():
+            """What the checks read of this round's faces: vertex -> faces, and every face's quality."""
+            v_rows = np.ascontiguousarray(v.T)
+            quality = _triangle_quality(*(np.take(v_rows, f[:, k], axis=1) for k in range(3)))
+            return vertex_faces(f, n0), v_rows, quality
+
+        # the faces' data on a second thread while this one builds the rings (both release the GIL)
+        stars = _check_pool().submit(star_data) if _check_pool() else None
         n_order, n_starts, other, ring_of, degree = _rings(edges, n0)
         hu, hw = rows_at(has, u), rows_at(has, w)
         both = hu & hw
@@ -490,10 +510,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 & (rows_at(degree, opp_idx[:, 0]) > 3) & (rows_at(degree, opp_idx[:, 1]) > 3)
             reasons["valence"] += int((link & ~valence).sum())
             return link & valence, link & ~valence
-        vf_csr = vertex_faces(f, n0)
         s_csr = csr_groups(owner, n0)
-        v_rows = np.ascontiguousarray(v.T)
-        face_quality = _triangle_quality(*(np.take(v_rows, f[:, k], axis=1) for k in range(3)))
+        vf_csr, v_rows, face_quality = stars.result() if stars is not None else star_data()
         mean_area = float(np.mean(face_quality[0]))
         err = [np.full(c, np.inf), np.full(c, np.inf)]
         # a merge onto the feature leaves the MC bevel's vertices (off the true surface near a
@@ -514,11 +532,20 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 bound_ab, count_ab = rows_at(bound, ab), np.arange(len(ab)) < na
                 # in chunks: each chunk's temporaries (about 30 star faces per row) stay in memory
                 # the allocator reuses, where one call's would be fresh pages every step
-                parts = [_check(v_rows, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
-                                bound_ab[s:s + CHECK_CHUNK], s_csr, iv_rows, lam, config, limits, vf_csr,
-                                face_quality, mean_area, reasons, count=count_ab[s:s + CHECK_CHUNK])
-                         for s in range(0, len(ab), CHECK_CHUNK)]
-                g, e = (np.concatenate(x) for x in zip(*parts))
+                def chunk(s):
+                    counts = dict.fromkeys(reasons, 0)       # each chunk counts its own refusals
+                    out = _check(v_rows, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
+                                 bound_ab[s:s + CHECK_CHUNK], s_csr, iv_rows, lam, config, limits, vf_csr,
+                                 face_quality, mean_area, counts, count=count_ab[s:s + CHECK_CHUNK])
+                    return out, counts
+
+                starts = range(0, len(ab), CHECK_CHUNK)
+                done = list(_check_pool().map(chunk, starts)) if len(starts) > 1 and _check_pool() else \
+                    [chunk(s) for s in starts]
+                for _, counts in done:
+                    for k, n in counts.items():
+                        reasons[k] += n
+                g, e = (np.concatenate(x) for x in zip(*(out for out, _ in done)))
                 err[0][a[g[:na]]] = e[:na][g[:na]]
                 gb = g[na:] & ~np.isfinite(err[0][b])
                 err[1][b[gb]] = e[na:][gb]

@@ -293,6 +293,29 @@ def test_the_collapse_does_not_depend_on_its_check_chunk(cube, monkeypatch):
     assert chunked.report == whole.report and whole.report["applied"] > 0
 
 
+def test_the_collapse_does_not_depend_on_its_threads(cube, monkeypatch):
+    """Chunks of checks and each round's face data run on a thread pool where there are cores:
+    with none, one or three threads (small chunks, so that every step has several), the
+    collapses, targets and refusal counts are the same."""
+    import concurrent.futures
+
+    from prs_jax.remesh import collapse
+
+    v, f, lam, q, near = cube
+    monkeypatch.setattr(collapse, "CHECK_CHUNK", 23)
+    runs = []
+    for pool in (None, concurrent.futures.ThreadPoolExecutor(1), concurrent.futures.ThreadPoolExecutor(3)):
+        monkeypatch.setattr(collapse, "_check_pool", lambda p=pool: p)
+        runs.append(collapse_edges(v, f, voxel_size=lam, target=q, has_target=near))
+        if pool is not None:
+            pool.shutdown()
+    for run in runs[1:]:
+        for name in ("verts", "faces", "owner", "source", "target", "has_target"):
+            np.testing.assert_array_equal(getattr(run, name), getattr(runs[0], name))
+        assert run.report == runs[0].report
+    assert runs[0].report["applied"] > 0
+
+
 def _bipyramid(n: int):
     """A closed bipyramid over an n-gon: apexes of degree n; with n = 3 every ring edge's ends
     share three neighbours (the link condition fails)."""
