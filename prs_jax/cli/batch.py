@@ -85,7 +85,7 @@ def auto_jobs(paths, *, cores: int | None = None, available: float | None = None
     worker per usable core, no more than the files, than the batch's faces pay for
     (:data:`AUTO_FACES_PER_JOB`), or than the available memory holds (:data:`JOB_MEMORY_BASE`
     plus :data:`JOB_MEMORY_PER_FACE` per face of the largest file). On 2 cores two workers
-    remesh a batch of 20 meshes of 30k-150k faces 1.64x faster than one
+    remesh a batch of 20 meshes of 30k-150k faces 1.61x faster than one
     (``docs/decisions/speed-at-scale-and-batches.md``); every count writes the same outputs."""
     from prs_jax.runtime import usable_cores
 
