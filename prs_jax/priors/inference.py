@@ -184,14 +184,6 @@ def _batches(inp: dict, batch_size: int):
         yield idx, {k: inp[k][pad] for k in keys}
 
 
-def inference_threads() -> int:
-    """Batches run concurrently by :func:`run_model`: :func:`prs_jax.runtime.host_threads`
-    (``$PRS_INFERENCE_THREADS``, else the usable cores, at most 8). On the CPU backend one
-    compiled call runs its loops (MeshCNN pooling) on one core, and JAX runs calls made from
-    different threads at the same time, so two threads on two cores are about 1.8x faster."""
-    return host_threads()
-
-
 def tta_rotations(n: int, seed: int = 0) -> np.ndarray:
     """``f64[n, 3, 3]``: the identity, then ``n - 1`` uniformly random rotations (seeded)."""
     from scipy.spatial.transform import Rotation  # lazy: only test-time augmentation needs it
@@ -236,7 +228,9 @@ def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
     """Raw per-patch outputs of one prior ``(model, params, config)`` on padded inputs
     (``show_progress``: a :class:`~prs_jax.progress.Progress` over the patches on stderr).
 
-    Batches run on ``threads`` threads (default :func:`inference_threads`); every patch is
+    Batches run on ``threads`` threads (default :func:`prs_jax.runtime.host_threads`: on the CPU
+    backend one compiled call runs its loops on one core, and JAX runs calls made from different
+    threads at the same time, so two threads on two cores are about 1.8x faster); every patch is
     computed independently, so the outputs do not depend on the thread count."""
     model, params, config = prior
     fn = _apply_fn(model, config)
@@ -256,7 +250,7 @@ def run_model(prior, inp: dict, batch_size: int, *, show_progress: bool = False,
             "improvement_mask": np.zeros(batch["edges"].shape[:2], bool)})
         return {k: np.asarray(val)[: len(idx)] for k, val in fn(params, dev).items()}
 
-    threads = inference_threads() if threads is None else max(1, int(threads))
+    threads = host_threads() if threads is None else max(1, int(threads))
     outs: dict = {}
     with concurrent.futures.ThreadPoolExecutor(min(threads, max(n_batches, 1))) as pool:
         results = track(pool.map(one, _batches(inp, batch_size)), n_batches,

@@ -47,7 +47,7 @@ from prs_jax.mesh.host import (
     vertex_normals,
 )
 from prs_jax.params import TRUNCATION
-from prs_jax.priors.inference import inference_threads
+from prs_jax.runtime import host_threads
 
 # The providers' max_surface_dist (λ, at a right angle). Marching cubes cuts a sharp edge by a
 # fraction of a voxel: on 16 val shapes at 64 voxels (all families, GT band;
@@ -251,9 +251,9 @@ QUERY_CHUNK = 1024
 
 
 def refine_threads() -> int:
-    """Query chunks fitted at once: :func:`~prs_jax.priors.inference.inference_threads`
+    """Query chunks fitted at once: :func:`~prs_jax.runtime.host_threads`
     (``$PRS_INFERENCE_THREADS``, else the usable cores), at most 4 (a chunk holds about 75 MB)."""
-    return min(inference_threads(), 4)
+    return min(host_threads(), 4)
 
 
 def _targets_at(v, vlab, side_idx, tree, qi, ref, lam, radius, **kw):

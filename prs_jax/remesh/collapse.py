@@ -466,6 +466,7 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
         rounds += 1
         c = len(cand)
         u, w = cand[:, 0], cand[:, 1]
+
         def star_data():
             """What the checks read of this round's faces: vertex -> faces, and every face's quality."""
             v_rows = np.ascontiguousarray(v.T)

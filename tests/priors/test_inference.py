@@ -33,7 +33,8 @@ def test_prior_outputs_do_not_depend_on_the_thread_count(monkeypatch):
     1 and 3 threads give the same numbers, bit for bit, with an odd batch count."""
     from prs_jax.patches.inputs import patch_inputs
     from prs_jax.priors import load_priors_dir
-    from prs_jax.priors.inference import InferenceConfig, dense_patches, inference_threads, run_model
+    from prs_jax.priors.inference import InferenceConfig, dense_patches, run_model
+    from prs_jax.runtime import host_threads
 
     fields, flip = load_priors_dir("default")
     c = make_coarse(generate_shape(split_seed("val", 1)), seed=0, resolution=40, collapse_fraction=None)
@@ -49,10 +50,10 @@ def test_prior_outputs_do_not_depend_on_the_thread_count(monkeypatch):
             assert one[k].shape[0] == len(inp["kept"])
             np.testing.assert_array_equal(one[k], three[k])
     monkeypatch.setenv("PRS_INFERENCE_THREADS", "3")
-    assert inference_threads() == 3
+    assert host_threads() == 3
     monkeypatch.setenv("PRS_INFERENCE_THREADS", "zero")
     with pytest.raises(ValueError, match="PRS_INFERENCE_THREADS"):
-        inference_threads()
+        host_threads()
 
 
 def test_flip_prior_skips_planar_patches_only():
