@@ -474,7 +474,8 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
             return vertex_faces(f, n0), v_rows, quality
 
         # the faces' data on a second thread while this one builds the rings (both release the GIL)
-        stars = _check_pool().submit(star_data) if _check_pool() else None
+        pool = _check_pool()
+        stars = pool.submit(star_data) if pool is not None else None
         n_order, n_starts, other, ring_of, degree = _rings(edges, n0)
         hu, hw = rows_at(has, u), rows_at(has, w)
         both = hu & hw
@@ -534,17 +535,17 @@ def collapse_edges(verts, faces, *, voxel_size: float, target=None, has_target=N
                 # in chunks: each chunk's temporaries (about 30 star faces per row) stay in memory
                 # the allocator reuses, where one call's would be fresh pages every step
                 def chunk(s):
-                    counts = dict.fromkeys(reasons, 0)       # each chunk counts its own refusals
+                    refused = dict.fromkeys(reasons, 0)      # each chunk counts its own refusals
                     out = _check(v_rows, f, cand_ab[s:s + CHECK_CHUNK], pos_ab[s:s + CHECK_CHUNK],
                                  bound_ab[s:s + CHECK_CHUNK], s_csr, iv_rows, lam, config, limits, vf_csr,
-                                 face_quality, mean_area, counts, count=count_ab[s:s + CHECK_CHUNK])
-                    return out, counts
+                                 face_quality, mean_area, refused, count=count_ab[s:s + CHECK_CHUNK])
+                    return out, refused
 
                 starts = range(0, len(ab), CHECK_CHUNK)
-                done = list(_check_pool().map(chunk, starts)) if len(starts) > 1 and _check_pool() else \
+                done = list(pool.map(chunk, starts)) if pool is not None and len(starts) > 1 else \
                     [chunk(s) for s in starts]
-                for _, counts in done:
-                    for k, n in counts.items():
+                for _, refused in done:
+                    for k, n in refused.items():
                         reasons[k] += n
                 g, e = (np.concatenate(x) for x in zip(*(out for out, _ in done)))
                 err[0][a[g[:na]]] = e[:na][g[:na]]
